@@ -6,7 +6,7 @@
 //! flow = "live"
 //! [reader]
 //! source = "synthetic"
-//! [synthetic]
+//! [reader.synthetic]
 //! profile = "paper-sim2"
 //! duration_s = 10.0
 //! [fuser]
@@ -17,7 +17,6 @@
 //! output = "session.mcap"
 //! ```
 
-use imu_reader::synthetic::SyntheticConfig;
 use serde::{Deserialize, Serialize};
 use shared::config::{load_toml, ConfigError};
 use shared::CommonConfig;
@@ -29,10 +28,8 @@ use std::path::Path;
 pub struct FileConfig {
     /// Settings every process shares.
     pub pipeline: CommonConfig,
-    /// The imu-reader.
+    /// The imu-reader and its sources.
     pub reader: imu_reader::service::Config,
-    /// The synthetic source.
-    pub synthetic: SyntheticConfig,
     /// The fuser.
     pub fuser: fuser::service::Config,
     /// The logger.

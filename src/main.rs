@@ -112,7 +112,7 @@ fn execute(command: Command, mut cfg: config::FileConfig) -> anyhow::Result<()> 
             logger,
             summary_json,
         } => {
-            reader.apply(&mut cfg.reader, &mut cfg.synthetic);
+            reader.apply(&mut cfg.reader);
             fuser.apply(&mut cfg.fuser);
             logger.apply(&mut cfg.logger);
             run::run(cfg, summary_json.as_deref())?;
@@ -121,12 +121,11 @@ fn execute(command: Command, mut cfg: config::FileConfig) -> anyhow::Result<()> 
             reader,
             wait_for_subscribers,
         } => {
-            reader.apply(&mut cfg.reader, &mut cfg.synthetic);
+            reader.apply(&mut cfg.reader);
             if let Some(n) = wait_for_subscribers {
                 cfg.reader.wait_for_subscribers = n;
             }
-            imu_reader::service::run(&cfg.pipeline, &cfg.reader, &cfg.synthetic)
-                .context("imu-reader failed")?;
+            imu_reader::service::run(&cfg.pipeline, &cfg.reader).context("imu-reader failed")?;
         }
         Command::Fuser {
             fuser,

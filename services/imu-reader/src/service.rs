@@ -1,10 +1,10 @@
 //! The imu-reader process: reads one source, assigns `seq`, stamps host time, paces and
 //! publishes `ImuSample`s, and reports its health about once a second.
 
-use crate::source::{Pacing, Source, SourceError, SourceKind, SyntheticSource};
+use crate::source::{Next, Pacing, Source, SourceError, SourceKind, SyntheticSource};
 use crate::synthetic::{Profile, SyntheticConfig};
 use serde::{Deserialize, Serialize};
-use shared::ipc::{IpcError, Pipeline, Topic};
+use shared::ipc::{IpcError, Outbox, Pipeline, Topic};
 use shared::time::monotonic_ns;
 use shared::{CommonConfig, FlowMode, Health, ImuSample, ProcessRole, SessionInfo};
 use std::time::{Duration, Instant};
@@ -25,6 +25,8 @@ pub struct Config {
     pub wait_timeout_s: f64,
     /// Health report period, s. Default 1.
     pub health_period_s: f64,
+    /// The synthetic source (`[reader.synthetic]`).
+    pub synthetic: SyntheticConfig,
 }
 
 impl Default for Config {
@@ -34,6 +36,7 @@ impl Default for Config {
             wait_for_subscribers: 0,
             wait_timeout_s: 10.0,
             health_period_s: 1.0,
+            synthetic: SyntheticConfig::default(),
         }
     }
 }
@@ -42,8 +45,8 @@ impl Default for Config {
 #[derive(Debug, Clone, Default, clap::Args)]
 #[group(skip)]
 pub struct Args {
-    /// Where samples come from.
-    #[arg(long, value_enum)]
+    /// Where samples come from: synthetic.
+    #[arg(long, value_name = "SOURCE")]
     pub source: Option<SourceKind>,
     /// Synthetic motion and noise profile.
     #[arg(long, value_enum)]
@@ -64,10 +67,11 @@ pub struct Args {
 
 impl Args {
     /// Applies the overrides.
-    pub fn apply(&self, cfg: &mut Config, synthetic: &mut SyntheticConfig) {
-        if let Some(s) = self.source {
-            cfg.source = s;
+    pub fn apply(&self, cfg: &mut Config) {
+        if let Some(s) = &self.source {
+            cfg.source = s.clone();
         }
+        let synthetic = &mut cfg.synthetic;
         if let Some(p) = self.profile {
             synthetic.profile = p;
         }
@@ -107,9 +111,9 @@ pub struct RunReport {
 }
 
 /// Builds the configured source.
-pub fn open_source(cfg: &Config, synthetic: &SyntheticConfig) -> Result<Box<dyn Source>, Error> {
-    match cfg.source {
-        SourceKind::Synthetic => Ok(Box::new(SyntheticSource::new(synthetic)?)),
+pub fn open_source(cfg: &Config) -> Result<Box<dyn Source>, Error> {
+    match &cfg.source {
+        SourceKind::Synthetic => Ok(Box::new(SyntheticSource::new(&cfg.synthetic)?)),
     }
 }
 
@@ -139,12 +143,8 @@ fn json_escape(s: &str) -> String {
 }
 
 /// Runs until the source ends or SIGINT/SIGTERM arrives.
-pub fn run(
-    common: &CommonConfig,
-    cfg: &Config,
-    synthetic: &SyntheticConfig,
-) -> Result<RunReport, Error> {
-    let mut source = open_source(cfg, synthetic)?;
+pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
+    let mut source = open_source(cfg)?;
     let pipeline = Pipeline::open(ProcessRole::ImuReader, common)?;
     let samples_out = pipeline.publisher::<ImuSample>(Topic::Imu)?;
     let health_out = pipeline.publisher::<Health>(Topic::Health)?;
@@ -185,45 +185,91 @@ pub fn run(
 
     let health_period = Duration::from_secs_f64(cfg.health_period_s.max(0.01));
     let mut next_health = Instant::now() + health_period;
-    let paced = source.pacing() == Pacing::DeviceTime;
+    let pacing = source.pacing();
     let mut clock_origin: Option<(Instant, u64)> = None;
     let mut seq = 0u64;
+    let mut published = 0u64;
     let mut interrupted = false;
-    while let Some(mut sample) = source.next_sample()? {
-        health.samples_in += 1;
-        if paced {
-            let (start, t0) = *clock_origin.get_or_insert((Instant::now(), sample.t_device_ns));
-            let due = start + Duration::from_nanos(sample.t_device_ns.saturating_sub(t0));
-            let now = Instant::now();
-            if due > now && pipeline.node().wait(due - now).is_err() {
-                interrupted = true;
-                break;
+    loop {
+        let (mut sample, lost_before) = match source.next_sample()? {
+            Next::Sample {
+                sample,
+                lost_before,
+            } => (sample, lost_before),
+            Next::End => break,
+            Next::Pending => {
+                if pipeline.node().wait(Duration::ZERO).is_err() {
+                    interrupted = true;
+                    break;
+                }
+                if Instant::now() >= next_health {
+                    next_health = Instant::now() + health_period;
+                    report(&mut health, source.as_ref(), &samples_out, &health_out)?;
+                    session_out.update_connections()?;
+                }
+                continue;
             }
-        } else if seq.is_multiple_of(256) && pipeline.node().wait(Duration::ZERO).is_err() {
+        };
+        health.samples_in += 1;
+        let check_signals = match pacing {
+            Pacing::DeviceTime => {
+                let (start, t0) = *clock_origin.get_or_insert((Instant::now(), sample.t_device_ns));
+                let due = start + Duration::from_nanos(sample.t_device_ns.saturating_sub(t0));
+                let now = Instant::now();
+                if due > now {
+                    // Waiting on the node both sleeps and notices SIGINT/SIGTERM.
+                    if pipeline.node().wait(due - now).is_err() {
+                        interrupted = true;
+                        break;
+                    }
+                    false
+                } else {
+                    published.is_multiple_of(256)
+                }
+            }
+            Pacing::AsFastAsPossible => published.is_multiple_of(256),
+            Pacing::Live => published.is_multiple_of(64),
+        };
+        if check_signals && pipeline.node().wait(Duration::ZERO).is_err() {
             interrupted = true;
             break;
+        }
+        if lost_before > 0 {
+            health.gaps += 1;
+            health.lost_samples += lost_before;
+            seq += lost_before;
         }
         sample.seq = seq;
         sample.t_host_ns = monotonic_ns();
         samples_out.publish(sample)?;
         seq += 1;
-        health.samples_out = seq;
+        published += 1;
+        health.samples_out = published;
         if Instant::now() >= next_health {
             next_health += health_period;
-            health.t_host_ns = monotonic_ns();
-            health.overruns = samples_out.stalled_deliveries();
-            health_out.publish(health)?;
+            report(&mut health, source.as_ref(), &samples_out, &health_out)?;
             session_out.update_connections()?;
         }
     }
     session_out.update_connections()?;
-    health.t_host_ns = monotonic_ns();
-    health.overruns = samples_out.stalled_deliveries();
     health.final_report = 1;
-    health_out.publish(health)?;
-    tracing::info!(published = seq, interrupted, "imu-reader stopped");
+    report(&mut health, source.as_ref(), &samples_out, &health_out)?;
+    tracing::info!(published, interrupted, "imu-reader stopped");
     Ok(RunReport {
-        published: seq,
+        published,
         interrupted,
     })
+}
+
+fn report(
+    health: &mut Health,
+    source: &dyn Source,
+    samples_out: &Outbox<ImuSample>,
+    health_out: &Outbox<Health>,
+) -> Result<(), Error> {
+    health.t_host_ns = monotonic_ns();
+    health.overruns = samples_out.stalled_deliveries();
+    source.report_health(health);
+    health_out.publish(*health)?;
+    Ok(())
 }

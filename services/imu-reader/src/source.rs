@@ -3,8 +3,9 @@
 //! sources apart.
 
 use crate::synthetic::{Synthetic, SyntheticConfig, SyntheticConfigError};
-use serde::{Deserialize, Serialize};
-use shared::ImuSample;
+use shared::{Health, ImuSample};
+use std::fmt;
+use std::str::FromStr;
 
 /// How the service should time a source's samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -13,15 +14,87 @@ pub enum Pacing {
     DeviceTime,
     /// Publish as fast as the source yields.
     AsFastAsPossible,
+    /// The source paces itself (a device): publish each sample the moment it arrives.
+    Live,
 }
 
-/// Which source to read (`[reader] source = …`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, Default)]
-#[serde(rename_all = "kebab-case")]
+/// What a source yields when asked for its next sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Next {
+    /// A sample; `lost_before` counts the samples the source knows it missed just before this
+    /// one (a device's packet-counter jump, a reconnect, a gap in a recording), so that the
+    /// service makes `seq` jump by as much and the gap shows downstream.
+    Sample {
+        /// The sample (`seq` and `t_host_ns` are the service's to set).
+        sample: ImuSample,
+        /// Samples missed just before it.
+        lost_before: u64,
+    },
+    /// Nothing yet (a read timed out): the service checks for signals and health, then asks
+    /// again. A source must return this at least every 100 ms while it waits.
+    Pending,
+    /// No more samples.
+    End,
+}
+
+impl Next {
+    /// A sample with nothing lost before it.
+    pub fn sample(sample: ImuSample) -> Self {
+        Self::Sample {
+            sample,
+            lost_before: 0,
+        }
+    }
+}
+
+/// Which source to read: `[reader] source = "…"` or `--source …`.
+#[derive(Debug, Clone, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub enum SourceKind {
-    /// The synthetic IMU (`[synthetic]`).
+    /// `synthetic`: the synthetic IMU (`[reader.synthetic]`).
     #[default]
     Synthetic,
+}
+
+/// The names `--source` accepts, for error messages and `--help`.
+pub const SOURCE_NAMES: &str = "synthetic";
+
+/// A `--source` value that names no source.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown source {0:?}: expected one of {SOURCE_NAMES}")]
+pub struct UnknownSource(pub String);
+
+impl FromStr for SourceKind {
+    type Err = UnknownSource;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "synthetic" => Ok(Self::Synthetic),
+            _ => Err(UnknownSource(s.to_owned())),
+        }
+    }
+}
+
+impl fmt::Display for SourceKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Synthetic => f.write_str("synthetic"),
+        }
+    }
+}
+
+impl TryFrom<String> for SourceKind {
+    type Error = UnknownSource;
+
+    fn try_from(s: String) -> Result<Self, Self::Error> {
+        s.parse()
+    }
+}
+
+impl From<SourceKind> for String {
+    fn from(kind: SourceKind) -> Self {
+        kind.to_string()
+    }
 }
 
 /// Errors of sources.
@@ -34,12 +107,15 @@ pub enum SourceError {
 
 /// One source of samples.
 pub trait Source {
-    /// The next sample (its `seq` and `t_host_ns` are the service's to set); `None` at the end.
-    fn next_sample(&mut self) -> Result<Option<ImuSample>, SourceError>;
+    /// The next sample, [`Next::Pending`] while none has arrived, or [`Next::End`].
+    fn next_sample(&mut self) -> Result<Next, SourceError>;
     /// How to time the samples.
     fn pacing(&self) -> Pacing;
     /// What the session metadata should say about this source, as (key, value) pairs.
     fn describe(&self) -> Vec<(String, String)>;
+    /// Adds the source's own counters (frames, checksum errors, resyncs, reconnects) to the
+    /// reader's health report. Sources without any keep the default.
+    fn report_health(&self, _health: &mut Health) {}
 }
 
 /// The synthetic IMU as a [`Source`].
@@ -59,8 +135,8 @@ impl SyntheticSource {
 }
 
 impl Source for SyntheticSource {
-    fn next_sample(&mut self) -> Result<Option<ImuSample>, SourceError> {
-        Ok(self.generator.next())
+    fn next_sample(&mut self) -> Result<Next, SourceError> {
+        Ok(self.generator.next().map_or(Next::End, Next::sample))
     }
 
     fn pacing(&self) -> Pacing {
@@ -112,5 +188,24 @@ impl Source for SyntheticSource {
             ));
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    #[allow(clippy::single_element_loop)] // until the next source lands
+    fn source_names_round_trip_through_text() {
+        for kind in [SourceKind::Synthetic] {
+            assert_eq!(kind.to_string().parse::<SourceKind>(), Ok(kind));
+        }
+    }
+
+    #[test]
+    fn an_unknown_source_lists_the_known_ones() {
+        let err = "serial".parse::<SourceKind>().unwrap_err();
+        assert!(err.to_string().contains(SOURCE_NAMES), "{err}");
     }
 }

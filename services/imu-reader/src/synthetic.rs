@@ -37,7 +37,7 @@ pub enum Profile {
     /// The paper's simulation 2: vibration, accelerometer noise variance 0.01 (m/s²)².
     #[default]
     PaperSim2,
-    /// The `[synthetic.custom]` motion and noise.
+    /// The `[reader.synthetic.custom]` motion and noise.
     Custom,
 }
 
@@ -79,7 +79,7 @@ pub enum Axis {
     Yaw,
 }
 
-/// The general generator's motion and sensor model (`[synthetic.custom]`).
+/// The general generator's motion and sensor model (`[reader.synthetic.custom]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MotionSpec {
@@ -148,7 +148,7 @@ impl MotionSpec {
     }
 }
 
-/// `[synthetic]` in the TOML file.
+/// `[reader.synthetic]` in the TOML file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SyntheticConfig {
