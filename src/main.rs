@@ -95,7 +95,8 @@ fn main() -> ExitCode {
             return ExitCode::from(EXIT_USAGE);
         }
     };
-    match execute(cli.command, cfg) {
+    let flow_given = cli.common.flow.is_some();
+    match execute(cli.command, cfg, flow_given) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
@@ -104,7 +105,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn execute(command: Command, mut cfg: config::FileConfig) -> anyhow::Result<()> {
+fn execute(command: Command, mut cfg: config::FileConfig, flow_given: bool) -> anyhow::Result<()> {
     match command {
         Command::Run {
             reader,
@@ -115,6 +116,11 @@ fn execute(command: Command, mut cfg: config::FileConfig) -> anyhow::Result<()> 
             reader.apply(&mut cfg.reader);
             fuser.apply(&mut cfg.fuser);
             logger.apply(&mut cfg.logger);
+            if !flow_given && !cfg.reader.paced() {
+                // An unpaced source fills any queue in milliseconds: only back-pressure keeps
+                // every sample, and that is what a user replaying at max speed wants.
+                cfg.pipeline.flow = shared::FlowMode::AsFastAsPossible;
+            }
             run::run(cfg, summary_json.as_deref())?;
         }
         Command::ImuReader {

@@ -69,6 +69,7 @@ impl Service {
 
 /// Runs the pipeline; returns the summary of the recording.
 pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> {
+    check_replay_input(&cfg)?;
     cfg.fuser.wait_for_subscribers = 1;
     cfg.reader.wait_for_subscribers = 2;
     let output = cfg.logger.output.clone();
@@ -89,6 +90,25 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
         bail!("{}", failures.join("; "));
     }
     Ok(summary)
+}
+
+/// A replay must read a file that exists and that the logger is not about to overwrite.
+fn check_replay_input(cfg: &FileConfig) -> Result<()> {
+    if !matches!(cfg.reader.source, imu_reader::source::SourceKind::Replay(_)) {
+        return Ok(());
+    }
+    let Some(input) = cfg.reader.replay_path() else {
+        bail!(imu_reader::replay::ReplayError::NoPath);
+    };
+    let input = std::fs::canonicalize(input)
+        .with_context(|| format!("cannot replay {}", input.display()))?;
+    if std::fs::canonicalize(&cfg.logger.output).is_ok_and(|out| out == input) {
+        bail!(
+            "the replay input {} is also the recording's output: choose another --output",
+            input.display()
+        );
+    }
+    Ok(())
 }
 
 fn write_effective_config(cfg: &FileConfig) -> Result<PathBuf> {

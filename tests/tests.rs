@@ -2,5 +2,6 @@
 //! iceoryx2 prefix and temporary directory, and reads the real MCAP files back.
 
 mod pipeline;
+mod replay;
 mod services;
 mod util;

@@ -202,6 +202,9 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             Duration::from_secs_f64(cfg.wait_timeout_s.max(0.0)),
         )?;
     }
+    // The session record reaches a subscriber that came after it was published only when this
+    // publisher updates its connections (history delivery); do it now that the logger is here.
+    session_out.update_connections()?;
     let samples_in = pipeline.subscriber::<ImuSample>(Topic::Imu)?;
     tracing::info!(
         filter = filter.name(),
@@ -270,6 +273,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     });
     // Whatever ended the loop (a signal, mostly), what is already queued still gets fused.
     drain(&mut failure);
+    session_out.update_connections()?;
     let final_health = runner.borrow_mut().report(true);
     health_out.publish(final_health)?;
     if let Some(e) = failure {

@@ -1,9 +1,11 @@
 //! The imu-reader: sources of IMU samples and the service that publishes them.
 //!
 //! - [`synthetic`]: the paper's simulations and a general motion/noise generator;
+//! - [`replay`]: a recording's samples, at 1×, N× or full speed;
 //! - [`source`]: the [`source::Source`] trait the service reads;
 //! - [`service`]: the imu-reader process (seq, host time, pacing, publishing, health).
 
+pub mod replay;
 pub mod service;
 pub mod source;
 pub mod synthetic;

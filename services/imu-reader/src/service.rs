@@ -1,6 +1,7 @@
 //! The imu-reader process: reads one source, assigns `seq`, stamps host time, paces and
 //! publishes `ImuSample`s, and reports its health about once a second.
 
+use crate::replay::{parse_time, ReplayConfig, ReplaySource, Speed};
 use crate::source::{Next, Pacing, Source, SourceError, SourceKind, SyntheticSource};
 use crate::synthetic::{Profile, SyntheticConfig};
 use serde::{Deserialize, Serialize};
@@ -27,6 +28,8 @@ pub struct Config {
     pub health_period_s: f64,
     /// The synthetic source (`[reader.synthetic]`).
     pub synthetic: SyntheticConfig,
+    /// The replay source (`[reader.replay]`).
+    pub replay: ReplayConfig,
 }
 
 impl Default for Config {
@@ -37,6 +40,26 @@ impl Default for Config {
             wait_timeout_s: 10.0,
             health_period_s: 1.0,
             synthetic: SyntheticConfig::default(),
+            replay: ReplayConfig::default(),
+        }
+    }
+}
+
+impl Config {
+    /// Whether the source's samples come at their own pace (a device, a real-time synthetic
+    /// IMU, a replay at a finite speed) rather than as fast as the pipeline takes them.
+    pub fn paced(&self) -> bool {
+        match &self.source {
+            SourceKind::Synthetic => self.synthetic.realtime,
+            SourceKind::Replay(_) => self.replay.speed != Speed::Max,
+        }
+    }
+
+    /// The recording a replay source reads, if that is the source.
+    pub fn replay_path(&self) -> Option<&std::path::Path> {
+        match &self.source {
+            SourceKind::Replay(path) => path.as_deref().or(self.replay.path.as_deref()),
+            _ => None,
         }
     }
 }
@@ -45,9 +68,18 @@ impl Default for Config {
 #[derive(Debug, Clone, Default, clap::Args)]
 #[group(skip)]
 pub struct Args {
-    /// Where samples come from: synthetic.
+    /// Where samples come from: `synthetic` or `replay:FILE.mcap`.
     #[arg(long, value_name = "SOURCE")]
     pub source: Option<SourceKind>,
+    /// Replay speed: 1 (real time), 4 (four times), max (as fast as the pipeline goes).
+    #[arg(long, value_name = "FACTOR|max")]
+    pub speed: Option<Speed>,
+    /// Replay from this far into the recording (device time), e.g. 10s.
+    #[arg(long, value_name = "TIME", value_parser = parse_time)]
+    pub start: Option<Duration>,
+    /// Replay up to this far into the recording (device time), e.g. 60s.
+    #[arg(long, value_name = "TIME", value_parser = parse_time)]
+    pub end: Option<Duration>,
     /// Synthetic motion and noise profile.
     #[arg(long, value_enum)]
     pub profile: Option<Profile>,
@@ -70,6 +102,15 @@ impl Args {
     pub fn apply(&self, cfg: &mut Config) {
         if let Some(s) = &self.source {
             cfg.source = s.clone();
+        }
+        if let Some(speed) = self.speed {
+            cfg.replay.speed = speed;
+        }
+        if let Some(t) = self.start {
+            cfg.replay.start_s = Some(t.as_secs_f64());
+        }
+        if let Some(t) = self.end {
+            cfg.replay.end_s = Some(t.as_secs_f64());
         }
         let synthetic = &mut cfg.synthetic;
         if let Some(p) = self.profile {
@@ -114,6 +155,9 @@ pub struct RunReport {
 pub fn open_source(cfg: &Config) -> Result<Box<dyn Source>, Error> {
     match &cfg.source {
         SourceKind::Synthetic => Ok(Box::new(SyntheticSource::new(&cfg.synthetic)?)),
+        SourceKind::Replay(path) => Ok(Box::new(
+            ReplaySource::open(&cfg.replay, path.as_deref()).map_err(SourceError::from)?,
+        )),
     }
 }
 
@@ -212,9 +256,10 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         };
         health.samples_in += 1;
         let check_signals = match pacing {
-            Pacing::DeviceTime => {
+            Pacing::DeviceTime { speed } => {
                 let (start, t0) = *clock_origin.get_or_insert((Instant::now(), sample.t_device_ns));
-                let due = start + Duration::from_nanos(sample.t_device_ns.saturating_sub(t0));
+                let elapsed_ns = sample.t_device_ns.saturating_sub(t0) as f64 / speed;
+                let due = start + Duration::from_secs_f64(elapsed_ns * 1e-9);
                 let now = Instant::now();
                 if due > now {
                     // Waiting on the node both sleeps and notices SIGINT/SIGTERM.

@@ -2,16 +2,22 @@
 //! service assigns `seq`, stamps `t_host_ns`, paces and publishes, so the fuser cannot tell
 //! sources apart.
 
+use crate::replay::ReplayError;
 use crate::synthetic::{Synthetic, SyntheticConfig, SyntheticConfigError};
 use shared::{Health, ImuSample};
 use std::fmt;
+use std::path::PathBuf;
 use std::str::FromStr;
 
 /// How the service should time a source's samples.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Pacing {
-    /// Publish each sample when the host clock has advanced as far as its device time.
-    DeviceTime,
+    /// Publish each sample when the host clock has advanced as far as its device time
+    /// divided by `speed` (1 = real time).
+    DeviceTime {
+        /// How many times faster than real time.
+        speed: f64,
+    },
     /// Publish as fast as the source yields.
     AsFastAsPossible,
     /// The source paces itself (a device): publish each sample the moment it arrives.
@@ -54,10 +60,12 @@ pub enum SourceKind {
     /// `synthetic`: the synthetic IMU (`[reader.synthetic]`).
     #[default]
     Synthetic,
+    /// `replay:FILE.mcap` (or `replay` with `[reader.replay] path`): a recording's samples.
+    Replay(Option<PathBuf>),
 }
 
 /// The names `--source` accepts, for error messages and `--help`.
-pub const SOURCE_NAMES: &str = "synthetic";
+pub const SOURCE_NAMES: &str = "synthetic, replay:FILE.mcap";
 
 /// A `--source` value that names no source.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -70,7 +78,11 @@ impl FromStr for SourceKind {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "synthetic" => Ok(Self::Synthetic),
-            _ => Err(UnknownSource(s.to_owned())),
+            "replay" => Ok(Self::Replay(None)),
+            _ => match s.strip_prefix("replay:") {
+                Some(path) if !path.is_empty() => Ok(Self::Replay(Some(PathBuf::from(path)))),
+                _ => Err(UnknownSource(s.to_owned())),
+            },
         }
     }
 }
@@ -79,6 +91,8 @@ impl fmt::Display for SourceKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::Synthetic => f.write_str("synthetic"),
+            Self::Replay(None) => f.write_str("replay"),
+            Self::Replay(Some(path)) => write!(f, "replay:{}", path.display()),
         }
     }
 }
@@ -103,6 +117,9 @@ pub enum SourceError {
     /// The synthetic source's configuration is out of range.
     #[error(transparent)]
     Synthetic(#[from] SyntheticConfigError),
+    /// The recording to replay cannot be used.
+    #[error(transparent)]
+    Replay(#[from] ReplayError),
 }
 
 /// One source of samples.
@@ -141,7 +158,7 @@ impl Source for SyntheticSource {
 
     fn pacing(&self) -> Pacing {
         if self.cfg.realtime {
-            Pacing::DeviceTime
+            Pacing::DeviceTime { speed: 1.0 }
         } else {
             Pacing::AsFastAsPossible
         }
@@ -196,16 +213,21 @@ mod tests {
     use super::*;
 
     #[test]
-    #[allow(clippy::single_element_loop)] // until the next source lands
     fn source_names_round_trip_through_text() {
-        for kind in [SourceKind::Synthetic] {
+        for kind in [
+            SourceKind::Synthetic,
+            SourceKind::Replay(None),
+            SourceKind::Replay(Some("a b/c:d.mcap".into())),
+        ] {
             assert_eq!(kind.to_string().parse::<SourceKind>(), Ok(kind));
         }
     }
 
     #[test]
     fn an_unknown_source_lists_the_known_ones() {
-        let err = "serial".parse::<SourceKind>().unwrap_err();
-        assert!(err.to_string().contains(SOURCE_NAMES), "{err}");
+        for bad in ["serial", "replay:", "Synthetic"] {
+            let err = bad.parse::<SourceKind>().unwrap_err();
+            assert!(err.to_string().contains(SOURCE_NAMES), "{err}");
+        }
     }
 }

@@ -1,0 +1,188 @@
+//! `--source replay:FILE`: a recording's samples through the live pipeline again.
+
+use crate::util::*;
+use libc::{SIGKILL, SIGTERM};
+use logger::reader::{read_recording, Recording};
+use shared::{Attitude, ImuSample};
+use std::time::Duration;
+
+const WATCHDOG: Duration = Duration::from_secs(90);
+
+/// What a re-run must reproduce: everything but the host clock.
+fn comparable_attitude(a: &Attitude) -> Attitude {
+    Attitude {
+        t_host_read_ns: 0,
+        t_host_publish_ns: 0,
+        ..*a
+    }
+}
+
+fn comparable_sample(s: &ImuSample) -> ImuSample {
+    ImuSample { t_host_ns: 0, ..*s }
+}
+
+fn record(sb: &Sandbox, output: &str, duration: &str) -> Recording {
+    let args = [
+        "run",
+        "--flow",
+        "as-fast-as-possible",
+        "--as-fast-as-possible",
+        "--rate",
+        "1000",
+        "--duration",
+        duration,
+        "--output",
+        output,
+    ];
+    assert_success(&sb.run(&args, WATCHDOG));
+    read_recording(&sb.path(output)).expect("read recording")
+}
+
+fn replay(sb: &Sandbox, input: &str, output: &str, extra: &[&str]) -> (Recording, String) {
+    let source = format!("replay:{}", sb.path(input).display());
+    let mut args = vec!["run", "--source", &source, "--output", output];
+    args.extend_from_slice(extra);
+    let out = sb.run(&args, WATCHDOG);
+    assert_success(&out);
+    let rec = read_recording(&sb.path(output)).expect("read replayed recording");
+    (rec, String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+#[test]
+fn a_replay_at_max_speed_reproduces_the_recording_bit_for_bit() {
+    // GIVEN a recording of the pipeline.
+    let sb = Sandbox::new("replaymax");
+    let original = record(&sb, "a.mcap", "3");
+    assert_eq!(original.attitudes.len(), 3000);
+    // WHEN it is replayed at max speed (flow control follows: nothing may be lost).
+    let (again, _) = replay(&sb, "a.mcap", "b.mcap", &["--speed", "max"]);
+    // THEN the samples and the attitudes are the same, bit for bit, seq for seq.
+    assert!(again.complete, "{:?}", again.note);
+    assert_eq!(again.samples.len(), original.samples.len());
+    for (a, b) in original.samples.iter().zip(&again.samples) {
+        assert_eq!(comparable_sample(a), comparable_sample(b));
+    }
+    assert_eq!(again.attitudes.len(), original.attitudes.len());
+    for (a, b) in original.attitudes.iter().zip(&again.attitudes) {
+        assert_eq!(
+            comparable_attitude(a),
+            comparable_attitude(b),
+            "first mismatch at seq {}",
+            a.seq
+        );
+    }
+    // AND the new recording says what it replayed.
+    let reader = &again.metadata["imu-reader"];
+    assert_eq!(reader["source"], "replay");
+    assert_eq!(reader["replay.speed"], "max");
+    assert_eq!(again.metadata["fuser"], original.metadata["fuser"]);
+}
+
+#[test]
+fn a_window_of_a_recording_replays_at_a_finite_speed() {
+    // GIVEN a 3 s recording at 1 kHz.
+    let sb = Sandbox::new("replaywin");
+    let original = record(&sb, "a.mcap", "3");
+    let t0 = original.samples[0].t_device_ns;
+    // WHEN 0.5 s .. 1.5 s of it is replayed at 4× real time.
+    let (again, _) = replay(
+        &sb,
+        "a.mcap",
+        "w.mcap",
+        &["--speed", "4", "--start", "500ms", "--end", "1.5s"],
+    );
+    // THEN exactly the samples of that window come out, with their device times.
+    let expected: Vec<_> = original
+        .samples
+        .iter()
+        .filter(|s| s.t_device_ns >= t0 + 500_000_000 && s.t_device_ns < t0 + 1_500_000_000)
+        .map(comparable_sample)
+        .collect();
+    assert_eq!(expected.len(), 1000);
+    let got: Vec<_> = again
+        .samples
+        .iter()
+        .map(|s| ImuSample {
+            seq: s.seq + expected[0].seq,
+            ..comparable_sample(s)
+        })
+        .collect();
+    assert_eq!(got, expected);
+    assert_eq!(again.attitudes.len(), 1000);
+    assert_eq!(again.metadata["imu-reader"]["replay.speed"], "4");
+}
+
+#[test]
+fn a_recording_cut_by_sigkill_replays_up_to_its_last_complete_chunk() {
+    // GIVEN a recording whose logger was killed mid-run.
+    let sb = Sandbox::new("replaykill");
+    let mut logger = sb.spawn(&["logger", "--output", "k.mcap"]);
+    let mut fuser = sb.spawn(&["fuser", "--wait-for-subscribers", "1"]);
+    let mut reader = sb.spawn(&[
+        "imu-reader",
+        "--rate",
+        "1000",
+        "--duration",
+        "6",
+        "--wait-for-subscribers",
+        "2",
+    ]);
+    std::thread::sleep(Duration::from_millis(3500));
+    signal(&logger, SIGKILL);
+    let _ = wait_status(&mut logger, WATCHDOG);
+    for child in [&mut reader, &mut fuser] {
+        signal(child, SIGTERM);
+        let _ = wait_status(child, WATCHDOG);
+    }
+    let killed = read_recording(&sb.path("k.mcap")).expect("read killed recording");
+    assert!(!killed.complete);
+    assert!(killed.samples.len() >= 1000, "{}", killed.samples.len());
+    // WHEN it is replayed.
+    let (again, stderr) = replay(&sb, "k.mcap", "r.mcap", &["--speed", "max"]);
+    // THEN every recovered sample is replayed and its attitude reproduced bit for bit,
+    let first_attitude = killed.attitudes[0].seq;
+    assert_eq!(again.samples.len(), killed.samples.len());
+    let replayed: Vec<_> = again
+        .attitudes
+        .iter()
+        .filter(|a| a.seq >= first_attitude)
+        .map(comparable_attitude)
+        .collect();
+    assert_eq!(first_attitude, 0, "the fuser saw the stream from its start");
+    for (a, b) in killed.attitudes.iter().zip(&replayed) {
+        assert_eq!(
+            comparable_attitude(a),
+            *b,
+            "first mismatch at seq {}",
+            a.seq
+        );
+    }
+    // AND the user is told how much was recovered.
+    assert!(stderr.contains("Recovered"), "{stderr}");
+    assert!(again.metadata["imu-reader"].contains_key("replay.recovered"));
+}
+
+#[test]
+fn bad_replay_inputs_are_refused_with_their_reason() {
+    let sb = Sandbox::new("replaybad");
+    std::fs::write(sb.path("junk.mcap"), b"not an mcap file at all").unwrap();
+    let junk = format!("replay:{}", sb.path("junk.mcap").display());
+    let missing = format!("replay:{}", sb.path("missing.mcap").display());
+    for (source, reason) in [
+        (junk.as_str(), "MCAP"),
+        (missing.as_str(), "missing.mcap"),
+        ("replay", "needs a recording"),
+    ] {
+        let out = sb.run(&["run", "--source", source, "--output", "o.mcap"], WATCHDOG);
+        assert!(!out.status.success());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains(reason), "{source}: {stderr}");
+    }
+    // A replay may not overwrite its own input.
+    let _ = record(&sb, "in.mcap", "0.2");
+    let own = format!("replay:{}", sb.path("in.mcap").display());
+    let out = sb.run(&["run", "--source", &own, "--output", "in.mcap"], WATCHDOG);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("also the recording's output"));
+    assert!(read_recording(&sb.path("in.mcap")).unwrap().complete);
+}
