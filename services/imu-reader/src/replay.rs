@@ -143,8 +143,8 @@ pub enum ReplayError {
     Read {
         /// The file.
         path: PathBuf,
-        /// Why.
-        source: ReadError,
+        /// Why (boxed: it is large, and errors travel by value).
+        source: Box<ReadError>,
     },
     /// The window is empty or inverted.
     #[error("replay window start {start_s} s .. end {end_s} s is empty: the end must come after the start")]
@@ -195,7 +195,7 @@ impl ReplaySource {
         }
         let recording = read_recording(&path).map_err(|source| ReplayError::Read {
             path: path.clone(),
-            source,
+            source: Box::new(source),
         })?;
         let recovery_note = recording.note.clone().filter(|_| !recording.complete);
         if let Some(note) = &recovery_note {
