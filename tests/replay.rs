@@ -186,3 +186,83 @@ fn bad_replay_inputs_are_refused_with_their_reason() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("also the recording's output"));
     assert!(read_recording(&sb.path("in.mcap")).unwrap().complete);
 }
+
+fn assert_parts_continue_each_other(sb: &Sandbox, stem: &str) -> usize {
+    let parts = logger::split::existing_parts(&sb.path(&format!("{stem}.mcap")));
+    let mut next_sample = 0;
+    let mut next_attitude = 0;
+    for path in &parts {
+        let part = read_recording(path).expect("read part");
+        assert!(part.complete, "{}: {:?}", path.display(), part.note);
+        for name in ["session", "imu-reader", "fuser"] {
+            assert!(
+                part.metadata.contains_key(name),
+                "{} lacks the {name} metadata",
+                path.display()
+            );
+        }
+        for s in &part.samples {
+            assert_eq!(s.seq, next_sample, "{}", path.display());
+            next_sample += 1;
+        }
+        for a in &part.attitudes {
+            assert_eq!(a.seq, next_attitude, "{}", path.display());
+            next_attitude += 1;
+        }
+    }
+    assert_eq!(next_sample, 3000);
+    assert_eq!(next_attitude, 3000);
+    parts.len()
+}
+
+#[test]
+fn a_recording_split_by_time_continues_seq_across_its_parts() {
+    let sb = Sandbox::new("splittime");
+    let out = sb.run(
+        &[
+            "run",
+            "--rate",
+            "1000",
+            "--duration",
+            "3",
+            "--output",
+            "t.mcap",
+            "--split-duration",
+            "1s",
+        ],
+        WATCHDOG,
+    );
+    assert_success(&out);
+    assert!(!sb.path("t.mcap").exists());
+    let parts = assert_parts_continue_each_other(&sb, "t");
+    assert!((3..=5).contains(&parts), "{parts} parts");
+}
+
+#[test]
+fn a_recording_split_by_size_continues_seq_across_its_parts() {
+    let sb = Sandbox::new("splitsize");
+    let args = [
+        "run",
+        "--flow",
+        "as-fast-as-possible",
+        "--as-fast-as-possible",
+        "--rate",
+        "1000",
+        "--duration",
+        "3",
+        "--output",
+        "z.mcap",
+        "--chunk-size",
+        "65536",
+        "--split-size",
+        "128K",
+    ];
+    // Twice: the second, shorter, recording must not leave the first one's extra parts.
+    assert_success(&sb.run(&args, WATCHDOG));
+    let parts = assert_parts_continue_each_other(&sb, "z");
+    assert!(parts >= 5, "{parts} parts");
+    let stale = logger::split::part_path(&sb.path("z.mcap"), parts as u32);
+    std::fs::write(&stale, b"an extra part of an older, longer recording").unwrap();
+    assert_success(&sb.run(&args, WATCHDOG));
+    assert_parts_continue_each_other(&sb, "z");
+}

@@ -13,6 +13,7 @@ pub mod logging;
 pub mod messages;
 pub mod seq;
 pub mod time;
+pub mod units;
 
 pub use config::{CommonConfig, FlowMode};
 pub use messages::{

@@ -12,7 +12,6 @@ use shared::ImuSample;
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
-use std::time::Duration;
 
 /// How fast to replay.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -72,34 +71,6 @@ impl From<Speed> for String {
     fn from(s: Speed) -> Self {
         s.to_string()
     }
-}
-
-/// A duration that does not parse.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("invalid time {0:?}: expected a number of seconds with an optional unit, e.g. 10, 10s, 1.5s, 250ms, 2min")]
-pub struct BadTime(pub String);
-
-/// Parses `10`, `10s`, `1.5s`, `250ms`, `2min`, `1h` into a duration (`--start`, `--end`).
-pub fn parse_time(s: &str) -> Result<Duration, BadTime> {
-    let t = s.trim();
-    let split = t
-        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
-        .unwrap_or(t.len());
-    let (number, unit) = t.split_at(split);
-    let scale = match unit.trim() {
-        "" | "s" => 1.0,
-        "ms" => 1e-3,
-        "us" | "µs" => 1e-6,
-        "ns" => 1e-9,
-        "m" | "min" => 60.0,
-        "h" => 3600.0,
-        _ => return Err(BadTime(s.to_owned())),
-    };
-    number
-        .parse::<f64>()
-        .ok()
-        .and_then(|n| Duration::try_from_secs_f64(n * scale).ok())
-        .ok_or_else(|| BadTime(s.to_owned()))
 }
 
 /// `[reader.replay]` in the TOML file.
@@ -328,18 +299,6 @@ mod tests {
         }
         for s in [Speed::Max, Speed::Factor(2.5)] {
             assert_eq!(s.to_string().parse(), Ok(s));
-        }
-    }
-
-    #[test]
-    fn times_take_units() {
-        assert_eq!(parse_time("10"), Ok(Duration::from_secs(10)));
-        assert_eq!(parse_time("10s"), Ok(Duration::from_secs(10)));
-        assert_eq!(parse_time("250ms"), Ok(Duration::from_millis(250)));
-        assert_eq!(parse_time("2min"), Ok(Duration::from_secs(120)));
-        assert_eq!(parse_time("1.5s"), Ok(Duration::from_millis(1500)));
-        for bad in ["", "s", "10 parsecs", "-3s", "1e999"] {
-            assert!(parse_time(bad).is_err(), "{bad}");
         }
     }
 

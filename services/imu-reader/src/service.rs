@@ -1,12 +1,13 @@
 //! The imu-reader process: reads one source, assigns `seq`, stamps host time, paces and
 //! publishes `ImuSample`s, and reports its health about once a second.
 
-use crate::replay::{parse_time, ReplayConfig, ReplaySource, Speed};
+use crate::replay::{ReplayConfig, ReplaySource, Speed};
 use crate::source::{Next, Pacing, Source, SourceError, SourceKind, SyntheticSource};
 use crate::synthetic::{Profile, SyntheticConfig};
 use serde::{Deserialize, Serialize};
 use shared::ipc::{IpcError, Outbox, Pipeline, Topic};
 use shared::time::monotonic_ns;
+use shared::units::parse_duration;
 use shared::{CommonConfig, FlowMode, Health, ImuSample, ProcessRole, SessionInfo};
 use std::time::{Duration, Instant};
 
@@ -75,10 +76,10 @@ pub struct Args {
     #[arg(long, value_name = "FACTOR|max")]
     pub speed: Option<Speed>,
     /// Replay from this far into the recording (device time), e.g. 10s.
-    #[arg(long, value_name = "TIME", value_parser = parse_time)]
+    #[arg(long, value_name = "TIME", value_parser = parse_duration)]
     pub start: Option<Duration>,
     /// Replay up to this far into the recording (device time), e.g. 60s.
-    #[arg(long, value_name = "TIME", value_parser = parse_time)]
+    #[arg(long, value_name = "TIME", value_parser = parse_duration)]
     pub end: Option<Duration>,
     /// Synthetic motion and noise profile.
     #[arg(long, value_enum)]

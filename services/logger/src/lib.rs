@@ -16,12 +16,13 @@
 //! ```
 //!
 //! Modules: [`schemas`] (schema texts), [`cdr`] (encoding and decoding), [`writer`] (the
-//! [`Recorder`]), [`reader`] ([`read_recording`]), [`service`] (the logger process: [`run`]).
+//! [`Recorder`]), [`reader`] ([`read_recording`]), [`service`] (the logger process: [`run`]), [`split`] (recordings in parts).
 
 pub mod cdr;
 pub mod reader;
 pub mod schemas;
 pub mod service;
+pub mod split;
 pub mod writer;
 
 pub use reader::{read_recording, ReadError, Recording};

@@ -20,13 +20,15 @@
 //! `ImuSample`s; `overruns` = attitudes lost by `seq` (jumps in the fuser's output as seen
 //! here); latency = `Attitude::t_host_publish_ns` → written to the file (host monotonic).
 
-use crate::writer::{Recorder, RecorderOptions, WriteError};
+use crate::split;
+use crate::writer::{Recorder, RecorderOptions, RecorderStats, WriteError};
 use serde::{Deserialize, Serialize};
 use shared::config::ConfigError;
 use shared::ipc::{waitset, Inbox, IpcError, Outbox, Pipeline, Topic};
 use shared::latency::LatencyWindow;
 use shared::seq::SeqTracker;
 use shared::time::{monotonic_ns, realtime_ns};
+use shared::units::{parse_duration, parse_size};
 use shared::{Attitude, CommonConfig, Health, ImuSample, ProcessRole, SessionInfo};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
@@ -60,6 +62,12 @@ pub struct Config {
     /// `fsync` after every chunk, so a power loss also loses at most the open chunk. Default
     /// true.
     pub sync_each_chunk: bool,
+    /// Start a new file once the current one holds this many bytes (parts `NAME_000.mcap`,
+    /// `NAME_001.mcap`, … beside `output`). A part ends at the first chunk boundary past the
+    /// limit, so it may exceed it by up to one compressed chunk. Default: no size limit.
+    pub split_size_bytes: Option<u64>,
+    /// Start a new file once the current one spans this much log time, s. Default: none.
+    pub split_duration_s: Option<f64>,
 }
 
 impl Default for Config {
@@ -71,6 +79,8 @@ impl Default for Config {
             compression_level: 0,
             overwrite: true,
             sync_each_chunk: true,
+            split_size_bytes: None,
+            split_duration_s: None,
         }
     }
 }
@@ -100,6 +110,24 @@ impl Config {
                 expected: "0 (zstd default) to 22",
             });
         }
+        if let Some(size) = self.split_size_bytes {
+            if size < self.chunk_size_bytes.max(64 << 10) {
+                return Err(ConfigError::OutOfRange {
+                    key: "logger.split_size_bytes",
+                    value: size.to_string(),
+                    expected: "at least 64 KiB and at least chunk_size_bytes",
+                });
+            }
+        }
+        if let Some(d) = self.split_duration_s {
+            if !(d.is_finite() && d >= self.chunk_duration_s.max(0.1)) {
+                return Err(ConfigError::OutOfRange {
+                    key: "logger.split_duration_s",
+                    value: d.to_string(),
+                    expected: "at least 0.1 s and at least chunk_duration_s",
+                });
+            }
+        }
         if self.output.as_os_str().is_empty() {
             return Err(ConfigError::OutOfRange {
                 key: "logger.output",
@@ -108,6 +136,20 @@ impl Config {
             });
         }
         Ok(())
+    }
+
+    /// Whether the recording is split into parts.
+    pub fn splits(&self) -> bool {
+        self.split_size_bytes.is_some() || self.split_duration_s.is_some()
+    }
+
+    /// The file part `index` goes to: `output` itself when not splitting.
+    pub fn part_path(&self, index: u32) -> PathBuf {
+        if self.splits() {
+            split::part_path(&self.output, index)
+        } else {
+            self.output.clone()
+        }
     }
 
     /// The recorder options these settings stand for (call [`Config::validate`] first).
@@ -149,6 +191,12 @@ pub struct Args {
     /// may lose more).
     #[arg(long)]
     pub no_sync: bool,
+    /// Start a new file (NAME_000.mcap, NAME_001.mcap, …) once one holds this much, e.g. 512MiB.
+    #[arg(long, value_name = "SIZE", value_parser = parse_size)]
+    pub split_size: Option<u64>,
+    /// Start a new file once one spans this long, e.g. 10min.
+    #[arg(long, value_name = "TIME", value_parser = parse_duration)]
+    pub split_duration: Option<Duration>,
 }
 
 impl Args {
@@ -174,6 +222,12 @@ impl Args {
         }
         if self.no_sync {
             cfg.sync_each_chunk = false;
+        }
+        if let Some(size) = self.split_size {
+            cfg.split_size_bytes = Some(size);
+        }
+        if let Some(d) = self.split_duration {
+            cfg.split_duration_s = Some(d.as_secs_f64());
         }
     }
 }
@@ -236,8 +290,10 @@ pub enum StopCause {
 /// Counts of one run.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct RunReport {
-    /// The recording.
+    /// The recording (as configured; see `parts` when split).
     pub output: PathBuf,
+    /// The files written, in order: just `output` unless the recording was split.
+    pub parts: Vec<PathBuf>,
     /// `ImuSample`s received.
     pub imu_received: u64,
     /// `Attitude`s received.
@@ -290,6 +346,15 @@ struct Inboxes {
 
 struct Logger {
     rec: Recorder,
+    common: CommonConfig,
+    cfg: Config,
+    host: String,
+    /// Log time the current part was opened, ns.
+    part_started_ns: u64,
+    /// Totals of the parts already finished.
+    finished: RecorderStats,
+    /// Every distinct session record received, for the metadata of each new part.
+    session_records: Vec<SessionInfo>,
     health_out: Outbox<Health>,
     imu_seq: SeqTracker,
     attitude_seq: SeqTracker,
@@ -310,13 +375,19 @@ impl Logger {
                 }
                 self.report.imu_received += 1;
                 self.imu_seq.observe(s.seq);
-                match self.rec.write_imu(s, realtime_ns()) {
-                    Ok(()) => self.report.written += 1,
-                    Err(e) => failure = Some(e),
+                let now = realtime_ns();
+                // The split is checked per message: a drain as fast as possible can hold
+                // megabytes.
+                match self.rec.write_imu(s, now) {
+                    Ok(()) => {
+                        self.report.written += 1;
+                        failure = self.split_if_due(now).err();
+                    }
+                    Err(e) => failure = Some(e.into()),
                 }
             })
             .map_err(ipc("receive samples"))?;
-        failure.map_or(Ok(()), |e| Err(e.into()))
+        failure.map_or(Ok(()), Err)
     }
 
     fn drain_attitude(&mut self, inbox: &Inbox<Attitude>) -> Result<(), Error> {
@@ -328,17 +399,19 @@ impl Logger {
                 }
                 self.report.attitudes_received += 1;
                 self.attitude_seq.observe(a.seq);
-                match self.rec.write_attitude(a, realtime_ns()) {
+                let now = realtime_ns();
+                match self.rec.write_attitude(a, now) {
                     Ok(()) => {
                         self.report.written += 1;
                         self.latency
                             .record(monotonic_ns().saturating_sub(a.t_host_publish_ns));
+                        failure = self.split_if_due(now).err();
                     }
-                    Err(e) => failure = Some(e),
+                    Err(e) => failure = Some(e.into()),
                 }
             })
             .map_err(ipc("receive attitudes"))?;
-        failure.map_or(Ok(()), |e| Err(e.into()))
+        failure.map_or(Ok(()), Err)
     }
 
     fn drain_health(&mut self, inbox: &Inbox<Health>) -> Result<(), Error> {
@@ -374,7 +447,10 @@ impl Logger {
                     return;
                 }
                 match self.rec.write_session_info(s) {
-                    Ok(()) => self.report.written += 1,
+                    Ok(()) => {
+                        self.report.written += 1;
+                        self.session_records.push(*s);
+                    }
                     Err(e) => failure = Some(e),
                 }
             })
@@ -426,12 +502,94 @@ impl Logger {
         if self.rec.flush_if_due(realtime_ns())? {
             debug!(chunks = self.rec.stats().chunks, "chunk closed by age");
         }
+        self.split_if_due(realtime_ns())?;
         let period = HEALTH_PERIOD.as_nanos() as u64;
         if monotonic_ns().saturating_sub(self.last_health_ns) >= period {
             self.report_health(false)?;
         }
         Ok(())
     }
+}
+
+/// Opens part `index` (or the one file) and writes the session metadata into it: the logger's
+/// own and every session record received so far, so that each part says how it was made.
+fn open_part(
+    common: &CommonConfig,
+    cfg: &Config,
+    host: &str,
+    index: u32,
+    session_records: &[SessionInfo],
+) -> Result<Recorder, Error> {
+    let path = cfg.part_path(index);
+    let mut rec = Recorder::create(&path, &cfg.recorder_options(host))?;
+    let mut session = session_metadata(common, cfg, host);
+    if cfg.splits() {
+        session.insert("part".to_owned(), index.to_string());
+    }
+    rec.write_metadata("session", session)?;
+    for info in session_records {
+        rec.write_session_info(info)?;
+    }
+    Ok(rec)
+}
+
+impl Logger {
+    /// Finishes the current part and starts the next once the current one is big or old
+    /// enough. Called between drains, so no message falls between two files.
+    fn split_if_due(&mut self, now_ns: u64) -> Result<(), Error> {
+        let by_size = self
+            .cfg
+            .split_size_bytes
+            .is_some_and(|limit| self.rec.stats().bytes_flushed >= limit);
+        let by_time = self.cfg.split_duration_s.is_some_and(|limit| {
+            now_ns.saturating_sub(self.part_started_ns) as f64 * 1e-9 >= limit
+        });
+        if !(by_size || by_time) {
+            return Ok(());
+        }
+        let index = u32::try_from(self.report.parts.len()).unwrap_or(u32::MAX);
+        let next = open_part(
+            &self.common,
+            &self.cfg,
+            &self.host,
+            index,
+            &self.session_records,
+        )?;
+        self.part_started_ns = now_ns;
+        self.report.parts.push(next.path().to_owned());
+        let mut done = std::mem::replace(&mut self.rec, next);
+        done.finish()?;
+        add_stats(&mut self.finished, done.stats());
+        info!(path = %done.path().display(), "recording part finished");
+        Ok(())
+    }
+}
+
+fn add_stats(total: &mut RecorderStats, part: &RecorderStats) {
+    for (topic, n) in &part.messages_per_topic {
+        *total.messages_per_topic.entry(topic.clone()).or_default() += n;
+    }
+    total.messages += part.messages;
+    total.chunks += part.chunks;
+    total.metadata_records += part.metadata_records;
+    total.bytes_flushed += part.bytes_flushed;
+}
+
+/// Removes the parts `NAME_NNN.mcap` that a previous, longer recording left beside `output`,
+/// so that the parts on disk are this recording's only.
+fn remove_stale_parts(cfg: &Config) -> Result<(), Error> {
+    if !cfg.splits() || !cfg.overwrite {
+        return Ok(());
+    }
+    for path in split::existing_parts(&cfg.output) {
+        warn!(path = %path.display(), "removing a part of an earlier recording");
+        std::fs::remove_file(&path).map_err(|source| WriteError::Io {
+            op: "remove",
+            path: path.clone(),
+            source,
+        })?;
+    }
+    Ok(())
 }
 
 /// As [`run`], and also returns (after the same drain and finish) once `stop` is set; the flag
@@ -445,6 +603,14 @@ pub fn run_until(
     common.validate()?;
     let host = hostname();
     let pipeline = Pipeline::open(ProcessRole::Logger, common).map_err(ipc("open the node"))?;
+    // Session and health first: publishers wait for sample and attitude subscribers, then
+    // deliver their session history to the subscribers that exist at that moment.
+    let session = pipeline
+        .subscriber::<SessionInfo>(Topic::Session)
+        .map_err(ipc("subscribe to session info"))?;
+    let health = pipeline
+        .subscriber::<Health>(Topic::Health)
+        .map_err(ipc("subscribe to health"))?;
     let inboxes = Inboxes {
         imu: pipeline
             .subscriber::<ImuSample>(Topic::Imu)
@@ -452,29 +618,32 @@ pub fn run_until(
         attitude: pipeline
             .subscriber::<Attitude>(Topic::Attitude)
             .map_err(ipc("subscribe to attitudes"))?,
-        health: pipeline
-            .subscriber::<Health>(Topic::Health)
-            .map_err(ipc("subscribe to health"))?,
-        session: pipeline
-            .subscriber::<SessionInfo>(Topic::Session)
-            .map_err(ipc("subscribe to session info"))?,
+        health,
+        session,
     };
     let health_out = pipeline
         .publisher::<Health>(Topic::Health)
         .map_err(ipc("publish health"))?;
 
-    let mut rec = Recorder::create(&cfg.output, &cfg.recorder_options(&host))?;
-    info!(path = %cfg.output.display(), prefix = %common.prefix, "logger recording");
-    rec.write_metadata("session", session_metadata(common, cfg, &host))?;
+    remove_stale_parts(cfg)?;
+    let first = open_part(common, cfg, &host, 0, &[])?;
+    info!(path = %first.path().display(), prefix = %common.prefix, "logger recording");
 
     let mut logger = Logger {
-        rec,
+        rec: first,
+        common: common.clone(),
+        cfg: cfg.clone(),
+        host,
+        part_started_ns: realtime_ns(),
+        finished: RecorderStats::default(),
+        session_records: Vec::new(),
         health_out,
         imu_seq: SeqTracker::default(),
         attitude_seq: SeqTracker::default(),
         latency: LatencyWindow::new(),
         report: RunReport {
             output: cfg.output.clone(),
+            parts: vec![cfg.part_path(0)],
             ..RunReport::default()
         },
         sessions_seen: BTreeSet::new(),
@@ -493,7 +662,8 @@ pub fn run_until(
         first_error.get_or_insert_with(|| e.to_string());
     }
     let finished = logger.rec.finish();
-    let stats = logger.rec.stats().clone();
+    let mut stats = logger.finished.clone();
+    add_stats(&mut stats, logger.rec.stats());
     let mut report = logger.report;
     report.stop = stop_cause;
     report.mcap_messages = stats.messages;

@@ -1,0 +1,119 @@
+//! Recordings split into parts by size or time: `session.mcap` becomes `session_000.mcap`,
+//! `session_001.mcap`, … Each part is a complete MCAP file with the session metadata; `seq`
+//! runs on across parts, and nothing is lost at a boundary (the logger switches files between
+//! two drains of its queues).
+
+use crate::reader::{read_recording, ReadError, Recording};
+use std::path::{Path, PathBuf};
+
+/// The path of part `index` of a recording whose configured output is `output`.
+pub fn part_path(output: &Path, index: u32) -> PathBuf {
+    let stem = output
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "session".to_owned());
+    let name = match output.extension() {
+        Some(ext) => format!("{stem}_{index:03}.{}", ext.to_string_lossy()),
+        None => format!("{stem}_{index:03}"),
+    };
+    output.with_file_name(name)
+}
+
+/// The parts of a split recording that exist, in order from part 0 up to the first missing one.
+pub fn existing_parts(output: &Path) -> Vec<PathBuf> {
+    (0..)
+        .map(|i| part_path(output, i))
+        .take_while(|p| p.exists())
+        .collect()
+}
+
+/// Reads a recording that may be split: `output` itself if it exists, else its parts in order,
+/// joined into one [`Recording`] (samples, attitudes and health in order; metadata of the
+/// first part; counts summed; complete only if every part is).
+pub fn read_recording_or_parts(output: &Path) -> Result<Recording, ReadError> {
+    let parts = existing_parts(output);
+    if output.exists() || parts.is_empty() {
+        return read_recording(output);
+    }
+    let mut joined: Option<Recording> = None;
+    for path in &parts {
+        let part = read_recording(path)?;
+        match &mut joined {
+            None => joined = Some(part),
+            Some(all) => append(all, part),
+        }
+    }
+    let mut all = joined.ok_or_else(|| ReadError::NotMcap {
+        path: output.to_owned(),
+        reason: "no part of it exists".to_owned(),
+    })?;
+    all.path = output.to_owned();
+    Ok(all)
+}
+
+fn append(all: &mut Recording, part: Recording) {
+    all.samples.extend(part.samples);
+    all.attitudes.extend(part.attitudes);
+    all.health.extend(part.health);
+    for (name, values) in part.metadata {
+        all.metadata.entry(name).or_insert(values);
+    }
+    for (topic, n) in part.counts {
+        *all.counts.entry(topic).or_default() += n;
+    }
+    all.complete &= part.complete;
+    all.recovered_bytes += part.recovered_bytes;
+    all.total_bytes += part.total_bytes;
+    all.chunks += part.chunks;
+    all.damaged_chunks += part.damaged_chunks;
+    all.orphan_messages += part.orphan_messages;
+    if let Some(note) = part.note {
+        let note = format!("{}: {note}", part.path.display());
+        all.note = Some(match all.note.take() {
+            Some(earlier) => format!("{earlier}; {note}"),
+            None => note,
+        });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::writer::{Recorder, RecorderOptions};
+    use shared::ImuSample;
+
+    #[test]
+    fn parts_are_numbered_beside_the_output() {
+        assert_eq!(
+            part_path(Path::new("/data/flight.mcap"), 7),
+            Path::new("/data/flight_007.mcap")
+        );
+        assert_eq!(part_path(Path::new("log"), 0), Path::new("log_000"));
+    }
+
+    #[test]
+    fn parts_read_back_as_one_recording() {
+        let dir = tempfile::tempdir().unwrap();
+        let output = dir.path().join("s.mcap");
+        for (part, seqs) in [(0, 0..3), (1, 3..5)] {
+            let mut rec =
+                Recorder::create(&part_path(&output, part), &RecorderOptions::default()).unwrap();
+            for seq in seqs {
+                rec.write_imu(
+                    &ImuSample {
+                        seq,
+                        ..ImuSample::default()
+                    },
+                    seq + 1,
+                )
+                .unwrap();
+            }
+            rec.finish().unwrap();
+        }
+        let all = read_recording_or_parts(&output).unwrap();
+        assert!(all.complete);
+        let seqs: Vec<_> = all.samples.iter().map(|s| s.seq).collect();
+        assert_eq!(seqs, [0, 1, 2, 3, 4]);
+        assert_eq!(all.counts["/imu/data"], 5);
+    }
+}
