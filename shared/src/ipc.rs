@@ -25,6 +25,7 @@ use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use iceoryx2::waitset::WaitSetGuard;
 use std::fmt::Debug;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -86,6 +87,9 @@ impl Topic {
 /// Subscribers and publishers per service (fuser, logger, a flight controller, monitors, `run`).
 const MAX_SUBSCRIBERS: usize = 8;
 const MAX_NODES: usize = 16;
+/// How long a process waits for another to finish creating a service it wants to open.
+pub const SERVICE_CREATION_TIMEOUT: Duration = Duration::from_secs(15);
+
 /// In as-fast-as-possible mode, a subscriber whose queue stays full this long is deemed dead:
 /// this sample is not delivered to it, and while its queue stays full later samples are not
 /// either (without waiting again), so a crashed consumer cannot hang its producer. Every such
@@ -338,8 +342,25 @@ impl Pipeline {
         })
     }
 
-    /// A subscriber on `topic` with a listener to wait on.
+    /// A subscriber on `topic` with a listener to wait on: woken by every publish.
     pub fn subscriber<T>(&self, topic: Topic) -> Result<Inbox<T>, IpcError>
+    where
+        T: ZeroCopySend + Debug + Copy + 'static,
+    {
+        self.inbox(topic, true)
+    }
+
+    /// A subscriber on `topic` without a listener, for a consumer that drains on its own clock
+    /// (the logger in live mode): publishers then wake nobody for it, which saves a syscall per
+    /// message on their side and a wake-up per message on the consumer's.
+    pub fn polled_subscriber<T>(&self, topic: Topic) -> Result<Inbox<T>, IpcError>
+    where
+        T: ZeroCopySend + Debug + Copy + 'static,
+    {
+        self.inbox(topic, false)
+    }
+
+    fn inbox<T>(&self, topic: Topic, woken: bool) -> Result<Inbox<T>, IpcError>
     where
         T: ZeroCopySend + Debug + Copy + 'static,
     {
@@ -355,14 +376,20 @@ impl Pipeline {
                 service: name.clone(),
                 reason: reason(e),
             })?;
-        let listener = events
-            .listener_builder()
-            .create()
-            .map_err(|e| IpcError::Port {
-                port: "listener",
-                service: name.clone(),
-                reason: reason(e),
-            })?;
+        let listener = if woken {
+            Some(
+                events
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| IpcError::Port {
+                        port: "listener",
+                        service: name.clone(),
+                        reason: reason(e),
+                    })?,
+            )
+        } else {
+            None
+        };
         Ok(Inbox {
             name,
             _factory: factory,
@@ -401,6 +428,11 @@ pub fn domain_config(prefix: &str) -> Result<Config, IpcError> {
         name: resource.clone(),
         reason: reason(e),
     })?;
+    // Services are created by whichever process comes first while the others wait for it to
+    // finish. iceoryx2 waits 1 s by default; a loaded machine with a busy disk (creation
+    // writes and syncs files) can take longer, and the waiting process then fails with
+    // HangsInCreation although nothing is wrong.
+    config.global.creation_timeout = SERVICE_CREATION_TIMEOUT;
     Ok(config)
 }
 
@@ -497,40 +529,71 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Outbox<T> {
     }
 }
 
-/// A subscriber plus the listener its WaitSet sleeps on.
+/// A subscriber plus, unless it is polled, the listener its WaitSet sleeps on.
 pub struct Inbox<T: ZeroCopySend + Debug + Copy + 'static> {
     name: String,
     _factory: PubSubFactory<ipc::Service, T, ()>,
     _events: EventFactory<ipc::Service>,
     subscriber: Subscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
+    listener: Option<Listener<ipc::Service>>,
 }
 
 impl<T: ZeroCopySend + Debug + Copy + 'static> Inbox<T> {
-    /// The listener to attach to a WaitSet.
-    pub fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
+    /// Whether publishers wake this inbox (it has a listener), or its owner polls it.
+    pub fn is_woken(&self) -> bool {
+        self.listener.is_some()
+    }
+
+    /// Attaches the listener to `waitset`, so that a publish wakes it; `None` for a polled
+    /// inbox, which has nothing to attach.
+    pub fn attach<'ws, 'me>(
+        &'me self,
+        waitset: &'ws WaitSet<ipc::Service>,
+    ) -> Result<Option<WaitSetGuard<'ws, 'me, ipc::Service>>, IpcError> {
+        self.listener
+            .as_ref()
+            .map(|listener| waitset.attach_notification(listener))
+            .transpose()
+            .map_err(|e| IpcError::WaitSet { reason: reason(e) })
     }
 
     /// Consumes pending wake-ups, then hands every queued sample to `f`; returns how many.
     pub fn drain(&self, mut f: impl FnMut(&T)) -> Result<usize, IpcError> {
-        self.listener
-            .try_wait(|_| {})
-            .map_err(|e| IpcError::Transfer {
+        self.try_drain(|sample| {
+            f(sample);
+            Ok::<(), std::convert::Infallible>(())
+        })
+        .map(|handled| match handled {
+            Ok(n) => n,
+            Err(never) => match never {},
+        })
+    }
+
+    /// As [`Inbox::drain`], but stops at the first sample `f` fails on (that sample is
+    /// consumed; the rest stay queued). The outer error is IPC's, the inner one `f`'s.
+    pub fn try_drain<E>(
+        &self,
+        mut f: impl FnMut(&T) -> Result<(), E>,
+    ) -> Result<Result<usize, E>, IpcError> {
+        if let Some(listener) = &self.listener {
+            listener.try_wait(|_| {}).map_err(|e| IpcError::Transfer {
                 op: "consume events",
                 service: self.name.clone(),
                 reason: reason(e),
             })?;
+        }
         let mut n = 0;
         while let Some(sample) = self.subscriber.receive().map_err(|e| IpcError::Transfer {
             op: "receive",
             service: self.name.clone(),
             reason: reason(e),
         })? {
-            f(sample.payload());
+            if let Err(e) = f(sample.payload()) {
+                return Ok(Err(e));
+            }
             n += 1;
         }
-        Ok(n)
+        Ok(Ok(n))
     }
 
     /// The service name.

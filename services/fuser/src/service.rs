@@ -220,10 +220,10 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         health: Health::new(ProcessRole::Fuser),
     });
     let waitset = ipc::waitset()?;
-    let on_sample = waitset
-        .attach_notification(samples_in.listener())
-        .map_err(|e| IpcError::WaitSet {
-            reason: format!("{e:?}"),
+    let on_sample = samples_in
+        .attach(&waitset)?
+        .ok_or_else(|| IpcError::WaitSet {
+            reason: "the sample subscriber has no listener".to_owned(),
         })?;
     let on_tick = waitset
         .attach_interval(Duration::from_secs_f64(cfg.health_period_s.max(0.01)))
@@ -241,15 +241,11 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     let mut failure: Option<IpcError> = None;
     let drain = |failure: &mut Option<IpcError>| {
         let mut r = runner.borrow_mut();
-        let result = samples_in.drain(|s| {
-            if failure.is_none() {
-                if let Err(e) = r.process(s, &attitude_out) {
-                    *failure = Some(e);
-                }
+        match samples_in.try_drain(|s| r.process(s, &attitude_out)) {
+            Ok(Ok(_)) => {}
+            Ok(Err(e)) | Err(e) => {
+                failure.get_or_insert(e);
             }
-        });
-        if let Err(e) = result {
-            failure.get_or_insert(e);
         }
     };
     let outcome = waitset.wait_and_process(|id| {

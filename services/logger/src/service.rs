@@ -367,95 +367,67 @@ struct Logger {
 
 impl Logger {
     fn drain_imu(&mut self, inbox: &Inbox<ImuSample>) -> Result<(), Error> {
-        let mut failure = None;
         inbox
-            .drain(|s| {
-                if failure.is_some() {
-                    return;
-                }
+            .try_drain(|s| {
                 self.report.imu_received += 1;
                 self.imu_seq.observe(s.seq);
                 let now = realtime_ns();
-                // The split is checked per message: a drain as fast as possible can hold
-                // megabytes.
-                match self.rec.write_imu(s, now) {
-                    Ok(()) => {
-                        self.report.written += 1;
-                        failure = self.split_if_due(now).err();
-                    }
-                    Err(e) => failure = Some(e.into()),
-                }
+                self.rec.write_imu(s, now)?;
+                self.report.written += 1;
+                // Checked per message: a drain as fast as possible can hold megabytes.
+                self.split_if_due(now)
             })
-            .map_err(ipc("receive samples"))?;
-        failure.map_or(Ok(()), Err)
+            .map_err(ipc("receive samples"))?
+            .map(drop)
     }
 
     fn drain_attitude(&mut self, inbox: &Inbox<Attitude>) -> Result<(), Error> {
-        let mut failure = None;
         inbox
-            .drain(|a| {
-                if failure.is_some() {
-                    return;
-                }
+            .try_drain(|a| {
                 self.report.attitudes_received += 1;
                 self.attitude_seq.observe(a.seq);
                 let now = realtime_ns();
-                match self.rec.write_attitude(a, now) {
-                    Ok(()) => {
-                        self.report.written += 1;
-                        self.latency
-                            .record(monotonic_ns().saturating_sub(a.t_host_publish_ns));
-                        failure = self.split_if_due(now).err();
-                    }
-                    Err(e) => failure = Some(e.into()),
-                }
+                self.rec.write_attitude(a, now)?;
+                self.report.written += 1;
+                self.latency
+                    .record(monotonic_ns().saturating_sub(a.t_host_publish_ns));
+                self.split_if_due(now)
             })
-            .map_err(ipc("receive attitudes"))?;
-        failure.map_or(Ok(()), Err)
+            .map_err(ipc("receive attitudes"))?
+            .map(drop)
     }
 
     fn drain_health(&mut self, inbox: &Inbox<Health>) -> Result<(), Error> {
-        let mut failure = None;
         let own = (ProcessRole::Logger as u32, self.pid);
         inbox
-            .drain(|h| {
+            .try_drain(|h| {
                 // Our own reports come back through our subscriber: they are written directly.
-                if failure.is_some() || (h.role, h.pid) == own {
-                    return;
+                if (h.role, h.pid) == own {
+                    return Ok(());
                 }
                 self.report.health_received += 1;
-                match self.rec.write_health(h, realtime_ns()) {
-                    Ok(()) => self.report.written += 1,
-                    Err(e) => failure = Some(e),
-                }
+                self.rec.write_health(h, realtime_ns())?;
+                self.report.written += 1;
+                Ok::<(), Error>(())
             })
-            .map_err(ipc("receive health"))?;
-        failure.map_or(Ok(()), |e| Err(e.into()))
+            .map_err(ipc("receive health"))?
+            .map(drop)
     }
 
     fn drain_session(&mut self, inbox: &Inbox<SessionInfo>) -> Result<(), Error> {
-        let mut failure = None;
         inbox
-            .drain(|s| {
-                if failure.is_some() {
-                    return;
-                }
+            .try_drain(|s| {
                 self.report.session_received += 1;
                 // History is re-delivered to every new subscriber; record each setup once.
-                if !self.sessions_seen.insert((s.role, s.text().to_owned())) {
-                    self.report.written += 1;
-                    return;
+                if self.sessions_seen.insert((s.role, s.text().to_owned())) {
+                    self.rec.write_session_info(s)?;
+                    self.session_records.push(*s);
                 }
-                match self.rec.write_session_info(s) {
-                    Ok(()) => {
-                        self.report.written += 1;
-                        self.session_records.push(*s);
-                    }
-                    Err(e) => failure = Some(e),
-                }
+                self.report.written += 1;
+                Ok::<(), Error>(())
             })
-            .map_err(ipc("receive session info"))?;
-        failure.map_or(Ok(()), |e| Err(e.into()))
+            .map_err(ipc("receive session info"))?
+            .map(drop)
     }
 
     fn drain_all(&mut self, inboxes: &Inboxes) -> Result<(), Error> {
@@ -611,13 +583,23 @@ pub fn run_until(
     let health = pipeline
         .subscriber::<Health>(Topic::Health)
         .map_err(ipc("subscribe to health"))?;
+    // Live, the logger drains samples and attitudes on its tick: a wake-up per message would
+    // cost a syscall in every publisher and compete with the fuser for the CPU. As fast as
+    // possible, publishers wait for the logger, so it must be woken to keep up.
+    let woken = common.flow == shared::FlowMode::AsFastAsPossible;
     let inboxes = Inboxes {
-        imu: pipeline
-            .subscriber::<ImuSample>(Topic::Imu)
-            .map_err(ipc("subscribe to samples"))?,
-        attitude: pipeline
-            .subscriber::<Attitude>(Topic::Attitude)
-            .map_err(ipc("subscribe to attitudes"))?,
+        imu: if woken {
+            pipeline.subscriber::<ImuSample>(Topic::Imu)
+        } else {
+            pipeline.polled_subscriber::<ImuSample>(Topic::Imu)
+        }
+        .map_err(ipc("subscribe to samples"))?,
+        attitude: if woken {
+            pipeline.subscriber::<Attitude>(Topic::Attitude)
+        } else {
+            pipeline.polled_subscriber::<Attitude>(Topic::Attitude)
+        }
+        .map_err(ipc("subscribe to attitudes"))?,
         health,
         session,
     };
@@ -709,18 +691,14 @@ fn event_loop(
             reason: format!("{e:?}"),
         },
     };
-    let g_imu = ws
-        .attach_notification(inboxes.imu.listener())
-        .map_err(attach)?;
-    let g_att = ws
-        .attach_notification(inboxes.attitude.listener())
-        .map_err(attach)?;
-    let g_health = ws
-        .attach_notification(inboxes.health.listener())
-        .map_err(attach)?;
-    let g_session = ws
-        .attach_notification(inboxes.session.listener())
-        .map_err(attach)?;
+    let attach_inbox = |e| Error::Ipc {
+        what: "attach to the waitset",
+        source: e,
+    };
+    let g_imu = inboxes.imu.attach(&ws).map_err(attach_inbox)?;
+    let g_att = inboxes.attitude.attach(&ws).map_err(attach_inbox)?;
+    let g_health = inboxes.health.attach(&ws).map_err(attach_inbox)?;
+    let g_session = inboxes.session.attach(&ws).map_err(attach_inbox)?;
     let g_tick = ws.attach_interval(TICK).map_err(attach)?;
     // Session history may already be waiting.
     logger.drain_all(inboxes)?;
@@ -728,13 +706,14 @@ fn event_loop(
     let mut failure: Option<Error> = None;
     let mut stopped_by_flag = false;
     let result = ws.wait_and_process(|id| {
-        let step = if id.has_event_from(&g_imu) {
+        let woke = |guard: &Option<_>| guard.as_ref().is_some_and(|g| id.has_event_from(g));
+        let step = if woke(&g_imu) {
             logger.drain_imu(&inboxes.imu)
-        } else if id.has_event_from(&g_att) {
+        } else if woke(&g_att) {
             logger.drain_attitude(&inboxes.attitude)
-        } else if id.has_event_from(&g_health) {
+        } else if woke(&g_health) {
             logger.drain_health(&inboxes.health)
-        } else if id.has_event_from(&g_session) {
+        } else if woke(&g_session) {
             logger.drain_session(&inboxes.session)
         } else if id.has_event_from(&g_tick) {
             logger.on_tick(inboxes)
