@@ -206,6 +206,13 @@ impl Pipeline {
                 name,
                 reason: reason(e),
             })?;
+        // iceoryx2 installs its SIGINT/SIGTERM handler on the first termination check, not when
+        // the node is made. Until then SIGTERM kills the process, and one killed while creating
+        // a service leaves it "hanging in creation" for every later process of this prefix
+        // (seen when `run` stops services right after a failed start). Check once now.
+        if node.wait(Duration::ZERO).is_err() {
+            return Err(IpcError::Interrupted);
+        }
         Ok(Self {
             node,
             prefix: common.prefix.clone(),
