@@ -2,6 +2,7 @@
 //! `imu-reader`, `fuser` and `logger` run one service each (for systemd, or by hand).
 
 mod config;
+mod import_xbus;
 mod run;
 mod summary;
 
@@ -73,6 +74,24 @@ enum Command {
         #[command(flatten)]
         logger: logger::service::Args,
     },
+    /// Convert a file from another format into a recording with the channels of a live session.
+    Import {
+        #[command(subcommand)]
+        format: ImportFormat,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum ImportFormat {
+    /// A raw byte dump of an MTi's serial stream, or an MT Manager .mtb log (header, then Xbus
+    /// messages), decoded as the live mti source decodes.
+    Xbus {
+        /// The dump or .mtb file.
+        file: PathBuf,
+        /// The MCAP file to write.
+        #[arg(short, long, value_name = "PATH")]
+        output: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -141,6 +160,9 @@ fn execute(command: Command, mut cfg: config::FileConfig) -> anyhow::Result<()> 
             logger.apply(&mut cfg.logger);
             logger::service::run(&cfg.pipeline, &cfg.logger).context("logger failed")?;
         }
+        Command::Import {
+            format: ImportFormat::Xbus { file, output },
+        } => import_xbus::run(&file, &output, &cfg.reader.mti)?,
     }
     Ok(())
 }

@@ -21,6 +21,8 @@ use std::time::{Duration, Instant};
 /// How long a stopping child may take before it is killed.
 const STOP_TIMEOUT: Duration = Duration::from_secs(20);
 const POLL: Duration = Duration::from_millis(20);
+/// How long `run` reads an MTi when neither the file nor `--duration` says, s.
+const DEFAULT_MTI_DURATION_S: f64 = 10.0;
 
 struct Service {
     name: &'static str,
@@ -71,6 +73,11 @@ impl Service {
 pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> {
     cfg.fuser.wait_for_subscribers = 1;
     cfg.reader.wait_for_subscribers = 2;
+    // A device runs until stopped when alone; the pipeline run ends after 10 s unless told.
+    cfg.reader
+        .mti
+        .duration_s
+        .get_or_insert(DEFAULT_MTI_DURATION_S);
     let output = cfg.logger.output.clone();
     let config_path = write_effective_config(&cfg)?;
     let result = run_services(&config_path, &cfg, &output);

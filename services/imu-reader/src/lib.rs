@@ -1,9 +1,11 @@
 //! The imu-reader: sources of IMU samples and the service that publishes them.
 //!
 //! - [`synthetic`]: the paper's simulations and a general motion/noise generator;
+//! - [`mti`]: an Xsens MTi on a serial port (device session, decode, emulator, `import xbus`);
 //! - [`source`]: the [`source::Source`] trait the service reads;
 //! - [`service`]: the imu-reader process (seq, host time, pacing, publishing, health).
 
+pub mod mti;
 pub mod service;
 pub mod source;
 pub mod synthetic;

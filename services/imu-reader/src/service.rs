@@ -1,6 +1,7 @@
 //! The imu-reader process: reads one source, assigns `seq`, stamps host time, paces and
 //! publishes `ImuSample`s, and reports its health about once a second.
 
+use crate::mti::{MtiConfig, MtiSource};
 use crate::source::{Next, Pacing, Source, SourceError, SourceKind, SyntheticSource};
 use crate::synthetic::{Profile, SyntheticConfig};
 use serde::{Deserialize, Serialize};
@@ -27,6 +28,8 @@ pub struct Config {
     pub health_period_s: f64,
     /// The synthetic source (`[reader.synthetic]`).
     pub synthetic: SyntheticConfig,
+    /// The serial MTi (`[reader.mti]`).
+    pub mti: MtiConfig,
 }
 
 impl Default for Config {
@@ -37,6 +40,7 @@ impl Default for Config {
             wait_timeout_s: 10.0,
             health_period_s: 1.0,
             synthetic: SyntheticConfig::default(),
+            mti: MtiConfig::default(),
         }
     }
 }
@@ -45,19 +49,30 @@ impl Default for Config {
 #[derive(Debug, Clone, Default, clap::Args)]
 #[group(skip)]
 pub struct Args {
-    /// Where samples come from: synthetic.
+    /// Where samples come from: synthetic or mti (an Xsens MTi on --port).
     #[arg(long, value_name = "SOURCE")]
     pub source: Option<SourceKind>,
+    /// MTi serial port, e.g. /dev/ttyUSB0 [config: reader.mti.port].
+    #[arg(long, value_name = "PATH")]
+    pub port: Option<String>,
+    /// MTi baud rate [config: reader.mti.baud; default 115200].
+    #[arg(long, value_name = "BPS")]
+    pub baud: Option<u32>,
+    /// MTi: do not configure the device, only decode what it already sends (MTData2 or MTData).
+    #[arg(long)]
+    pub no_configure: bool,
     /// Synthetic motion and noise profile.
     #[arg(long, value_enum)]
     pub profile: Option<Profile>,
     /// Synthetic noise seed.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Synthetic sample rate, Hz (overrides the profile's 100 Hz; at most 2000).
+    /// Sample rate, Hz: the synthetic rate (overrides the profile's 100 Hz; at most 2000) or
+    /// the MTi output rate to configure (default 100).
     #[arg(long, value_name = "HZ")]
     pub rate: Option<f64>,
-    /// How long the synthetic source runs, s.
+    /// How long the source runs, s (synthetic default 10; mti default: until SIGINT/SIGTERM,
+    /// 10 under `attitude run`).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
     /// Emit synthetic samples as fast as possible instead of in real time.
@@ -87,6 +102,22 @@ impl Args {
         if self.as_fast_as_possible {
             synthetic.realtime = false;
         }
+        let mti = &mut cfg.mti;
+        if let Some(p) = &self.port {
+            mti.port = p.clone();
+        }
+        if let Some(b) = self.baud {
+            mti.baud = b;
+        }
+        if self.no_configure {
+            mti.configure = false;
+        }
+        if let Some(r) = self.rate {
+            mti.rate_hz = r;
+        }
+        if let Some(d) = self.duration {
+            mti.duration_s = Some(d);
+        }
     }
 }
 
@@ -114,6 +145,9 @@ pub struct RunReport {
 pub fn open_source(cfg: &Config) -> Result<Box<dyn Source>, Error> {
     match &cfg.source {
         SourceKind::Synthetic => Ok(Box::new(SyntheticSource::new(&cfg.synthetic)?)),
+        SourceKind::Mti => Ok(Box::new(
+            MtiSource::open(&cfg.mti).map_err(SourceError::from)?,
+        )),
     }
 }
 
@@ -240,7 +274,10 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             seq += lost_before;
         }
         sample.seq = seq;
-        sample.t_host_ns = monotonic_ns();
+        // A device source stamps the host time it read the sample; others get it here.
+        if pacing != Pacing::Live || sample.t_host_ns == 0 {
+            sample.t_host_ns = monotonic_ns();
+        }
         samples_out.publish(sample)?;
         seq += 1;
         published += 1;

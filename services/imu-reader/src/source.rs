@@ -54,10 +54,12 @@ pub enum SourceKind {
     /// `synthetic`: the synthetic IMU (`[reader.synthetic]`).
     #[default]
     Synthetic,
+    /// `mti`: an Xsens MTi on a serial port (`[reader.mti]`).
+    Mti,
 }
 
 /// The names `--source` accepts, for error messages and `--help`.
-pub const SOURCE_NAMES: &str = "synthetic";
+pub const SOURCE_NAMES: &str = "synthetic, mti";
 
 /// A `--source` value that names no source.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -70,6 +72,7 @@ impl FromStr for SourceKind {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "synthetic" => Ok(Self::Synthetic),
+            "mti" => Ok(Self::Mti),
             _ => Err(UnknownSource(s.to_owned())),
         }
     }
@@ -79,6 +82,7 @@ impl fmt::Display for SourceKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::Synthetic => f.write_str("synthetic"),
+            Self::Mti => f.write_str("mti"),
         }
     }
 }
@@ -103,6 +107,9 @@ pub enum SourceError {
     /// The synthetic source's configuration is out of range.
     #[error(transparent)]
     Synthetic(#[from] SyntheticConfigError),
+    /// The MTi could not be opened or configured.
+    #[error(transparent)]
+    Mti(#[from] crate::mti::MtiError),
 }
 
 /// One source of samples.
@@ -196,9 +203,8 @@ mod tests {
     use super::*;
 
     #[test]
-    #[allow(clippy::single_element_loop)] // until the next source lands
     fn source_names_round_trip_through_text() {
-        for kind in [SourceKind::Synthetic] {
+        for kind in [SourceKind::Synthetic, SourceKind::Mti] {
             assert_eq!(kind.to_string().parse::<SourceKind>(), Ok(kind));
         }
     }

@@ -1,0 +1,349 @@
+//! The `mti` source end to end: the real `attitude` binary against the MTi emulator on a pty,
+//! through the real serial code; and `attitude import xbus` on the real captures.
+
+use crate::util::*;
+use imu_reader::mti::emulator::{Emulator, EmulatorConfig, Fault, SentMessage, StartState};
+use shared::{Health, ImuSample, ProcessRole, SampleFlags};
+use std::path::PathBuf;
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+use xbus::{data_id, messages::OutputConfigEntry, Precision};
+
+fn port(emu: &Emulator) -> String {
+    emu.port().display().to_string()
+}
+
+fn f32_exact<const N: usize>(v: [f64; N]) -> [f64; N] {
+    v.map(|x| f64::from(x as f32))
+}
+
+fn quantised<const N: usize>(v: [f64; N], p: Precision) -> [f64; N] {
+    v.map(|x| {
+        let mut b = [0u8; 8];
+        xbus::number::write_real(&mut b, x, p, "test").expect("in range");
+        xbus::number::read_real(&b, 0, p)
+    })
+}
+
+/// The message the emulator sent at a sample's device time.
+fn sent_at<'a>(sent: &'a [SentMessage], s: &ImuSample) -> &'a SentMessage {
+    let tick = s.t_device_ns / 100_000;
+    sent.iter()
+        .find(|m| u64::from(m.sample_time_fine) == tick)
+        .unwrap_or_else(|| panic!("nothing was sent at tick {tick}"))
+}
+
+fn final_reader_health(rec: &logger::reader::Recording) -> Health {
+    *rec.health
+        .iter()
+        .rfind(|h| h.role == ProcessRole::ImuReader as u32 && h.final_report == 1)
+        .expect("the reader's final health report")
+}
+
+fn fixture(rel: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("xbus/tests/data")
+        .join(rel)
+}
+
+#[test]
+fn run_on_an_emulated_mti_records_every_sample_sent_with_its_exact_values() {
+    // GIVEN an emulated MTi-30 that will send 300 messages once measuring
+    let sb = Sandbox::new("mtirun");
+    let emu = Emulator::start(EmulatorConfig {
+        max_messages: Some(300),
+        ..EmulatorConfig::default()
+    })
+    .expect("emulator");
+    // WHEN the pipeline configures it at 100 Hz and records for 5 s
+    let out = sb.run(
+        &[
+            "run",
+            "--source",
+            "mti",
+            "--port",
+            &port(&emu),
+            "--rate",
+            "100",
+            "--duration",
+            "5",
+            "--output",
+            "s.mcap",
+        ],
+        Duration::from_secs(60),
+    );
+    assert_success(&out);
+    // THEN the recording has all 300, in order, no gap, float32-exact
+    let rec = logger::reader::read_recording(&sb.path("s.mcap")).expect("recording");
+    assert!(rec.complete);
+    let sent = emu.sent();
+    assert_eq!(sent.len(), 300);
+    assert!(sent.iter().all(|m| m.delivered));
+    assert_eq!(rec.samples.len(), 300);
+    for (i, (s, m)) in rec.samples.iter().zip(&sent).enumerate() {
+        assert_eq!(s.seq, i as u64);
+        assert_eq!(s.t_device_ns, u64::from(m.sample_time_fine) * 100_000);
+        let v = &m.values;
+        assert_eq!(s.acc_mps2, f32_exact(v.acceleration_mps2.unwrap()));
+        assert_eq!(s.gyro_radps, f32_exact(v.rate_of_turn_radps.unwrap()));
+        assert_eq!(s.mag_au, f32_exact(v.magnetic_field_au.unwrap()));
+        assert_eq!(s.reference_q, f32_exact(v.quaternion.unwrap()));
+        assert_eq!(s.status_word, 3);
+        assert!(
+            s.has(SampleFlags::ACC | SampleFlags::GYRO | SampleFlags::MAG | SampleFlags::REFERENCE)
+        );
+    }
+    assert_eq!(rec.attitudes.len(), 300);
+    assert_eq!(rec.counts.get("/imu/mag"), Some(&300));
+    assert_eq!(rec.counts.get("/imu/reference"), Some(&300));
+    let h = final_reader_health(&rec);
+    assert_eq!(
+        (h.gaps, h.lost_samples, h.checksum_errors, h.reconnects),
+        (0, 0, 0, 0)
+    );
+    assert!(h.frames >= 300);
+    // AND the session metadata says which device and outputs, and the mag unit
+    let meta = &rec.metadata["imu-reader"];
+    assert_eq!(meta["source"], "mti");
+    assert_eq!(meta["product_code"], "MTi-30-2A8G4");
+    assert_eq!(meta["device_id"], "03700001");
+    assert_eq!(meta["firmware"], "1.8.2 build 37 rev 70964");
+    assert!(
+        meta["output_configuration"].contains("0x2010@100"),
+        "{meta:?}"
+    );
+    assert!(meta["mag_unit"].starts_with("a.u."));
+}
+
+#[test]
+fn a_hang_up_mid_run_is_reconnected_within_two_seconds_and_only_the_gap_is_lost() {
+    // GIVEN an emulated MTi sending 500 messages at 100 Hz
+    let sb = Sandbox::new("mtihangup");
+    let emu = Emulator::start(EmulatorConfig {
+        max_messages: Some(500),
+        ..EmulatorConfig::default()
+    })
+    .expect("emulator");
+    let child = sb
+        .command(&[
+            "run",
+            "--source",
+            "mti",
+            "--port",
+            &port(&emu),
+            "--rate",
+            "100",
+            "--duration",
+            "8",
+            "--output",
+            "h.mcap",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    // WHEN the port hangs up for 0.6 s after 1.5 s of data
+    let start = Instant::now();
+    while emu.generated() < 150 {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "watchdog: the stream never started"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    emu.inject(Fault::HangUp {
+        down_for: Duration::from_millis(600),
+    });
+    let out = wait_output(child, Duration::from_secs(60));
+    assert_success(&out);
+    // THEN the reader came back within 2 s of the port reappearing
+    let back = emu.reopened()[0];
+    let first_request = emu
+        .requests()
+        .into_iter()
+        .find(|(t, _)| *t >= back)
+        .expect("the reader talked to the new port")
+        .0;
+    assert!(first_request - back < Duration::from_secs(2));
+    // AND the recording has one gap, exactly the messages that never reached the reader,
+    // from the first message to the last
+    let rec = logger::reader::read_recording(&sb.path("h.mcap")).expect("recording");
+    let sent = emu.sent();
+    assert_eq!(sent.len(), 500);
+    let s = &rec.samples;
+    assert_eq!(sent_at(&sent, &s[0]).index, 0);
+    assert_eq!(sent_at(&sent, s.last().unwrap()).index, 499);
+    let jumps: Vec<_> = s.windows(2).filter(|w| w[1].seq != w[0].seq + 1).collect();
+    assert_eq!(jumps.len(), 1, "one gap");
+    let (a, b) = (sent_at(&sent, &jumps[0][0]), sent_at(&sent, &jumps[0][1]));
+    assert_eq!(jumps[0][1].seq - jumps[0][0].seq - 1, b.index - a.index - 1);
+    assert_eq!(s.len() as u64 + (b.index - a.index - 1), 500);
+    for x in s {
+        let m = sent_at(&sent, x);
+        assert_eq!(x.acc_mps2, f32_exact(m.values.acceleration_mps2.unwrap()));
+    }
+    let h = final_reader_health(&rec);
+    assert_eq!((h.reconnects, h.gaps), (1, 1));
+    assert_eq!(h.lost_samples, b.index - a.index - 1);
+}
+
+#[test]
+fn a_missing_port_is_a_clear_error() {
+    let sb = Sandbox::new("mtimissing");
+    let out = sb.run(
+        &[
+            "imu-reader",
+            "--source",
+            "mti",
+            "--port",
+            "/nonexistent/ttyUSB9",
+        ],
+        Duration::from_secs(30),
+    );
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("serial port /nonexistent/ttyUSB9 does not exist"),
+        "{err}"
+    );
+}
+
+#[test]
+fn no_configure_decodes_a_preconfigured_fp1632_ned_stream_and_sends_nothing() {
+    // GIVEN a device someone set up with MT Manager: fp16.32 reals, quaternion in NED, streaming
+    let sb = Sandbox::new("mtinoconf");
+    let e = |data_id, freq_hz| OutputConfigEntry { data_id, freq_hz };
+    let emu = Emulator::start(EmulatorConfig {
+        start: StartState::Measurement,
+        outputs: vec![
+            e(data_id::PACKET_COUNTER, 0xFFFF),
+            e(data_id::SAMPLE_TIME_FINE, 0xFFFF),
+            e(data_id::ACCELERATION | 0x2, 100),
+            e(data_id::RATE_OF_TURN | 0x2, 100),
+            e(data_id::QUATERNION | 0x4 | 0x2, 100),
+        ],
+        max_messages: Some(150),
+        ..EmulatorConfig::default()
+    })
+    .expect("emulator");
+    // WHEN the pipeline only listens
+    let out = sb.run(
+        &[
+            "run",
+            "--source",
+            "mti",
+            "--no-configure",
+            "--port",
+            &port(&emu),
+            "--duration",
+            "3",
+            "--output",
+            "n.mcap",
+        ],
+        Duration::from_secs(60),
+    );
+    assert_success(&out);
+    // THEN it recorded the whole stream, values as sent, quaternion turned into ENU
+    let rec = logger::reader::read_recording(&sb.path("n.mcap")).expect("recording");
+    let sent = emu.sent();
+    assert_eq!(rec.samples.len(), sent.len());
+    for (i, (s, m)) in rec.samples.iter().zip(&sent).enumerate() {
+        assert_eq!(s.seq, i as u64);
+        assert_eq!(
+            s.acc_mps2,
+            quantised(m.values.acceleration_mps2.unwrap(), Precision::Fp1632)
+        );
+        let q = m.values.quaternion.unwrap();
+        for k in 0..4 {
+            assert!(
+                (s.reference_q[k] - q[k]).abs() < 1e-8,
+                "{:?} vs {q:?}",
+                s.reference_q
+            );
+        }
+        assert!(!s.has(SampleFlags::MAG | SampleFlags::STATUS));
+    }
+    // AND it never wrote to the device
+    assert_eq!(emu.host_bytes(), 0);
+    assert_eq!(rec.metadata["imu-reader"]["configured"], "false");
+}
+
+#[test]
+fn import_xbus_turns_a_real_capture_into_a_recording_with_the_golden_values() {
+    // GIVEN einride set 1 (MTi-G-710, float32; 100 messages, 4 of them GNSS only)
+    let sb = Sandbox::new("mtiimport");
+    let input = fixture("einride-mti-g-710/1/output.bin");
+    let out = sb.run(
+        &["import", "xbus", input.to_str().unwrap(), "-o", "i.mcap"],
+        Duration::from_secs(60),
+    );
+    assert_success(&out);
+    let rec = logger::reader::read_recording(&sb.path("i.mcap")).expect("recording");
+    assert!(rec.complete);
+    assert_eq!(rec.samples.len(), 96);
+    // THEN the first sample is the golden first message: PacketCounter 43398, STF 51703123
+    let first = &rec.samples[0];
+    assert_eq!(first.t_device_ns, 51_703_123 * 100_000);
+    assert_eq!(
+        first.acc_mps2,
+        f32_exact([
+            -0.017374228686094284,
+            -7.255744934082031,
+            -1.209552526473999
+        ])
+    );
+    assert_eq!(
+        first.gyro_radps,
+        f32_exact([
+            -0.002965700812637806,
+            0.0022035164292901754,
+            0.0017225710907950997
+        ])
+    );
+    assert_eq!(first.status_word, 0b00000001100000000000000000000111);
+    // AND the GNSS-only messages are not samples, and not gaps
+    assert!(rec.samples.windows(2).all(|w| w[1].seq == w[0].seq + 1));
+    let h = final_reader_health(&rec);
+    assert_eq!((h.frames, h.checksum_errors, h.gaps), (100, 0, 0));
+    assert!(rec.metadata["imu-reader"]["mag_unit"].starts_with("a.u."));
+    assert_eq!(rec.counts.get("/imu/data"), Some(&96));
+}
+
+#[test]
+fn import_xbus_skips_an_mtb_header_and_a_truncated_tail() {
+    // GIVEN the wartek69 stream (junk, 42 frames, a truncated frame) behind a fake .mtb header
+    // with stray preambles
+    let sb = Sandbox::new("mtimtb");
+    let mut bytes = b"MT Manager log file, version 4\0".to_vec();
+    bytes.extend((0..200u32).map(|i| if i % 9 == 0 { 0xFA } else { (i * 37) as u8 }));
+    bytes.extend(std::fs::read(fixture("wartek69-chunked/large_dump_chunked_stream.bin")).unwrap());
+    let input = sb.path("log.mtb");
+    std::fs::write(&input, &bytes).unwrap();
+    let out = sb.run(
+        &["import", "xbus", input.to_str().unwrap(), "-o", "w.mcap"],
+        Duration::from_secs(60),
+    );
+    assert_success(&out);
+    // THEN all 42 (Euler orientation + DeltaV) become samples with a reference orientation
+    let rec = logger::reader::read_recording(&sb.path("w.mcap")).expect("recording");
+    assert_eq!(rec.samples.len(), 42);
+    assert!(rec.samples.iter().all(|s| s.has(SampleFlags::REFERENCE)));
+    let h = final_reader_health(&rec);
+    assert_eq!((h.frames, h.checksum_errors, h.gaps), (42, 0, 0));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("42 samples"), "{stdout}");
+}
+
+#[test]
+fn import_xbus_of_a_file_without_frames_says_so() {
+    let sb = Sandbox::new("mtinoframes");
+    let input = sb.path("junk.bin");
+    std::fs::write(&input, [0u8; 64]).unwrap();
+    let out = sb.run(
+        &["import", "xbus", input.to_str().unwrap(), "-o", "x.mcap"],
+        Duration::from_secs(30),
+    );
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("holds no MTi samples"), "{err}");
+}
