@@ -1,6 +1,7 @@
 //! The imu-reader process: reads one source, assigns `seq`, stamps host time, paces and
 //! publishes `ImuSample`s, and reports its health about once a second.
 
+use crate::mti::{MtiConfig, MtiSource};
 use crate::replay::{ReplayConfig, ReplaySource, Speed};
 use crate::source::{Next, Pacing, Source, SourceError, SourceKind, SyntheticSource};
 use crate::synthetic::{Profile, SyntheticConfig};
@@ -29,6 +30,8 @@ pub struct Config {
     pub health_period_s: f64,
     /// The synthetic source (`[reader.synthetic]`).
     pub synthetic: SyntheticConfig,
+    /// The serial MTi (`[reader.mti]`).
+    pub mti: MtiConfig,
     /// The replay source (`[reader.replay]`).
     pub replay: ReplayConfig,
 }
@@ -41,6 +44,7 @@ impl Default for Config {
             wait_timeout_s: 10.0,
             health_period_s: 1.0,
             synthetic: SyntheticConfig::default(),
+            mti: MtiConfig::default(),
             replay: ReplayConfig::default(),
         }
     }
@@ -52,6 +56,7 @@ impl Config {
     pub fn paced(&self) -> bool {
         match &self.source {
             SourceKind::Synthetic => self.synthetic.realtime,
+            SourceKind::Mti => true,
             SourceKind::Replay(_) => self.replay.speed != Speed::Max,
         }
     }
@@ -69,9 +74,19 @@ impl Config {
 #[derive(Debug, Clone, Default, clap::Args)]
 #[group(skip)]
 pub struct Args {
-    /// Where samples come from: `synthetic` or `replay:FILE.mcap`.
+    /// Where samples come from: `synthetic`, `mti` (an Xsens MTi on --port) or
+    /// `replay:FILE.mcap`.
     #[arg(long, value_name = "SOURCE")]
     pub source: Option<SourceKind>,
+    /// MTi serial port, e.g. /dev/ttyUSB0 [config: reader.mti.port].
+    #[arg(long, value_name = "PATH")]
+    pub port: Option<String>,
+    /// MTi baud rate [config: reader.mti.baud; default 115200].
+    #[arg(long, value_name = "BPS")]
+    pub baud: Option<u32>,
+    /// MTi: do not configure the device, only decode what it already sends (MTData2 or MTData).
+    #[arg(long)]
+    pub no_configure: bool,
     /// Replay speed: 1 (real time), 4 (four times), max (as fast as the pipeline goes).
     #[arg(long, value_name = "FACTOR|max")]
     pub speed: Option<Speed>,
@@ -87,10 +102,12 @@ pub struct Args {
     /// Synthetic noise seed.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Synthetic sample rate, Hz (overrides the profile's 100 Hz; at most 2000).
+    /// Sample rate, Hz: the synthetic rate (overrides the profile's 100 Hz; at most 2000) or
+    /// the MTi output rate to configure (default 100).
     #[arg(long, value_name = "HZ")]
     pub rate: Option<f64>,
-    /// How long the synthetic source runs, s.
+    /// How long the source runs, s (synthetic default 10; mti default: until SIGINT/SIGTERM,
+    /// 10 under `attitude run`).
     #[arg(long, value_name = "SECONDS")]
     pub duration: Option<f64>,
     /// Emit synthetic samples as fast as possible instead of in real time.
@@ -129,6 +146,22 @@ impl Args {
         if self.as_fast_as_possible {
             synthetic.realtime = false;
         }
+        let mti = &mut cfg.mti;
+        if let Some(p) = &self.port {
+            mti.port = p.clone();
+        }
+        if let Some(b) = self.baud {
+            mti.baud = b;
+        }
+        if self.no_configure {
+            mti.configure = false;
+        }
+        if let Some(r) = self.rate {
+            mti.rate_hz = r;
+        }
+        if let Some(d) = self.duration {
+            mti.duration_s = Some(d);
+        }
     }
 }
 
@@ -156,6 +189,9 @@ pub struct RunReport {
 pub fn open_source(cfg: &Config) -> Result<Box<dyn Source>, Error> {
     match &cfg.source {
         SourceKind::Synthetic => Ok(Box::new(SyntheticSource::new(&cfg.synthetic)?)),
+        SourceKind::Mti => Ok(Box::new(
+            MtiSource::open(&cfg.mti).map_err(SourceError::from)?,
+        )),
         SourceKind::Replay(path) => Ok(Box::new(
             ReplaySource::open(&cfg.replay, path.as_deref()).map_err(SourceError::from)?,
         )),
@@ -286,7 +322,10 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             seq += lost_before;
         }
         sample.seq = seq;
-        sample.t_host_ns = monotonic_ns();
+        // A device source stamps the host time it read the sample; others get it here.
+        if pacing != Pacing::Live || sample.t_host_ns == 0 {
+            sample.t_host_ns = monotonic_ns();
+        }
         samples_out.publish(sample)?;
         seq += 1;
         published += 1;

@@ -60,12 +60,14 @@ pub enum SourceKind {
     /// `synthetic`: the synthetic IMU (`[reader.synthetic]`).
     #[default]
     Synthetic,
+    /// `mti`: an Xsens MTi on a serial port (`[reader.mti]`).
+    Mti,
     /// `replay:FILE.mcap` (or `replay` with `[reader.replay] path`): a recording's samples.
     Replay(Option<PathBuf>),
 }
 
 /// The names `--source` accepts, for error messages and `--help`.
-pub const SOURCE_NAMES: &str = "synthetic, replay:FILE.mcap";
+pub const SOURCE_NAMES: &str = "synthetic, mti, replay:FILE.mcap";
 
 /// A `--source` value that names no source.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -78,6 +80,7 @@ impl FromStr for SourceKind {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "synthetic" => Ok(Self::Synthetic),
+            "mti" => Ok(Self::Mti),
             "replay" => Ok(Self::Replay(None)),
             _ => match s.strip_prefix("replay:") {
                 Some(path) if !path.is_empty() => Ok(Self::Replay(Some(PathBuf::from(path)))),
@@ -91,6 +94,7 @@ impl fmt::Display for SourceKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::Synthetic => f.write_str("synthetic"),
+            Self::Mti => f.write_str("mti"),
             Self::Replay(None) => f.write_str("replay"),
             Self::Replay(Some(path)) => write!(f, "replay:{}", path.display()),
         }
@@ -117,6 +121,9 @@ pub enum SourceError {
     /// The synthetic source's configuration is out of range.
     #[error(transparent)]
     Synthetic(#[from] SyntheticConfigError),
+    /// The MTi could not be opened or configured.
+    #[error(transparent)]
+    Mti(#[from] crate::mti::MtiError),
     /// The recording to replay cannot be used.
     #[error(transparent)]
     Replay(#[from] ReplayError),
@@ -216,6 +223,7 @@ mod tests {
     fn source_names_round_trip_through_text() {
         for kind in [
             SourceKind::Synthetic,
+            SourceKind::Mti,
             SourceKind::Replay(None),
             SourceKind::Replay(Some("a b/c:d.mcap".into())),
         ] {
