@@ -39,11 +39,13 @@ def main():
     ap.add_argument("--rate", type=float, default=1000)
     ap.add_argument("--duration", type=float, default=20)
     ap.add_argument("--binary", default="target/release/attitude")
+    ap.add_argument("--config", help="TOML file passed to attitude run (e.g. [fuser.realtime])")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         out, js = os.path.join(d, "b.mcap"), os.path.join(d, "b.json")
         p = subprocess.Popen([a.binary, "run", "--rate", str(a.rate), "--duration", str(a.duration),
-                              "--prefix", f"bench{os.getpid()}", "--output", out, "--summary-json", js],
+                              "--prefix", f"bench{os.getpid()}", "--output", out, "--summary-json", js]
+                             + (["--config", a.config] if a.config else []),
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(2.0)  # start-up done
         first = {c: proc_stats(c) for c in children(p.pid)}

@@ -108,3 +108,49 @@ fn a_logger_killed_with_sigkill_leaves_every_complete_chunk_readable() {
     }
     assert!(rec.note.is_some());
 }
+
+#[test]
+fn reader_and_fuser_run_with_real_time_scheduling_when_the_system_allows_it() {
+    let sb = Sandbox::new("realtime");
+    std::fs::write(
+        sb.path("rt.toml"),
+        "[reader.realtime]\ncpus = [0]\n[fuser.realtime]\npriority = 10\ncpus = [0]\n",
+    )
+    .unwrap();
+    // Whether this machine lets a process use SCHED_FIFO (root, CAP_SYS_NICE or rtprio).
+    let allowed = std::thread::spawn(|| shared::realtime::apply(Some(10), &[]).is_ok())
+        .join()
+        .unwrap();
+    let out = sb.run(
+        &[
+            "run",
+            "--config",
+            "rt.toml",
+            "--rate",
+            "500",
+            "--duration",
+            "1",
+            "-o",
+            "rt.mcap",
+        ],
+        STOP,
+    );
+    if allowed {
+        assert_success(&out);
+        let rec = logger::reader::read_recording(&sb.path("rt.mcap")).unwrap();
+        assert_eq!(rec.attitudes.len(), 500);
+    } else {
+        assert!(!out.status.success());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("CAP_SYS_NICE"), "{stderr}");
+    }
+    // A priority out of range is refused, naming the key.
+    std::fs::write(sb.path("bad.toml"), "[fuser.realtime]\npriority = 95\n").unwrap();
+    let out = sb.run(&["run", "--config", "bad.toml", "--duration", "0.2"], STOP);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("fuser.realtime") && stderr.contains("95"),
+        "{stderr}"
+    );
+}

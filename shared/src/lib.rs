@@ -11,6 +11,7 @@ pub mod ipc;
 pub mod latency;
 pub mod logging;
 pub mod messages;
+pub mod realtime;
 pub mod seq;
 pub mod time;
 pub mod units;

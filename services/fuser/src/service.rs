@@ -6,6 +6,7 @@ use crate::filter::{Filter, FilterConfig, FilterKind};
 use serde::{Deserialize, Serialize};
 use shared::ipc::{self, IpcError, Pipeline, Topic};
 use shared::latency::LatencyWindow;
+use shared::realtime::RealtimeConfig;
 use shared::seq::SeqTracker;
 use shared::time::monotonic_ns;
 use shared::{Attitude, CommonConfig, Health, ImuSample, ProcessRole, SessionInfo};
@@ -16,7 +17,7 @@ use std::time::Duration;
 const ATTACH_PERIOD: Duration = Duration::from_millis(50);
 
 /// `[fuser]` in the TOML file.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// Filter name: `paper`. Default `paper`.
@@ -30,6 +31,8 @@ pub struct Config {
     pub wait_timeout_s: f64,
     /// Health report period, s. Default 1.
     pub health_period_s: f64,
+    /// Real-time scheduling (`[fuser.realtime]`): SCHED_FIFO priority and CPUs.
+    pub realtime: RealtimeConfig,
 }
 
 impl Config {
@@ -49,6 +52,7 @@ impl Default for Config {
             paper: crate::paper::Params::default(),
             wait_for_subscribers: 0,
             wait_timeout_s: 10.0,
+            realtime: RealtimeConfig::default(),
             health_period_s: 1.0,
         }
     }
@@ -96,6 +100,9 @@ pub enum Error {
     /// The filter configuration is invalid.
     #[error("invalid filter configuration: {0}")]
     Config(String),
+    /// The real-time settings could not be applied.
+    #[error("fuser.realtime: {0}")]
+    Realtime(#[from] shared::realtime::RealtimeError),
     /// An IPC failure.
     #[error(transparent)]
     Ipc(#[from] IpcError),
@@ -206,6 +213,10 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     // publisher updates its connections (history delivery); do it now that the logger is here.
     session_out.update_connections()?;
     let samples_in = pipeline.subscriber::<ImuSample>(Topic::Imu)?;
+    cfg.realtime.apply()?;
+    if cfg.realtime.is_set() {
+        tracing::info!(realtime = ?cfg.realtime, "fuser scheduling");
+    }
     tracing::info!(
         filter = filter.name(),
         prefix = common.prefix,

@@ -7,6 +7,7 @@ use crate::source::{Next, Pacing, Source, SourceError, SourceKind, SyntheticSour
 use crate::synthetic::{Profile, SyntheticConfig};
 use serde::{Deserialize, Serialize};
 use shared::ipc::{IpcError, Outbox, Pipeline, Topic};
+use shared::realtime::RealtimeConfig;
 use shared::time::monotonic_ns;
 use shared::units::parse_duration;
 use shared::{CommonConfig, FlowMode, Health, ImuSample, ProcessRole, SessionInfo};
@@ -28,6 +29,8 @@ pub struct Config {
     pub wait_timeout_s: f64,
     /// Health report period, s. Default 1.
     pub health_period_s: f64,
+    /// Real-time scheduling (`[reader.realtime]`): SCHED_FIFO priority and CPUs.
+    pub realtime: RealtimeConfig,
     /// The synthetic source (`[reader.synthetic]`).
     pub synthetic: SyntheticConfig,
     /// The serial MTi (`[reader.mti]`).
@@ -43,6 +46,7 @@ impl Default for Config {
             wait_for_subscribers: 0,
             wait_timeout_s: 10.0,
             health_period_s: 1.0,
+            realtime: RealtimeConfig::default(),
             synthetic: SyntheticConfig::default(),
             mti: MtiConfig::default(),
             replay: ReplayConfig::default(),
@@ -174,6 +178,9 @@ pub enum Error {
     /// An IPC failure.
     #[error(transparent)]
     Ipc(#[from] IpcError),
+    /// The real-time settings could not be applied.
+    #[error("reader.realtime: {0}")]
+    Realtime(#[from] shared::realtime::RealtimeError),
 }
 
 /// What a run did.
@@ -257,6 +264,10 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
                 interrupted: true,
             });
         }
+    }
+    cfg.realtime.apply()?;
+    if cfg.realtime.is_set() {
+        tracing::info!(realtime = ?cfg.realtime, "imu-reader scheduling");
     }
     tracing::info!(
         prefix = common.prefix,
