@@ -63,16 +63,16 @@ impl Default for Config {
 #[group(skip)]
 pub struct Args {
     /// Filter to run.
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, help_heading = "Filter")]
     pub filter: Option<FilterKind>,
     /// Paper filter: gyro white-noise variance, (rad/s)².
-    #[arg(long, value_name = "VAR")]
+    #[arg(long, value_name = "VAR", help_heading = "Filter")]
     pub gyro_noise_var: Option<f64>,
     /// Paper filter: accelerometer white-noise variance, (m/s²)².
-    #[arg(long, value_name = "VAR")]
+    #[arg(long, value_name = "VAR", help_heading = "Filter")]
     pub acc_noise_var: Option<f64>,
     /// Paper filter: gyro-bias random-walk variance rate, (rad/s)²/s.
-    #[arg(long, value_name = "VAR")]
+    #[arg(long, value_name = "VAR", help_heading = "Filter")]
     pub bias_walk_var: Option<f64>,
 }
 

@@ -80,42 +80,42 @@ impl Config {
 pub struct Args {
     /// Where samples come from: `synthetic`, `mti` (an Xsens MTi on --port) or
     /// `replay:FILE.mcap`.
-    #[arg(long, value_name = "SOURCE")]
+    #[arg(long, value_name = "SOURCE", help_heading = "Source")]
     pub source: Option<SourceKind>,
     /// MTi serial port, e.g. /dev/ttyUSB0 [config: reader.mti.port].
-    #[arg(long, value_name = "PATH")]
+    #[arg(long, value_name = "PATH", help_heading = "MTi")]
     pub port: Option<String>,
     /// MTi baud rate [config: reader.mti.baud; default 115200].
-    #[arg(long, value_name = "BPS")]
+    #[arg(long, value_name = "BPS", help_heading = "MTi")]
     pub baud: Option<u32>,
     /// MTi: do not configure the device, only decode what it already sends (MTData2 or MTData).
-    #[arg(long)]
+    #[arg(long, help_heading = "MTi")]
     pub no_configure: bool,
     /// Replay speed: 1 (real time), 4 (four times), max (as fast as the pipeline goes).
-    #[arg(long, value_name = "FACTOR|max")]
+    #[arg(long, value_name = "FACTOR|max", help_heading = "Replay")]
     pub speed: Option<Speed>,
     /// Replay from this far into the recording (device time), e.g. 10s.
-    #[arg(long, value_name = "TIME", value_parser = parse_duration)]
+    #[arg(long, value_name = "TIME", value_parser = parse_duration, help_heading = "Replay")]
     pub start: Option<Duration>,
     /// Replay up to this far into the recording (device time), e.g. 60s.
-    #[arg(long, value_name = "TIME", value_parser = parse_duration)]
+    #[arg(long, value_name = "TIME", value_parser = parse_duration, help_heading = "Replay")]
     pub end: Option<Duration>,
     /// Synthetic motion and noise profile.
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, help_heading = "Synthetic IMU")]
     pub profile: Option<Profile>,
     /// Synthetic noise seed.
-    #[arg(long)]
+    #[arg(long, help_heading = "Synthetic IMU")]
     pub seed: Option<u64>,
     /// Sample rate, Hz: the synthetic rate (overrides the profile's 100 Hz; at most 2000) or
     /// the MTi output rate to configure (default 100).
-    #[arg(long, value_name = "HZ")]
+    #[arg(long, value_name = "HZ", help_heading = "Source")]
     pub rate: Option<f64>,
     /// How long the source runs, s (synthetic default 10; mti default: until SIGINT/SIGTERM,
     /// 10 under `attitude run`).
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", help_heading = "Source")]
     pub duration: Option<f64>,
     /// Emit synthetic samples as fast as possible instead of in real time.
-    #[arg(long)]
+    #[arg(long, help_heading = "Synthetic IMU")]
     pub as_fast_as_possible: bool,
 }
 

@@ -170,32 +170,37 @@ impl Config {
 #[group(skip)]
 pub struct Args {
     /// MCAP file to write [config: logger.output; default session.mcap].
-    #[arg(long, short = 'o', value_name = "PATH")]
+    #[arg(long, short = 'o', value_name = "PATH", help_heading = "Recording")]
     pub output: Option<PathBuf>,
     /// Close a chunk after this much log time, seconds [default 1.0].
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", help_heading = "Recording")]
     pub chunk_duration: Option<f64>,
     /// Close a chunk after this many uncompressed bytes [default 1048576].
-    #[arg(long, value_name = "BYTES")]
+    #[arg(long, value_name = "BYTES", help_heading = "Recording")]
     pub chunk_size: Option<u64>,
     /// zstd level, 0 = default, 1–22 [default 0].
-    #[arg(long, value_name = "LEVEL", allow_negative_numbers = true)]
+    #[arg(
+        long,
+        value_name = "LEVEL",
+        allow_negative_numbers = true,
+        help_heading = "Recording"
+    )]
     pub compression_level: Option<i32>,
     /// Replace an existing output file [the default].
-    #[arg(long, conflicts_with = "no_overwrite")]
+    #[arg(long, conflicts_with = "no_overwrite", help_heading = "Recording")]
     pub overwrite: bool,
     /// Refuse to replace an existing output file.
-    #[arg(long)]
+    #[arg(long, help_heading = "Recording")]
     pub no_overwrite: bool,
     /// Do not fsync after each chunk (a crash still loses at most the open chunk; a power loss
     /// may lose more).
-    #[arg(long)]
+    #[arg(long, help_heading = "Recording")]
     pub no_sync: bool,
     /// Start a new file (NAME_000.mcap, NAME_001.mcap, …) once one holds this much, e.g. 512MiB.
-    #[arg(long, value_name = "SIZE", value_parser = parse_size)]
+    #[arg(long, value_name = "SIZE", value_parser = parse_size, help_heading = "Recording")]
     pub split_size: Option<u64>,
     /// Start a new file once one spans this long, e.g. 10min.
-    #[arg(long, value_name = "TIME", value_parser = parse_duration)]
+    #[arg(long, value_name = "TIME", value_parser = parse_duration, help_heading = "Recording")]
     pub split_duration: Option<Duration>,
 }
 
