@@ -1,7 +1,9 @@
 //! `attitude`: the attitude-estimation pipeline in one binary: `run` starts the whole pipeline;
-//! `imu-reader`, `fuser` and `logger` run one service each (for systemd, or by hand).
+//! `imu-reader`, `fuser` and `logger` run one service each (for systemd, or by hand); `fuse`,
+//! `verify`, `eval`, `plot`, `import` and `export` work on recordings offline.
 
 mod config;
+mod offline;
 mod run;
 mod summary;
 
@@ -11,8 +13,8 @@ use config::CommonArgs;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// Exit codes: 0 success, 1 the pipeline or a service failed, 2 bad command line or
-/// configuration.
+/// Exit codes: 0 success, 1 the pipeline, a service or an offline tool failed (a bad input
+/// file; `verify`: the attitude is not reproduced), 2 bad command line or configuration.
 const EXIT_FAILURE: u8 = 1;
 const EXIT_USAGE: u8 = 2;
 
@@ -72,6 +74,96 @@ enum Command {
     Logger {
         #[command(flatten)]
         logger: logger::service::Args,
+    },
+    /// Run the filter over a file offline (no IPC, as fast as the machine goes).
+    ///
+    /// The same filter code as the live fuser, so the same bits. INPUT and OUTPUT are MCAP or
+    /// CSV, by extension. The filter is the one the input's metadata records (else the
+    /// defaults), with the options given on top. An MCAP output is a complete recording
+    /// (samples, reference, attitudes, metadata saying how it was made) that `verify` and
+    /// `eval` accept; a CSV output has one estimate per row (seq, t_ns, t_s, q_w … q_z,
+    /// roll/pitch/yaw in degrees, gyro bias, status).
+    Fuse {
+        /// Recording (.mcap) or samples (.csv) to fuse.
+        input: PathBuf,
+        /// File to write (.mcap or .csv).
+        #[arg(short, long, value_name = "FILE")]
+        output: PathBuf,
+        #[command(flatten)]
+        filter: fuser::service::Args,
+    },
+    /// Check that a recording's attitudes are reproduced bit for bit by re-running its filter.
+    ///
+    /// Rebuilds the filter from the recorded fuser metadata (or the options given), runs it on
+    /// exactly the samples the live fuser saw, and compares every recorded attitude field but
+    /// the host times. Exit 0 when reproduced, 1 when not (the first mismatch is named). A
+    /// recording whose logger was killed is verified up to its last complete chunk.
+    Verify {
+        /// The recording (.mcap).
+        file: PathBuf,
+        #[command(flatten)]
+        filter: fuser::service::Args,
+    },
+    /// Accuracy of an estimate against the reference orientation.
+    ///
+    /// Inclination error (angle between the true and the estimated vertical), roll, pitch and
+    /// yaw errors (yaw only where the filter has a heading reference), RMSE and maximum, over
+    /// the file and per window of time, next to the accelerometer-only and gyro-only solutions.
+    Eval {
+        /// File with the estimate (.mcap or .csv).
+        file: PathBuf,
+        /// Take the reference from this file's samples instead (.mcap or .csv), matched by
+        /// device time.
+        #[arg(long, value_name = "FILE2")]
+        against: Option<PathBuf>,
+        /// Print JSON (for scripts) instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Window length of the errors over time, s.
+        #[arg(long, value_name = "S", default_value_t = 10.0, value_parser = offline::eval::parse_window)]
+        window: f64,
+    },
+    /// Plot one angle over time (accelerometer only, gyro only, filter, reference) and the
+    /// errors over time, as a PNG: the paper's Figure 1/2 view.
+    Plot {
+        /// Recording (.mcap) or samples (.csv); without a recorded estimate the filter is run.
+        file: PathBuf,
+        /// PNG file to write.
+        #[arg(short, long, value_name = "FILE")]
+        output: PathBuf,
+        /// The angle to plot.
+        #[arg(long, value_enum, default_value = "roll")]
+        angle: offline::plot::Angle,
+    },
+    /// Make a recording (.mcap) from another format.
+    Import {
+        #[command(subcommand)]
+        format: ImportFormat,
+    },
+    /// Write a recording's samples, and its estimates where recorded, as CSV (one row per
+    /// sample; the file can be fused or imported again).
+    Export {
+        /// The recording (.mcap).
+        file: PathBuf,
+        /// CSV file to write.
+        #[arg(short, long, value_name = "FILE")]
+        output: PathBuf,
+    },
+}
+
+/// Formats `attitude import` reads.
+#[derive(Debug, Subcommand)]
+enum ImportFormat {
+    /// CSV with a header row: t_s (or t_ns), gyr_x gyr_y gyr_z (rad/s), acc_x acc_y acc_z
+    /// (m/s², specific force); optional mag_x mag_y mag_z, reference q_w q_x q_y q_z (scalar
+    /// first, body → world; NaN allowed); other columns are ignored. Body frame x forward,
+    /// y left, z up.
+    Csv {
+        /// The CSV file.
+        file: PathBuf,
+        /// The recording to write (.mcap).
+        #[arg(short, long, value_name = "FILE")]
+        output: PathBuf,
     },
 }
 
@@ -141,6 +233,27 @@ fn execute(command: Command, mut cfg: config::FileConfig) -> anyhow::Result<()> 
             logger.apply(&mut cfg.logger);
             logger::service::run(&cfg.pipeline, &cfg.logger).context("logger failed")?;
         }
+        Command::Fuse {
+            input,
+            output,
+            filter,
+        } => offline::fuse::run(&input, &output, &filter)?,
+        Command::Verify { file, filter } => offline::verify::run(&file, &filter)?,
+        Command::Eval {
+            file,
+            against,
+            json,
+            window,
+        } => offline::eval::run(&file, against.as_deref(), json, window)?,
+        Command::Plot {
+            file,
+            output,
+            angle,
+        } => offline::plot::run(&file, &output, angle)?,
+        Command::Import {
+            format: ImportFormat::Csv { file, output },
+        } => offline::convert::import_csv(&file, &output)?,
+        Command::Export { file, output } => offline::convert::export(&file, &output)?,
     }
     Ok(())
 }

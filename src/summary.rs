@@ -7,7 +7,7 @@ use logger::reader::Recording;
 use serde::Serialize;
 use shared::latency::summarize;
 use shared::seq::SeqTracker;
-use shared::{ProcessRole, SampleFlags};
+use shared::{Attitude, ImuSample, ProcessRole, SampleFlags};
 use std::collections::HashMap;
 use std::fmt::Write as _;
 
@@ -58,6 +58,76 @@ pub struct Accuracy {
     pub gyro_only: AttitudeErrors,
 }
 
+/// How an estimate is paired with the sample that holds its reference.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MatchBy {
+    /// The same `seq` (estimate and samples from one recording).
+    Seq,
+    /// The same device time `t_device_ns` (samples from another file).
+    DeviceTime,
+}
+
+/// Per-sample errors of the filter and of the two single-sensor solutions.
+#[derive(Debug, Clone, Default)]
+pub struct AccuracySeries {
+    /// The estimate's errors, for every estimate whose sample has a reference.
+    pub filter: ErrorSeries,
+    /// The accelerometer alone.
+    pub accelerometer_only: ErrorSeries,
+    /// The gyro alone, integrated over every sample from level.
+    pub gyro_only: ErrorSeries,
+    /// Estimates without a matching sample with a reference.
+    pub unmatched: usize,
+}
+
+impl AccuracySeries {
+    /// Errors against the reference orientation of `samples` (`None` when no sample has one).
+    pub fn compute(samples: &[ImuSample], attitudes: &[Attitude], by: MatchBy) -> Option<Self> {
+        if !samples.iter().any(|s| s.has(SampleFlags::REFERENCE)) {
+            return None;
+        }
+        let key = |seq: u64, t: u64| match by {
+            MatchBy::Seq => seq,
+            MatchBy::DeviceTime => t,
+        };
+        let index: HashMap<u64, usize> = samples
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (key(s.seq, s.t_device_ns), i))
+            .collect();
+        let mut out = Self::default();
+        for a in attitudes {
+            match index.get(&key(a.seq, a.t_device_ns)).map(|&i| &samples[i]) {
+                Some(s) if s.has(SampleFlags::REFERENCE) => {
+                    out.filter.push_rpy(a.t_device_ns, a.rpy_rad, s.reference_q)
+                }
+                _ => out.unmatched += 1,
+            }
+        }
+        let mut integrator = GyroIntegrator::default();
+        for s in samples {
+            let g = integrator.step(s);
+            if s.has(SampleFlags::REFERENCE) {
+                out.gyro_only.push_rpy(s.t_device_ns, g, s.reference_q);
+                if let Some(rpy) = accelerometer_rpy(s) {
+                    out.accelerometer_only
+                        .push_rpy(s.t_device_ns, rpy, s.reference_q);
+                }
+            }
+        }
+        Some(out)
+    }
+
+    /// The statistics.
+    pub fn stats(&self) -> Accuracy {
+        Accuracy {
+            filter: self.filter.stats(),
+            accelerometer_only: self.accelerometer_only.stats(),
+            gyro_only: self.gyro_only.stats(),
+        }
+    }
+}
+
 /// What `attitude run` reports.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Summary {
@@ -102,39 +172,8 @@ pub fn summarize_recording(rec: &Recording) -> Summary {
     let l = summarize(&mut latencies);
     let us = |ns: u64| ns as f64 / 1000.0;
 
-    let by_seq: HashMap<u64, usize> = rec
-        .samples
-        .iter()
-        .enumerate()
-        .map(|(i, s)| (s.seq, i))
-        .collect();
-    let has_reference = rec.samples.iter().any(|s| s.has(SampleFlags::REFERENCE));
-    let accuracy = has_reference.then(|| {
-        let mut filter = ErrorSeries::default();
-        for a in &rec.attitudes {
-            if let Some(s) = by_seq.get(&a.seq).map(|&i| &rec.samples[i]) {
-                if s.has(SampleFlags::REFERENCE) {
-                    filter.push_rpy(a.rpy_rad, s.reference_q);
-                }
-            }
-        }
-        let (mut acc, mut gyro) = (ErrorSeries::default(), ErrorSeries::default());
-        let mut integrator = GyroIntegrator::default();
-        for s in rec.samples.iter() {
-            let g = integrator.step(s);
-            if s.has(SampleFlags::REFERENCE) {
-                gyro.push_rpy(g, s.reference_q);
-                if let Some(rpy) = accelerometer_rpy(s) {
-                    acc.push_rpy(rpy, s.reference_q);
-                }
-            }
-        }
-        Accuracy {
-            filter: filter.stats(),
-            accelerometer_only: acc.stats(),
-            gyro_only: gyro.stats(),
-        }
-    });
+    let accuracy =
+        AccuracySeries::compute(&rec.samples, &rec.attitudes, MatchBy::Seq).map(|a| a.stats());
 
     Summary {
         output: rec.path.display().to_string(),
@@ -198,39 +237,42 @@ pub fn render(s: &Summary) -> String {
                 "accuracy     no reference orientation in the recording"
             );
         }
-        Some(a) => {
-            let _ = writeln!(
-                out,
-                "accuracy     error against the reference, degrees: RMSE / max"
-            );
-            let _ = writeln!(
-                out,
-                "             {:<20} {:>15} {:>15} {:>15} {:>15}",
-                "", "roll", "pitch", "yaw", "inclination"
-            );
-            for (name, e) in [
-                ("filter", &a.filter),
-                ("accelerometer only", &a.accelerometer_only),
-                ("gyro only", &a.gyro_only),
-            ] {
-                let cell =
-                    |x: &fuser::eval::ErrorStats| format!("{:.3} / {:.3}", x.rmse_deg, x.max_deg);
-                let yaw = if name == "accelerometer only" {
-                    "-".to_owned()
-                } else {
-                    cell(&e.yaw)
-                };
-                let _ = writeln!(
-                    out,
-                    "             {:<20} {:>15} {:>15} {:>15} {:>15}",
-                    name,
-                    cell(&e.roll),
-                    cell(&e.pitch),
-                    yaw,
-                    cell(&e.inclination)
-                );
-            }
-        }
+        Some(a) => render_accuracy(&mut out, a, true),
     }
     out
+}
+
+/// The accuracy table: RMSE / max per angle and solution, in degrees. Without a heading
+/// reference the filter's yaw is gyro-integrated and shown in brackets.
+pub fn render_accuracy(out: &mut String, a: &Accuracy, yaw_observed: bool) {
+    let _ = writeln!(
+        out,
+        "accuracy     error against the reference, degrees: RMSE / max"
+    );
+    let _ = writeln!(
+        out,
+        "             {:<20} {:>15} {:>15} {:>15} {:>15}",
+        "", "roll", "pitch", "yaw", "inclination"
+    );
+    for (name, e) in [
+        ("filter", &a.filter),
+        ("accelerometer only", &a.accelerometer_only),
+        ("gyro only", &a.gyro_only),
+    ] {
+        let cell = |x: &fuser::eval::ErrorStats| format!("{:.3} / {:.3}", x.rmse_deg, x.max_deg);
+        let yaw = match name {
+            "accelerometer only" => "-".to_owned(),
+            "filter" if !yaw_observed => format!("({})", cell(&e.yaw)),
+            _ => cell(&e.yaw),
+        };
+        let _ = writeln!(
+            out,
+            "             {:<20} {:>15} {:>15} {:>15} {:>15}",
+            name,
+            cell(&e.roll),
+            cell(&e.pitch),
+            yaw,
+            cell(&e.inclination)
+        );
+    }
 }

@@ -71,6 +71,14 @@ impl FilterKind {
             FilterKind::Paper => "paper",
         }
     }
+
+    /// Whether the filter has a heading reference (a magnetometer): only then is its yaw an
+    /// estimate rather than an integral of the gyro that drifts.
+    pub fn observes_heading(self) -> bool {
+        match self {
+            FilterKind::Paper => false,
+        }
+    }
 }
 
 impl Default for FilterConfig {

@@ -5,9 +5,11 @@
 //! - [`filter`]: the [`filter::Filter`] trait and filter selection;
 //! - [`baselines`]: accelerometer-only and gyro-only solutions the paper compares against;
 //! - [`eval`]: attitude errors against a reference;
+//! - [`compare`]: bit-for-bit comparison of attitudes (`attitude verify`);
 //! - [`service`]: the event-driven fuser process.
 
 pub mod baselines;
+pub mod compare;
 pub mod eval;
 pub mod filter;
 pub use shared::frames;

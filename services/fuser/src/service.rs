@@ -75,6 +75,14 @@ pub struct Args {
 impl Args {
     /// Applies the overrides.
     pub fn apply(&self, cfg: &mut Config) {
+        let mut f = cfg.filter_config();
+        self.apply_to_filter(&mut f);
+        cfg.filter = f.filter;
+        cfg.paper = f.paper;
+    }
+
+    /// Applies the overrides to a filter selection (offline tools).
+    pub fn apply_to_filter(&self, cfg: &mut FilterConfig) {
         if let Some(f) = self.filter {
             cfg.filter = f;
         }
@@ -87,6 +95,14 @@ impl Args {
         if let Some(v) = self.bias_walk_var {
             cfg.paper.bias_walk_var = v;
         }
+    }
+
+    /// Whether any override was given.
+    pub fn is_empty(&self) -> bool {
+        self.filter.is_none()
+            && self.gyro_noise_var.is_none()
+            && self.acc_noise_var.is_none()
+            && self.bias_walk_var.is_none()
     }
 }
 
@@ -180,6 +196,64 @@ pub fn session_json(cfg: &Config) -> String {
     )
 }
 
+/// Why a recorded `fuser` metadata record does not give a filter configuration.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SessionConfigError {
+    /// A key the fuser always writes is not there.
+    #[error("the fuser metadata has no {0:?} entry")]
+    Missing(String),
+    /// The filter name is not one this build knows.
+    #[error("the fuser metadata names filter {0:?}, which this build does not have")]
+    UnknownFilter(String),
+    /// A parameter is not a number.
+    #[error("the fuser metadata entry {key:?} = {value:?} is not a number")]
+    BadNumber {
+        /// The entry.
+        key: String,
+        /// Its text.
+        value: String,
+    },
+}
+
+/// The filter selection and parameters a [`session_json`] record describes (as the logger
+/// stores it: one string per entry); the exact inverse, bit for bit, of what was written.
+pub fn filter_config_from_session(
+    values: &std::collections::BTreeMap<String, String>,
+) -> Result<FilterConfig, SessionConfigError> {
+    let get = |key: &str| {
+        values
+            .get(key)
+            .ok_or_else(|| SessionConfigError::Missing(key.to_owned()))
+    };
+    let name = get("filter")?;
+    let filter = <FilterKind as clap::ValueEnum>::value_variants()
+        .iter()
+        .copied()
+        .find(|k| k.name() == name)
+        .ok_or_else(|| SessionConfigError::UnknownFilter(name.clone()))?;
+    let num = |key: &str| {
+        let text = get(key)?;
+        text.parse::<f64>()
+            .map_err(|_| SessionConfigError::BadNumber {
+                key: key.to_owned(),
+                value: text.clone(),
+            })
+    };
+    let paper = crate::paper::Params {
+        gyro_noise_var: num("paper.gyro_noise_var")?,
+        acc_noise_var: num("paper.acc_noise_var")?,
+        bias_walk_var: num("paper.bias_walk_var")?,
+        initial_angle_var: num("paper.initial_angle_var")?,
+        initial_bias_var: num("paper.initial_bias_var")?,
+        gravity_mps2: num("paper.gravity_mps2")?,
+        max_dt_s: num("paper.max_dt_s")?,
+        min_cos_pitch: num("paper.min_cos_pitch")?,
+        acc_gate_fraction: num("paper.acc_gate_fraction")?,
+        divergence_var: num("paper.divergence_var")?,
+    };
+    Ok(FilterConfig { filter, paper })
+}
+
 /// Runs the fuser until SIGINT/SIGTERM, then drains what is queued and stops.
 pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     let filter = cfg.filter_config().build().map_err(Error::Config)?;
@@ -202,6 +276,10 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             Duration::from_secs_f64(cfg.wait_timeout_s.max(0.0)),
         )?;
     }
+    // The session record is history: a subscriber gets it only once this publisher updates its
+    // connections. A run shorter than one health period would otherwise never deliver it, and
+    // the recording would not say which filter made it (so `attitude verify` could not rebuild it).
+    session_out.update_connections()?;
     let samples_in = pipeline.subscriber::<ImuSample>(Topic::Imu)?;
     tracing::info!(
         filter = filter.name(),
@@ -253,6 +331,11 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         if id.has_event_from(&on_sample) || id.has_event_from(&on_attach) {
             drain(&mut failure);
         }
+        if id.has_event_from(&on_attach) {
+            if let Err(e) = session_out.update_connections() {
+                failure.get_or_insert(e);
+            }
+        }
         if id.has_event_from(&on_tick) {
             let h = runner.borrow_mut().report(false);
             if let Err(e) = health_out
@@ -270,6 +353,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     });
     // Whatever ended the loop (a signal, mostly), what is already queued still gets fused.
     drain(&mut failure);
+    session_out.update_connections()?;
     let final_health = runner.borrow_mut().report(true);
     health_out.publish(final_health)?;
     if let Some(e) = failure {
@@ -288,4 +372,50 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     };
     tracing::info!(?report, "fuser stopped");
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn as_metadata(json: &str) -> std::collections::BTreeMap<String, String> {
+        // What the logger stores: every entry of the JSON object as a string.
+        let mut out = std::collections::BTreeMap::new();
+        let body = json.trim_start_matches('{').trim_end_matches('}');
+        for pair in body.split("\",\"") {
+            let pair = pair.trim_matches('"');
+            if let Some((k, v)) = pair.split_once("\":\"") {
+                out.insert(k.to_owned(), v.to_owned());
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_session_record_gives_back_every_parameter_bit_for_bit() {
+        let mut cfg = Config::default();
+        cfg.paper.acc_noise_var = 0.1 + 0.2; // not a short decimal
+        cfg.paper.bias_walk_var = 1.234_567_890_123_456_7e-9;
+        cfg.paper.max_dt_s = std::f64::consts::PI / 30.0;
+        let back = filter_config_from_session(&as_metadata(&session_json(&cfg))).unwrap();
+        assert_eq!(back, cfg.filter_config());
+        assert_eq!(
+            back.paper.acc_noise_var.to_bits(),
+            cfg.paper.acc_noise_var.to_bits()
+        );
+    }
+
+    #[test]
+    fn a_session_record_without_a_parameter_names_it() {
+        let mut m = as_metadata(&session_json(&Config::default()));
+        m.remove("paper.max_dt_s");
+        let err = filter_config_from_session(&m).unwrap_err();
+        assert!(err.to_string().contains("paper.max_dt_s"), "{err}");
+        m.insert("paper.max_dt_s".into(), "fast".into());
+        m.insert("filter".into(), "vqf".into());
+        assert_eq!(
+            filter_config_from_session(&m),
+            Err(SessionConfigError::UnknownFilter("vqf".into()))
+        );
+    }
 }

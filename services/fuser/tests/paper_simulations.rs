@@ -40,11 +40,11 @@ fn simulate(profile: Profile, seed: u64, acc_noise_var: f64) -> Outcome {
     let mut gyro = GyroIntegrator::default();
     for s in Synthetic::new(&cfg).unwrap() {
         let est = filter.step(&s);
-        f.push_rpy(est.rpy_rad, s.reference_q);
+        f.push_rpy(s.t_device_ns, est.rpy_rad, s.reference_q);
         if let Some(rpy) = accelerometer_rpy(&s) {
-            a.push_rpy(rpy, s.reference_q);
+            a.push_rpy(s.t_device_ns, rpy, s.reference_q);
         }
-        g.push_rpy(gyro.step(&s), s.reference_q);
+        g.push_rpy(s.t_device_ns, gyro.step(&s), s.reference_q);
     }
     Outcome {
         filter: f.stats(),

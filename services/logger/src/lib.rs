@@ -16,14 +16,16 @@
 //! ```
 //!
 //! Modules: [`schemas`] (schema texts), [`cdr`] (encoding and decoding), [`writer`] (the
-//! [`Recorder`]), [`reader`] ([`read_recording`]), [`service`] (the logger process: [`run`]).
+//! [`Recorder`]), [`reader`] ([`read_recording`]), [`csv`] (samples and
+//! attitudes as CSV), [`service`] (the logger process: [`run`]).
 
 pub mod cdr;
+pub mod csv;
 pub mod reader;
 pub mod schemas;
 pub mod service;
 pub mod writer;
 
-pub use reader::{read_recording, ReadError, Recording};
+pub use reader::{read_recording, read_recording_with, ReadError, ReadOptions, Recording};
 pub use service::{run, run_until, Args, Config, Error, RunReport};
-pub use writer::{Channel, Recorder, RecorderOptions, RecorderStats, WriteError};
+pub use writer::{write_session, Channel, Recorder, RecorderOptions, RecorderStats, WriteError};

@@ -28,10 +28,11 @@ use mcap::records::{op, Record};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use mcap::McapError;
 use shared::{Attitude, Health, ImuSample};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
+use std::sync::{mpsc, Mutex, RwLock};
 
 /// Largest uncompressed chunk accepted, bytes (the writer's chunks are about 1 MiB).
 pub const MAX_CHUNK_BYTES: usize = 256 << 20;
@@ -126,6 +127,9 @@ pub struct Recording {
 struct ChannelInfo {
     topic: String,
     known: Option<Channel>,
+    /// Messages read on this channel (folded into [`Recording::counts`] at the end, so that
+    /// the hot loop neither allocates nor compares topic strings).
+    count: u64,
 }
 
 struct State {
@@ -133,6 +137,7 @@ struct State {
     schemas: BTreeMap<u16, String>,
     channels: BTreeMap<u16, ChannelInfo>,
     notes: Vec<String>,
+    options: ReadOptions,
 }
 
 /// Reads `path` from start to end; see the module docs.
@@ -141,6 +146,25 @@ struct State {
 /// message that does not decode; truncation and damaged chunks are reported in
 /// [`Recording::complete`] and [`Recording::note`], with everything before them returned.
 pub fn read_recording(path: &Path) -> Result<Recording, ReadError> {
+    read_recording_with(path, ReadOptions::default())
+}
+
+/// What [`read_recording_with`] decodes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// Decode `/attitude/detail` into [`Recording::attitudes`]; when false they are only
+    /// counted (a tool that recomputes them reads faster). Default true.
+    pub attitudes: bool,
+}
+
+impl Default for ReadOptions {
+    fn default() -> Self {
+        Self { attitudes: true }
+    }
+}
+
+/// As [`read_recording`], decoding what `options` asks for.
+pub fn read_recording_with(path: &Path, options: ReadOptions) -> Result<Recording, ReadError> {
     let io = |source| ReadError::Io {
         path: path.to_owned(),
         source,
@@ -156,6 +180,7 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReadError> {
         schemas: BTreeMap::new(),
         channels: BTreeMap::new(),
         notes: Vec::new(),
+        options,
     };
     let mut magic = [0u8; 8];
     let mut got = 0;
@@ -189,28 +214,91 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReadError> {
     let mut offset: u64 = mcap::MAGIC.len() as u64;
     let mut footer = false;
     let mut stopped: Option<McapError> = None;
-    while let Some(event) = reader.next_event() {
-        match event {
-            Ok(LinearReadEvent::ReadRequest(need)) => {
-                let buf = reader.insert(need.clamp(1, READ_BLOCK));
-                let n = read_some(&mut file, buf).map_err(io)?;
-                reader.notify_read(n);
-            }
-            Ok(LinearReadEvent::Record { opcode, data }) => {
-                let len = data.len() as u64;
-                if opcode == op::FOOTER {
-                    footer = true;
+    // Chunks are decompressed and decoded by worker threads while this thread reads on; their
+    // results, and every other record, are applied strictly in file order, so the outcome is
+    // that of a sequential read.
+    let workers = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .clamp(1, MAX_DECODE_THREADS);
+    let known = RwLock::new(BTreeMap::new());
+    let (job_tx, job_rx) = mpsc::sync_channel::<ChunkJob>(workers);
+    let job_rx = Mutex::new(job_rx);
+    std::thread::scope(|scope| -> Result<(), ReadError> {
+        let (done_tx, done_rx) = mpsc::channel::<(u64, ChunkResult)>();
+        for _ in 0..workers {
+            let (job_rx, done_tx, known) = (&job_rx, done_tx.clone(), &known);
+            scope.spawn(move || loop {
+                let job = match job_rx.lock() {
+                    Ok(rx) => rx.recv(),
+                    Err(_) => return,
+                };
+                let Ok(job) = job else { return };
+                let snapshot = known.read().map(|k| k.clone()).unwrap_or_default();
+                let result = decode_chunk(&job.bytes, job.offset, &snapshot);
+                if done_tx.send((job.index, result)).is_err() {
+                    return;
                 }
-                process_top_level(&mut st, opcode, data, offset)?;
-                offset += 1 + 8 + len;
-                st.rec.recovered_bytes = offset;
-            }
-            Err(e) => {
-                stopped = Some(e);
-                break;
-            }
+            });
         }
-    }
+        drop(done_tx);
+        let mut order = Ordered {
+            pending: VecDeque::new(),
+            done: BTreeMap::new(),
+            next_index: 0,
+            done_rx,
+            known: &known,
+        };
+        let outcome = (|| {
+            while let Some(event) = reader.next_event() {
+                match event {
+                    Ok(LinearReadEvent::ReadRequest(need)) => {
+                        let buf = reader.insert(need.clamp(1, READ_BLOCK));
+                        let n = read_some(&mut file, buf).map_err(io)?;
+                        reader.notify_read(n);
+                    }
+                    Ok(LinearReadEvent::Record { opcode, data }) => {
+                        let len = data.len() as u64;
+                        if opcode == op::FOOTER {
+                            footer = true;
+                        }
+                        if opcode == op::CHUNK {
+                            let index = order.next_index;
+                            order.next_index += 1;
+                            order.pending.push_back(Pending::Chunk(index));
+                            // A full queue blocks here until a worker takes a job: the memory
+                            // in flight stays bounded.
+                            let job = ChunkJob {
+                                index,
+                                offset,
+                                bytes: chunk_record(data),
+                            };
+                            if job_tx.send(job).is_err() {
+                                break;
+                            }
+                        } else if opcode != op::MESSAGE_INDEX {
+                            // Message indexes are not needed for a linear read: not even parsed.
+                            order.pending.push_back(Pending::Record {
+                                opcode,
+                                data: data.to_vec(),
+                                offset,
+                            });
+                        }
+                        order.apply_ready(&mut st, false)?;
+                        offset += 1 + 8 + len;
+                        st.rec.recovered_bytes = offset;
+                    }
+                    Err(e) => {
+                        stopped = Some(e);
+                        break;
+                    }
+                }
+            }
+            Ok(())
+        })();
+        drop(job_tx);
+        outcome?;
+        order.apply_ready(&mut st, true)
+    })?;
     match stopped {
         None if footer => {
             st.rec.complete = true;
@@ -246,6 +334,9 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReadError> {
             total_bytes - st.rec.recovered_bytes
         ));
     }
+    for info in st.channels.values().filter(|c| c.count > 0) {
+        *st.rec.counts.entry(info.topic.clone()).or_insert(0) += info.count;
+    }
     if !st.notes.is_empty() {
         let mut note = st.notes.join("; ");
         if !st.rec.complete {
@@ -255,7 +346,12 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReadError> {
                 total_bytes,
                 st.rec.chunks,
                 st.rec.samples.len(),
-                st.rec.attitudes.len(),
+                // Counted, not decoded, when the attitudes were not asked for.
+                st.rec
+                    .counts
+                    .get(Channel::AttitudeDetail.topic())
+                    .copied()
+                    .unwrap_or(0),
                 st.rec.health.len()
             ));
         }
@@ -326,17 +422,120 @@ fn describe_tail(file: &mut File, offset: u64, total: u64) -> String {
     s
 }
 
-fn process_top_level(
+/// Threads decoding chunks at most.
+const MAX_DECODE_THREADS: usize = 4;
+
+/// A chunk for a worker: its whole record (opcode, length, body).
+struct ChunkJob {
+    index: u64,
+    offset: u64,
+    bytes: Vec<u8>,
+}
+
+/// What a worker made of one chunk, in the chunk's order.
+#[derive(Default)]
+struct ChunkResult {
+    items: Vec<Item>,
+    /// Why the rest of the chunk (or all of it) was skipped, if it was.
+    damage: Option<String>,
+}
+
+/// One record of a chunk.
+enum Item {
+    Sample(u16, ImuSample),
+    Attitude(u16, Attitude),
+    Health(u16, Health),
+    /// A message on a channel this reader does not decode (only counted).
+    Counted(u16),
+    /// A message on a channel the worker did not know yet: decoded when applied.
+    Raw(u16, Vec<u8>),
+    /// A message that did not decode.
+    Bad(u16, CdrError),
+    /// A schema, channel, metadata or other record inside the chunk.
+    Record(u8, Vec<u8>),
+}
+
+/// Records waiting to be applied, in file order.
+enum Pending {
+    Chunk(u64),
+    Record {
+        opcode: u8,
+        data: Vec<u8>,
+        offset: u64,
+    },
+}
+
+struct Ordered<'a> {
+    pending: VecDeque<Pending>,
+    done: BTreeMap<u64, ChunkResult>,
+    next_index: u64,
+    done_rx: mpsc::Receiver<(u64, ChunkResult)>,
+    known: &'a RwLock<BTreeMap<u16, Option<Channel>>>,
+}
+
+impl Ordered<'_> {
+    /// Applies every pending record whose turn has come; with `all`, waits for the workers
+    /// until nothing is pending.
+    fn apply_ready(&mut self, st: &mut State, all: bool) -> Result<(), ReadError> {
+        while let Ok((i, r)) = self.done_rx.try_recv() {
+            self.done.insert(i, r);
+        }
+        while let Some(front) = self.pending.front() {
+            match front {
+                Pending::Record { .. } => {
+                    if let Some(Pending::Record {
+                        opcode,
+                        data,
+                        offset,
+                    }) = self.pending.pop_front()
+                    {
+                        apply_record(st, opcode, &data, offset, self.known)?;
+                    }
+                }
+                Pending::Chunk(index) => {
+                    let index = *index;
+                    let result = match self.done.remove(&index) {
+                        Some(r) => r,
+                        None if all => match self.done_rx.recv() {
+                            Ok((i, r)) => {
+                                self.done.insert(i, r);
+                                continue;
+                            }
+                            // Every worker is gone: nothing more will come.
+                            Err(_) => ChunkResult {
+                                items: Vec::new(),
+                                damage: Some("a decoding thread failed".to_owned()),
+                            },
+                        },
+                        None => return Ok(()),
+                    };
+                    self.pending.pop_front();
+                    apply_chunk(st, result, self.known)?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The whole chunk record (opcode, length, body), as the chunk reader wants it.
+fn chunk_record(body: &[u8]) -> Vec<u8> {
+    let mut bytes = Vec::with_capacity(9 + body.len());
+    bytes.push(op::CHUNK);
+    bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    bytes.extend_from_slice(body);
+    bytes
+}
+
+fn apply_record(
     st: &mut State,
     opcode: u8,
     data: &[u8],
     offset: u64,
+    known: &RwLock<BTreeMap<u16, Option<Channel>>>,
 ) -> Result<(), ReadError> {
-    if opcode == op::CHUNK {
-        return process_chunk(st, data, offset);
-    }
     match mcap::parse_record(opcode, data) {
-        Ok(record) => process_record(st, record),
+        Ok(record) => process_record(st, record, known),
         Err(e) => {
             st.notes.push(format!(
                 "a record (opcode 0x{opcode:02x}) at byte {offset} is malformed and was skipped: {e}"
@@ -346,13 +545,11 @@ fn process_top_level(
     }
 }
 
-fn process_chunk(st: &mut State, body: &[u8], offset: u64) -> Result<(), ReadError> {
-    // Re-read the complete chunk record with a reader that checks its CRC before yielding any
-    // of its records, and bounds every length by MAX_CHUNK_BYTES.
-    let mut bytes = Vec::with_capacity(9 + body.len());
-    bytes.push(op::CHUNK);
-    bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
-    bytes.extend_from_slice(body);
+/// Decodes one chunk (a worker's job): checks its CRC before yielding any of its records,
+/// bounds every length by [`MAX_CHUNK_BYTES`], and decodes the messages of the channels in
+/// `known` (the channels defined before this chunk).
+fn decode_chunk(bytes: &[u8], offset: u64, known: &BTreeMap<u16, Option<Channel>>) -> ChunkResult {
+    let mut out = ChunkResult::default();
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
             .with_skip_start_magic(true)
@@ -367,37 +564,132 @@ fn process_chunk(st: &mut State, body: &[u8], offset: u64) -> Result<(), ReadErr
                 if fed {
                     reader.notify_read(0);
                 } else {
-                    reader.insert(bytes.len()).copy_from_slice(&bytes);
+                    reader.insert(bytes.len()).copy_from_slice(bytes);
                     reader.notify_read(bytes.len());
                     fed = true;
                 }
             }
             Ok(LinearReadEvent::Record { opcode, data }) => {
+                if opcode != op::MESSAGE {
+                    out.items.push(Item::Record(opcode, data.to_vec()));
+                    continue;
+                }
                 match mcap::parse_record(opcode, data) {
-                    Ok(record) => process_record(st, record)?,
+                    Ok(Record::Message { header, data }) => {
+                        let id = header.channel_id;
+                        out.items.push(match known.get(&id) {
+                            None => Item::Raw(id, data.into_owned()),
+                            Some(Some(Channel::ImuSample)) => match cdr::decode_imu_sample(&data) {
+                                Ok(s) => Item::Sample(id, s),
+                                Err(e) => Item::Bad(id, e),
+                            },
+                            Some(Some(Channel::AttitudeDetail)) => {
+                                match cdr::decode_attitude_detail(&data) {
+                                    Ok(a) => Item::Attitude(id, a),
+                                    Err(e) => Item::Bad(id, e),
+                                }
+                            }
+                            Some(Some(Channel::Diagnostics)) => match cdr::decode_health(&data) {
+                                Ok(h) => Item::Health(id, h),
+                                Err(e) => Item::Bad(id, e),
+                            },
+                            Some(_) => Item::Counted(id),
+                        });
+                    }
+                    Ok(_) => {}
                     Err(e) => {
-                        st.rec.damaged_chunks += 1;
-                        st.notes.push(format!(
-                        "the chunk at byte {offset} holds a malformed record (rest of chunk skipped): {e}"
-                    ));
-                        return Ok(());
+                        out.damage = Some(format!(
+                            "the chunk at byte {offset} holds a malformed record (rest of chunk skipped): {e}"
+                        ));
+                        return out;
                     }
                 }
             }
             Err(e) => {
-                st.rec.damaged_chunks += 1;
-                st.notes.push(format!(
+                out.damage = Some(format!(
                     "the chunk at byte {offset} is damaged and was skipped: {e}"
                 ));
-                return Ok(());
+                return out;
             }
         }
     }
-    st.rec.chunks += 1;
+    out
+}
+
+/// Applies a decoded chunk to the recording, in order.
+fn apply_chunk(
+    st: &mut State,
+    result: ChunkResult,
+    known: &RwLock<BTreeMap<u16, Option<Channel>>>,
+) -> Result<(), ReadError> {
+    for item in result.items {
+        let id = match &item {
+            Item::Sample(id, _)
+            | Item::Attitude(id, _)
+            | Item::Health(id, _)
+            | Item::Counted(id)
+            | Item::Bad(id, _) => *id,
+            Item::Raw(id, data) => {
+                let header = mcap::records::MessageHeader {
+                    channel_id: *id,
+                    sequence: 0,
+                    log_time: 0,
+                    publish_time: 0,
+                };
+                let data = std::borrow::Cow::Borrowed(data.as_slice());
+                process_record(st, Record::Message { header, data }, known)?;
+                continue;
+            }
+            Item::Record(opcode, data) => {
+                match mcap::parse_record(*opcode, data) {
+                    Ok(record) => process_record(st, record, known)?,
+                    Err(e) => {
+                        st.rec.damaged_chunks += 1;
+                        st.notes.push(format!(
+                            "a chunk holds a malformed record (rest of chunk skipped): {e}"
+                        ));
+                        return Ok(());
+                    }
+                }
+                continue;
+            }
+        };
+        let Some(info) = st.channels.get_mut(&id) else {
+            st.rec.orphan_messages += 1;
+            continue;
+        };
+        let index = info.count;
+        info.count += 1;
+        match item {
+            Item::Sample(_, s) => st.rec.samples.push(s),
+            Item::Attitude(_, a) => st.rec.attitudes.push(a),
+            Item::Health(_, h) => st.rec.health.push(h),
+            Item::Bad(_, source) => {
+                return Err(ReadError::Decode {
+                    path: st.rec.path.clone(),
+                    topic: info.topic.clone(),
+                    index,
+                    source,
+                })
+            }
+            _ => {}
+        }
+    }
+    match result.damage {
+        Some(note) => {
+            st.rec.damaged_chunks += 1;
+            st.notes.push(note);
+        }
+        None => st.rec.chunks += 1,
+    }
     Ok(())
 }
 
-fn process_record(st: &mut State, record: Record<'_>) -> Result<(), ReadError> {
+fn process_record(
+    st: &mut State,
+    record: Record<'_>,
+    known: &RwLock<BTreeMap<u16, Option<Channel>>>,
+) -> Result<(), ReadError> {
     match record {
         Record::Header(h) => {
             st.rec.profile = h.profile;
@@ -407,8 +699,8 @@ fn process_record(st: &mut State, record: Record<'_>) -> Result<(), ReadError> {
             st.schemas.insert(header.id, header.name);
         }
         Record::Channel(c) => {
-            let known = Channel::from_topic(&c.topic);
-            if let Some(channel) = known {
+            let known_channel = Channel::from_topic(&c.topic);
+            if let Some(channel) = known_channel {
                 let expected = channel.schema().name();
                 let schema = st
                     .schemas
@@ -425,22 +717,30 @@ fn process_record(st: &mut State, record: Record<'_>) -> Result<(), ReadError> {
                     });
                 }
             }
+            // What the decoding threads decode: not the attitudes when they are not wanted.
+            let decoded =
+                known_channel.filter(|ch| st.options.attitudes || *ch != Channel::AttitudeDetail);
+            if let Ok(mut k) = known.write() {
+                k.insert(c.id, decoded);
+            }
+            let count = st.channels.get(&c.id).map_or(0, |old| old.count);
             st.channels.insert(
                 c.id,
                 ChannelInfo {
                     topic: c.topic,
-                    known,
+                    known: known_channel,
+                    count,
                 },
             );
         }
         Record::Message { header, data } => {
-            let Some(info) = st.channels.get(&header.channel_id) else {
+            let Some(info) = st.channels.get_mut(&header.channel_id) else {
                 st.rec.orphan_messages += 1;
                 return Ok(());
             };
-            let count = st.rec.counts.entry(info.topic.clone()).or_insert(0);
-            let index = *count;
-            *count += 1;
+            let index = info.count;
+            info.count += 1;
+            let info = &*info;
             let decode_err = |source| ReadError::Decode {
                 path: st.rec.path.clone(),
                 topic: info.topic.clone(),
@@ -452,7 +752,7 @@ fn process_record(st: &mut State, record: Record<'_>) -> Result<(), ReadError> {
                     let s = cdr::decode_imu_sample(&data).map_err(decode_err)?;
                     st.rec.samples.push(s);
                 }
-                Some(Channel::AttitudeDetail) => {
+                Some(Channel::AttitudeDetail) if st.options.attitudes => {
                     let a = cdr::decode_attitude_detail(&data).map_err(decode_err)?;
                     st.rec.attitudes.push(a);
                 }
@@ -488,6 +788,38 @@ mod tests {
             read_recording(&path),
             Err(ReadError::NotMcap { .. })
         ));
+    }
+
+    #[test]
+    fn attitudes_not_asked_for_are_counted_but_not_decoded() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.mcap");
+        let samples: Vec<ImuSample> = (0..50)
+            .map(|seq| ImuSample {
+                seq,
+                ..ImuSample::default()
+            })
+            .collect();
+        let attitudes: Vec<Attitude> = (0..50)
+            .map(|seq| Attitude {
+                seq,
+                ..Attitude::default()
+            })
+            .collect();
+        let options = crate::RecorderOptions {
+            sync_each_chunk: false,
+            chunk_size_bytes: 2048, // many chunks, decoded by several threads
+            ..crate::RecorderOptions::default()
+        };
+        crate::write_session(&path, &options, &[], &samples, &attitudes).unwrap();
+        let all = read_recording(&path).unwrap();
+        assert_eq!((all.samples, all.attitudes), (samples.clone(), attitudes));
+        assert!(all.chunks > 5, "{}", all.chunks);
+        let lean = read_recording_with(&path, ReadOptions { attitudes: false }).unwrap();
+        assert_eq!(lean.samples, samples);
+        assert!(lean.attitudes.is_empty());
+        assert_eq!(lean.counts["/attitude/detail"], 50);
+        assert_eq!(lean.counts, all.counts);
     }
 
     #[test]

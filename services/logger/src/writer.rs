@@ -532,6 +532,35 @@ impl Recorder {
     }
 }
 
+/// Writes a whole recording at once (offline tools: `attitude fuse`, `import`): the metadata
+/// records first, then every sample followed by the attitudes of its `seq`, in order.
+/// Attitudes are matched to samples in a single pass, so they must come in the samples' order;
+/// those left over are written at the end. No sample has a host log time here, so MCAP
+/// `log_time` is the device time `t_device_ns` (and chunks close by device time and size).
+pub fn write_session(
+    path: &Path,
+    options: &RecorderOptions,
+    metadata: &[(&str, BTreeMap<String, String>)],
+    samples: &[ImuSample],
+    attitudes: &[Attitude],
+) -> Result<RecorderStats, WriteError> {
+    let mut rec = Recorder::create(path, options)?;
+    for (name, values) in metadata {
+        rec.write_metadata(name, values.clone())?;
+    }
+    let mut next = attitudes.iter().peekable();
+    for s in samples {
+        rec.write_imu(s, s.t_device_ns)?;
+        while let Some(a) = next.next_if(|a| a.seq == s.seq) {
+            rec.write_attitude(a, a.t_device_ns)?;
+        }
+    }
+    for a in next {
+        rec.write_attitude(a, a.t_device_ns)?;
+    }
+    rec.finish()
+}
+
 /// The entries of a SessionInfo JSON text as metadata strings.
 pub fn session_values(text: &str) -> BTreeMap<String, String> {
     match serde_json::from_str::<serde_json::Value>(text) {

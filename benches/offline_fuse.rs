@@ -1,0 +1,157 @@
+//! Throughput of `attitude fuse` from MCAP and from CSV: the real binary on a generated
+//! recording (the paper's simulation 2 at 2 kHz, with its live-style attitudes), plus the phases
+//! it is made of (read, filter, write) timed in process with the same library calls.
+//!
+//! Run: `cargo bench --bench offline_fuse` (release build). `OFFLINE_BENCH_MINUTES` sets the
+//! recording's length (default 10 min = 1.2 M samples); each case runs 5 times, medians printed.
+//! Target (issue 4): over 1 M samples/s from MCAP, i.e. an hour at 2 kHz in under 10 s.
+
+use fuser::filter::FilterConfig;
+use imu_reader::synthetic::{Profile, Synthetic, SyntheticConfig};
+use logger::RecorderOptions;
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+const RUNS: usize = 5;
+
+fn median(mut v: Vec<Duration>) -> Duration {
+    v.sort();
+    v[v.len() / 2]
+}
+
+fn time<T>(f: impl FnOnce() -> T) -> (Duration, T) {
+    let start = Instant::now();
+    let out = f();
+    (start.elapsed(), out)
+}
+
+fn report(what: &str, samples: usize, runs: Vec<Duration>) {
+    let m = median(runs);
+    println!(
+        "{what:<44} median {:>8.3} s  {:>6.2} M samples/s",
+        m.as_secs_f64(),
+        samples as f64 / m.as_secs_f64() / 1e6
+    );
+}
+
+fn fuse_binary(input: &Path, output: &Path) -> Duration {
+    let (d, status) = time(|| {
+        Command::new(env!("CARGO_BIN_EXE_attitude"))
+            .args([
+                "fuse".as_ref(),
+                input.as_os_str(),
+                "-o".as_ref(),
+                output.as_os_str(),
+            ])
+            .env("RUST_LOG", "warn")
+            .stdout(std::process::Stdio::null())
+            .status()
+    });
+    match status {
+        Ok(s) if s.success() => d,
+        other => panic!("attitude fuse failed: {other:?}"),
+    }
+}
+
+fn main() {
+    // `cargo bench` passes `--bench`; a filter argument is ignored (one bench here).
+    let minutes: f64 = std::env::var("OFFLINE_BENCH_MINUTES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(10.0);
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mcap_in = dir.path().join("in.mcap");
+    let csv_in = dir.path().join("in.csv");
+
+    let cfg = SyntheticConfig {
+        profile: Profile::PaperSim2,
+        rate_hz: Some(2000.0),
+        duration_s: minutes * 60.0,
+        realtime: false,
+        ..Default::default()
+    };
+    let samples: Vec<_> = Synthetic::new(&cfg).expect("synthetic").collect();
+    let filter_cfg = FilterConfig::default();
+    let mut filter = filter_cfg.build().expect("filter");
+    let attitudes = fuser::fuse_offline(filter.as_mut(), &samples);
+    let fuser_meta = logger::writer::session_values(&fuser::service::session_json(
+        &fuser::service::Config::default(),
+    ));
+    // As `attitude fuse` writes (src/offline/fuse.rs: offline_options).
+    let options = RecorderOptions {
+        sync_each_chunk: false,
+        compression_level: 1,
+        ..RecorderOptions::default()
+    };
+    logger::write_session(
+        &mcap_in,
+        &options,
+        &[("fuser", fuser_meta)],
+        &samples,
+        &attitudes,
+    )
+    .expect("write input");
+    logger::csv::write_samples_csv(&csv_in, &samples, &|_| None).expect("write csv");
+    let n = samples.len();
+    let size = |p: &Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0) as f64 / 1e6;
+    println!(
+        "input: {n} samples ({minutes} min at 2 kHz); {:.0} MB MCAP, {:.0} MB CSV",
+        size(&mcap_in),
+        size(&csv_in)
+    );
+
+    // The real command, end to end (process start, read, filter, write).
+    for (input, out) in [
+        (&mcap_in, "out.mcap"),
+        (&mcap_in, "out.csv"),
+        (&csv_in, "out2.csv"),
+        (&csv_in, "out2.mcap"),
+    ] {
+        let output = dir.path().join(out);
+        let runs = (0..RUNS).map(|_| fuse_binary(input, &output)).collect();
+        let name = format!(
+            "attitude fuse {} -o {}",
+            input.file_name().unwrap_or_default().to_string_lossy(),
+            out
+        );
+        report(&name, n, runs);
+    }
+
+    // The phases, with the command's library calls.
+    let mut runs = Vec::new();
+    for _ in 0..RUNS {
+        let (d, rec) = time(|| logger::read_recording(&mcap_in).expect("read"));
+        assert_eq!(rec.samples.len(), n);
+        runs.push(d);
+    }
+    report("  read_recording (MCAP: samples + attitudes)", n, runs);
+    let lean = logger::ReadOptions { attitudes: false };
+    let runs = (0..RUNS)
+        .map(|_| time(|| logger::read_recording_with(&mcap_in, lean).expect("read")).0)
+        .collect();
+    report("  read_recording_with (samples only, as fuse)", n, runs);
+    let runs = (0..RUNS)
+        .map(|_| time(|| logger::csv::read_csv(&csv_in).expect("read csv")).0)
+        .collect();
+    report("  read_csv", n, runs);
+    let runs = (0..RUNS)
+        .map(|_| {
+            let mut f = filter_cfg.build().expect("filter");
+            time(|| fuser::fuse_offline(f.as_mut(), &samples)).0
+        })
+        .collect();
+    report("  fuse_offline (paper filter)", n, runs);
+    let out = dir.path().join("phase.mcap");
+    let runs = (0..RUNS)
+        .map(|_| {
+            time(|| logger::write_session(&out, &options, &[], &samples, &attitudes).expect("w")).0
+        })
+        .collect();
+    report("  write_session (MCAP, zstd level 1)", n, runs);
+    let out = dir.path().join("phase.csv");
+    let runs = (0..RUNS)
+        .map(|_| time(|| logger::csv::write_attitudes_csv(&out, &attitudes).expect("w")).0)
+        .collect();
+    report("  write_attitudes_csv", n, runs);
+}

@@ -1,0 +1,133 @@
+//! Offline tools on recordings: `fuse`, `verify`, `eval`, `plot`, `import csv`, `export`.
+//!
+//! Everything here works on a [`Recording`]: an MCAP file read back by the logger's linear,
+//! truncation-safe reader, or a CSV file (see `logger::csv`) turned into one. The filter code is
+//! the live fuser's, called without IPC.
+
+pub mod convert;
+pub mod eval;
+pub mod fuse;
+pub mod plot;
+pub mod verify;
+
+use anyhow::{bail, Context, Result};
+use fuser::filter::FilterConfig;
+use logger::Recording;
+use std::path::Path;
+
+/// The two file formats, told apart by extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// `.mcap`: a recording.
+    Mcap,
+    /// `.csv`: samples, or estimates.
+    Csv,
+}
+
+impl Format {
+    /// The format of `path`, by its extension.
+    pub fn of(path: &Path) -> Result<Self> {
+        match path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .as_deref()
+        {
+            Some("mcap") => Ok(Format::Mcap),
+            Some("csv") => Ok(Format::Csv),
+            _ => bail!(
+                "cannot tell the format of {}: the name must end in .mcap or .csv",
+                path.display()
+            ),
+        }
+    }
+}
+
+/// Reads an MCAP or CSV file (by extension). A truncated MCAP file is read up to its last
+/// complete chunk; what was lost is in [`Recording::note`].
+pub fn load(path: &Path) -> Result<Recording> {
+    load_with(path, logger::ReadOptions::default())
+}
+
+/// As [`load`]; `options` says what an MCAP file's reader decodes.
+pub fn load_with(path: &Path, options: logger::ReadOptions) -> Result<Recording> {
+    match Format::of(path)? {
+        Format::Mcap => Ok(logger::read_recording_with(path, options)?),
+        Format::Csv => {
+            let data = logger::csv::read_csv(path)?;
+            let bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+            Ok(Recording {
+                path: path.to_owned(),
+                samples: data.samples,
+                attitudes: data.attitudes,
+                complete: true,
+                recovered_bytes: bytes,
+                total_bytes: bytes,
+                ..Recording::default()
+            })
+        }
+    }
+}
+
+/// Where a filter configuration came from, for people.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ConfigSource {
+    /// The recording's `fuser` metadata.
+    Recording,
+    /// The defaults (the file says nothing).
+    Defaults,
+}
+
+/// The filter to run on `rec`: its recorded `fuser` configuration (or the defaults when it has
+/// none) with the command-line overrides on top.
+pub fn filter_config(
+    rec: &Recording,
+    overrides: &fuser::service::Args,
+) -> Result<(FilterConfig, ConfigSource)> {
+    let (mut cfg, source) = match rec.metadata.get("fuser") {
+        Some(values) => {
+            let cfg = fuser::service::filter_config_from_session(values).with_context(|| {
+                format!(
+                    "{}: cannot rebuild the filter from the recorded configuration \
+                     (give --filter and its parameters to choose one)",
+                    rec.path.display()
+                )
+            })?;
+            (cfg, ConfigSource::Recording)
+        }
+        None => (FilterConfig::default(), ConfigSource::Defaults),
+    };
+    overrides.apply_to_filter(&mut cfg);
+    Ok((cfg, source))
+}
+
+/// One line describing a filter configuration: its name and every parameter.
+pub fn describe(cfg: &FilterConfig) -> String {
+    let p = &cfg.paper;
+    format!(
+        "{} (gyro_noise_var {:e}, acc_noise_var {:e}, bias_walk_var {:e})",
+        cfg.filter.name(),
+        p.gyro_noise_var,
+        p.acc_noise_var,
+        p.bias_walk_var
+    )
+}
+
+/// A note for people about a recording that was not closed properly, if it was not.
+pub fn truncation_note(rec: &Recording) -> Option<String> {
+    if rec.complete {
+        return None;
+    }
+    let pct = if rec.total_bytes > 0 {
+        100.0 * rec.recovered_bytes as f64 / rec.total_bytes as f64
+    } else {
+        0.0
+    };
+    // The reader's note says where the file ends and how much of it was recovered.
+    Some(format!(
+        "{} was not closed properly (logger killed?), read up to its last complete chunk \
+         ({pct:.2} % of its bytes recovered): {}",
+        rec.path.display(),
+        rec.note.as_deref().unwrap_or("no detail")
+    ))
+}
