@@ -71,6 +71,18 @@ fn a_replay_at_max_speed_reproduces_the_recording_bit_for_bit() {
             a.seq
         );
     }
+    // AND `verify` says the replayed recording reproduces, and names the first mismatch with
+    // a changed parameter.
+    let out = sb.run(&["verify", "b.mcap"], WATCHDOG);
+    assert_success(&out);
+    let out = sb.run(&["verify", "b.mcap", "--acc-noise-var", "0.5"], WATCHDOG);
+    assert_eq!(out.status.code(), Some(1));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        format!("{stdout}{stderr}").contains("seq 0"),
+        "{stdout}{stderr}"
+    );
     // AND the new recording says what it replayed.
     let reader = &again.metadata["imu-reader"];
     assert_eq!(reader["source"], "replay");
@@ -160,6 +172,10 @@ fn a_recording_cut_by_sigkill_replays_up_to_its_last_complete_chunk() {
     // AND the user is told how much was recovered.
     assert!(stderr.contains("Recovered"), "{stderr}");
     assert!(again.metadata["imu-reader"].contains_key("replay.recovered"));
+    // AND both the cut recording and its replay verify.
+    for file in ["k.mcap", "r.mcap"] {
+        assert_success(&sb.run(&["verify", file], WATCHDOG));
+    }
 }
 
 #[test]
