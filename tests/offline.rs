@@ -242,24 +242,7 @@ fn plot_writes_a_valid_png_for_each_angle() {
 fn a_recording_of_a_sigkilled_logger_verifies_up_to_its_last_chunk_and_says_what_was_recovered() {
     // GIVEN the three services in real time at 1 kHz, and the logger killed after about 2.5 s.
     let sb = Sandbox::new("killverify");
-    let mut logger = sb.spawn(&["logger", "--output", "k.mcap"]);
-    let mut fuser = sb.spawn(&["fuser", "--wait-for-subscribers", "1"]);
-    let mut reader = sb.spawn(&[
-        "imu-reader",
-        "--rate",
-        "1000",
-        "--duration",
-        "5",
-        "--wait-for-subscribers",
-        "2",
-    ]);
-    std::thread::sleep(Duration::from_millis(3000));
-    signal(&logger, SIGKILL);
-    let _ = wait_status(&mut logger, WATCHDOG);
-    for p in [&mut reader, &mut fuser] {
-        signal(p, SIGTERM);
-        let _ = wait_status(p, WATCHDOG);
-    }
+    record_then_sigkill_logger(&sb, "k.mcap", Duration::from_millis(3000));
     let rec = read(&sb.path("k.mcap"));
     assert!(!rec.complete);
     assert!(

@@ -1,7 +1,6 @@
 //! `--source replay:FILE`: a recording's samples through the live pipeline again.
 
 use crate::util::*;
-use libc::{SIGKILL, SIGTERM};
 use logger::reader::{read_recording, Recording};
 use shared::{Attitude, ImuSample};
 use std::time::Duration;
@@ -128,24 +127,7 @@ fn a_window_of_a_recording_replays_at_a_finite_speed() {
 fn a_recording_cut_by_sigkill_replays_up_to_its_last_complete_chunk() {
     // GIVEN a recording whose logger was killed mid-run.
     let sb = Sandbox::new("replaykill");
-    let mut logger = sb.spawn(&["logger", "--output", "k.mcap"]);
-    let mut fuser = sb.spawn(&["fuser", "--wait-for-subscribers", "1"]);
-    let mut reader = sb.spawn(&[
-        "imu-reader",
-        "--rate",
-        "1000",
-        "--duration",
-        "6",
-        "--wait-for-subscribers",
-        "2",
-    ]);
-    std::thread::sleep(Duration::from_millis(3500));
-    signal(&logger, SIGKILL);
-    let _ = wait_status(&mut logger, WATCHDOG);
-    for child in [&mut reader, &mut fuser] {
-        signal(child, SIGTERM);
-        let _ = wait_status(child, WATCHDOG);
-    }
+    record_then_sigkill_logger(&sb, "k.mcap", Duration::from_millis(3500));
     let killed = read_recording(&sb.path("k.mcap")).expect("read killed recording");
     assert!(!killed.complete);
     assert!(killed.samples.len() >= 1000, "{}", killed.samples.len());

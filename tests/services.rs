@@ -77,24 +77,10 @@ fn a_late_logger_simply_starts_receiving() {
 
 #[test]
 fn a_logger_killed_with_sigkill_leaves_every_complete_chunk_readable() {
-    // GIVEN a logger recording a 1 kHz stream with 1 s chunks.
+    // GIVEN a logger recording a 1 kHz stream with 1 s chunks,
     let sb = Sandbox::new("sigkill");
-    let mut logger = sb.spawn(&["logger", "--output", "k.mcap"]);
-    let mut reader = sb.spawn(&[
-        "imu-reader",
-        "--rate",
-        "1000",
-        "--duration",
-        "6",
-        "--wait-for-subscribers",
-        "1",
-    ]);
-    std::thread::sleep(Duration::from_millis(3800));
     // WHEN it is killed without warning.
-    signal(&logger, SIGKILL);
-    let _ = wait_status(&mut logger, STOP);
-    signal(&reader, SIGTERM);
-    let _ = wait_status(&mut reader, STOP);
+    record_then_sigkill_logger(&sb, "k.mcap", Duration::from_millis(3800));
     // THEN the file reads back up to its last complete chunk: about 2–3 s of contiguous samples.
     let rec = logger::reader::read_recording(&sb.path("k.mcap")).unwrap();
     assert!(!rec.complete);

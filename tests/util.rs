@@ -122,3 +122,28 @@ pub fn read_json(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path).expect("summary json");
     serde_json::from_str(&text).expect("valid json")
 }
+
+/// Records a 1 kHz stream through the three services started alone (logger to `output`), and
+/// kills the logger with SIGKILL after `kill_after`, then stops the reader and the fuser: what a
+/// crash leaves behind.
+pub fn record_then_sigkill_logger(sb: &Sandbox, output: &str, kill_after: Duration) {
+    const STOP: Duration = Duration::from_secs(30);
+    let mut logger = sb.spawn(&["logger", "--output", output]);
+    let mut fuser = sb.spawn(&["fuser", "--wait-for-subscribers", "1"]);
+    let mut reader = sb.spawn(&[
+        "imu-reader",
+        "--rate",
+        "1000",
+        "--duration",
+        "8",
+        "--wait-for-subscribers",
+        "2",
+    ]);
+    std::thread::sleep(kill_after);
+    signal(&logger, SIGKILL);
+    let _ = wait_status(&mut logger, STOP);
+    for child in [&mut reader, &mut fuser] {
+        signal(child, SIGTERM);
+        let _ = wait_status(child, STOP);
+    }
+}
