@@ -3,16 +3,31 @@
 end-to-end latency from the recording's summary, and CPU and peak RSS of each process read
 from /proc while it runs.
 
+CPU is the scheduler's exact run time of every thread (/proc/PID/task/*/schedstat, ns), as
+`perf stat` counts it. The tick-sampled utime+stime of /proc/PID/stat is printed beside it:
+it over-charges a process that wakes in step with the timer tick, as a 1 kHz reader does.
+
     cargo build --release && python3 scripts/bench_pipeline.py --rate 1000 --duration 20
 """
 import argparse, json, os, subprocess, sys, tempfile, time
 
 CLK = os.sysconf("SC_CLK_TCK")
 
+def run_ns(pid):
+    """Exact CPU time of all threads of `pid`, ns."""
+    total = 0
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/schedstat") as f:
+                total += int(f.read().split()[0])
+        except OSError:
+            pass
+    return total
+
 def proc_stats(pid):
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
-    cpu_ticks = int(fields[11]) + int(fields[12])  # utime + stime
+    cpu_ticks = (int(fields[11]) + int(fields[12]), run_ns(pid))  # utime + stime; exact
     rss_kb = 0
     with open(f"/proc/{pid}/status") as f:
         for line in f:
@@ -59,10 +74,11 @@ def main():
     print(f"rate {a.rate:g} Hz, {a.duration:g} s: latency p50 {s['latency']['p50_us']:.1f} us, "
           f"p99 {s['latency']['p99_us']:.1f} us, max {s['latency']['max_us']:.1f} us; "
           f"imu gaps {s['imu_logged']['gaps']}, logged {s['imu_logged']['recorded']}")
-    for c, (ticks0, _) in first.items():
+    for c, ((ticks0, ns0), _) in first.items():
         if c in last:
-            ticks1, hwm = last[c]
-            print(f"  {roles[c]:<11} CPU {100.0 * (ticks1 - ticks0) / CLK / dt:5.2f} % of a core, "
+            (ticks1, ns1), hwm = last[c]
+            print(f"  {roles[c]:<11} CPU {100.0 * (ns1 - ns0) * 1e-9 / dt:5.2f} % of a core "
+                  f"(tick-sampled {100.0 * (ticks1 - ticks0) / CLK / dt:5.2f} %), "
                   f"peak RSS {hwm / 1024:.1f} MiB")
 
 if __name__ == "__main__":

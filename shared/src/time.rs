@@ -11,6 +11,26 @@ pub fn realtime_ns() -> u64 {
     clock_ns(libc::CLOCK_REALTIME)
 }
 
+/// Sleeps until `CLOCK_MONOTONIC` reaches `deadline_ns` (absolute, so the error of one sleep
+/// never adds to the next). Returns `false` when a signal cut the sleep short, so that the
+/// caller can look at what the signal asked for.
+pub fn sleep_until_monotonic_ns(deadline_ns: u64) -> bool {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: `ts` is a valid timespec; the remainder pointer may be null with TIMER_ABSTIME.
+    let rc = unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        )
+    };
+    rc != libc::EINTR
+}
+
 fn clock_ns(clock: libc::clockid_t) -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
@@ -32,6 +52,15 @@ mod tests {
         let a = monotonic_ns();
         let b = monotonic_ns();
         assert!(b >= a && a > 0);
+    }
+
+    #[test]
+    fn sleeping_until_a_deadline_wakes_after_it() {
+        let deadline = monotonic_ns() + 2_000_000;
+        assert!(sleep_until_monotonic_ns(deadline));
+        assert!(monotonic_ns() >= deadline);
+        // A deadline in the past returns at once.
+        assert!(sleep_until_monotonic_ns(deadline - 1_000_000));
     }
 
     #[test]

@@ -8,7 +8,7 @@ use crate::synthetic::{Profile, SyntheticConfig};
 use serde::{Deserialize, Serialize};
 use shared::ipc::{IpcError, Outbox, Pipeline, Topic};
 use shared::realtime::RealtimeConfig;
-use shared::time::monotonic_ns;
+use shared::time::{monotonic_ns, sleep_until_monotonic_ns};
 use shared::units::parse_duration;
 use shared::{CommonConfig, FlowMode, Health, ImuSample, ProcessRole, SessionInfo};
 use std::time::{Duration, Instant};
@@ -278,7 +278,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     let health_period = Duration::from_secs_f64(cfg.health_period_s.max(0.01));
     let mut next_health = Instant::now() + health_period;
     let pacing = source.pacing();
-    let mut clock_origin: Option<(Instant, u64)> = None;
+    let mut clock_origin: Option<(u64, u64)> = None;
     let mut seq = 0u64;
     let mut published = 0u64;
     let mut interrupted = false;
@@ -305,20 +305,14 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         health.samples_in += 1;
         let check_signals = match pacing {
             Pacing::DeviceTime { speed } => {
-                let (start, t0) = *clock_origin.get_or_insert((Instant::now(), sample.t_device_ns));
+                let (start_ns, t0) =
+                    *clock_origin.get_or_insert((monotonic_ns(), sample.t_device_ns));
                 let elapsed_ns = sample.t_device_ns.saturating_sub(t0) as f64 / speed;
-                let due = start + Duration::from_secs_f64(elapsed_ns * 1e-9);
-                let now = Instant::now();
-                if due > now {
-                    // Waiting on the node both sleeps and notices SIGINT/SIGTERM.
-                    if pipeline.node().wait(due - now).is_err() {
-                        interrupted = true;
-                        break;
-                    }
-                    false
-                } else {
-                    published.is_multiple_of(256)
-                }
+                let due_ns = start_ns.saturating_add(elapsed_ns as u64);
+                // A plain absolute sleep: the node's wait would also take a lock and read the
+                // clock twice per sample. A signal cuts the sleep short and is looked at below;
+                // otherwise signals are looked at every 64 samples.
+                !sleep_until_monotonic_ns(due_ns) || published.is_multiple_of(64)
             }
             Pacing::AsFastAsPossible => published.is_multiple_of(256),
             Pacing::Live => published.is_multiple_of(64),
