@@ -234,6 +234,10 @@ fn a_recording_split_by_time_continues_seq_across_its_parts() {
     assert!(!sb.path("t.mcap").exists());
     let parts = assert_parts_continue_each_other(&sb, "t");
     assert!((3..=5).contains(&parts), "{parts} parts");
+    // The offline tools take the parts by the configured name.
+    let out = sb.run(&["verify", "t.mcap"], WATCHDOG);
+    assert_success(&out);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("3000 of 3000"));
 }
 
 #[test]

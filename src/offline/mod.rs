@@ -44,7 +44,8 @@ impl Format {
 }
 
 /// Reads an MCAP or CSV file (by extension). A truncated MCAP file is read up to its last
-/// complete chunk; what was lost is in [`Recording::note`].
+/// complete chunk; what was lost is in [`Recording::note`]. A recording split into parts is
+/// named by its configured output (`session.mcap` for `session_000.mcap`, …).
 pub fn load(path: &Path) -> Result<Recording> {
     load_with(path, logger::ReadOptions::default())
 }
@@ -52,7 +53,7 @@ pub fn load(path: &Path) -> Result<Recording> {
 /// As [`load`]; `options` says what an MCAP file's reader decodes.
 pub fn load_with(path: &Path, options: logger::ReadOptions) -> Result<Recording> {
     match Format::of(path)? {
-        Format::Mcap => Ok(logger::read_recording_with(path, options)?),
+        Format::Mcap => Ok(logger::split::read_recording_or_parts_with(path, options)?),
         Format::Csv => {
             let data = logger::csv::read_csv(path)?;
             let bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);

@@ -3,7 +3,7 @@
 //! runs on across parts, and nothing is lost at a boundary (the logger switches files between
 //! two drains of its queues).
 
-use crate::reader::{read_recording, ReadError, Recording};
+use crate::reader::{read_recording_with, ReadError, ReadOptions, Recording};
 use std::path::{Path, PathBuf};
 
 /// The path of part `index` of a recording whose configured output is `output`.
@@ -31,13 +31,21 @@ pub fn existing_parts(output: &Path) -> Vec<PathBuf> {
 /// joined into one [`Recording`] (samples, attitudes and health in order; metadata of the
 /// first part; counts summed; complete only if every part is).
 pub fn read_recording_or_parts(output: &Path) -> Result<Recording, ReadError> {
+    read_recording_or_parts_with(output, ReadOptions::default())
+}
+
+/// As [`read_recording_or_parts`], decoding what `options` asks for.
+pub fn read_recording_or_parts_with(
+    output: &Path,
+    options: ReadOptions,
+) -> Result<Recording, ReadError> {
     let parts = existing_parts(output);
     if output.exists() || parts.is_empty() {
-        return read_recording(output);
+        return read_recording_with(output, options);
     }
     let mut joined: Option<Recording> = None;
     for path in &parts {
-        let part = read_recording(path)?;
+        let part = read_recording_with(path, options)?;
         match &mut joined {
             None => joined = Some(part),
             Some(all) => append(all, part),
