@@ -149,6 +149,9 @@ pub struct Summary {
     pub latency: Latency,
     /// Accuracy against the samples' reference orientation (`None` without a reference).
     pub accuracy: Option<Accuracy>,
+    /// Whether the recorded filter has a heading reference, so that its yaw error is an
+    /// accuracy figure (false: its yaw is the integrated gyro, shown in brackets).
+    pub yaw_observed: bool,
     /// Whether the file was closed properly.
     pub complete: bool,
 }
@@ -174,6 +177,11 @@ pub fn summarize_recording(rec: &Recording) -> Summary {
 
     let accuracy =
         AccuracySeries::compute(&rec.samples, &rec.attitudes, MatchBy::Seq).map(|a| a.stats());
+    let yaw_observed = rec
+        .metadata
+        .get("fuser")
+        .and_then(|values| fuser::service::filter_config_from_session(values).ok())
+        .is_some_and(|cfg| cfg.filter.observes_heading());
 
     Summary {
         output: rec.path.display().to_string(),
@@ -189,6 +197,7 @@ pub fn summarize_recording(rec: &Recording) -> Summary {
             max_us: us(l.max_ns),
         },
         accuracy,
+        yaw_observed,
         complete: rec.complete,
     }
 }
@@ -237,7 +246,15 @@ pub fn render(s: &Summary) -> String {
                 "accuracy     no reference orientation in the recording"
             );
         }
-        Some(a) => render_accuracy(&mut out, a, true),
+        Some(a) => {
+            render_accuracy(&mut out, a, s.yaw_observed);
+            if !s.yaw_observed {
+                let _ = writeln!(
+                    out,
+                    "             (yaw): the filter has no heading reference; its yaw is the integrated gyro"
+                );
+            }
+        }
     }
     out
 }
