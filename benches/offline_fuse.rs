@@ -1,9 +1,12 @@
 //! Throughput of `attitude fuse` from MCAP and from CSV: the real binary on a generated
-//! recording (the paper's simulation 2 at 2 kHz, with its live-style attitudes), plus the phases
-//! it is made of (read, filter, write) timed in process with the same library calls.
+//! recording (the paper's simulation 2 at 2 kHz, with its live-style attitudes), streamed (the
+//! default) and `--phased` (read all, filter, write: the reference), runs alternating so that
+//! both see the same machine load; then the phases it is made of (read, filter, write) timed in
+//! process with the same library calls, and the floor of reading (zstd decompression alone).
 //!
 //! Run: `cargo bench --bench offline_fuse` (release build). `OFFLINE_BENCH_MINUTES` sets the
 //! recording's length (default 10 min = 1.2 M samples); each case runs 5 times, medians printed.
+//! `OFFLINE_BENCH_DIR` keeps the files there instead of in a temporary directory.
 //! Target (issue 4): over 1 M samples/s from MCAP, i.e. an hour at 2 kHz in under 10 s.
 
 use fuser::filter::FilterConfig;
@@ -35,7 +38,7 @@ fn report(what: &str, samples: usize, runs: Vec<Duration>) {
     );
 }
 
-fn fuse_binary(input: &Path, output: &Path) -> Duration {
+fn fuse_binary(input: &Path, output: &Path, phased: bool) -> Duration {
     let (d, status) = time(|| {
         Command::new(env!("CARGO_BIN_EXE_attitude"))
             .args([
@@ -44,6 +47,7 @@ fn fuse_binary(input: &Path, output: &Path) -> Duration {
                 "-o".as_ref(),
                 output.as_os_str(),
             ])
+            .args(phased.then_some("--phased"))
             .env("RUST_LOG", "warn")
             .stdout(std::process::Stdio::null())
             .status()
@@ -60,9 +64,15 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(10.0);
-    let dir = tempfile::tempdir().expect("temp dir");
-    let mcap_in = dir.path().join("in.mcap");
-    let csv_in = dir.path().join("in.csv");
+    // OFFLINE_BENCH_DIR keeps the inputs and outputs there (to profile the binary by hand);
+    // by default they go to a temporary directory removed at the end.
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let dir_path = std::env::var_os("OFFLINE_BENCH_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| tmp.path().to_owned());
+    std::fs::create_dir_all(&dir_path).expect("bench dir");
+    let mcap_in = dir_path.join("in.mcap");
+    let csv_in = dir_path.join("in.csv");
 
     let cfg = SyntheticConfig {
         profile: Profile::PaperSim2,
@@ -101,21 +111,29 @@ fn main() {
         size(&csv_in)
     );
 
-    // The real command, end to end (process start, read, filter, write).
+    // The real command, end to end (process start, read, filter, write), streamed and phased
+    // runs alternating.
     for (input, out) in [
-        (&mcap_in, "out.mcap"),
         (&mcap_in, "out.csv"),
+        (&mcap_in, "out.mcap"),
         (&csv_in, "out2.csv"),
         (&csv_in, "out2.mcap"),
     ] {
-        let output = dir.path().join(out);
-        let runs = (0..RUNS).map(|_| fuse_binary(input, &output)).collect();
+        let output = dir_path.join(out);
+        let (mut streamed, mut phased) = (Vec::new(), Vec::new());
+        for _ in 0..RUNS {
+            streamed.push(fuse_binary(input, &output, false));
+            phased.push(fuse_binary(input, &output, true));
+        }
         let name = format!(
             "attitude fuse {} -o {}",
             input.file_name().unwrap_or_default().to_string_lossy(),
             out
         );
-        report(&name, n, runs);
+        let ratio = median(phased.clone()).as_secs_f64() / median(streamed.clone()).as_secs_f64();
+        report(&name, n, streamed);
+        report(&format!("{name} --phased"), n, phased);
+        println!("{:<44} {ratio:.2}× faster streamed", "");
     }
 
     // The phases, with the command's library calls.
@@ -142,16 +160,47 @@ fn main() {
         })
         .collect();
     report("  fuse_offline (paper filter)", n, runs);
-    let out = dir.path().join("phase.mcap");
+    let out = dir_path.join("phase.mcap");
     let runs = (0..RUNS)
         .map(|_| {
             time(|| logger::write_session(&out, &options, &[], &samples, &attitudes).expect("w")).0
         })
         .collect();
     report("  write_session (MCAP, zstd level 1)", n, runs);
-    let out = dir.path().join("phase.csv");
+    let out = dir_path.join("phase.csv");
     let runs = (0..RUNS)
         .map(|_| time(|| logger::csv::write_attitudes_csv(&out, &attitudes).expect("w")).0)
         .collect();
     report("  write_attitudes_csv", n, runs);
+    let runs = (0..RUNS)
+        .map(|_| time(|| decompress_every_chunk(&mcap_in)).0)
+        .collect();
+    report("  floor: zstd-decompress every chunk, 1 thread", n, runs);
+}
+
+/// Decompresses every chunk of `path` on one thread and nothing else: what reading an MCAP
+/// file costs at the least (the top-level records are walked by their lengths).
+fn decompress_every_chunk(path: &Path) -> usize {
+    let bytes = std::fs::read(path).expect("read input");
+    let mut d = zstd::bulk::Decompressor::new().expect("zstd");
+    let mut out = Vec::new();
+    let (mut pos, mut total) = (8, 0);
+    let u64_at = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().expect("8 bytes"));
+    while pos + 9 <= bytes.len() {
+        let (opcode, len) = (bytes[pos], u64_at(pos + 1) as usize);
+        let body = &bytes[pos + 9..pos + 9 + len];
+        if opcode == 0x06 {
+            let uncompressed = u64::from_le_bytes(body[16..24].try_into().expect("8")) as usize;
+            let name_len = u32::from_le_bytes(body[28..32].try_into().expect("4")) as usize;
+            let data = &body[32 + name_len + 8..];
+            out.clear();
+            out.reserve(uncompressed);
+            total += d.decompress_to_buffer(data, &mut out).expect("zstd chunk");
+        }
+        if opcode == 0x02 {
+            break; // the footer
+        }
+        pos += 9 + len;
+    }
+    total
 }

@@ -90,6 +90,10 @@ enum Command {
         /// File to write (.mcap or .csv).
         #[arg(short, long, value_name = "FILE")]
         output: PathBuf,
+        /// Read everything, then filter, then write, instead of overlapping the three (slower;
+        /// the reference the default is measured and tested against).
+        #[arg(long)]
+        phased: bool,
         #[command(flatten)]
         filter: fuser::service::Args,
     },
@@ -255,8 +259,16 @@ fn execute(command: Command, mut cfg: config::FileConfig, flow_given: bool) -> a
         Command::Fuse {
             input,
             output,
+            phased,
             filter,
-        } => offline::fuse::run(&input, &output, &filter)?,
+        } => {
+            let mode = if phased {
+                offline::fuse::Mode::Phased
+            } else {
+                offline::fuse::Mode::Streamed
+            };
+            offline::fuse::run(&input, &output, &filter, mode)?
+        }
         Command::Verify { file, filter } => offline::verify::run(&file, &filter)?,
         Command::Eval {
             file,

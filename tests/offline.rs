@@ -449,3 +449,122 @@ fn verify_of_a_closed_recording_missing_a_fused_sample_says_where_it_cannot_go_o
         stdout(&out)
     );
 }
+
+/// Runs `fuse input -o output` (with `--phased` when asked) and returns its stderr.
+fn fuse(sb: &Sandbox, input: &str, output: &str, phased: bool) -> String {
+    let mut args = vec!["fuse", input, "-o", output];
+    if phased {
+        args.push("--phased");
+    }
+    let out = sb.run(&args, WATCHDOG);
+    assert_success(&out);
+    stderr(&out)
+}
+
+#[test]
+fn streamed_fuse_writes_the_bytes_of_the_phased_one_with_gaps_and_a_truncated_tail() {
+    // GIVEN a recording with gaps, in many small chunks (many batches through the pipeline),
+    // whose fuser ran with a non-default parameter
+    let sb = Sandbox::new("streamedfuse");
+    let samples: Vec<ImuSample> = synthetic(3000)
+        .into_iter()
+        .filter(|s| !(500..520).contains(&s.seq) && !(2000..2003).contains(&s.seq))
+        .collect();
+    let mut cfg = fuser::service::Config::default();
+    cfg.paper.acc_noise_var = 0.05;
+    let mut f = cfg.filter_config().build().unwrap();
+    let attitudes = fuser::fuse_offline(f.as_mut(), &samples);
+    let meta = logger::writer::session_values(&fuser::service::session_json(&cfg));
+    let options = logger::RecorderOptions {
+        sync_each_chunk: false,
+        chunk_size_bytes: 16 << 10,
+        ..Default::default()
+    };
+    let full = sb.path("full.mcap");
+    logger::write_session(&full, &options, &[("fuser", meta)], &samples, &attitudes).unwrap();
+    // AND the same file cut inside a chunk (a logger killed mid-write)
+    let bytes = std::fs::read(&full).unwrap();
+    std::fs::write(sb.path("cut.mcap"), &bytes[..bytes.len() * 3 / 5]).unwrap();
+    std::fs::write(sb.path("old.csv"), "an older output, replaced on success\n").unwrap();
+
+    for input in ["full.mcap", "cut.mcap"] {
+        for ext in ["csv", "mcap"] {
+            // WHEN it is fused streamed (the default) and phased
+            let streamed = format!("{input}.s.{ext}");
+            let phased = format!("{input}.p.{ext}");
+            let note_s = fuse(&sb, input, &streamed, false);
+            let note_p = fuse(&sb, input, &phased, true);
+            // THEN both give the same bytes and the same note about the cut
+            let (a, b) = (sb.path(&streamed), sb.path(&phased));
+            assert!(
+                std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(),
+                "{input} → {ext}: streamed and phased outputs differ"
+            );
+            assert_eq!(note_s, note_p, "{input} → {ext}");
+            assert_eq!(input == "cut.mcap", note_s.contains("not closed properly"));
+        }
+    }
+    // AND the filter is the recorded one: the estimates are the recording's, to the bit
+    let back = read(&sb.path("full.mcap.s.mcap"));
+    assert_same_attitudes(&back.attitudes, &attitudes);
+    let cut = read(&sb.path("cut.mcap.s.mcap"));
+    assert!(cut.attitudes.len() > 1000 && cut.attitudes.len() < attitudes.len());
+    assert_same_attitudes(&cut.attitudes, &attitudes[..cut.attitudes.len()]);
+    // AND a CSV input streams to the same bytes too; an existing output is replaced
+    assert_success(&sb.run(&["export", "full.mcap", "-o", "in.csv"], WATCHDOG));
+    for ext in ["csv", "mcap"] {
+        let (streamed, phased) = (format!("old.{ext}"), format!("p.{ext}"));
+        fuse(&sb, "in.csv", &streamed, false);
+        fuse(&sb, "in.csv", &phased, true);
+        assert!(
+            std::fs::read(sb.path(&streamed)).unwrap() == std::fs::read(sb.path(&phased)).unwrap(),
+            "CSV → {ext}: streamed and phased outputs differ"
+        );
+    }
+    assert_ne!(
+        std::fs::read(sb.path("old.csv")).unwrap(),
+        b"an older output, replaced on success\n"
+    );
+}
+
+#[test]
+fn a_streamed_fuse_that_fails_halfway_leaves_the_old_output_and_no_partial_file() {
+    // GIVEN a recording whose 200th sample message is not valid CDR
+    let sb = Sandbox::new("streamedfail");
+    let path = sb.path("bad.mcap");
+    let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+    let mut w = mcap::WriteOptions::new()
+        .chunk_size(Some(8 << 10))
+        .create(file)
+        .unwrap();
+    let schema = logger::Channel::ImuSample.schema();
+    let sid = w
+        .add_schema(schema.name(), "ros2msg", schema.text().as_bytes())
+        .unwrap();
+    let channel = w
+        .add_channel(sid, "/imu/sample", "cdr", &Default::default())
+        .unwrap();
+    for (i, s) in synthetic(400).iter().enumerate() {
+        let good = logger::cdr::encode_imu(s).unwrap().sample;
+        let data: &[u8] = if i == 200 { &[0, 1, 0, 0, 7] } else { &good };
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: i as u32,
+            log_time: s.t_device_ns,
+            publish_time: s.t_device_ns,
+        };
+        w.write_to_known_channel(&header, data).unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    std::fs::write(sb.path("keep.csv"), "precious\n").unwrap();
+    // WHEN it is fused to an existing file
+    assert_clean_failure(
+        &sb,
+        &["fuse", "bad.mcap", "-o", "keep.csv"],
+        "cannot be decoded",
+    );
+    // THEN the old file is whole and nothing half-written is left beside it
+    assert_eq!(std::fs::read(sb.path("keep.csv")).unwrap(), b"precious\n");
+    assert!(!sb.path(".keep.csv.partial").exists());
+}

@@ -7,6 +7,7 @@
 pub mod convert;
 pub mod eval;
 pub mod fuse;
+pub mod pipeline;
 pub mod plot;
 pub mod verify;
 

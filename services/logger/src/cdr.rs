@@ -454,6 +454,13 @@ pub fn encode_imu(s: &ImuSample) -> Result<ImuMessages, CdrError> {
 
 /// Decodes an `attitude_msgs/msg/ImuSample` back into the exact sample.
 pub fn decode_imu_sample(bytes: &[u8]) -> Result<ImuSample, CdrError> {
+    match decode_imu_sample_by_hand(bytes) {
+        Some(s) => Ok(s),
+        None => decode_imu_sample_with_serde(bytes),
+    }
+}
+
+fn decode_imu_sample_with_serde(bytes: &[u8]) -> Result<ImuSample, CdrError> {
     let m: ImuSampleMsg = decode("attitude_msgs/msg/ImuSample", bytes)?;
     Ok(ImuSample {
         seq: m.seq,
@@ -466,6 +473,47 @@ pub fn decode_imu_sample(bytes: &[u8]) -> Result<ImuSample, CdrError> {
         temperature_c: m.temperature_c,
         status_word: m.status_word,
         flags: m.flags,
+    })
+}
+
+/// [`decode_imu_sample`]'s fast path (the reader's hottest decode): the layout the writer
+/// produces (little-endian CDR, a UTF-8 frame id, nothing after the last field), read field by
+/// field without allocating. `None` for anything else, which the serde decoder then decodes or
+/// refuses with its own error; so the result is always the serde decoder's.
+fn decode_imu_sample_by_hand(bytes: &[u8]) -> Option<ImuSample> {
+    /// seq, two times, acc, gyro, mag, reference, temperature: 8-byte fields after the header.
+    const WORDS: usize = 3 + 3 + 3 + 3 + 4 + 1;
+    let body = bytes.strip_prefix(&[0, 1, 0, 0])?;
+    let u32_at = |at: usize| -> Option<u32> {
+        Some(u32::from_le_bytes(body.get(at..at + 4)?.try_into().ok()?))
+    };
+    // stamp (sec, nanosec), then the frame id: u32 length (with its NUL), bytes.
+    let len = usize::try_from(u32_at(8)?).ok()?;
+    let text = body.get(12..12usize.checked_add(len)?)?;
+    let text = text.strip_suffix(&[0]).unwrap_or(text);
+    std::str::from_utf8(text).ok()?;
+    let start = (12 + len).next_multiple_of(8);
+    if body.len() != start + WORDS * 8 + 8 {
+        return None;
+    }
+    let mut words = [0u64; WORDS];
+    for (i, w) in words.iter_mut().enumerate() {
+        let at = start + i * 8;
+        *w = u64::from_le_bytes(body.get(at..at + 8)?.try_into().ok()?);
+    }
+    let f = |i: usize| f64::from_bits(words[i]);
+    let tail = start + WORDS * 8;
+    Some(ImuSample {
+        seq: words[0],
+        t_device_ns: words[1],
+        t_host_ns: words[2],
+        acc_mps2: [f(3), f(4), f(5)],
+        gyro_radps: [f(6), f(7), f(8)],
+        mag_au: [f(9), f(10), f(11)],
+        reference_q: [f(12), f(13), f(14), f(15)],
+        temperature_c: f(16),
+        status_word: u32_at(tail)?,
+        flags: u32_at(tail + 4)?,
     })
 }
 
@@ -723,6 +771,15 @@ mod tests {
         a.map(f64::to_bits)
     }
 
+    /// Every field of a sample as integers (NaN payloads included).
+    fn sample_bits(s: &ImuSample) -> Vec<u64> {
+        let mut v = vec![s.seq, s.t_device_ns, s.t_host_ns, s.temperature_c.to_bits()];
+        v.extend(bits(&s.acc_mps2).into_iter().chain(bits(&s.gyro_radps)));
+        v.extend(bits(&s.mag_au).into_iter().chain(bits(&s.reference_q)));
+        v.extend([u64::from(s.status_word), u64::from(s.flags)]);
+        v
+    }
+
     prop_compose! {
         fn any_sample()(seq in any::<u64>(), t_device_ns in any::<u64>(), t_host_ns in any::<u64>(),
             acc in arr::<3>(), gyro in arr::<3>(), mag in arr::<3>(), q in arr::<4>(),
@@ -775,6 +832,42 @@ mod tests {
                 overruns: c[9], reconnects: c[10], resets: c[11], latency_p50_ns: c[12],
                 latency_p99_ns: c[13], latency_max_ns: c[14], final_report: fin, reserved: 0 };
             prop_assert_eq!(decode_health(&encode_health(&h, None, "host").unwrap()).unwrap(), h);
+        }
+
+        #[test]
+        fn the_hand_decoder_of_samples_takes_what_the_writer_writes_and_agrees_with_serde(
+            s in any_sample(),
+            frame in "[a-z_]{0,12}|\\PC{0,5}",
+            flip in proptest::option::of((0usize..200, 1u8..=255)),
+            cut in proptest::option::of(0usize..200),
+            extra in proptest::collection::vec(any::<u8>(), 0..3),
+        ) {
+            let msg = ImuSampleMsg {
+                header: Header::new(s.t_device_ns, &frame),
+                seq: s.seq, t_device_ns: s.t_device_ns, t_host_ns: s.t_host_ns,
+                acc_mps2: s.acc_mps2, gyro_radps: s.gyro_radps, mag_au: s.mag_au,
+                reference_q: s.reference_q, temperature_c: s.temperature_c,
+                status_word: s.status_word, flags: s.flags,
+            };
+            let mut bytes = encode("attitude_msgs/msg/ImuSample", &msg).unwrap();
+            // What the writer writes is taken by the fast path.
+            prop_assert!(decode_imu_sample_by_hand(&encode_imu(&s).unwrap().sample).is_some());
+            prop_assert!(decode_imu_sample_by_hand(&bytes).is_some());
+            if let Some((at, x)) = flip {
+                let n = bytes.len();
+                bytes[at % n] ^= x;
+            }
+            if let Some(n) = cut {
+                bytes.truncate(n);
+            }
+            bytes.extend_from_slice(&extra);
+            // Wherever the fast path answers, it answers as serde does, to the bit.
+            if let Some(fast) = decode_imu_sample_by_hand(&bytes) {
+                let slow = decode_imu_sample_with_serde(&bytes);
+                prop_assert!(slow.is_ok(), "serde refuses what the fast path took: {:?}", slow);
+                let slow = slow.unwrap();
+                prop_assert_eq!(sample_bits(&fast), sample_bits(&slow));
+            }
         }
 
         #[test]

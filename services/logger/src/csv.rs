@@ -627,35 +627,153 @@ pub fn write_samples_csv(
 /// Writes estimates only: `seq t_ns t_s q_w q_x q_y q_z roll_deg pitch_deg yaw_deg
 /// bias_x_radps bias_y_radps bias_z_radps status` (the quaternion here is the estimate).
 pub fn write_attitudes_csv(path: &Path, attitudes: &[Attitude]) -> Result<(), CsvError> {
-    let mut header: Vec<&str> = vec!["seq", "t_ns", "t_s"];
-    header.extend(Q);
-    header.extend(RPY_DEG);
-    header.extend(BIAS);
-    header.push("status");
-    let mut w = create(path)?;
-    w.write_record(&header).map_err(|source| CsvError::Format {
-        path: path.to_owned(),
-        source,
-    })?;
-    let mut row = RowWriter {
-        w: &mut w,
-        path,
-        float: ryu::Buffer::new(),
-        int: itoa::Buffer::new(),
-    };
-    for a in attitudes {
-        row.uint(a.seq)?;
-        row.uint(a.t_device_ns)?;
-        row.float(a.t_device_ns as f64 * 1e-9)?;
-        row.estimate(a)?;
-        row.end()?;
+    let mut w = EstimateCsvWriter::create(path)?;
+    w.write(attitudes)?;
+    w.finish()
+}
+
+/// Writes an estimate file as [`write_attitudes_csv`] does, a batch of rows at a time, so that
+/// estimates can be written while they are computed.
+///
+/// Rows are formatted by hand into a reused buffer (the cells are numbers, which never need
+/// quoting), then written in large blocks: the bytes the csv crate would write, faster.
+pub struct EstimateCsvWriter {
+    file: File,
+    path: PathBuf,
+    rows: Vec<u8>,
+    float: ryu::Buffer,
+    int: itoa::Buffer,
+}
+
+impl std::fmt::Debug for EstimateCsvWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EstimateCsvWriter")
+            .field("path", &self.path)
+            .finish_non_exhaustive()
     }
-    finish(w, path)
+}
+
+/// Formatted rows are written out once they hold this many bytes.
+const ESTIMATE_BLOCK_BYTES: usize = 1 << 20;
+
+impl EstimateCsvWriter {
+    /// Creates (or truncates) `path` and writes the header row.
+    pub fn create(path: &Path) -> Result<Self, CsvError> {
+        let file = File::create(path).map_err(|source| CsvError::Io {
+            op: "create",
+            path: path.to_owned(),
+            source,
+        })?;
+        let mut header: Vec<&str> = vec!["seq", "t_ns", "t_s"];
+        header.extend(Q);
+        header.extend(RPY_DEG);
+        header.extend(BIAS);
+        header.push("status");
+        let mut rows = Vec::with_capacity(ESTIMATE_BLOCK_BYTES + 4096);
+        rows.extend_from_slice(header.join(",").as_bytes());
+        rows.push(b'\n');
+        Ok(Self {
+            file,
+            path: path.to_owned(),
+            rows,
+            float: ryu::Buffer::new(),
+            int: itoa::Buffer::new(),
+        })
+    }
+
+    /// Appends one row per attitude.
+    pub fn write(&mut self, attitudes: &[Attitude]) -> Result<(), CsvError> {
+        for a in attitudes {
+            self.uint(a.seq);
+            self.uint(a.t_device_ns);
+            self.float(a.t_device_ns as f64 * 1e-9);
+            for v in a.q {
+                self.float(v);
+            }
+            for v in a.rpy_rad.map(f64::to_degrees) {
+                self.float(v);
+            }
+            for v in a.gyro_bias_radps {
+                self.float(v);
+            }
+            self.rows
+                .extend_from_slice(self.int.format(u64::from(a.status)).as_bytes());
+            self.rows.push(b'\n');
+            if self.rows.len() >= ESTIMATE_BLOCK_BYTES {
+                self.write_out()?;
+            }
+        }
+        Ok(())
+    }
+
+    fn uint(&mut self, v: u64) {
+        self.rows.extend_from_slice(self.int.format(v).as_bytes());
+        self.rows.push(b',');
+    }
+
+    fn float(&mut self, v: f64) {
+        self.rows.extend_from_slice(self.float.format(v).as_bytes());
+        self.rows.push(b',');
+    }
+
+    fn write_out(&mut self) -> Result<(), CsvError> {
+        self.file
+            .write_all(&self.rows)
+            .map_err(|source| CsvError::Io {
+                op: "write",
+                path: self.path.clone(),
+                source,
+            })?;
+        self.rows.clear();
+        Ok(())
+    }
+
+    /// Writes what is left and closes the file.
+    pub fn finish(mut self) -> Result<(), CsvError> {
+        self.write_out()?;
+        self.file.flush().map_err(|source| CsvError::Io {
+            op: "write",
+            path: self.path.clone(),
+            source,
+        })
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The estimate writer as it was, on the csv crate: the reference for the hand-made
+    /// [`EstimateCsvWriter`].
+    fn write_attitudes_csv_with_csv_crate(
+        path: &Path,
+        attitudes: &[Attitude],
+    ) -> Result<(), CsvError> {
+        let mut header: Vec<&str> = vec!["seq", "t_ns", "t_s"];
+        header.extend(Q);
+        header.extend(RPY_DEG);
+        header.extend(BIAS);
+        header.push("status");
+        let mut w = create(path)?;
+        w.write_record(&header).map_err(|source| CsvError::Format {
+            path: path.to_owned(),
+            source,
+        })?;
+        let mut row = RowWriter {
+            w: &mut w,
+            path,
+            float: ryu::Buffer::new(),
+            int: itoa::Buffer::new(),
+        };
+        for a in attitudes {
+            row.uint(a.seq)?;
+            row.uint(a.t_device_ns)?;
+            row.float(a.t_device_ns as f64 * 1e-9)?;
+            row.estimate(a)?;
+            row.end()?;
+        }
+        finish(w, path)
+    }
     use proptest::prelude::*;
 
     fn read(text: &str) -> Result<CsvData, CsvError> {
@@ -831,8 +949,50 @@ mod tests {
         v
     }
 
+    fn any_f64() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            finite(),
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(f64::NEG_INFINITY),
+            Just(f64::MIN_POSITIVE / 3.0),
+            Just(1e300),
+        ]
+    }
+
+    prop_compose! {
+        fn attitude()(
+            seq in any::<u64>(),
+            t_device_ns in any::<u64>(),
+            q in [any_f64(), any_f64(), any_f64(), any_f64()],
+            rpy in [any_f64(), any_f64(), any_f64()],
+            bias in [any_f64(), any_f64(), any_f64()],
+            status in any::<u32>(),
+        ) -> Attitude {
+            Attitude { seq, t_device_ns, q, rpy_rad: rpy, gyro_bias_radps: bias, status,
+                ..Attitude::default() }
+        }
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
+        #[test]
+        fn the_streamed_estimate_writer_writes_the_csv_crates_bytes(
+            attitudes in proptest::collection::vec(attitude(), 0..60),
+            split in 0usize..60,
+        ) {
+            let dir = tempfile::tempdir().unwrap();
+            let (fast, reference) = (dir.path().join("fast.csv"), dir.path().join("ref.csv"));
+            // In two batches, as a streamed fuse hands them over.
+            let (a, b) = attitudes.split_at(split.min(attitudes.len()));
+            let mut w = EstimateCsvWriter::create(&fast).unwrap();
+            w.write(a).unwrap();
+            w.write(b).unwrap();
+            w.finish().unwrap();
+            write_attitudes_csv_with_csv_crate(&reference, &attitudes).unwrap();
+            prop_assert_eq!(std::fs::read(&fast).unwrap(), std::fs::read(&reference).unwrap());
+        }
+
         #[test]
         fn samples_survive_a_csv_round_trip_bit_for_bit(samples in proptest::collection::vec(sample(), 1..40)) {
             let dir = tempfile::tempdir().unwrap();

@@ -20,13 +20,18 @@
 //! [`service`] (the logger process: [`run`]), [`split`] (recordings in parts).
 
 pub mod cdr;
+mod chunk;
 pub mod csv;
 pub mod reader;
 pub mod schemas;
 pub mod service;
+mod session;
 pub mod split;
 pub mod writer;
 
-pub use reader::{read_recording, read_recording_with, ReadError, ReadOptions, Recording};
+pub use reader::{
+    read_metadata, read_recording, read_recording_streamed, read_recording_with, ReadError,
+    ReadOptions, Recording,
+};
 pub use service::{run, run_until, Args, Config, Error, RunReport};
 pub use writer::{write_session, Channel, Recorder, RecorderOptions, RecorderStats, WriteError};

@@ -22,6 +22,7 @@
 //! ```
 
 use crate::cdr::{self, CdrError};
+use crate::chunk::{ChunkDecompressor, ChunkRecord};
 use crate::schemas::MESSAGE_ENCODING;
 use crate::writer::Channel;
 use mcap::records::{op, Record};
@@ -31,6 +32,7 @@ use shared::{Attitude, Health, ImuSample};
 use std::collections::{BTreeMap, VecDeque};
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::{mpsc, Mutex, RwLock};
 
@@ -132,12 +134,36 @@ struct ChannelInfo {
     count: u64,
 }
 
-struct State {
+/// Where a streamed read hands its samples: batches in file order; `Break` stops the read.
+pub type SampleSink<'a> = &'a mut dyn FnMut(Vec<ImuSample>) -> ControlFlow<()>;
+
+struct State<'s> {
     rec: Recording,
     schemas: BTreeMap<u16, String>,
     channels: BTreeMap<u16, ChannelInfo>,
     notes: Vec<String>,
     options: ReadOptions,
+    /// With a sink, the samples go there (after each chunk) instead of into the recording.
+    sink: Option<SampleSink<'s>>,
+    /// The sink asked to stop.
+    stop: bool,
+    /// Samples handed to the sink so far.
+    streamed: usize,
+}
+
+impl State<'_> {
+    /// Hands the samples gathered so far to the sink, if there is one.
+    fn drain_samples(&mut self) {
+        if let Some(sink) = self.sink.as_mut() {
+            if !self.rec.samples.is_empty() {
+                let batch = std::mem::take(&mut self.rec.samples);
+                self.streamed += batch.len();
+                if sink(batch).is_break() {
+                    self.stop = true;
+                }
+            }
+        }
+    }
 }
 
 /// Reads `path` from start to end; see the module docs.
@@ -165,6 +191,26 @@ impl Default for ReadOptions {
 
 /// As [`read_recording`], decoding what `options` asks for.
 pub fn read_recording_with(path: &Path, options: ReadOptions) -> Result<Recording, ReadError> {
+    read(path, options, None)
+}
+
+/// As [`read_recording_with`], but streamed: the samples go to `sink`, in batches (about one
+/// chunk each) in file order, as the file is read, and the returned [`Recording`] has none;
+/// everything else in it is as [`read_recording_with`] gives. When `sink` returns `Break` the
+/// read stops there (the recording then covers the file up to that point).
+pub fn read_recording_streamed(
+    path: &Path,
+    options: ReadOptions,
+    sink: SampleSink<'_>,
+) -> Result<Recording, ReadError> {
+    read(path, options, Some(sink))
+}
+
+fn read(
+    path: &Path,
+    options: ReadOptions,
+    sink: Option<SampleSink<'_>>,
+) -> Result<Recording, ReadError> {
     let io = |source| ReadError::Io {
         path: path.to_owned(),
         source,
@@ -181,6 +227,9 @@ pub fn read_recording_with(path: &Path, options: ReadOptions) -> Result<Recordin
         channels: BTreeMap::new(),
         notes: Vec::new(),
         options,
+        sink,
+        stop: false,
+        streamed: 0,
     };
     let mut magic = [0u8; 8];
     let mut got = 0;
@@ -221,22 +270,27 @@ pub fn read_recording_with(path: &Path, options: ReadOptions) -> Result<Recordin
         .map_or(1, |n| n.get())
         .clamp(1, MAX_DECODE_THREADS);
     let known = RwLock::new(BTreeMap::new());
-    let (job_tx, job_rx) = mpsc::sync_channel::<ChunkJob>(workers);
+    let (job_tx, job_rx) = mpsc::sync_channel::<ChunkJob>(workers * 2);
     let job_rx = Mutex::new(job_rx);
     std::thread::scope(|scope| -> Result<(), ReadError> {
         let (done_tx, done_rx) = mpsc::channel::<(u64, ChunkResult)>();
         for _ in 0..workers {
             let (job_rx, done_tx, known) = (&job_rx, done_tx.clone(), &known);
-            scope.spawn(move || loop {
-                let job = match job_rx.lock() {
-                    Ok(rx) => rx.recv(),
-                    Err(_) => return,
-                };
-                let Ok(job) = job else { return };
-                let snapshot = known.read().map(|k| k.clone()).unwrap_or_default();
-                let result = decode_chunk(&job.bytes, job.offset, &snapshot);
-                if done_tx.send((job.index, result)).is_err() {
-                    return;
+            scope.spawn(move || {
+                let mut decompressor = ChunkDecompressor::new();
+                loop {
+                    let job = match job_rx.lock() {
+                        Ok(rx) => rx.recv(),
+                        Err(_) => return,
+                    };
+                    let Ok(job) = job else { return };
+                    let snapshot = known.read().map(|k| k.clone()).unwrap_or_default();
+                    let mut result = decode_chunk_fast(&mut decompressor, &job.bytes, &snapshot)
+                        .unwrap_or_else(|| decode_chunk(&job.bytes, job.offset, &snapshot));
+                    result.spare = job.bytes;
+                    if done_tx.send((job.index, result)).is_err() {
+                        return;
+                    }
                 }
             });
         }
@@ -247,6 +301,7 @@ pub fn read_recording_with(path: &Path, options: ReadOptions) -> Result<Recordin
             next_index: 0,
             done_rx,
             known: &known,
+            spare: Vec::new(),
         };
         let outcome = (|| {
             while let Some(event) = reader.next_event() {
@@ -270,9 +325,9 @@ pub fn read_recording_with(path: &Path, options: ReadOptions) -> Result<Recordin
                             let job = ChunkJob {
                                 index,
                                 offset,
-                                bytes: chunk_record(data),
+                                bytes: chunk_record(data, order.spare.pop().unwrap_or_default()),
                             };
-                            if job_tx.send(job).is_err() {
+                            if !order.hand_out(&job_tx, job, &mut st)? {
                                 break;
                             }
                         } else if opcode != op::MESSAGE_INDEX {
@@ -286,6 +341,9 @@ pub fn read_recording_with(path: &Path, options: ReadOptions) -> Result<Recordin
                         order.apply_ready(&mut st, false)?;
                         offset += 1 + 8 + len;
                         st.rec.recovered_bytes = offset;
+                        if st.stop {
+                            break;
+                        }
                     }
                     Err(e) => {
                         stopped = Some(e);
@@ -297,7 +355,9 @@ pub fn read_recording_with(path: &Path, options: ReadOptions) -> Result<Recordin
         })();
         drop(job_tx);
         outcome?;
-        order.apply_ready(&mut st, true)
+        order.apply_ready(&mut st, true)?;
+        st.drain_samples();
+        Ok(())
     })?;
     match stopped {
         None if footer => {
@@ -345,7 +405,7 @@ pub fn read_recording_with(path: &Path, options: ReadOptions) -> Result<Recordin
                 st.rec.recovered_bytes,
                 total_bytes,
                 st.rec.chunks,
-                st.rec.samples.len(),
+                st.rec.samples.len() + st.streamed,
                 // Counted, not decoded, when the attitudes were not asked for.
                 st.rec
                     .counts
@@ -358,6 +418,59 @@ pub fn read_recording_with(path: &Path, options: ReadOptions) -> Result<Recordin
         st.rec.note = Some(note);
     }
     Ok(st.rec)
+}
+
+/// The metadata records of `path` by name (a later record replaces an earlier one), found
+/// without decompressing anything: a walk over the top-level records that skips every other
+/// record by its length. It stops at the footer or where the file is cut off, and skips a
+/// malformed metadata record, as [`read_recording`] does; metadata inside a chunk (which the
+/// pipeline never writes) is not seen. For a tool that must know a recording's configuration
+/// before it streams the samples ([`read_recording_streamed`]).
+pub fn read_metadata(path: &Path) -> Result<BTreeMap<String, BTreeMap<String, String>>, ReadError> {
+    use std::os::unix::fs::FileExt;
+    let io = |source| ReadError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let file = File::open(path).map_err(io)?;
+    let total = file.metadata().map_err(io)?.len();
+    let mut magic = [0u8; 8];
+    if file.read_exact_at(&mut magic, 0).is_err() || magic != *mcap::MAGIC {
+        return Err(ReadError::NotMcap {
+            path: path.to_owned(),
+            reason: "it does not start with the MCAP magic".to_owned(),
+        });
+    }
+    let mut metadata = BTreeMap::new();
+    let mut offset = mcap::MAGIC.len() as u64;
+    let mut head = [0u8; 9];
+    while offset + 9 <= total && file.read_exact_at(&mut head, offset).is_ok() {
+        let opcode = head[0];
+        let mut len = [0u8; 8];
+        len.copy_from_slice(&head[1..]);
+        let len = u64::from_le_bytes(len);
+        let Some(end) = (offset + 9).checked_add(len).filter(|&end| end <= total) else {
+            break; // cut off here
+        };
+        if opcode == op::FOOTER {
+            break;
+        }
+        if opcode == op::METADATA {
+            let mut body = vec![
+                0u8;
+                usize::try_from(len)
+                    .unwrap_or(usize::MAX)
+                    .min(MAX_CHUNK_BYTES)
+            ];
+            if body.len() as u64 == len && file.read_exact_at(&mut body, offset + 9).is_ok() {
+                if let Ok(Record::Metadata(m)) = mcap::parse_record(op::METADATA, &body) {
+                    metadata.insert(m.name, m.metadata);
+                }
+            }
+        }
+        offset = end;
+    }
+    Ok(metadata)
 }
 
 fn read_some(file: &mut File, buf: &mut [u8]) -> std::io::Result<usize> {
@@ -438,6 +551,8 @@ struct ChunkResult {
     items: Vec<Item>,
     /// Why the rest of the chunk (or all of it) was skipped, if it was.
     damage: Option<String>,
+    /// The job's buffer, handed back for the next chunk (no fresh allocation per chunk).
+    spare: Vec<u8>,
 }
 
 /// One record of a chunk.
@@ -445,8 +560,8 @@ enum Item {
     Sample(u16, ImuSample),
     Attitude(u16, Attitude),
     Health(u16, Health),
-    /// A message on a channel this reader does not decode (only counted).
-    Counted(u16),
+    /// Messages on a channel this reader does not decode (only counted): channel, how many.
+    Counted(u16, u64),
     /// A message on a channel the worker did not know yet: decoded when applied.
     Raw(u16, Vec<u8>),
     /// A message that did not decode.
@@ -471,9 +586,42 @@ struct Ordered<'a> {
     next_index: u64,
     done_rx: mpsc::Receiver<(u64, ChunkResult)>,
     known: &'a RwLock<BTreeMap<u16, Option<Channel>>>,
+    /// Buffers of applied chunks, for the next jobs.
+    spare: Vec<Vec<u8>>,
 }
 
 impl Ordered<'_> {
+    /// Queues `job` for the workers. While the queue is full, applies the chunks the workers
+    /// finish meanwhile (so their samples flow on instead of waiting for this thread to read
+    /// the next record). False when the workers are gone.
+    fn hand_out(
+        &mut self,
+        jobs: &mpsc::SyncSender<ChunkJob>,
+        mut job: ChunkJob,
+        st: &mut State,
+    ) -> Result<bool, ReadError> {
+        loop {
+            match jobs.try_send(job) {
+                Ok(()) => return Ok(true),
+                Err(mpsc::TrySendError::Disconnected(_)) => return Ok(false),
+                Err(mpsc::TrySendError::Full(j)) => {
+                    job = j;
+                    // The queue is full, so a worker is busy and a result will come.
+                    match self.done_rx.recv() {
+                        Ok((i, r)) => {
+                            self.done.insert(i, r);
+                        }
+                        Err(_) => return Ok(false),
+                    }
+                    self.apply_ready(st, false)?;
+                    if st.stop {
+                        return Ok(false);
+                    }
+                }
+            }
+        }
+    }
+
     /// Applies every pending record whose turn has come; with `all`, waits for the workers
     /// until nothing is pending.
     fn apply_ready(&mut self, st: &mut State, all: bool) -> Result<(), ReadError> {
@@ -496,6 +644,7 @@ impl Ordered<'_> {
                     let index = *index;
                     let result = match self.done.remove(&index) {
                         Some(r) => r,
+                        None if all && st.stop => return Ok(()),
                         None if all => match self.done_rx.recv() {
                             Ok((i, r)) => {
                                 self.done.insert(i, r);
@@ -503,14 +652,21 @@ impl Ordered<'_> {
                             }
                             // Every worker is gone: nothing more will come.
                             Err(_) => ChunkResult {
-                                items: Vec::new(),
                                 damage: Some("a decoding thread failed".to_owned()),
+                                ..ChunkResult::default()
                             },
                         },
                         None => return Ok(()),
                     };
                     self.pending.pop_front();
-                    apply_chunk(st, result, self.known)?;
+                    let spare = apply_chunk(st, result, self.known)?;
+                    if self.spare.len() < MAX_DECODE_THREADS * 2 {
+                        self.spare.push(spare);
+                    }
+                    st.drain_samples();
+                    if st.stop {
+                        return Ok(());
+                    }
                 }
             }
         }
@@ -518,9 +674,11 @@ impl Ordered<'_> {
     }
 }
 
-/// The whole chunk record (opcode, length, body), as the chunk reader wants it.
-fn chunk_record(body: &[u8]) -> Vec<u8> {
-    let mut bytes = Vec::with_capacity(9 + body.len());
+/// The whole chunk record (opcode, length, body), as the chunk reader wants it, in `bytes`
+/// (a buffer to reuse).
+fn chunk_record(body: &[u8], mut bytes: Vec<u8>) -> Vec<u8> {
+    bytes.clear();
+    bytes.reserve(9 + body.len());
     bytes.push(op::CHUNK);
     bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
     bytes.extend_from_slice(body);
@@ -543,6 +701,95 @@ fn apply_record(
             Ok(())
         }
     }
+}
+
+/// What a decoding thread does with a message of a channel.
+#[derive(Clone, Copy)]
+enum Decode {
+    /// The channel was not defined when the chunk was handed out: decoded when applied.
+    Unknown,
+    /// Only counted.
+    Count,
+    Sample,
+    Attitude,
+    Health,
+}
+
+/// [`decode_chunk`]'s fast path (see [`crate::chunk`]): the same items, with the messages of
+/// channels only counted gathered into one count per channel between the chunk's other records.
+/// `None` when the chunk is not one the fast path accepts: [`decode_chunk`] then decodes it.
+fn decode_chunk_fast(
+    decompressor: &mut ChunkDecompressor,
+    bytes: &[u8],
+    known: &BTreeMap<u16, Option<Channel>>,
+) -> Option<ChunkResult> {
+    let records = decompressor.records(bytes, MAX_CHUNK_BYTES)?;
+    let table_len = known
+        .keys()
+        .next_back()
+        .map_or(0, |&id| usize::from(id) + 1);
+    let mut table = vec![Decode::Unknown; table_len];
+    for (&id, channel) in known {
+        table[usize::from(id)] = match channel {
+            Some(Channel::ImuSample) => Decode::Sample,
+            Some(Channel::AttitudeDetail) => Decode::Attitude,
+            Some(Channel::Diagnostics) => Decode::Health,
+            _ => Decode::Count,
+        };
+    }
+    let mut out = ChunkResult::default();
+    // A pipeline recording has six or seven messages per sample, one of them decoded.
+    out.items.reserve(records.len() / 4 + 8);
+    // Messages counted since the last other record, per channel id.
+    let mut counts: Vec<u64> = vec![0; table_len];
+    let flush_counts = |counts: &mut Vec<u64>, items: &mut Vec<Item>| {
+        for (id, n) in counts.iter_mut().enumerate() {
+            if *n > 0 {
+                // `id` indexes a table built from u16 ids.
+                items.push(Item::Counted(id as u16, *n));
+                *n = 0;
+            }
+        }
+    };
+    for record in records {
+        match record {
+            ChunkRecord::Message {
+                channel_id: id,
+                data,
+            } => {
+                let how = table
+                    .get(usize::from(id))
+                    .copied()
+                    .unwrap_or(Decode::Unknown);
+                let item = match how {
+                    Decode::Count => {
+                        counts[usize::from(id)] += 1;
+                        continue;
+                    }
+                    Decode::Unknown => Item::Raw(id, data.to_vec()),
+                    Decode::Sample => match cdr::decode_imu_sample(data) {
+                        Ok(s) => Item::Sample(id, s),
+                        Err(e) => Item::Bad(id, e),
+                    },
+                    Decode::Attitude => match cdr::decode_attitude_detail(data) {
+                        Ok(a) => Item::Attitude(id, a),
+                        Err(e) => Item::Bad(id, e),
+                    },
+                    Decode::Health => match cdr::decode_health(data) {
+                        Ok(h) => Item::Health(id, h),
+                        Err(e) => Item::Bad(id, e),
+                    },
+                };
+                out.items.push(item);
+            }
+            ChunkRecord::Other { opcode, body } => {
+                flush_counts(&mut counts, &mut out.items);
+                out.items.push(Item::Record(opcode, body.to_vec()));
+            }
+        }
+    }
+    flush_counts(&mut counts, &mut out.items);
+    Some(out)
 }
 
 /// Decodes one chunk (a worker's job): checks its CRC before yielding any of its records,
@@ -593,7 +840,7 @@ fn decode_chunk(bytes: &[u8], offset: u64, known: &BTreeMap<u16, Option<Channel>
                                 Ok(h) => Item::Health(id, h),
                                 Err(e) => Item::Bad(id, e),
                             },
-                            Some(_) => Item::Counted(id),
+                            Some(_) => Item::Counted(id, 1),
                         });
                     }
                     Ok(_) => {}
@@ -616,19 +863,26 @@ fn decode_chunk(bytes: &[u8], offset: u64, known: &BTreeMap<u16, Option<Channel>
     out
 }
 
-/// Applies a decoded chunk to the recording, in order.
+/// Applies a decoded chunk to the recording, in order; gives back the chunk's buffer.
 fn apply_chunk(
     st: &mut State,
     result: ChunkResult,
     known: &RwLock<BTreeMap<u16, Option<Channel>>>,
-) -> Result<(), ReadError> {
+) -> Result<Vec<u8>, ReadError> {
+    st.rec.samples.reserve(result.items.len());
     for item in result.items {
         let id = match &item {
             Item::Sample(id, _)
             | Item::Attitude(id, _)
             | Item::Health(id, _)
-            | Item::Counted(id)
             | Item::Bad(id, _) => *id,
+            Item::Counted(id, n) => {
+                match st.channels.get_mut(id) {
+                    Some(info) => info.count += n,
+                    None => st.rec.orphan_messages += n,
+                }
+                continue;
+            }
             Item::Raw(id, data) => {
                 let header = mcap::records::MessageHeader {
                     channel_id: *id,
@@ -648,7 +902,7 @@ fn apply_chunk(
                         st.notes.push(format!(
                             "a chunk holds a malformed record (rest of chunk skipped): {e}"
                         ));
-                        return Ok(());
+                        return Ok(result.spare);
                     }
                 }
                 continue;
@@ -682,7 +936,7 @@ fn apply_chunk(
         }
         None => st.rec.chunks += 1,
     }
-    Ok(())
+    Ok(result.spare)
 }
 
 fn process_record(
@@ -820,6 +1074,63 @@ mod tests {
         assert!(lean.attitudes.is_empty());
         assert_eq!(lean.counts["/attitude/detail"], 50);
         assert_eq!(lean.counts, all.counts);
+    }
+
+    #[test]
+    fn a_streamed_read_hands_over_the_samples_of_a_full_read_and_stops_when_asked() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.mcap");
+        let samples: Vec<ImuSample> = (0..300)
+            .map(|seq| ImuSample {
+                seq,
+                t_device_ns: seq * 1_000_000,
+                ..ImuSample::default()
+            })
+            .collect();
+        let options = crate::RecorderOptions {
+            sync_each_chunk: false,
+            chunk_size_bytes: 4096,
+            ..crate::RecorderOptions::default()
+        };
+        let meta = [("m", [("k".to_owned(), "v".to_owned())].into())];
+        crate::write_session(&path, &options, &meta, &samples, &[]).unwrap();
+        // Cut inside the last third: a truncated recording.
+        let bytes = std::fs::read(&path).unwrap();
+        let cut = dir.path().join("cut.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+        for p in [&path, &cut] {
+            let full = read_recording_with(p, ReadOptions { attitudes: false }).unwrap();
+            let mut got = Vec::new();
+            let mut batches = 0;
+            let streamed = read_recording_streamed(p, ReadOptions { attitudes: false }, &mut |b| {
+                batches += 1;
+                got.extend(b);
+                ControlFlow::Continue(())
+            })
+            .unwrap();
+            assert_eq!(got, full.samples);
+            assert!(batches > 3, "{batches}");
+            assert_eq!(
+                Recording {
+                    samples: full.samples.clone(),
+                    ..streamed
+                },
+                full
+            );
+            assert_eq!(read_metadata(p).unwrap(), full.metadata);
+        }
+        // Break after the first batch: the read stops, early.
+        let mut got = 0;
+        let early = read_recording_streamed(&path, ReadOptions::default(), &mut |b| {
+            got += b.len();
+            ControlFlow::Break(())
+        })
+        .unwrap();
+        assert!(
+            got > 0 && got < samples.len() && early.chunks < 10,
+            "{got} {}",
+            early.chunks
+        );
     }
 
     #[test]

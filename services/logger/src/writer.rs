@@ -125,8 +125,8 @@ pub struct RecorderOptions {
     pub compression_level: u32,
     /// Replace an existing file; when false an existing file is an error. Default true.
     pub overwrite: bool,
-    /// `fsync` the file after each chunk, so a power loss (not only a crash) loses at most the
-    /// open chunk. Default true.
+    /// `fsync` the file after each chunk and at [`Recorder::finish`], so a power loss (not
+    /// only a crash) loses at most the open chunk. Default true.
     pub sync_each_chunk: bool,
     /// `hardware_id` of `/diagnostics` statuses: the host name. Default "".
     pub hardware_id: String,
@@ -345,7 +345,7 @@ impl Recorder {
         move |source| WriteError::Mcap { op, path, source }
     }
 
-    fn encode_err(&self, topic: &'static str) -> impl FnOnce(CdrError) -> WriteError {
+    pub(crate) fn encode_err(&self, topic: &'static str) -> impl FnOnce(CdrError) -> WriteError {
         let path = self.path.clone();
         move |source| WriteError::Encode {
             topic,
@@ -354,7 +354,7 @@ impl Recorder {
         }
     }
 
-    fn put(
+    pub(crate) fn put(
         &mut self,
         channel: Channel,
         sequence: u32,
@@ -375,11 +375,15 @@ impl Recorder {
                 data,
             )
             .map_err(err)?;
-        *self
-            .stats
-            .messages_per_topic
-            .entry(channel.topic().to_owned())
-            .or_insert(0) += 1;
+        // Looked up before inserting: no String allocated per message.
+        match self.stats.messages_per_topic.get_mut(channel.topic()) {
+            Some(n) => *n += 1,
+            None => {
+                self.stats
+                    .messages_per_topic
+                    .insert(channel.topic().to_owned(), 1);
+            }
+        }
         self.stats.messages += 1;
         self.chunk_bytes += MESSAGE_RECORD_OVERHEAD + data.len() as u64;
         self.chunk_start_ns.get_or_insert(log_time);
@@ -387,7 +391,7 @@ impl Recorder {
     }
 
     /// Closes the chunk when it is full or old enough, judged at log time `now_ns`.
-    fn close_chunk_if_due(&mut self, now_ns: u64) -> Result<bool, WriteError> {
+    pub(crate) fn close_chunk_if_due(&mut self, now_ns: u64) -> Result<bool, WriteError> {
         let Some(start) = self.chunk_start_ns else {
             return Ok(false);
         };
@@ -505,7 +509,8 @@ impl Recorder {
         Ok(())
     }
 
-    /// Closes the last chunk, writes the summary and footer, flushes and syncs. A second call
+    /// Closes the last chunk, writes the summary and footer, flushes and (with
+    /// `sync_each_chunk`) syncs. A second call
     /// returns the same stats; writing afterwards is [`WriteError::Finished`].
     pub fn finish(&mut self) -> Result<RecorderStats, WriteError> {
         let Some(mut writer) = self.writer.take() else {
@@ -521,11 +526,15 @@ impl Recorder {
             path: self.path.clone(),
             source: e.into_error(),
         })?;
-        file.sync_all().map_err(|source| WriteError::Io {
-            op: "sync",
-            path: self.path.clone(),
-            source,
-        })?;
+        // Without `sync_each_chunk` (files written offline) nothing is live to lose: the OS
+        // writes the file out in its own time.
+        if self.options.sync_each_chunk {
+            file.sync_all().map_err(|source| WriteError::Io {
+                op: "sync",
+                path: self.path.clone(),
+                source,
+            })?;
+        }
         self.stats.finished = true;
         self.stats.bytes_flushed = file.metadata().map(|m| m.len()).unwrap_or(0);
         Ok(self.stats.clone())
@@ -537,7 +546,27 @@ impl Recorder {
 /// Attitudes are matched to samples in a single pass, so they must come in the samples' order;
 /// those left over are written at the end. No sample has a host log time here, so MCAP
 /// `log_time` is the device time `t_device_ns` (and chunks close by device time and size).
+///
+/// The messages are CDR-encoded on a second thread while this one writes them (see
+/// [`crate::session`]): the bytes of [`write_session_sequentially`], sooner.
 pub fn write_session(
+    path: &Path,
+    options: &RecorderOptions,
+    metadata: &[(&str, BTreeMap<String, String>)],
+    samples: &[ImuSample],
+    attitudes: &[Attitude],
+) -> Result<RecorderStats, WriteError> {
+    let mut rec = Recorder::create(path, options)?;
+    for (name, values) in metadata {
+        rec.write_metadata(name, values.clone())?;
+    }
+    crate::session::write_encoded_ahead(&mut rec, samples, attitudes)?;
+    rec.finish()
+}
+
+/// As [`write_session`], on one thread: each message encoded and written in turn (the
+/// reference the encoding thread is tested against).
+pub fn write_session_sequentially(
     path: &Path,
     options: &RecorderOptions,
     metadata: &[(&str, BTreeMap<String, String>)],
