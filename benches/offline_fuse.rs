@@ -39,6 +39,10 @@ fn report(what: &str, samples: usize, runs: Vec<Duration>) {
 }
 
 fn fuse_binary(input: &Path, output: &Path, phased: bool) -> Duration {
+    // Each case writes up to 440 MB; without this the kernel's write-back of the previous
+    // case's output competes with the one being timed.
+    // SAFETY: sync(2) takes no arguments and cannot fail.
+    unsafe { libc::sync() };
     let (d, status) = time(|| {
         Command::new(env!("CARGO_BIN_EXE_attitude"))
             .args([
