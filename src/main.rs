@@ -201,8 +201,11 @@ fn main() -> ExitCode {
             return ExitCode::from(EXIT_USAGE);
         }
     };
-    let flow_given = cli.common.flow.is_some();
-    match execute(cli.command, cfg, flow_given) {
+    let given = Given {
+        flow: cli.common.flow.is_some(),
+        config: cli.common.config.is_some(),
+    };
+    match execute(cli.command, cfg, given) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
@@ -211,7 +214,27 @@ fn main() -> ExitCode {
     }
 }
 
-fn execute(command: Command, mut cfg: config::FileConfig, flow_given: bool) -> anyhow::Result<()> {
+/// Which global options were given on the command line (not only defaulted).
+#[derive(Debug, Clone, Copy)]
+struct Given {
+    flow: bool,
+    config: bool,
+}
+
+/// The filter an offline command runs: the `--config` file's `[fuser]` when one was given,
+/// with the command-line options on top.
+fn filter_choice(
+    options: fuser::service::Args,
+    cfg: &config::FileConfig,
+    given: Given,
+) -> offline::FilterChoice {
+    offline::FilterChoice {
+        file: given.config.then(|| cfg.fuser.filter_config()),
+        options,
+    }
+}
+
+fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyhow::Result<()> {
     match command {
         Command::Run {
             reader,
@@ -222,7 +245,7 @@ fn execute(command: Command, mut cfg: config::FileConfig, flow_given: bool) -> a
             reader.apply(&mut cfg.reader);
             fuser.apply(&mut cfg.fuser);
             logger.apply(&mut cfg.logger);
-            if !flow_given && !cfg.reader.paced() {
+            if !given.flow && !cfg.reader.paced() {
                 // An unpaced source fills any queue in milliseconds: only back-pressure keeps
                 // every sample, and that is what a user replaying at max speed wants.
                 cfg.pipeline.flow = shared::FlowMode::AsFastAsPossible;
@@ -267,9 +290,11 @@ fn execute(command: Command, mut cfg: config::FileConfig, flow_given: bool) -> a
             } else {
                 offline::fuse::Mode::Streamed
             };
-            offline::fuse::run(&input, &output, &filter, mode)?
+            offline::fuse::run(&input, &output, &filter_choice(filter, &cfg, given), mode)?
         }
-        Command::Verify { file, filter } => offline::verify::run(&file, &filter)?,
+        Command::Verify { file, filter } => {
+            offline::verify::run(&file, &filter_choice(filter, &cfg, given))?
+        }
         Command::Eval {
             file,
             against,

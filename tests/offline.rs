@@ -551,3 +551,47 @@ fn a_streamed_fuse_that_fails_halfway_leaves_the_old_output_and_no_partial_file(
     assert_eq!(std::fs::read(sb.path("keep.csv")).unwrap(), b"precious\n");
     assert!(!sb.path(".keep.csv.partial").exists());
 }
+
+#[test]
+fn a_config_file_given_to_verify_and_fuse_chooses_the_filter() {
+    // GIVEN a recording made with acc_noise_var 0.02.
+    let sb = Sandbox::new("offconfig");
+    record(&sb, "c.mcap", &["--acc-noise-var", "0.02"]);
+    std::fs::write(
+        sb.path("same.toml"),
+        "[fuser.paper]\nacc_noise_var = 0.02\n",
+    )
+    .unwrap();
+    std::fs::write(
+        sb.path("other.toml"),
+        "[fuser.paper]\nacc_noise_var = 0.5\n",
+    )
+    .unwrap();
+    // THEN a config file with the recorded value verifies, and says where the filter came from,
+    let out = sb.run(&["verify", "c.mcap", "--config", "same.toml"], WATCHDOG);
+    assert_success(&out);
+    assert!(stdout(&out).contains("--config file"), "{}", stdout(&out));
+    // AND one with another value does not, while an option given on top wins over the file.
+    let out = sb.run(&["verify", "c.mcap", "--config", "other.toml"], WATCHDOG);
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let out = sb.run(
+        &[
+            "verify",
+            "c.mcap",
+            "--config",
+            "other.toml",
+            "--acc-noise-var",
+            "0.02",
+        ],
+        WATCHDOG,
+    );
+    assert_success(&out);
+    // AND fuse records the file's filter in its output.
+    let out = sb.run(
+        &["fuse", "c.mcap", "-o", "f.mcap", "--config", "other.toml"],
+        WATCHDOG,
+    );
+    assert_success(&out);
+    let fused = read(&sb.path("f.mcap"));
+    assert_eq!(fused.metadata["fuser"]["paper.acc_noise_var"], "5e-1");
+}

@@ -3,7 +3,7 @@
 //! recording (samples, reference, attitudes, and metadata saying how it was made) that `verify`
 //! and `eval` accept.
 
-use super::{describe, filter_config, load, load_with, pipeline, truncation_note};
+use super::{describe, filter_config, load, load_with, pipeline, truncation_note, FilterChoice};
 use super::{ConfigSource, Format};
 use anyhow::{bail, Context, Result};
 use fuser::filter::FilterConfig;
@@ -37,12 +37,7 @@ pub enum Mode {
 }
 
 /// Runs `attitude fuse`.
-pub fn run(
-    input: &Path,
-    output: &Path,
-    overrides: &fuser::service::Args,
-    mode: Mode,
-) -> Result<()> {
+pub fn run(input: &Path, output: &Path, overrides: &FilterChoice, mode: Mode) -> Result<()> {
     let out_format = Format::of(output)?;
     refuse_overwriting_input(input, output)?;
     let start = Instant::now();
@@ -103,7 +98,7 @@ fn run_phased(
     input: &Path,
     output: &Path,
     out_format: Format,
-    overrides: &fuser::service::Args,
+    overrides: &FilterChoice,
 ) -> Result<Done> {
     // The recorded attitudes are recomputed, not read: only counted.
     let rec = load_with(input, logger::ReadOptions { attitudes: false })?;
@@ -146,7 +141,7 @@ fn run_streamed(
     input: &Path,
     output: &Path,
     out_format: Format,
-    overrides: &fuser::service::Args,
+    overrides: &FilterChoice,
 ) -> Result<Option<Done>> {
     let in_format = Format::of(input)?;
     // The filter must be known before the first sample: an MCAP input's metadata is found
@@ -253,7 +248,7 @@ fn write_mcap(
     attitudes: &[shared::Attitude],
     cfg: &FilterConfig,
     source: &ConfigSource,
-    overrides: &fuser::service::Args,
+    overrides: &FilterChoice,
 ) -> Result<()> {
     let metadata = output_metadata(rec, cfg, source, overrides, "attitude fuse");
     let metadata: Vec<(&str, _)> = metadata.iter().map(|(k, v)| (*k, v.clone())).collect();
@@ -263,8 +258,12 @@ fn write_mcap(
 }
 
 /// Where the filter configuration came from, for people.
-pub fn origin(source: &ConfigSource, overrides: &fuser::service::Args) -> &'static str {
-    match (source, overrides.is_empty()) {
+pub fn origin(source: &ConfigSource, overrides: &FilterChoice) -> &'static str {
+    match (source, overrides.options.is_empty()) {
+        (ConfigSource::ConfigFile, true) => "the [fuser] section of the --config file",
+        (ConfigSource::ConfigFile, false) => {
+            "the [fuser] section of the --config file, with the options given"
+        }
         (ConfigSource::Recording, true) => "as the input's fuser metadata records it",
         (ConfigSource::Recording, false) => "the input's recorded one, with the options given",
         (ConfigSource::Defaults, true) => "defaults: the input does not record one",
@@ -288,7 +287,7 @@ pub fn output_metadata(
     rec: &Recording,
     cfg: &FilterConfig,
     source: &ConfigSource,
-    overrides: &fuser::service::Args,
+    overrides: &FilterChoice,
     tool: &str,
 ) -> Vec<(&'static str, BTreeMap<String, String>)> {
     let mut session: BTreeMap<String, String> = [

@@ -74,20 +74,41 @@ pub fn load_with(path: &Path, options: logger::ReadOptions) -> Result<Recording>
 /// Where a filter configuration came from, for people.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum ConfigSource {
+    /// The `[fuser]` section of the file given with `--config`.
+    ConfigFile,
     /// The recording's `fuser` metadata.
     Recording,
     /// The defaults (the file says nothing).
     Defaults,
 }
 
-/// The filter to run on `rec`: its recorded `fuser` configuration (or the defaults when it has
-/// none) with the command-line overrides on top.
+/// What the user asked of the filter: the `[fuser]` section of a configuration file (when
+/// `--config` was given) and the command-line options on top of it.
+#[derive(Debug, Clone, Default)]
+pub struct FilterChoice {
+    /// `[fuser]` of the `--config` file; `None` without `--config`.
+    pub file: Option<FilterConfig>,
+    /// `--filter`, `--acc-noise-var`, …
+    pub options: fuser::service::Args,
+}
+
+impl FilterChoice {
+    /// Whether the user asked for nothing, so that the recording's own filter is used as is.
+    pub fn is_empty(&self) -> bool {
+        self.file.is_none() && self.options.is_empty()
+    }
+}
+
+/// The filter to run on `rec`: the configuration file's when one was given, else the
+/// recorded `fuser` configuration (or the defaults when there is none), with the command-line
+/// options on top.
 pub fn filter_config(
     rec: &Recording,
-    overrides: &fuser::service::Args,
+    choice: &FilterChoice,
 ) -> Result<(FilterConfig, ConfigSource)> {
-    let (mut cfg, source) = match rec.metadata.get("fuser") {
-        Some(values) => {
+    let (mut cfg, source) = match (&choice.file, rec.metadata.get("fuser")) {
+        (Some(file), _) => (*file, ConfigSource::ConfigFile),
+        (None, Some(values)) => {
             let cfg = fuser::service::filter_config_from_session(values).with_context(|| {
                 format!(
                     "{}: cannot rebuild the filter from the recorded configuration \
@@ -97,9 +118,9 @@ pub fn filter_config(
             })?;
             (cfg, ConfigSource::Recording)
         }
-        None => (FilterConfig::default(), ConfigSource::Defaults),
+        (None, None) => (FilterConfig::default(), ConfigSource::Defaults),
     };
-    overrides.apply_to_filter(&mut cfg);
+    choice.options.apply_to_filter(&mut cfg);
     Ok((cfg, source))
 }
 

@@ -75,7 +75,7 @@ pub fn run(file: &Path, output: &Path, angle: Angle) -> Result<()> {
     }
     // The estimate: as recorded, or computed now with the recorded (or default) filter.
     let attitudes: Vec<Attitude> = if rec.attitudes.is_empty() {
-        let (cfg, _) = filter_config(&rec, &fuser::service::Args::default())?;
+        let (cfg, _) = filter_config(&rec, &super::FilterChoice::default())?;
         eprintln!(
             "note: {} holds no estimate: plotting the {} filter run now",
             file.display(),

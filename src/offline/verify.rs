@@ -6,14 +6,14 @@
 //! order: a fuser that started late or lost samples in live flow saw only those, so feeding it
 //! every recorded sample would not reproduce it.
 
-use super::{describe, filter_config, load, truncation_note};
+use super::{describe, filter_config, load, truncation_note, FilterChoice};
 use anyhow::{bail, Result};
 use fuser::compare::first_difference;
 use std::collections::HashMap;
 use std::path::Path;
 
 /// Runs `attitude verify`; an `Err` when the attitude is not reproduced (exit code 1).
-pub fn run(path: &Path, overrides: &fuser::service::Args) -> Result<()> {
+pub fn run(path: &Path, overrides: &FilterChoice) -> Result<()> {
     let rec = load(path)?;
     let truncated = truncation_note(&rec);
     if rec.attitudes.is_empty() {
