@@ -164,13 +164,39 @@ fn main() {
         })
         .collect();
     report("  fuse_offline (paper filter)", n, runs);
+    // The offline chunk writer and the mcap crate's writer, runs alternating.
     let out = dir_path.join("phase.mcap");
+    let (mut ours, mut crates) = (Vec::new(), Vec::new());
+    for _ in 0..RUNS {
+        // SAFETY: sync(2) takes no arguments and cannot fail.
+        unsafe { libc::sync() };
+        ours.push(
+            time(|| logger::write_session(&out, &options, &[], &samples, &attitudes).expect("w")).0,
+        );
+        // SAFETY: as above.
+        unsafe { libc::sync() };
+        crates.push(
+            time(|| {
+                logger::writer::write_session_with_mcap_writer(
+                    &out,
+                    &options,
+                    &[],
+                    &samples,
+                    &attitudes,
+                )
+                .expect("w")
+            })
+            .0,
+        );
+    }
+    let ratio = median(crates.clone()).as_secs_f64() / median(ours.clone()).as_secs_f64();
+    report("  write_session (MCAP, zstd level 1)", n, ours);
+    report("  write_session_with_mcap_writer", n, crates);
+    println!("{:<44} {ratio:.2}× faster with the chunk writer", "");
     let runs = (0..RUNS)
-        .map(|_| {
-            time(|| logger::write_session(&out, &options, &[], &samples, &attitudes).expect("w")).0
-        })
+        .map(|_| time(|| compress_every_chunk(&mcap_in, options.compression_level)).0)
         .collect();
-    report("  write_session (MCAP, zstd level 1)", n, runs);
+    report("  floor: zstd-compress every chunk, 1 thread", n, runs);
     let out = dir_path.join("phase.csv");
     let runs = (0..RUNS)
         .map(|_| time(|| logger::csv::write_attitudes_csv(&out, &attitudes).expect("w")).0)
@@ -207,4 +233,38 @@ fn decompress_every_chunk(path: &Path) -> usize {
         pos += 9 + len;
     }
     total
+}
+
+/// Decompresses every chunk of `path` and compresses it again at `level` in one call, on one
+/// thread, timing only the compression: what writing the chunks costs at the least.
+fn compress_every_chunk(path: &Path, level: u32) -> Duration {
+    let bytes = std::fs::read(path).expect("read input");
+    let mut d = zstd::bulk::Decompressor::new().expect("zstd");
+    let mut c = zstd::bulk::Compressor::new(level as i32).expect("zstd");
+    let (mut raw, mut packed) = (Vec::new(), Vec::new());
+    let mut spent = Duration::ZERO;
+    let mut pos = 8;
+    let u64_at = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().expect("8 bytes"));
+    while pos + 9 <= bytes.len() {
+        let (opcode, len) = (bytes[pos], u64_at(pos + 1) as usize);
+        let body = &bytes[pos + 9..pos + 9 + len];
+        if opcode == 0x06 {
+            let uncompressed = u64::from_le_bytes(body[16..24].try_into().expect("8")) as usize;
+            let name_len = u32::from_le_bytes(body[28..32].try_into().expect("4")) as usize;
+            raw.clear();
+            raw.reserve(uncompressed);
+            d.decompress_to_buffer(&body[32 + name_len + 8..], &mut raw)
+                .expect("zstd chunk");
+            packed.clear();
+            packed.reserve(zstd::compress_bound(raw.len()));
+            let (t, r) = time(|| c.compress_to_buffer(&raw, &mut packed));
+            r.expect("zstd compress");
+            spent += t;
+        }
+        if opcode == 0x02 {
+            break; // the footer
+        }
+        pos += 9 + len;
+    }
+    spent
 }

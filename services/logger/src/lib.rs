@@ -17,11 +17,13 @@
 //!
 //! Modules: [`schemas`] (schema texts), [`cdr`] (encoding and decoding), [`writer`] (the
 //! [`Recorder`]), [`reader`] ([`read_recording`]), [`csv`] (samples and attitudes as CSV),
-//! [`service`] (the logger process: [`run`]), [`split`] (recordings in parts).
+//! [`service`] (the logger process: [`run`]), [`split`] (recordings in parts),
+//! [`offline_writer`] (the faster writer of [`write_session`], for offline tools).
 
 pub mod cdr;
 mod chunk;
 pub mod csv;
+pub mod offline_writer;
 pub mod reader;
 pub mod schemas;
 pub mod service;

@@ -170,7 +170,9 @@ fn encode(samples: &[ImuSample], attitudes: &[Attitude], tx: &SyncSender<Batch>)
 
 #[cfg(test)]
 mod tests {
-    use crate::writer::{write_session, write_session_sequentially, RecorderOptions};
+    use crate::writer::{
+        write_session_sequentially, write_session_with_mcap_writer, RecorderOptions,
+    };
     use shared::{Attitude, ImuSample, SampleFlags};
 
     #[test]
@@ -211,7 +213,7 @@ mod tests {
         };
         let meta = [("m", [("k".to_owned(), "v".to_owned())].into())];
         let (a, b) = (dir.path().join("a.mcap"), dir.path().join("b.mcap"));
-        let sa = write_session(&a, &options, &meta, &samples, &attitudes).unwrap();
+        let sa = write_session_with_mcap_writer(&a, &options, &meta, &samples, &attitudes).unwrap();
         let sb = write_session_sequentially(&b, &options, &meta, &samples, &attitudes).unwrap();
         assert_eq!(sa, sb);
         assert!(sa.chunks > 10, "{sa:?}");

@@ -90,12 +90,17 @@ impl Channel {
         }
     }
 
+    /// The MCAP channel id both writers give it: its place in [`Channel::ALL`], from 1.
+    pub fn id(self) -> u16 {
+        self as u16 + 1
+    }
+
     /// The channel for `topic`, if it is one of ours.
     pub fn from_topic(topic: &str) -> Option<Channel> {
         Channel::ALL.into_iter().find(|c| c.topic() == topic)
     }
 
-    fn metadata(self) -> BTreeMap<String, String> {
+    pub(crate) fn metadata(self) -> BTreeMap<String, String> {
         let (frame, unit) = match self {
             Channel::ImuData => ("imu_link", "rad/s, m/s^2"),
             Channel::ImuSample => ("imu_link", "SI (see field names); mag in a.u."),
@@ -186,6 +191,23 @@ pub enum WriteError {
         /// Why.
         #[source]
         source: CdrError,
+    },
+    /// A chunk could not be compressed (offline writer).
+    #[error("cannot compress a chunk of {path}: {source}")]
+    Compress {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: crate::offline_writer::CompressError,
+    },
+    /// A string or map is too long for the u32 length MCAP gives it (offline writer).
+    #[error("{what} is too long for MCAP in {path}")]
+    TooLong {
+        /// What it was.
+        what: &'static str,
+        /// The file.
+        path: PathBuf,
     },
     /// The recording was already finished.
     #[error("{path} is already finished: nothing more can be written")]
@@ -547,9 +569,39 @@ impl Recorder {
 /// those left over are written at the end. No sample has a host log time here, so MCAP
 /// `log_time` is the device time `t_device_ns` (and chunks close by device time and size).
 ///
-/// The messages are CDR-encoded on a second thread while this one writes them (see
-/// [`crate::session`]): the bytes of [`write_session_sequentially`], sooner.
+/// The messages are laid into chunks by [`crate::offline_writer`], whose worker threads
+/// compress them: the records of [`write_session_with_mcap_writer`], only sooner.
 pub fn write_session(
+    path: &Path,
+    options: &RecorderOptions,
+    metadata: &[(&str, BTreeMap<String, String>)],
+    samples: &[ImuSample],
+    attitudes: &[Attitude],
+) -> Result<RecorderStats, WriteError> {
+    let mut w = crate::offline_writer::OfflineWriter::create(path, options)?;
+    for (name, values) in metadata {
+        w.write_metadata(name, values)?;
+    }
+    // Encoded here, not on a thread of its own: the compression has threads of its own, and
+    // the hand-over of encoded batches cost more than it saved (0.3 s of CPU for 1.2 M
+    // samples, measured).
+    let mut next = attitudes.iter().peekable();
+    for s in samples {
+        w.write_imu(s, s.t_device_ns)?;
+        while let Some(a) = next.next_if(|a| a.seq == s.seq) {
+            w.write_attitude(a, a.t_device_ns)?;
+        }
+    }
+    for a in next {
+        w.write_attitude(a, a.t_device_ns)?;
+    }
+    w.finish()
+}
+
+/// As [`write_session`], with the `mcap` crate's writer (the [`Recorder`], compressing in this
+/// thread) and the encoding on a second thread: the reference the offline writer is tested
+/// and measured against.
+pub fn write_session_with_mcap_writer(
     path: &Path,
     options: &RecorderOptions,
     metadata: &[(&str, BTreeMap<String, String>)],
@@ -564,8 +616,8 @@ pub fn write_session(
     rec.finish()
 }
 
-/// As [`write_session`], on one thread: each message encoded and written in turn (the
-/// reference the encoding thread is tested against).
+/// As [`write_session_with_mcap_writer`], on one thread: each message encoded and written in
+/// turn (the reference the encoding thread is tested against).
 pub fn write_session_sequentially(
     path: &Path,
     options: &RecorderOptions,

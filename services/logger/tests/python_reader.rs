@@ -144,3 +144,42 @@ fn python_mcap_ros2_decodes_every_channel_with_the_written_values() {
     assert_eq!(values["pid"], h0.pid.to_string());
     assert_eq!(values["latency_p99_ns"], h0.latency_p99_ns.to_string());
 }
+
+#[test]
+fn python_mcap_ros2_reads_the_offline_writer_output_as_the_mcap_crate_writer_output() {
+    // GIVEN one session written by the offline writer and by the mcap crate's writer, with
+    // chunks closing by size and by time
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = Rng::new(7);
+    let samples: Vec<_> = (0..3000).map(|i| sample(i, &mut rng)).collect();
+    let attitudes: Vec<_> = (0..3000).map(|i| attitude(i, &mut rng)).collect();
+    let meta = [("fuser", [("filter".to_owned(), "paper".to_owned())].into())];
+    let options = logger::RecorderOptions {
+        chunk_size_bytes: 64 << 10,
+        compression_level: 1,
+        ..test_options()
+    };
+    let (old, new) = (dir.path().join("old.mcap"), dir.path().join("new.mcap"));
+    logger::writer::write_session_with_mcap_writer(&old, &options, &meta, &samples, &attitudes)
+        .unwrap();
+    logger::write_session(&new, &options, &meta, &samples, &attitudes).unwrap();
+
+    // WHEN Python decodes every message of both
+    let (mut py_old, mut py_new) = (python_summary(&old), python_summary(&new));
+
+    // THEN it finds the same header, counts, schemas, metadata and messages (all but the
+    // writer's name)
+    assert!(py_new["library"]
+        .as_str()
+        .unwrap()
+        .starts_with("attitude-logger/"));
+    for py in [&mut py_old, &mut py_new] {
+        py.as_object_mut().unwrap().remove("library");
+    }
+    assert_eq!(py_new, py_old);
+    assert_eq!(py_new["counts"]["/imu/sample"].as_u64().unwrap(), 3000);
+    assert_eq!(
+        py_new["statistics_message_count"].as_u64().unwrap(),
+        3000 * 5 + 1500 + 1000
+    );
+}
