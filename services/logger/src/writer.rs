@@ -261,6 +261,31 @@ impl std::fmt::Debug for Recorder {
     }
 }
 
+/// Creates the file a recording goes to: truncates an existing one with `overwrite`, else
+/// refuses it with [`WriteError::Exists`], so that a kept recording is never lost.
+pub(crate) fn create_output(path: &Path, overwrite: bool) -> Result<File, WriteError> {
+    let mut open = OpenOptions::new();
+    open.write(true).read(true);
+    if overwrite {
+        open.create(true).truncate(true);
+    } else {
+        open.create_new(true);
+    }
+    open.open(path).map_err(|source| {
+        if source.kind() == std::io::ErrorKind::AlreadyExists {
+            WriteError::Exists {
+                path: path.to_owned(),
+            }
+        } else {
+            WriteError::Io {
+                op: "create",
+                path: path.to_owned(),
+                source,
+            }
+        }
+    })
+}
+
 impl Recorder {
     /// Creates (or, with `overwrite`, truncates) `path`, writes the MCAP header, registers every
     /// schema and channel and pushes that to the OS.
@@ -269,22 +294,7 @@ impl Recorder {
             let path = path.to_owned();
             move |source| WriteError::Io { op, path, source }
         };
-        let mut open = OpenOptions::new();
-        open.write(true).read(true);
-        if options.overwrite {
-            open.create(true).truncate(true);
-        } else {
-            open.create_new(true);
-        }
-        let file = match open.open(path) {
-            Ok(f) => f,
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                return Err(WriteError::Exists {
-                    path: path.to_owned(),
-                })
-            }
-            Err(e) => return Err(io("create")(e)),
-        };
+        let file = create_output(path, options.overwrite)?;
         let file_for_sync = file.try_clone().map_err(io("duplicate the handle of"))?;
         let mcap_err = |op: &'static str| {
             let path = path.to_owned();

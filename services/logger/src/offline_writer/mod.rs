@@ -32,7 +32,7 @@ use compress::{CompressorPool, FinishedChunk, OpenChunk};
 use mcap::records::op;
 use records::{put_bytes, put_string_map, put_u16, put_u16_u64_map, put_u32, put_u64, record};
 use std::collections::BTreeMap;
-use std::fs::{File, OpenOptions};
+use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
@@ -100,28 +100,7 @@ impl OfflineWriter {
     /// Creates (or, with `overwrite`, truncates) `path`, writes the MCAP header and hands the
     /// chunk of every schema and channel to the compressors.
     pub fn create(path: &Path, options: &RecorderOptions) -> Result<Self, WriteError> {
-        let mut open = OpenOptions::new();
-        open.write(true);
-        if options.overwrite {
-            open.create(true).truncate(true);
-        } else {
-            open.create_new(true);
-        }
-        let file = match open.open(path) {
-            Ok(f) => f,
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                return Err(WriteError::Exists {
-                    path: path.to_owned(),
-                })
-            }
-            Err(source) => {
-                return Err(WriteError::Io {
-                    op: "create",
-                    path: path.to_owned(),
-                    source,
-                })
-            }
-        };
+        let file = crate::writer::create_output(path, options.overwrite)?;
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         let level = i32::try_from(options.compression_level).unwrap_or(i32::MAX);
         let pool = CompressorPool::new(threads, level).map_err(|source| WriteError::Compress {
