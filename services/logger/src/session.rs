@@ -8,7 +8,7 @@
 //! the same bytes; only sooner.
 
 use crate::cdr::{self, CdrError};
-use crate::writer::{Channel, Recorder, WriteError};
+use crate::writer::{Channel, MessageSink, Recorder, WriteError};
 use shared::{Attitude, ImuSample};
 use std::sync::mpsc::{sync_channel, SyncSender};
 

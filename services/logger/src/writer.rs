@@ -261,6 +261,92 @@ impl std::fmt::Debug for Recorder {
     }
 }
 
+/// What both writers (the live [`Recorder`] and the offline writer) do with one encoded
+/// message. The mapping of samples and attitudes onto channels is written once, in the
+/// provided methods, so that the two files hold the same messages.
+pub(crate) trait MessageSink {
+    /// Appends one message to the open chunk.
+    fn put(
+        &mut self,
+        channel: Channel,
+        sequence: u32,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<(), WriteError>;
+    /// Closes the chunk when it is full or old enough, judged at log time `now_ns`.
+    fn close_chunk_if_due(&mut self, now_ns: u64) -> Result<bool, WriteError>;
+    /// The error for a message of `topic` that does not encode.
+    fn encode_error(&self, topic: &'static str, source: CdrError) -> WriteError;
+
+    /// One sample on `/imu/data`, `/imu/sample` and, as its flags say, `/imu/reference` and
+    /// `/imu/mag`.
+    fn put_imu(&mut self, s: &ImuSample, log_time_ns: u64) -> Result<(), WriteError> {
+        let msgs = cdr::encode_imu(s).map_err(|e| self.encode_error("/imu/sample", e))?;
+        let seq = s.seq as u32;
+        let t = s.t_device_ns;
+        self.put(Channel::ImuData, seq, log_time_ns, t, &msgs.imu)?;
+        self.put(Channel::ImuSample, seq, log_time_ns, t, &msgs.sample)?;
+        if let Some(r) = &msgs.reference {
+            self.put(Channel::ImuReference, seq, log_time_ns, t, r)?;
+        }
+        if let Some(m) = &msgs.mag {
+            self.put(Channel::ImuMag, seq, log_time_ns, t, m)?;
+        }
+        self.close_chunk_if_due(log_time_ns)?;
+        Ok(())
+    }
+
+    /// One attitude on `/attitude`, `/attitude/pose` and `/attitude/detail`.
+    fn put_attitude(&mut self, a: &Attitude, log_time_ns: u64) -> Result<(), WriteError> {
+        let msgs = cdr::encode_attitude(a).map_err(|e| self.encode_error("/attitude/detail", e))?;
+        let seq = a.seq as u32;
+        let t = a.t_device_ns;
+        self.put(Channel::Attitude, seq, log_time_ns, t, &msgs.quaternion)?;
+        self.put(Channel::AttitudePose, seq, log_time_ns, t, &msgs.pose)?;
+        self.put(Channel::AttitudeDetail, seq, log_time_ns, t, &msgs.detail)?;
+        self.close_chunk_if_due(log_time_ns)?;
+        Ok(())
+    }
+}
+
+/// One message of a session written offline, in the order it goes into the file.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum SessionMessage<'a> {
+    /// A sample.
+    Imu(&'a ImuSample),
+    /// An attitude.
+    Attitude(&'a Attitude),
+}
+
+/// Hands `f` the samples and attitudes of a session in file order: each sample followed by
+/// the attitudes of its `seq`, then any attitudes left over.
+pub(crate) fn in_file_order<E>(
+    samples: &[ImuSample],
+    attitudes: &[Attitude],
+    mut f: impl FnMut(SessionMessage<'_>) -> Result<(), E>,
+) -> Result<(), E> {
+    let mut next = attitudes.iter().peekable();
+    for s in samples {
+        f(SessionMessage::Imu(s))?;
+        while let Some(a) = next.next_if(|a| a.seq == s.seq) {
+            f(SessionMessage::Attitude(a))?;
+        }
+    }
+    next.try_for_each(|a| f(SessionMessage::Attitude(a)))
+}
+
+/// Writes one [`SessionMessage`], logged at its device time (files written offline).
+pub(crate) fn put_session_message(
+    sink: &mut impl MessageSink,
+    message: SessionMessage<'_>,
+) -> Result<(), WriteError> {
+    match message {
+        SessionMessage::Imu(s) => sink.put_imu(s, s.t_device_ns),
+        SessionMessage::Attitude(a) => sink.put_attitude(a, a.t_device_ns),
+    }
+}
+
 /// Creates the file a recording goes to: truncates an existing one with `overwrite`, else
 /// refuses it with [`WriteError::Exists`], so that a kept recording is never lost.
 pub(crate) fn create_output(path: &Path, overwrite: bool) -> Result<File, WriteError> {
@@ -386,84 +472,15 @@ impl Recorder {
         }
     }
 
-    pub(crate) fn put(
-        &mut self,
-        channel: Channel,
-        sequence: u32,
-        log_time: u64,
-        publish_time: u64,
-        data: &[u8],
-    ) -> Result<(), WriteError> {
-        let channel_id = self.channels.get(&channel).copied().unwrap_or(0);
-        let err = self.mcap_err("write message");
-        self.writer()?
-            .write_to_known_channel(
-                &MessageHeader {
-                    channel_id,
-                    sequence,
-                    log_time,
-                    publish_time,
-                },
-                data,
-            )
-            .map_err(err)?;
-        // Looked up before inserting: no String allocated per message.
-        match self.stats.messages_per_topic.get_mut(channel.topic()) {
-            Some(n) => *n += 1,
-            None => {
-                self.stats
-                    .messages_per_topic
-                    .insert(channel.topic().to_owned(), 1);
-            }
-        }
-        self.stats.messages += 1;
-        self.chunk_bytes += MESSAGE_RECORD_OVERHEAD + data.len() as u64;
-        self.chunk_start_ns.get_or_insert(log_time);
-        Ok(())
-    }
-
-    /// Closes the chunk when it is full or old enough, judged at log time `now_ns`.
-    pub(crate) fn close_chunk_if_due(&mut self, now_ns: u64) -> Result<bool, WriteError> {
-        let Some(start) = self.chunk_start_ns else {
-            return Ok(false);
-        };
-        let old = now_ns.saturating_sub(start) >= self.options.chunk_duration_ns;
-        let full = self.chunk_bytes >= self.options.chunk_size_bytes;
-        if old || full {
-            self.flush()?;
-            return Ok(true);
-        }
-        Ok(false)
-    }
-
     /// Writes one sample on `/imu/data`, `/imu/sample` and, as its flags say, `/imu/reference`
     /// and `/imu/mag`. `log_time_ns`: host `CLOCK_REALTIME` when it was received.
     pub fn write_imu(&mut self, s: &ImuSample, log_time_ns: u64) -> Result<(), WriteError> {
-        let msgs = cdr::encode_imu(s).map_err(self.encode_err("/imu/sample"))?;
-        let seq = s.seq as u32;
-        let t = s.t_device_ns;
-        self.put(Channel::ImuData, seq, log_time_ns, t, &msgs.imu)?;
-        self.put(Channel::ImuSample, seq, log_time_ns, t, &msgs.sample)?;
-        if let Some(r) = &msgs.reference {
-            self.put(Channel::ImuReference, seq, log_time_ns, t, r)?;
-        }
-        if let Some(m) = &msgs.mag {
-            self.put(Channel::ImuMag, seq, log_time_ns, t, m)?;
-        }
-        self.close_chunk_if_due(log_time_ns)?;
-        Ok(())
+        self.put_imu(s, log_time_ns)
     }
 
     /// Writes one attitude on `/attitude`, `/attitude/pose` and `/attitude/detail`.
     pub fn write_attitude(&mut self, a: &Attitude, log_time_ns: u64) -> Result<(), WriteError> {
-        let msgs = cdr::encode_attitude(a).map_err(self.encode_err("/attitude/detail"))?;
-        let seq = a.seq as u32;
-        let t = a.t_device_ns;
-        self.put(Channel::Attitude, seq, log_time_ns, t, &msgs.quaternion)?;
-        self.put(Channel::AttitudePose, seq, log_time_ns, t, &msgs.pose)?;
-        self.put(Channel::AttitudeDetail, seq, log_time_ns, t, &msgs.detail)?;
-        self.close_chunk_if_due(log_time_ns)?;
-        Ok(())
+        self.put_attitude(a, log_time_ns)
     }
 
     /// Writes one health report on `/diagnostics` (WARN when its process's gaps or checksum
@@ -573,6 +590,62 @@ impl Recorder {
     }
 }
 
+impl MessageSink for Recorder {
+    fn put(
+        &mut self,
+        channel: Channel,
+        sequence: u32,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<(), WriteError> {
+        let channel_id = self.channels.get(&channel).copied().unwrap_or(0);
+        let err = self.mcap_err("write message");
+        self.writer()?
+            .write_to_known_channel(
+                &MessageHeader {
+                    channel_id,
+                    sequence,
+                    log_time,
+                    publish_time,
+                },
+                data,
+            )
+            .map_err(err)?;
+        // Looked up before inserting: no String allocated per message.
+        match self.stats.messages_per_topic.get_mut(channel.topic()) {
+            Some(n) => *n += 1,
+            None => {
+                self.stats
+                    .messages_per_topic
+                    .insert(channel.topic().to_owned(), 1);
+            }
+        }
+        self.stats.messages += 1;
+        self.chunk_bytes += MESSAGE_RECORD_OVERHEAD + data.len() as u64;
+        self.chunk_start_ns.get_or_insert(log_time);
+        Ok(())
+    }
+
+    /// Closes the chunk when it is full or old enough, judged at log time `now_ns`.
+    fn close_chunk_if_due(&mut self, now_ns: u64) -> Result<bool, WriteError> {
+        let Some(start) = self.chunk_start_ns else {
+            return Ok(false);
+        };
+        let old = now_ns.saturating_sub(start) >= self.options.chunk_duration_ns;
+        let full = self.chunk_bytes >= self.options.chunk_size_bytes;
+        if old || full {
+            self.flush()?;
+            return Ok(true);
+        }
+        Ok(false)
+    }
+
+    fn encode_error(&self, topic: &'static str, source: CdrError) -> WriteError {
+        self.encode_err(topic)(source)
+    }
+}
+
 /// Writes a whole recording at once (offline tools: `attitude fuse`, `import`): the metadata
 /// records first, then every sample followed by the attitudes of its `seq`, in order.
 /// Attitudes are matched to samples in a single pass, so they must come in the samples' order;
@@ -595,16 +668,7 @@ pub fn write_session(
     // Encoded here, not on a thread of its own: the compression has threads of its own, and
     // the hand-over of encoded batches cost more than it saved (0.3 s of CPU for 1.2 M
     // samples, measured).
-    let mut next = attitudes.iter().peekable();
-    for s in samples {
-        w.write_imu(s, s.t_device_ns)?;
-        while let Some(a) = next.next_if(|a| a.seq == s.seq) {
-            w.write_attitude(a, a.t_device_ns)?;
-        }
-    }
-    for a in next {
-        w.write_attitude(a, a.t_device_ns)?;
-    }
+    in_file_order(samples, attitudes, |m| put_session_message(&mut w, m))?;
     w.finish()
 }
 
@@ -639,16 +703,7 @@ pub fn write_session_sequentially(
     for (name, values) in metadata {
         rec.write_metadata(name, values.clone())?;
     }
-    let mut next = attitudes.iter().peekable();
-    for s in samples {
-        rec.write_imu(s, s.t_device_ns)?;
-        while let Some(a) = next.next_if(|a| a.seq == s.seq) {
-            rec.write_attitude(a, a.t_device_ns)?;
-        }
-    }
-    for a in next {
-        rec.write_attitude(a, a.t_device_ns)?;
-    }
+    in_file_order(samples, attitudes, |m| put_session_message(&mut rec, m))?;
     rec.finish()
 }
 

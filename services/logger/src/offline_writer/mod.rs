@@ -27,7 +27,7 @@ mod records;
 pub use compress::CompressError;
 
 use crate::schemas::{Schema, MESSAGE_ENCODING, SCHEMA_ENCODING};
-use crate::writer::{Channel, RecorderOptions, RecorderStats, WriteError};
+use crate::writer::{Channel, MessageSink, RecorderOptions, RecorderStats, WriteError};
 use compress::{CompressorPool, FinishedChunk, OpenChunk};
 use mcap::records::op;
 use records::{put_bytes, put_string_map, put_u16, put_u16_u64_map, put_u32, put_u64, record};
@@ -212,32 +212,6 @@ impl OfflineWriter {
         self.output()?.write(bytes).map_err(err)
     }
 
-    /// Appends a message record to the open chunk: its header, then `data`.
-    pub(crate) fn put(
-        &mut self,
-        channel: Channel,
-        sequence: u32,
-        log_time: u64,
-        publish_time: u64,
-        data: &[u8],
-    ) -> Result<(), WriteError> {
-        if self.out.is_none() {
-            return Err(WriteError::Finished {
-                path: self.path.clone(),
-            });
-        }
-        let head =
-            records::message_head(channel.id(), sequence, log_time, publish_time, data.len());
-        self.open.push_message(channel.id(), log_time, &head, data);
-        self.message_counts[channel as usize] += 1;
-        self.chunk_start_ns.get_or_insert(log_time);
-        self.bounds = Some(match self.bounds {
-            None => (log_time, log_time),
-            Some((a, b)) => (a.min(log_time), b.max(log_time)),
-        });
-        Ok(())
-    }
-
     fn encode_err(&self, topic: &'static str) -> impl FnOnce(crate::cdr::CdrError) -> WriteError {
         let path = self.path.clone();
         move |source| WriteError::Encode {
@@ -249,19 +223,7 @@ impl OfflineWriter {
 
     /// Writes one sample as [`Recorder::write_imu`](crate::Recorder::write_imu) does.
     pub fn write_imu(&mut self, s: &shared::ImuSample, log_time_ns: u64) -> Result<(), WriteError> {
-        let msgs = crate::cdr::encode_imu(s).map_err(self.encode_err("/imu/sample"))?;
-        let seq = s.seq as u32;
-        let t = s.t_device_ns;
-        self.put(Channel::ImuData, seq, log_time_ns, t, &msgs.imu)?;
-        self.put(Channel::ImuSample, seq, log_time_ns, t, &msgs.sample)?;
-        if let Some(r) = &msgs.reference {
-            self.put(Channel::ImuReference, seq, log_time_ns, t, r)?;
-        }
-        if let Some(m) = &msgs.mag {
-            self.put(Channel::ImuMag, seq, log_time_ns, t, m)?;
-        }
-        self.close_chunk_if_due(log_time_ns)?;
-        Ok(())
+        self.put_imu(s, log_time_ns)
     }
 
     /// Writes one attitude as [`Recorder::write_attitude`](crate::Recorder::write_attitude)
@@ -271,29 +233,7 @@ impl OfflineWriter {
         a: &shared::Attitude,
         log_time_ns: u64,
     ) -> Result<(), WriteError> {
-        let msgs = crate::cdr::encode_attitude(a).map_err(self.encode_err("/attitude/detail"))?;
-        let seq = a.seq as u32;
-        let t = a.t_device_ns;
-        self.put(Channel::Attitude, seq, log_time_ns, t, &msgs.quaternion)?;
-        self.put(Channel::AttitudePose, seq, log_time_ns, t, &msgs.pose)?;
-        self.put(Channel::AttitudeDetail, seq, log_time_ns, t, &msgs.detail)?;
-        self.close_chunk_if_due(log_time_ns)?;
-        Ok(())
-    }
-
-    /// Closes the open chunk when it is full or old enough, judged at log time `now_ns`, as
-    /// the [`Recorder`](crate::Recorder) does.
-    pub(crate) fn close_chunk_if_due(&mut self, now_ns: u64) -> Result<bool, WriteError> {
-        let Some(start) = self.chunk_start_ns else {
-            return Ok(false);
-        };
-        let old = now_ns.saturating_sub(start) >= self.options.chunk_duration_ns;
-        let full = self.open.records.len() as u64 >= self.options.chunk_size_bytes;
-        if old || full {
-            self.close_chunk()?;
-            return Ok(true);
-        }
-        Ok(false)
+        self.put_attitude(a, log_time_ns)
     }
 
     /// Hands the open chunk to the compressors, writing the oldest finished ones while too many
@@ -482,6 +422,53 @@ impl OfflineWriter {
             (op::METADATA_INDEX, self.metadata_indexes.clone()),
         ];
         Ok(groups.into_iter().filter(|(_, r)| !r.is_empty()).collect())
+    }
+}
+
+impl MessageSink for OfflineWriter {
+    /// Appends a message record to the open chunk: its header, then `data`.
+    fn put(
+        &mut self,
+        channel: Channel,
+        sequence: u32,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<(), WriteError> {
+        if self.out.is_none() {
+            return Err(WriteError::Finished {
+                path: self.path.clone(),
+            });
+        }
+        let head =
+            records::message_head(channel.id(), sequence, log_time, publish_time, data.len());
+        self.open.push_message(channel.id(), log_time, &head, data);
+        self.message_counts[channel as usize] += 1;
+        self.chunk_start_ns.get_or_insert(log_time);
+        self.bounds = Some(match self.bounds {
+            None => (log_time, log_time),
+            Some((a, b)) => (a.min(log_time), b.max(log_time)),
+        });
+        Ok(())
+    }
+
+    /// Closes the open chunk when it is full or old enough, judged at log time `now_ns`, as
+    /// the [`Recorder`](crate::Recorder) does.
+    fn close_chunk_if_due(&mut self, now_ns: u64) -> Result<bool, WriteError> {
+        let Some(start) = self.chunk_start_ns else {
+            return Ok(false);
+        };
+        let old = now_ns.saturating_sub(start) >= self.options.chunk_duration_ns;
+        let full = self.open.records.len() as u64 >= self.options.chunk_size_bytes;
+        if old || full {
+            self.close_chunk()?;
+            return Ok(true);
+        }
+        Ok(false)
+    }
+
+    fn encode_error(&self, topic: &'static str, source: crate::cdr::CdrError) -> WriteError {
+        self.encode_err(topic)(source)
     }
 }
 
