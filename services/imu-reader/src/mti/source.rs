@@ -271,8 +271,15 @@ impl Source for MtiSource {
         }
         if let Link::Up { session, measuring } = &mut self.link {
             if !*measuring {
-                // The first call: the service is ready, start measuring.
-                session::go_to_measurement(session, &self.cfg, &mut |_, _| {})?;
+                // The first call: the service is ready, start measuring. A device may send its
+                // first data right behind the acknowledgement, in the same read: keep it.
+                let decoder = &mut self.decoder;
+                let queue = &mut self.queue;
+                session::go_to_measurement(session, &self.cfg, &mut |frame, t| {
+                    if let Some(d) = decoder.on_frame(frame.mid, frame.payload, t) {
+                        queue.push_back((d.sample, d.lost_before));
+                    }
+                })?;
                 *measuring = true;
             }
         }
