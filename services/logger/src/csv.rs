@@ -465,13 +465,19 @@ impl Row<'_> {
 
 type CsvWriter = csv::Writer<BufWriter<File>>;
 
-fn create(path: &Path) -> Result<CsvWriter, CsvError> {
+/// Creates `path` and writes its header row.
+fn create_with_header(path: &Path, header: &[&str]) -> Result<CsvWriter, CsvError> {
     let file = File::create(path).map_err(|source| CsvError::Io {
         op: "create",
         path: path.to_owned(),
         source,
     })?;
-    Ok(csv::WriterBuilder::new().from_writer(BufWriter::with_capacity(1 << 20, file)))
+    let mut w = csv::WriterBuilder::new().from_writer(BufWriter::with_capacity(1 << 20, file));
+    w.write_record(header).map_err(|source| CsvError::Format {
+        path: path.to_owned(),
+        source,
+    })?;
+    Ok(w)
 }
 
 fn finish(writer: CsvWriter, path: &Path) -> Result<(), CsvError> {
@@ -579,11 +585,7 @@ pub fn write_samples_csv(
         header.extend(EST_BIAS);
         header.push("est_status");
     }
-    let mut w = create(path)?;
-    w.write_record(&header).map_err(|source| CsvError::Format {
-        path: path.to_owned(),
-        source,
-    })?;
+    let mut w = create_with_header(path, &header)?;
     let mut row = RowWriter {
         w: &mut w,
         path,
@@ -754,11 +756,7 @@ mod tests {
         header.extend(RPY_DEG);
         header.extend(BIAS);
         header.push("status");
-        let mut w = create(path)?;
-        w.write_record(&header).map_err(|source| CsvError::Format {
-            path: path.to_owned(),
-            source,
-        })?;
+        let mut w = create_with_header(path, &header)?;
         let mut row = RowWriter {
             w: &mut w,
             path,

@@ -672,6 +672,20 @@ pub fn write_session(
     w.finish()
 }
 
+/// A [`Recorder`] on `path` with `metadata` already written: the start of both reference
+/// session writers below.
+fn recorder_with_metadata(
+    path: &Path,
+    options: &RecorderOptions,
+    metadata: &[(&str, BTreeMap<String, String>)],
+) -> Result<Recorder, WriteError> {
+    let mut rec = Recorder::create(path, options)?;
+    for (name, values) in metadata {
+        rec.write_metadata(name, values.clone())?;
+    }
+    Ok(rec)
+}
+
 /// As [`write_session`], with the `mcap` crate's writer (the [`Recorder`], compressing in this
 /// thread) and the encoding on a second thread: the reference the offline writer is tested
 /// and measured against.
@@ -682,10 +696,7 @@ pub fn write_session_with_mcap_writer(
     samples: &[ImuSample],
     attitudes: &[Attitude],
 ) -> Result<RecorderStats, WriteError> {
-    let mut rec = Recorder::create(path, options)?;
-    for (name, values) in metadata {
-        rec.write_metadata(name, values.clone())?;
-    }
+    let mut rec = recorder_with_metadata(path, options, metadata)?;
     crate::session::write_encoded_ahead(&mut rec, samples, attitudes)?;
     rec.finish()
 }
@@ -699,10 +710,7 @@ pub fn write_session_sequentially(
     samples: &[ImuSample],
     attitudes: &[Attitude],
 ) -> Result<RecorderStats, WriteError> {
-    let mut rec = Recorder::create(path, options)?;
-    for (name, values) in metadata {
-        rec.write_metadata(name, values.clone())?;
-    }
+    let mut rec = recorder_with_metadata(path, options, metadata)?;
     in_file_order(samples, attitudes, |m| put_session_message(&mut rec, m))?;
     rec.finish()
 }
