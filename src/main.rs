@@ -234,6 +234,24 @@ fn filter_choice(
     }
 }
 
+/// The paper runs its filter on each simulation with that simulation's accelerometer noise
+/// (section 1.3): on `--profile paper-sim1|paper-sim2`, the `paper` filter's `acc_noise_var`
+/// follows the profile unless it was set on the command line or in the configuration file.
+fn match_paper_noise_to_profile(cfg: &mut config::FileConfig, fuser: &fuser::service::Args) {
+    use imu_reader::synthetic::Profile;
+    let synthetic = &cfg.reader.synthetic;
+    let is_paper = matches!(synthetic.profile, Profile::PaperSim1 | Profile::PaperSim2);
+    let untouched = fuser.acc_noise_var.is_none()
+        && !fuser
+            .params
+            .iter()
+            .any(|p| p.starts_with("paper.acc_noise_var"))
+        && cfg.fuser.paper.acc_noise_var == fuser::paper::Params::default().acc_noise_var;
+    if cfg.reader.source == imu_reader::source::SourceKind::Synthetic && is_paper && untouched {
+        cfg.fuser.paper.acc_noise_var = synthetic.spec().acc_noise_std_mps2.powi(2);
+    }
+}
+
 fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyhow::Result<()> {
     match command {
         Command::Run {
@@ -243,7 +261,8 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
             summary_json,
         } => {
             reader.apply(&mut cfg.reader);
-            fuser.apply(&mut cfg.fuser);
+            match_paper_noise_to_profile(&mut cfg, &fuser);
+            fuser.apply(&mut cfg.fuser)?;
             logger.apply(&mut cfg.logger);
             if !given.flow && !cfg.reader.paced() {
                 // An unpaced source fills any queue in milliseconds: only back-pressure keeps
@@ -266,7 +285,7 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
             fuser,
             wait_for_subscribers,
         } => {
-            fuser.apply(&mut cfg.fuser);
+            fuser.apply(&mut cfg.fuser)?;
             if let Some(n) = wait_for_subscribers {
                 cfg.fuser.wait_for_subscribers = n;
             }

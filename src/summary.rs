@@ -177,11 +177,7 @@ pub fn summarize_recording(rec: &Recording) -> Summary {
 
     let accuracy =
         AccuracySeries::compute(&rec.samples, &rec.attitudes, MatchBy::Seq).map(|a| a.stats());
-    let yaw_observed = rec
-        .metadata
-        .get("fuser")
-        .and_then(|values| fuser::service::filter_config_from_session(values).ok())
-        .is_some_and(|cfg| cfg.filter.observes_heading());
+    let yaw_observed = fuser::filter::heading_observed(&rec.attitudes);
 
     Summary {
         output: rec.path.display().to_string(),

@@ -108,6 +108,16 @@ impl AttitudeStatus {
     pub const INITIALISED: u32 = 1 << 4;
     /// `dt` was zero or negative (time did not advance): no prediction.
     pub const TIME_NOT_ADVANCING: u32 = 1 << 5;
+    /// The filter has a heading reference (a magnetometer): its yaw is an estimate, not an
+    /// integral of the gyro.
+    pub const HEADING_OBSERVED: u32 = 1 << 6;
+    /// The accelerometer was disturbed (vibration, linear acceleration, an impact): trusted much
+    /// less than at rest, or skipped.
+    pub const ACC_DISTURBED: u32 = 1 << 7;
+    /// The magnetometer was disturbed and not used for this sample.
+    pub const MAG_DISTURBED: u32 = 1 << 8;
+    /// The sensor was at rest: the gyro was taken as a measurement of its bias.
+    pub const AT_REST: u32 = 1 << 9;
 }
 
 /// One fused attitude estimate, published by the fuser for every input sample.
@@ -129,13 +139,15 @@ pub struct Attitude {
     pub rpy_rad: [f64; 3],
     /// Gyro-bias estimate in rad/s, body frame.
     pub gyro_bias_radps: [f64; 3],
-    /// Diagonal of the state covariance, in the filter's own state order and units (for `paper`:
-    /// θ, φ, γ in rad², then the three biases in (rad/s)², paper axes).
+    /// Variances of the attitude error about the world x, y, z axes (rad²), then of the gyro
+    /// bias along body x, y, z ((rad/s)²); the same meaning for every filter (`paper`'s Euler
+    /// angle variances stand for the axes they turn about near level: roll, pitch, yaw).
     pub covariance_diag: [f64; 6],
     /// A combination of [`AttitudeStatus`] bits.
     pub status: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// The filter's accelerometer vibration measure, m/s² RMS: how far the accelerometer departs
+    /// from its recent mean (0 for a filter without one).
+    pub vibration_mps2: f32,
 }
 
 impl Default for Attitude {
@@ -150,7 +162,7 @@ impl Default for Attitude {
             gyro_bias_radps: [0.0; 3],
             covariance_diag: [0.0; 6],
             status: 0,
-            reserved: 0,
+            vibration_mps2: 0.0,
         }
     }
 }

@@ -8,7 +8,6 @@ use super::load;
 use crate::summary::{render_accuracy, Accuracy, AccuracySeries, MatchBy};
 use anyhow::{bail, Result};
 use fuser::eval::WindowErrors;
-use fuser::filter::FilterKind;
 use logger::Recording;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -113,33 +112,17 @@ pub fn evaluate(file: &Path, against: Option<&Path>, window_s: f64) -> Result<Ev
         .get("fuser")
         .and_then(|m| m.get("filter"))
         .cloned();
-    let kind = filter.as_deref().and_then(|name| {
-        <FilterKind as clap::ValueEnum>::value_variants()
-            .iter()
-            .copied()
-            .find(|k| k.name() == name)
-    });
-    let (yaw_meaningful, yaw_note) = match (kind, &filter) {
-        (Some(k), _) if k.observes_heading() => {
-            (true, format!("filter {} has a heading reference", k.name()))
-        }
-        (Some(k), _) => (
+    let name = filter.as_deref().unwrap_or("of unknown name");
+    let (yaw_meaningful, yaw_note) = if fuser::filter::heading_observed(&est.attitudes) {
+        (true, format!("filter {name} has a heading reference"))
+    } else {
+        (
             false,
             format!(
-                "filter {} has no heading reference (no magnetometer): its yaw is the integrated \
-                 gyro and drifts, so the yaw error is not an accuracy figure",
-                k.name()
+                "filter {name} has no heading reference (no magnetometer): its yaw is the \
+                 integrated gyro and drifts, so the yaw error is not an accuracy figure"
             ),
-        ),
-        (None, Some(name)) => (
-            false,
-            format!("unknown filter {name:?}: yaw may not be observed"),
-        ),
-        (None, None) => (
-            false,
-            "the file does not say which filter made the estimate: yaw may not be observed"
-                .to_owned(),
-        ),
+        )
     };
     Ok(Evaluation {
         estimate_file: file.display().to_string(),

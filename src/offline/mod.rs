@@ -120,20 +120,22 @@ pub fn filter_config(
         }
         (None, None) => (FilterConfig::default(), ConfigSource::Defaults),
     };
-    choice.options.apply_to_filter(&mut cfg);
+    choice
+        .options
+        .apply_to_filter(&mut cfg)
+        .context("the filter options")?;
     Ok((cfg, source))
 }
 
 /// One line describing a filter configuration: its name and every parameter.
 pub fn describe(cfg: &FilterConfig) -> String {
-    let p = &cfg.paper;
-    format!(
-        "{} (gyro_noise_var {:e}, acc_noise_var {:e}, bias_walk_var {:e})",
-        cfg.filter.name(),
-        p.gyro_noise_var,
-        p.acc_noise_var,
-        p.bias_walk_var
-    )
+    let section = format!("{}.", cfg.filter.name());
+    let params: Vec<String> = cfg
+        .entries()
+        .into_iter()
+        .filter_map(|(k, v)| k.strip_prefix(&section).map(|k| format!("{k} {v}")))
+        .collect();
+    format!("{} ({})", cfg.filter.name(), params.join(", "))
 }
 
 /// A note for people about a recording that was not closed properly, if it was not.

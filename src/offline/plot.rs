@@ -165,11 +165,7 @@ pub fn run(file: &Path, output: &Path, angle: Angle) -> Result<()> {
         let root = BitMapBackend::new(output, (WIDTH, HEIGHT)).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err)?;
         let (upper, lower) = root.split_vertically(HEIGHT * 58 / 100);
-        let heading_observed = rec
-            .metadata
-            .get("fuser")
-            .and_then(|m| fuser::service::filter_config_from_session(m).ok())
-            .is_some_and(|c| c.filter.observes_heading());
+        let heading_observed = fuser::filter::heading_observed(&attitudes);
         let title = format!(
             "{}: {} over time ({}){}",
             file.file_name().map_or("".into(), |n| n.to_string_lossy()),

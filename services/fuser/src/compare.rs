@@ -35,11 +35,10 @@ fn float(v: f64) -> String {
 
 /// The first field (in declaration order) whose bits differ, ignoring host times.
 pub fn first_difference(left: &Attitude, right: &Attitude) -> Option<FieldDifference> {
-    let ints: [(&str, u64, u64); 4] = [
+    let ints: [(&str, u64, u64); 3] = [
         ("seq", left.seq, right.seq),
         ("t_device_ns", left.t_device_ns, right.t_device_ns),
         ("status", left.status.into(), right.status.into()),
-        ("reserved", left.reserved.into(), right.reserved.into()),
     ];
     for (field, l, r) in &ints[..2] {
         if l != r {
@@ -84,6 +83,14 @@ pub fn first_difference(left: &Attitude, right: &Attitude) -> Option<FieldDiffer
             });
         }
     }
+    let (l, r) = (left.vibration_mps2, right.vibration_mps2);
+    if l.to_bits() != r.to_bits() {
+        return Some(FieldDifference {
+            field: "vibration_mps2".to_owned(),
+            left: float(l.into()),
+            right: float(r.into()),
+        });
+    }
     None
 }
 
@@ -107,7 +114,7 @@ mod tests {
             ("gyro_bias_radps[0]", |x| x.gyro_bias_radps[0] = -0.0),
             ("covariance_diag[5]", |x| x.covariance_diag[5] = f64::NAN),
             ("status", |x| x.status = 8),
-            ("reserved", |x| x.reserved = 1),
+            ("vibration_mps2", |x| x.vibration_mps2 = 0.5),
         ];
         for (field, change) in changes {
             let mut c = a;

@@ -1,8 +1,9 @@
-//! The `Filter` trait the runner drives, and the filters behind it.
+//! The `Filter` trait the runner drives, the filters there are, and their configuration.
 //!
-//! A filter turns each [`ImuSample`] into one [`Attitude`]: it takes `dt` from `t_device_ns`
-//! (never the host clock, so a replay is deterministic), rejects non-finite input at the door,
-//! and resets and flags a diverged state; it never panics and never emits NaN.
+//! Every filter is an [`Estimator`](crate::harness::Estimator) inside the one
+//! [`Harness`](crate::harness::Harness): it turns each [`ImuSample`] into one [`Attitude`], takes
+//! `dt` from `t_device_ns` (never the host clock, so a replay is deterministic), rejects bad input
+//! at the door, and resets and flags a diverged state; it never panics and never emits NaN.
 //!
 //! ```
 //! use fuser::filter::{Filter, FilterConfig};
@@ -12,17 +13,19 @@
 //! s.acc_mps2 = [0.0, 0.0, 9.80665];
 //! s.flags = SampleFlags::ACC | SampleFlags::GYRO;
 //! let a = f.step(&s);
-//! assert!(a.rpy_rad.iter().all(|v| v.abs() < 1e-12));
+//! assert!(a.rpy_rad.iter().all(|v| v.abs() < 1e-9));
 //! ```
 
-use crate::paper;
+use crate::harness::{Harness, InputLimits};
+use crate::{keel, mekf, paper};
 use serde::{Deserialize, Serialize};
-use shared::frames::{body_to_paper, paper_euler_to_rpy, paper_to_body, quat_from_rpy, wrap_pi};
-use shared::{Attitude, AttitudeStatus, ImuSample, SampleFlags};
+use serde_json::{Map, Value};
+use shared::{Attitude, AttitudeStatus, ImuSample};
+use std::collections::BTreeMap;
 
 /// One estimator, stepped once per sample.
 pub trait Filter: Send {
-    /// The filter's configuration name (e.g. `paper`).
+    /// The filter's configuration name (e.g. `keel`).
     fn name(&self) -> &'static str;
     /// Consumes one sample and returns the estimate after it (`seq` and times copied from the
     /// sample; `t_host_publish_ns` is left 0 for the runner to stamp).
@@ -36,7 +39,7 @@ pub trait Filter: Send {
 /// What a filter has had to do besides filtering.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct FilterCounters {
-    /// Samples rejected at the door (non-finite values, no gyro).
+    /// Samples rejected at the door (non-finite or absurd values, no gyro).
     pub rejected: u64,
     /// Resets after divergence.
     pub resets: u64,
@@ -44,190 +47,233 @@ pub struct FilterCounters {
     pub gaps: u64,
 }
 
-/// Which filter to run, with its parameters (`[fuser]` in the TOML file: `filter = "paper"`
-/// and a `[fuser.paper]` table).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct FilterConfig {
-    /// Filter name: `paper` (the only one so far).
-    pub filter: FilterKind,
-    /// Parameters of the `paper` filter.
-    pub paper: paper::Params,
-}
-
 /// The filters there are.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum FilterKind {
-    /// The paper's 6-state Euler-angle Kalman filter, as written.
-    #[default]
+    /// The paper's 6-state Euler-angle Kalman filter, exactly as written (small-angle
+    /// observation, gimbal lock at pitch ±90°, starts level).
     Paper,
+    /// A multiplicative quaternion Kalman filter with gyro-bias states and the full non-linear
+    /// gravity observation; fixed accelerometer trust.
+    Mekf,
+    /// The default: the error-state quaternion filter with adaptive accelerometer trust, a
+    /// vibration measure, bias learning at rest and in motion, initialisation from the first
+    /// samples and magnetometer heading with disturbance rejection.
+    #[default]
+    Keel,
 }
 
 impl FilterKind {
+    /// Every filter.
+    pub const ALL: [FilterKind; 3] = [FilterKind::Paper, FilterKind::Mekf, FilterKind::Keel];
+
     /// The configuration name.
     pub fn name(self) -> &'static str {
         match self {
             FilterKind::Paper => "paper",
+            FilterKind::Mekf => "mekf",
+            FilterKind::Keel => "keel",
         }
     }
 
-    /// Whether the filter has a heading reference (a magnetometer): only then is its yaw an
-    /// estimate rather than an integral of the gyro that drifts.
-    pub fn observes_heading(self) -> bool {
-        match self {
-            FilterKind::Paper => false,
-        }
+    /// The filter of a configuration name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
     }
 }
 
-impl Default for FilterConfig {
-    fn default() -> Self {
-        Self {
-            filter: FilterKind::Paper,
-            paper: paper::Params::default(),
-        }
+/// Whether a run's attitudes have a heading reference (a magnetometer), so that their yaw is an
+/// estimate rather than an integral of the gyro that drifts: the filter says so per estimate
+/// with [`AttitudeStatus::HEADING_OBSERVED`]. The one answer that `eval`, the run summary and
+/// `plot` use.
+pub fn heading_observed(attitudes: &[Attitude]) -> bool {
+    let observed = attitudes
+        .iter()
+        .filter(|a| a.status & AttitudeStatus::HEADING_OBSERVED != 0)
+        .count();
+    !attitudes.is_empty() && observed * 2 >= attitudes.len()
+}
+
+/// A parameter out of its range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{key} = {value} {requirement}")]
+pub struct ParamError {
+    /// The parameter, as `filter.name`.
+    pub key: &'static str,
+    /// Its value.
+    pub value: f64,
+    /// What it must be.
+    pub requirement: &'static str,
+}
+
+/// `Ok` when `value` is finite and > 0.
+pub(crate) fn positive(key: &'static str, value: f64) -> Result<(), ParamError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(ParamError {
+            key,
+            value,
+            requirement: "must be finite and > 0",
+        })
     }
+}
+
+/// `Ok` when `value` is finite and ≥ 0.
+pub(crate) fn non_negative(key: &'static str, value: f64) -> Result<(), ParamError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(ParamError {
+            key,
+            value,
+            requirement: "must be finite and ≥ 0",
+        })
+    }
+}
+
+/// Why a filter configuration cannot be built, changed or read back.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FilterError {
+    /// A parameter is out of range.
+    #[error("invalid filter parameter: {0}")]
+    Param(#[from] ParamError),
+    /// A `KEY=VALUE` override or a recorded entry names no parameter, or its value has the
+    /// wrong type.
+    #[error("filter parameter {key:?}: {reason}")]
+    Key {
+        /// The key as given.
+        key: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A key the selected filter always records is not in the recorded configuration.
+    #[error("the fuser metadata has no {0:?} entry")]
+    Missing(String),
+    /// The filter name is not one this build knows.
+    #[error("the fuser metadata names filter {0:?}, which this build does not have")]
+    UnknownFilter(String),
+}
+
+/// Which filter to run, with its parameters (`[fuser]` in the TOML file: `filter = "keel"` and a
+/// table per filter, `[fuser.keel]`, `[fuser.mekf]`, `[fuser.paper]`, plus `[fuser.limits]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct FilterConfig {
+    /// Filter name: `keel` (default), `mekf` or `paper`.
+    pub filter: FilterKind,
+    /// Physical limits of a sample, shared by every filter.
+    pub limits: InputLimits,
+    /// Parameters of the `paper` filter.
+    pub paper: paper::Params,
+    /// Parameters of the `mekf` filter.
+    pub mekf: mekf::Params,
+    /// Parameters of the `keel` filter.
+    pub keel: keel::Params,
 }
 
 impl FilterConfig {
     /// Validates the parameters and builds the filter.
-    pub fn build(&self) -> Result<Box<dyn Filter>, String> {
-        match self.filter {
-            FilterKind::Paper => Ok(Box::new(PaperFilter::new(self.paper)?)),
-        }
-    }
-}
-
-/// The paper's filter behind the [`Filter`] trait: timing, input checks, divergence handling and
-/// the mapping to and from the paper's axes.
-#[derive(Debug, Clone)]
-pub struct PaperFilter {
-    params: paper::Params,
-    coeffs: paper::Coeffs,
-    state: paper::State,
-    last_t_device_ns: Option<u64>,
-    counters: FilterCounters,
-}
-
-impl PaperFilter {
-    /// A filter in its initial state.
-    pub fn new(params: paper::Params) -> Result<Self, String> {
-        params.validate()?;
-        Ok(Self {
-            coeffs: paper::Coeffs::new(&params),
-            state: paper::State::initial(&params),
-            params,
-            last_t_device_ns: None,
-            counters: FilterCounters::default(),
+    pub fn build(&self) -> Result<Box<dyn Filter>, FilterError> {
+        self.limits.validate()?;
+        Ok(match self.filter {
+            FilterKind::Paper => Box::new(Harness::new(
+                paper::PaperEstimator::new(self.paper)?,
+                self.limits,
+            )),
+            FilterKind::Mekf => Box::new(Harness::new(mekf::Mekf::new(self.mekf)?, self.limits)),
+            FilterKind::Keel => Box::new(Harness::new(keel::Keel::new(self.keel)?, self.limits)),
         })
     }
 
-    /// The current state (paper axes).
-    pub fn state(&self) -> &paper::State {
-        &self.state
-    }
-
-    /// Replaces the state (hand-over between runs).
-    pub fn set_state(&mut self, state: paper::State, last_t_device_ns: Option<u64>) {
-        self.state = state;
-        self.last_t_device_ns = last_t_device_ns;
-    }
-
-    fn output(&self, sample: &ImuSample, status: u32) -> Attitude {
-        let [th, ph, ga] = self.state.angles();
-        let rpy_raw = paper_euler_to_rpy([th, ph, ga]);
-        let rpy = [wrap_pi(rpy_raw[0]), rpy_raw[1], wrap_pi(rpy_raw[2])];
-        let mut covariance_diag = [0.0; 6];
-        for (i, c) in covariance_diag.iter_mut().enumerate() {
-            *c = self.state.p[(i, i)];
-        }
-        Attitude {
-            seq: sample.seq,
-            t_device_ns: sample.t_device_ns,
-            t_host_read_ns: sample.t_host_ns,
-            t_host_publish_ns: 0,
-            q: quat_from_rpy(rpy),
-            rpy_rad: rpy,
-            gyro_bias_radps: paper_to_body(self.state.bias()),
-            covariance_diag,
-            status,
-            reserved: 0,
-        }
-    }
-}
-
-fn finite(v: &[f64]) -> bool {
-    v.iter().all(|x| x.is_finite())
-}
-
-impl Filter for PaperFilter {
-    fn name(&self) -> &'static str {
-        "paper"
-    }
-
-    fn step(&mut self, sample: &ImuSample) -> Attitude {
-        let acc_ok = sample.has(SampleFlags::ACC) && finite(&sample.acc_mps2);
-        let gyro_ok = sample.has(SampleFlags::GYRO) && finite(&sample.gyro_radps);
-        let acc_bad = sample.has(SampleFlags::ACC) && !acc_ok;
-        if !gyro_ok || acc_bad {
-            self.counters.rejected += 1;
-            return self.output(sample, AttitudeStatus::REJECTED_INPUT);
-        }
-        let mut status = 0;
-        match self.last_t_device_ns {
-            None => status |= AttitudeStatus::INITIALISED,
-            Some(last) if sample.t_device_ns <= last => {
-                status |= AttitudeStatus::TIME_NOT_ADVANCING
-            }
-            Some(last) => {
-                let mut dt = (sample.t_device_ns - last) as f64 * 1e-9;
-                if dt > self.params.max_dt_s {
-                    dt = self.params.max_dt_s;
-                    status |= AttitudeStatus::GAP;
-                    self.counters.gaps += 1;
+    /// The configuration as flat `section.key` entries: the filter's name, the limits and the
+    /// selected filter's parameters (what the fuser records in its metadata). Numbers are written
+    /// in shortest round-trip form, so [`FilterConfig::from_entries`] gives back the same bits.
+    pub fn entries(&self) -> BTreeMap<String, String> {
+        let mut out = BTreeMap::new();
+        out.insert("filter".to_owned(), self.filter.name().to_owned());
+        let tree = serde_json::to_value(self).unwrap_or(Value::Null);
+        for section in ["limits", self.filter.name()] {
+            if let Some(Value::Object(fields)) = tree.get(section) {
+                for (k, v) in fields {
+                    out.insert(format!("{section}.{k}"), scalar_text(v));
                 }
-                let gyro = body_to_paper(sample.gyro_radps);
-                self.state = paper::predict(&self.params, &self.coeffs, &self.state, gyro, dt);
             }
         }
-        if status & AttitudeStatus::TIME_NOT_ADVANCING == 0 {
-            self.last_t_device_ns = Some(sample.t_device_ns);
-        }
-        let acc = sample.acc_mps2;
-        let norm2 = acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2];
-        let (lo, hi) = self.coeffs.acc_norm2_bounds;
-        if acc_ok && norm2 >= lo && norm2 <= hi && norm2 > 0.0 {
-            let (next, innovation) =
-                paper::update_acc(&self.params, &self.coeffs, &self.state, body_to_paper(acc));
-            self.state = next;
-            if innovation.is_none() {
-                status |= AttitudeStatus::NO_ACC_UPDATE;
+        out
+    }
+
+    /// The configuration recorded by [`FilterConfig::entries`]. Every parameter of the named
+    /// filter must be there (a recording that does not say how it was made cannot be
+    /// reproduced); `limits.*` may be missing (recordings older than the limits), and other
+    /// entries are ignored.
+    pub fn from_entries(values: &BTreeMap<String, String>) -> Result<Self, FilterError> {
+        let name = values
+            .get("filter")
+            .ok_or_else(|| FilterError::Missing("filter".to_owned()))?;
+        let kind =
+            FilterKind::from_name(name).ok_or_else(|| FilterError::UnknownFilter(name.clone()))?;
+        let mut cfg = FilterConfig {
+            filter: kind,
+            ..FilterConfig::default()
+        };
+        let expected = cfg.entries();
+        for key in expected.keys() {
+            match values.get(key) {
+                Some(text) => cfg.set(key, text)?,
+                None if key.starts_with("limits.") => {}
+                None => return Err(FilterError::Missing(key.clone())),
             }
-        } else {
-            status |= AttitudeStatus::NO_ACC_UPDATE;
         }
-        if !self.state.is_healthy(&self.params) {
-            self.state = paper::State::initial(&self.params);
-            self.counters.resets += 1;
-            status |= AttitudeStatus::RESET;
-        }
-        self.output(sample, status)
+        Ok(cfg)
     }
 
-    fn reset(&mut self) {
-        self.state = paper::State::initial(&self.params);
-        self.last_t_device_ns = None;
+    /// Sets one parameter by its `section.key` name (`keel.acc_noise_density`,
+    /// `limits.max_gyro_radps`, `filter`) from its text, through serde: the same names and types
+    /// as the TOML file.
+    pub fn set(&mut self, key: &str, text: &str) -> Result<(), FilterError> {
+        let bad = |reason: String| FilterError::Key {
+            key: key.to_owned(),
+            reason,
+        };
+        let mut tree = serde_json::to_value(*self).map_err(|e| bad(e.to_string()))?;
+        let value = serde_json::from_str::<Value>(text.trim())
+            .unwrap_or_else(|_| Value::String(text.to_owned()));
+        let slot = key
+            .split('.')
+            .try_fold(&mut tree, |node, part| node.get_mut(part))
+            .filter(|slot| !slot.is_object())
+            .ok_or_else(|| bad("no such parameter".to_owned()))?;
+        *slot = value;
+        *self = serde_json::from_value(tree).map_err(|e| bad(e.to_string()))?;
+        Ok(())
     }
+}
 
-    fn counters(&self) -> FilterCounters {
-        self.counters
+fn scalar_text(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        other => other.to_string(),
     }
+}
+
+/// The recorded fuser metadata of a session as a JSON object: `process`, `version` and the
+/// configuration's [`FilterConfig::entries`].
+pub fn session_object(cfg: &FilterConfig) -> Map<String, Value> {
+    let mut obj = Map::new();
+    obj.insert("process".into(), "fuser".into());
+    obj.insert("version".into(), env!("CARGO_PKG_VERSION").into());
+    for (k, v) in cfg.entries() {
+        obj.insert(k, Value::String(v));
+    }
+    obj
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use shared::SampleFlags;
 
     fn level_sample(seq: u64, t_ns: u64) -> ImuSample {
         ImuSample {
@@ -239,87 +285,204 @@ mod tests {
         }
     }
 
+    fn every_filter() -> impl Iterator<Item = Box<dyn Filter>> {
+        FilterKind::ALL.into_iter().map(|filter| {
+            FilterConfig {
+                filter,
+                ..Default::default()
+            }
+            .build()
+            .unwrap()
+        })
+    }
+
     #[test]
     fn rejects_nan_gyro_and_counts_it() {
-        let mut f = FilterConfig::default().build().unwrap();
-        let mut s = level_sample(0, 0);
-        s.gyro_radps[1] = f64::NAN;
-        let a = f.step(&s);
-        assert_ne!(a.status & AttitudeStatus::REJECTED_INPUT, 0);
-        assert!(a.q.iter().all(|v| v.is_finite()));
-        assert_eq!(f.counters().rejected, 1);
+        for mut f in every_filter() {
+            let mut s = level_sample(0, 0);
+            s.gyro_radps[1] = f64::NAN;
+            let a = f.step(&s);
+            assert_ne!(a.status & AttitudeStatus::REJECTED_INPUT, 0, "{}", f.name());
+            assert!(a.q.iter().all(|v| v.is_finite()));
+            assert_eq!(f.counters().rejected, 1);
+        }
     }
 
     #[test]
     fn rejects_infinite_acc_and_keeps_the_state() {
-        let mut f = FilterConfig::default().build().unwrap();
-        let before = f.step(&level_sample(0, 0));
-        let mut s = level_sample(1, 10_000_000);
-        s.acc_mps2[0] = f64::INFINITY;
-        let after = f.step(&s);
-        assert_eq!(before.q, after.q);
-        assert_eq!(f.counters().rejected, 1);
+        for mut f in every_filter() {
+            let before = f.step(&level_sample(0, 0));
+            let mut s = level_sample(1, 10_000_000);
+            s.acc_mps2[0] = f64::INFINITY;
+            let after = f.step(&s);
+            assert_eq!(before.q, after.q, "{}", f.name());
+            assert_eq!(f.counters().rejected, 1);
+        }
+    }
+
+    #[test]
+    fn rejects_a_gyro_beyond_the_physical_limit_and_keeps_the_state() {
+        for mut f in every_filter() {
+            let before = f.step(&level_sample(0, 0));
+            let mut s = level_sample(1, 10_000_000);
+            s.gyro_radps = [1e30, 0.0, 0.0];
+            let after = f.step(&s);
+            assert_ne!(after.status & AttitudeStatus::REJECTED_INPUT, 0);
+            assert_eq!(before.q, after.q, "{}", f.name());
+            let next = f.step(&level_sample(2, 20_000_000));
+            assert!(shared::frames::inclination_between(next.q, [1.0, 0.0, 0.0, 0.0]) < 1e-6);
+        }
     }
 
     #[test]
     fn a_long_gap_is_clamped_and_flagged_not_integrated() {
-        let mut f = FilterConfig::default().build().unwrap();
-        let mut s = level_sample(0, 0);
-        s.gyro_radps = [0.0, 0.0, 1.0];
-        f.step(&s);
-        s.seq = 1;
-        s.t_device_ns = 3_600_000_000_000; // an hour later
-        let a = f.step(&s);
-        assert_ne!(a.status & AttitudeStatus::GAP, 0);
-        // At most max_dt_s of 1 rad/s was integrated into yaw.
-        assert!(a.rpy_rad[2].abs() <= 0.1 + 1e-9, "yaw {}", a.rpy_rad[2]);
-        assert_eq!(f.counters().gaps, 1);
+        for mut f in every_filter() {
+            let mut s = level_sample(0, 0);
+            s.gyro_radps = [0.0, 0.0, 1.0];
+            f.step(&s);
+            s.seq = 1;
+            s.t_device_ns = 3_600_000_000_000; // an hour later
+            let a = f.step(&s);
+            assert_ne!(a.status & AttitudeStatus::GAP, 0);
+            // At most max_dt_s (0.1 s) of 1 rad/s was integrated into yaw.
+            assert!(
+                a.rpy_rad[2].abs() <= 0.1 + 1e-9,
+                "{}: yaw {}",
+                f.name(),
+                a.rpy_rad[2]
+            );
+            assert_eq!(f.counters().gaps, 1);
+        }
     }
 
     #[test]
     fn time_going_backwards_does_not_predict() {
-        let mut f = FilterConfig::default().build().unwrap();
-        let mut s = level_sample(0, 1_000_000_000);
-        s.gyro_radps = [0.0, 0.0, 1.0];
-        f.step(&s);
-        s.t_device_ns = 500_000_000;
-        let a = f.step(&s);
-        assert_ne!(a.status & AttitudeStatus::TIME_NOT_ADVANCING, 0);
-        assert_eq!(a.rpy_rad[2], 0.0);
+        for mut f in every_filter() {
+            let mut s = level_sample(0, 1_000_000_000);
+            s.gyro_radps = [0.0, 0.0, 1.0];
+            f.step(&s);
+            s.t_device_ns = 500_000_000;
+            let a = f.step(&s);
+            assert_ne!(a.status & AttitudeStatus::TIME_NOT_ADVANCING, 0);
+            assert!(a.rpy_rad[2].abs() < 1e-12, "{}", f.name());
+        }
     }
 
     #[test]
     fn no_nan_when_pitched_to_90_degrees_and_rotating() {
-        let mut f = FilterConfig::default().build().unwrap();
-        for k in 0..5000u64 {
-            // Nose straight up (MTi pitch −90°): gravity along +x; rotating about every axis.
-            let s = ImuSample {
-                seq: k,
-                t_device_ns: k * 10_000_000,
-                acc_mps2: [9.80665, 0.0, 0.0],
-                gyro_radps: [0.3, -0.2, 0.5],
-                flags: SampleFlags::ACC | SampleFlags::GYRO,
-                ..ImuSample::default()
-            };
-            let a = f.step(&s);
-            assert!(
-                a.q.iter()
-                    .chain(&a.rpy_rad)
-                    .chain(&a.covariance_diag)
-                    .all(|v| v.is_finite()),
-                "step {k}: {a:?}"
-            );
-            assert!(a.gyro_bias_radps.iter().all(|v| v.is_finite()));
+        for mut f in every_filter() {
+            for k in 0..5000u64 {
+                // Nose straight up (MTi pitch −90°): gravity along +x; rotating about every axis.
+                let s = ImuSample {
+                    seq: k,
+                    t_device_ns: k * 10_000_000,
+                    acc_mps2: [9.80665, 0.0, 0.0],
+                    gyro_radps: [0.3, -0.2, 0.5],
+                    flags: SampleFlags::ACC | SampleFlags::GYRO,
+                    ..ImuSample::default()
+                };
+                let a = f.step(&s);
+                assert!(
+                    a.q.iter()
+                        .chain(&a.rpy_rad)
+                        .chain(&a.covariance_diag)
+                        .chain(&a.gyro_bias_radps)
+                        .all(|v| v.is_finite()),
+                    "{} step {k}: {a:?}",
+                    f.name()
+                );
+            }
         }
     }
 
     #[test]
     fn free_fall_skips_the_accelerometer_update() {
-        let mut f = FilterConfig::default().build().unwrap();
-        let mut s = level_sample(0, 0);
-        s.acc_mps2 = [0.0; 3];
-        let a = f.step(&s);
-        assert_ne!(a.status & AttitudeStatus::NO_ACC_UPDATE, 0);
-        assert!(a.q.iter().all(|v| v.is_finite()));
+        for mut f in every_filter() {
+            let mut s = level_sample(0, 0);
+            s.acc_mps2 = [0.0; 3];
+            let a = f.step(&s);
+            assert_ne!(a.status & AttitudeStatus::NO_ACC_UPDATE, 0, "{}", f.name());
+            assert!(a.q.iter().all(|v| v.is_finite()));
+        }
+    }
+
+    #[test]
+    fn the_recorded_entries_give_back_every_parameter_bit_for_bit() {
+        for filter in FilterKind::ALL {
+            let mut cfg = FilterConfig {
+                filter,
+                ..Default::default()
+            };
+            cfg.paper.acc_noise_var = 0.1 + 0.2; // not a short decimal
+            cfg.keel.acc_noise_density = std::f64::consts::PI / 3e3;
+            cfg.mekf.gyro_noise_density = 1.234_567_890_123_456_7e-5;
+            cfg.limits.max_gyro_radps = 1.0 / 3.0;
+            let back = FilterConfig::from_entries(&cfg.entries()).unwrap();
+            let mut expected = FilterConfig {
+                filter,
+                limits: cfg.limits,
+                ..Default::default()
+            };
+            match filter {
+                FilterKind::Paper => expected.paper = cfg.paper,
+                FilterKind::Mekf => expected.mekf = cfg.mekf,
+                FilterKind::Keel => expected.keel = cfg.keel,
+            }
+            assert_eq!(back, expected);
+        }
+    }
+
+    #[test]
+    fn a_recorded_configuration_without_a_parameter_names_it() {
+        let mut m = FilterConfig {
+            filter: FilterKind::Paper,
+            ..Default::default()
+        }
+        .entries();
+        m.remove("paper.max_dt_s");
+        let err = FilterConfig::from_entries(&m).unwrap_err();
+        assert!(err.to_string().contains("paper.max_dt_s"), "{err}");
+        m.insert("paper.max_dt_s".into(), "fast".into());
+        let err = FilterConfig::from_entries(&m).unwrap_err();
+        assert!(err.to_string().contains("paper.max_dt_s"), "{err}");
+        m.insert("filter".into(), "vqf".into());
+        assert_eq!(
+            FilterConfig::from_entries(&m),
+            Err(FilterError::UnknownFilter("vqf".into()))
+        );
+    }
+
+    #[test]
+    fn a_recording_older_than_the_limits_reads_with_the_default_limits() {
+        let mut m = FilterConfig {
+            filter: FilterKind::Paper,
+            ..Default::default()
+        }
+        .entries();
+        m.retain(|k, _| !k.starts_with("limits."));
+        let cfg = FilterConfig::from_entries(&m).unwrap();
+        assert_eq!(cfg.limits, InputLimits::default());
+    }
+
+    #[test]
+    fn a_parameter_is_set_by_its_dotted_name_and_a_wrong_one_is_named() {
+        let mut cfg = FilterConfig::default();
+        cfg.set("keel.acc_noise_density", "0.25").unwrap();
+        assert_eq!(cfg.keel.acc_noise_density, 0.25);
+        cfg.set("filter", "mekf").unwrap();
+        assert_eq!(cfg.filter, FilterKind::Mekf);
+        let err = cfg.set("keel.no_such_thing", "1").unwrap_err();
+        assert!(err.to_string().contains("keel.no_such_thing"), "{err}");
+        let err = cfg.set("keel.acc_noise_density", "loud").unwrap_err();
+        assert!(err.to_string().contains("keel.acc_noise_density"), "{err}");
+        assert!(cfg.set("keel", "1").is_err());
+    }
+
+    #[test]
+    fn out_of_range_parameters_are_refused_by_name() {
+        let mut cfg = FilterConfig::default();
+        cfg.keel.acc_noise_density = -1.0;
+        let err = cfg.build().err().unwrap();
+        assert!(err.to_string().contains("keel.acc_noise_density"), "{err}");
     }
 }

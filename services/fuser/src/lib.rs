@@ -1,8 +1,12 @@
 //! The fuser: attitude filters and the service that runs one on every sample as it arrives.
 //!
 //! - [`frames`]: conventions, quaternion and Euler helpers, the paper-axes mapping;
+//! - [`filter`]: the [`filter::Filter`] trait, the filters there are and their configuration;
+//! - [`harness`]: the one harness every filter runs in (timing, input checks, gaps, resets);
 //! - [`paper`]: the paper's filter as pure functions (`predict`, `update_acc`);
-//! - [`filter`]: the [`filter::Filter`] trait and filter selection;
+//! - [`error_state`]: the error-state quaternion Kalman core of `mekf` and `keel`;
+//! - [`mekf`]: the plain multiplicative quaternion filter;
+//! - [`keel`]: the default filter (adaptive trust, bias learning, magnetometer heading);
 //! - [`baselines`]: accelerometer-only and gyro-only solutions the paper compares against;
 //! - [`eval`]: attitude errors against a reference;
 //! - [`compare`]: bit-for-bit comparison of attitudes (`attitude verify`);
@@ -10,9 +14,13 @@
 
 pub mod baselines;
 pub mod compare;
+pub mod error_state;
 pub mod eval;
 pub mod filter;
 pub use shared::frames;
+pub mod harness;
+pub mod keel;
+pub mod mekf;
 pub mod paper;
 pub mod service;
 

@@ -17,8 +17,12 @@
 //! assert!(x.angles()[0].abs() < 1e-12);
 //! ```
 
+use crate::filter::{non_negative, positive, ParamError};
+use crate::harness::{Estimate, Estimator, Input};
 use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector2};
 use serde::{Deserialize, Serialize};
+use shared::frames::{body_to_paper, paper_euler_to_rpy, paper_to_body, quat_from_rpy, wrap_pi};
+use shared::AttitudeStatus;
 
 type M6 = SMatrix<f64, 6, 6>;
 type V6 = SVector<f64, 6>;
@@ -75,31 +79,17 @@ impl Default for Params {
 
 impl Params {
     /// Checks every value's range; the message names the field.
-    pub fn validate(&self) -> Result<(), String> {
-        let positive = [
-            ("gyro_noise_var", self.gyro_noise_var),
-            ("acc_noise_var", self.acc_noise_var),
-            ("initial_angle_var", self.initial_angle_var),
-            ("initial_bias_var", self.initial_bias_var),
-            ("gravity_mps2", self.gravity_mps2),
-            ("max_dt_s", self.max_dt_s),
-            ("min_cos_pitch", self.min_cos_pitch),
-            ("divergence_var", self.divergence_var),
-        ];
-        for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("paper.{name} = {v} must be finite and > 0"));
-            }
-        }
-        for (name, v) in [
-            ("bias_walk_var", self.bias_walk_var),
-            ("acc_gate_fraction", self.acc_gate_fraction),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("paper.{name} = {v} must be finite and ≥ 0"));
-            }
-        }
-        Ok(())
+    pub fn validate(&self) -> Result<(), ParamError> {
+        positive("paper.gyro_noise_var", self.gyro_noise_var)?;
+        positive("paper.acc_noise_var", self.acc_noise_var)?;
+        positive("paper.initial_angle_var", self.initial_angle_var)?;
+        positive("paper.initial_bias_var", self.initial_bias_var)?;
+        positive("paper.gravity_mps2", self.gravity_mps2)?;
+        positive("paper.max_dt_s", self.max_dt_s)?;
+        positive("paper.min_cos_pitch", self.min_cos_pitch)?;
+        positive("paper.divergence_var", self.divergence_var)?;
+        non_negative("paper.bias_walk_var", self.bias_walk_var)?;
+        non_negative("paper.acc_gate_fraction", self.acc_gate_fraction)
     }
 }
 
@@ -278,6 +268,106 @@ pub fn update_acc(
     )
 }
 
+/// The paper's filter as an [`Estimator`]: the mapping to and from the paper's axes, and its
+/// accelerometer gate on |a|.
+#[derive(Debug, Clone)]
+pub struct PaperEstimator {
+    params: Params,
+    coeffs: Coeffs,
+    state: State,
+}
+
+impl PaperEstimator {
+    /// The filter in its initial state.
+    pub fn new(params: Params) -> Result<Self, ParamError> {
+        params.validate()?;
+        Ok(Self {
+            coeffs: Coeffs::new(&params),
+            state: State::initial(&params),
+            params,
+        })
+    }
+
+    /// The current state (paper axes).
+    pub fn state(&self) -> &State {
+        &self.state
+    }
+
+    /// Replaces the state (hand-over between runs).
+    pub fn set_state(&mut self, state: State) {
+        self.state = state;
+    }
+}
+
+impl Estimator for PaperEstimator {
+    fn name(&self) -> &'static str {
+        "paper"
+    }
+
+    fn max_dt_s(&self) -> f64 {
+        self.params.max_dt_s
+    }
+
+    /// The paper starts from x(0) = 0 whatever the first sample says.
+    fn initialise(&mut self, _input: &Input) {}
+
+    fn predict(&mut self, gyro_radps: [f64; 3], dt_s: f64) {
+        let gyro = body_to_paper(gyro_radps);
+        self.state = predict(&self.params, &self.coeffs, &self.state, gyro, dt_s);
+    }
+
+    fn correct(&mut self, input: &Input, _dt_s: f64) -> u32 {
+        let Some(acc) = input.acc_mps2 else {
+            return AttitudeStatus::NO_ACC_UPDATE;
+        };
+        let norm2 = acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2];
+        let (lo, hi) = self.coeffs.acc_norm2_bounds;
+        if !(norm2 >= lo && norm2 <= hi && norm2 > 0.0) {
+            return AttitudeStatus::NO_ACC_UPDATE;
+        }
+        let (next, innovation) =
+            update_acc(&self.params, &self.coeffs, &self.state, body_to_paper(acc));
+        self.state = next;
+        if innovation.is_none() {
+            AttitudeStatus::NO_ACC_UPDATE
+        } else {
+            0
+        }
+    }
+
+    fn estimate(&self) -> Estimate {
+        let [th, ph, ga] = self.state.angles();
+        let rpy_raw = paper_euler_to_rpy([th, ph, ga]);
+        let rpy = [wrap_pi(rpy_raw[0]), rpy_raw[1], wrap_pi(rpy_raw[2])];
+        let var = |i: usize| self.state.p[(i, i)];
+        // Near level, roll γ turns about world x, pitch θ about world y and yaw φ about world z;
+        // the biases map to the body frame as the vectors do (variances lose the sign).
+        let bias_var = paper_to_body([var(3), var(4), var(5)]).map(f64::abs);
+        Estimate {
+            q: quat_from_rpy(rpy),
+            rpy_rad: rpy,
+            gyro_bias_radps: paper_to_body(self.state.bias()),
+            covariance_diag: [
+                var(2),
+                var(0),
+                var(1),
+                bias_var[0],
+                bias_var[1],
+                bias_var[2],
+            ],
+            vibration_mps2: 0.0,
+        }
+    }
+
+    fn is_healthy(&self) -> bool {
+        self.state.is_healthy(&self.params)
+    }
+
+    fn reset(&mut self) {
+        self.state = State::initial(&self.params);
+    }
+}
+
 fn symmetric(m: M6) -> M6 {
     (m + m.transpose()) * 0.5
 }
@@ -363,6 +453,10 @@ mod tests {
             acc_noise_var: -1.0,
             ..Params::default()
         };
-        assert!(p.validate().unwrap_err().contains("acc_noise_var"));
+        assert!(p
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("acc_noise_var"));
     }
 }

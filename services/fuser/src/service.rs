@@ -2,7 +2,8 @@
 //! samples, runs the filter on each and publishes one `Attitude` per sample with the input's
 //! `seq`. No sleep-and-poll: between samples it sleeps in a WaitSet.
 
-use crate::filter::{Filter, FilterConfig, FilterKind};
+use crate::filter::{Filter, FilterConfig, FilterError, FilterKind};
+use crate::harness::InputLimits;
 use serde::{Deserialize, Serialize};
 use shared::ipc::{self, IpcError, Pipeline, Topic};
 use shared::latency::LatencyWindow;
@@ -20,10 +21,16 @@ const ATTACH_PERIOD: Duration = Duration::from_millis(50);
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
-    /// Filter name: `paper`. Default `paper`.
+    /// Filter name: `keel` (default), `mekf` or `paper`.
     pub filter: FilterKind,
+    /// Physical limits of a sample (`[fuser.limits]`).
+    pub limits: InputLimits,
     /// Parameters of the `paper` filter (`[fuser.paper]`).
     pub paper: crate::paper::Params,
+    /// Parameters of the `mekf` filter (`[fuser.mekf]`).
+    pub mekf: crate::mekf::Params,
+    /// Parameters of the `keel` filter (`[fuser.keel]`).
+    pub keel: crate::keel::Params,
     /// Before subscribing to samples, wait until this many subscribers listen to `Attitude`
     /// (so that none of the first estimates is lost). Default 0: don't wait.
     pub wait_for_subscribers: usize,
@@ -40,16 +47,32 @@ impl Config {
     pub fn filter_config(&self) -> FilterConfig {
         FilterConfig {
             filter: self.filter,
+            limits: self.limits,
             paper: self.paper,
+            mekf: self.mekf,
+            keel: self.keel,
         }
+    }
+
+    /// Replaces the filter selection and parameters.
+    pub fn set_filter_config(&mut self, f: FilterConfig) {
+        self.filter = f.filter;
+        self.limits = f.limits;
+        self.paper = f.paper;
+        self.mekf = f.mekf;
+        self.keel = f.keel;
     }
 }
 
 impl Default for Config {
     fn default() -> Self {
+        let f = FilterConfig::default();
         Self {
-            filter: FilterKind::Paper,
-            paper: crate::paper::Params::default(),
+            filter: f.filter,
+            limits: f.limits,
+            paper: f.paper,
+            mekf: f.mekf,
+            keel: f.keel,
             wait_for_subscribers: 0,
             wait_timeout_s: 10.0,
             realtime: RealtimeConfig::default(),
@@ -62,10 +85,19 @@ impl Default for Config {
 #[derive(Debug, Clone, Default, clap::Args)]
 #[group(skip)]
 pub struct Args {
-    /// Filter to run.
+    /// Filter to run (default keel).
     #[arg(long, value_enum, help_heading = "Filter")]
     pub filter: Option<FilterKind>,
-    /// Paper filter: gyro white-noise variance, (rad/s)².
+    /// Set a filter parameter by its configuration name, e.g. `-P keel.acc_noise_density=0.004`
+    /// or `-P limits.max_gyro_radps=40` (the keys of `[fuser.<filter>]`; repeatable).
+    #[arg(
+        long = "param",
+        short = 'P',
+        value_name = "KEY=VALUE",
+        help_heading = "Filter"
+    )]
+    pub params: Vec<String>,
+    /// Paper filter: gyro white-noise variance, (rad/s)² (same as `-P paper.gyro_noise_var=…`).
     #[arg(long, value_name = "VAR", help_heading = "Filter")]
     pub gyro_noise_var: Option<f64>,
     /// Paper filter: accelerometer white-noise variance, (m/s²)².
@@ -78,15 +110,15 @@ pub struct Args {
 
 impl Args {
     /// Applies the overrides.
-    pub fn apply(&self, cfg: &mut Config) {
+    pub fn apply(&self, cfg: &mut Config) -> Result<(), FilterError> {
         let mut f = cfg.filter_config();
-        self.apply_to_filter(&mut f);
-        cfg.filter = f.filter;
-        cfg.paper = f.paper;
+        self.apply_to_filter(&mut f)?;
+        cfg.set_filter_config(f);
+        Ok(())
     }
 
     /// Applies the overrides to a filter selection (offline tools).
-    pub fn apply_to_filter(&self, cfg: &mut FilterConfig) {
+    pub fn apply_to_filter(&self, cfg: &mut FilterConfig) -> Result<(), FilterError> {
         if let Some(f) = self.filter {
             cfg.filter = f;
         }
@@ -99,11 +131,20 @@ impl Args {
         if let Some(v) = self.bias_walk_var {
             cfg.paper.bias_walk_var = v;
         }
+        for kv in &self.params {
+            let (key, value) = kv.split_once('=').ok_or_else(|| FilterError::Key {
+                key: kv.clone(),
+                reason: "expected KEY=VALUE".to_owned(),
+            })?;
+            cfg.set(key.trim(), value)?;
+        }
+        Ok(())
     }
 
     /// Whether any override was given.
     pub fn is_empty(&self) -> bool {
         self.filter.is_none()
+            && self.params.is_empty()
             && self.gyro_noise_var.is_none()
             && self.acc_noise_var.is_none()
             && self.bias_walk_var.is_none()
@@ -114,8 +155,8 @@ impl Args {
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// The filter configuration is invalid.
-    #[error("invalid filter configuration: {0}")]
-    Config(String),
+    #[error(transparent)]
+    Config(#[from] FilterError),
     /// The real-time settings could not be applied.
     #[error("fuser.realtime: {0}")]
     Realtime(#[from] shared::realtime::RealtimeError),
@@ -176,94 +217,22 @@ impl Runner {
     }
 }
 
-/// The session description the fuser publishes (filter and parameters, version).
+/// The session description the fuser publishes (filter and parameters, version), as JSON.
 pub fn session_json(cfg: &Config) -> String {
-    let p = &cfg.paper;
-    format!(
-        concat!(
-            "{{\"process\":\"fuser\",\"version\":\"{}\",\"filter\":\"{}\",",
-            "\"paper.gyro_noise_var\":\"{:e}\",\"paper.acc_noise_var\":\"{:e}\",",
-            "\"paper.bias_walk_var\":\"{:e}\",\"paper.initial_angle_var\":\"{:e}\",",
-            "\"paper.initial_bias_var\":\"{:e}\",\"paper.gravity_mps2\":\"{:e}\",",
-            "\"paper.max_dt_s\":\"{:e}\",\"paper.min_cos_pitch\":\"{:e}\",",
-            "\"paper.acc_gate_fraction\":\"{:e}\",\"paper.divergence_var\":\"{:e}\"}}"
-        ),
-        env!("CARGO_PKG_VERSION"),
-        cfg.filter.name(),
-        p.gyro_noise_var,
-        p.acc_noise_var,
-        p.bias_walk_var,
-        p.initial_angle_var,
-        p.initial_bias_var,
-        p.gravity_mps2,
-        p.max_dt_s,
-        p.min_cos_pitch,
-        p.acc_gate_fraction,
-        p.divergence_var,
-    )
-}
-
-/// Why a recorded `fuser` metadata record does not give a filter configuration.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum SessionConfigError {
-    /// A key the fuser always writes is not there.
-    #[error("the fuser metadata has no {0:?} entry")]
-    Missing(String),
-    /// The filter name is not one this build knows.
-    #[error("the fuser metadata names filter {0:?}, which this build does not have")]
-    UnknownFilter(String),
-    /// A parameter is not a number.
-    #[error("the fuser metadata entry {key:?} = {value:?} is not a number")]
-    BadNumber {
-        /// The entry.
-        key: String,
-        /// Its text.
-        value: String,
-    },
+    serde_json::Value::Object(crate::filter::session_object(&cfg.filter_config())).to_string()
 }
 
 /// The filter selection and parameters a [`session_json`] record describes (as the logger
 /// stores it: one string per entry); the exact inverse, bit for bit, of what was written.
 pub fn filter_config_from_session(
     values: &std::collections::BTreeMap<String, String>,
-) -> Result<FilterConfig, SessionConfigError> {
-    let get = |key: &str| {
-        values
-            .get(key)
-            .ok_or_else(|| SessionConfigError::Missing(key.to_owned()))
-    };
-    let name = get("filter")?;
-    let filter = <FilterKind as clap::ValueEnum>::value_variants()
-        .iter()
-        .copied()
-        .find(|k| k.name() == name)
-        .ok_or_else(|| SessionConfigError::UnknownFilter(name.clone()))?;
-    let num = |key: &str| {
-        let text = get(key)?;
-        text.parse::<f64>()
-            .map_err(|_| SessionConfigError::BadNumber {
-                key: key.to_owned(),
-                value: text.clone(),
-            })
-    };
-    let paper = crate::paper::Params {
-        gyro_noise_var: num("paper.gyro_noise_var")?,
-        acc_noise_var: num("paper.acc_noise_var")?,
-        bias_walk_var: num("paper.bias_walk_var")?,
-        initial_angle_var: num("paper.initial_angle_var")?,
-        initial_bias_var: num("paper.initial_bias_var")?,
-        gravity_mps2: num("paper.gravity_mps2")?,
-        max_dt_s: num("paper.max_dt_s")?,
-        min_cos_pitch: num("paper.min_cos_pitch")?,
-        acc_gate_fraction: num("paper.acc_gate_fraction")?,
-        divergence_var: num("paper.divergence_var")?,
-    };
-    Ok(FilterConfig { filter, paper })
+) -> Result<FilterConfig, FilterError> {
+    FilterConfig::from_entries(values)
 }
 
 /// Runs the fuser until SIGINT/SIGTERM, then drains what is queued and stops.
 pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
-    let filter = cfg.filter_config().build().map_err(Error::Config)?;
+    let filter = cfg.filter_config().build()?;
     let pipeline = Pipeline::open(ProcessRole::Fuser, common)?;
     let attitude_out = pipeline.publisher::<Attitude>(Topic::Attitude)?;
     let health_out = pipeline.publisher::<Health>(Topic::Health)?;
@@ -385,44 +354,37 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
 mod tests {
     use super::*;
 
+    /// What the logger stores: every entry of the JSON object as a string.
     fn as_metadata(json: &str) -> std::collections::BTreeMap<String, String> {
-        // What the logger stores: every entry of the JSON object as a string.
-        let mut out = std::collections::BTreeMap::new();
-        let body = json.trim_start_matches('{').trim_end_matches('}');
-        for pair in body.split("\",\"") {
-            let pair = pair.trim_matches('"');
-            if let Some((k, v)) = pair.split_once("\":\"") {
-                out.insert(k.to_owned(), v.to_owned());
-            }
-        }
-        out
+        let value: serde_json::Value = serde_json::from_str(json).unwrap();
+        value
+            .as_object()
+            .unwrap()
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_str().unwrap().to_owned()))
+            .collect()
     }
 
     #[test]
     fn the_session_record_gives_back_every_parameter_bit_for_bit() {
         let mut cfg = Config::default();
-        cfg.paper.acc_noise_var = 0.1 + 0.2; // not a short decimal
-        cfg.paper.bias_walk_var = 1.234_567_890_123_456_7e-9;
-        cfg.paper.max_dt_s = std::f64::consts::PI / 30.0;
+        cfg.keel.acc_noise_density = 0.1 + 0.2; // not a short decimal
+        cfg.keel.gyro_bias_instability = 1.234_567_890_123_456_7e-9;
+        cfg.keel.max_dt_s = std::f64::consts::PI / 30.0;
         let back = filter_config_from_session(&as_metadata(&session_json(&cfg))).unwrap();
         assert_eq!(back, cfg.filter_config());
         assert_eq!(
-            back.paper.acc_noise_var.to_bits(),
-            cfg.paper.acc_noise_var.to_bits()
+            back.keel.acc_noise_density.to_bits(),
+            cfg.keel.acc_noise_density.to_bits()
         );
     }
 
     #[test]
-    fn a_session_record_without_a_parameter_names_it() {
-        let mut m = as_metadata(&session_json(&Config::default()));
-        m.remove("paper.max_dt_s");
-        let err = filter_config_from_session(&m).unwrap_err();
-        assert!(err.to_string().contains("paper.max_dt_s"), "{err}");
-        m.insert("paper.max_dt_s".into(), "fast".into());
-        m.insert("filter".into(), "vqf".into());
-        assert_eq!(
-            filter_config_from_session(&m),
-            Err(SessionConfigError::UnknownFilter("vqf".into()))
-        );
+    fn a_session_record_of_an_older_version_still_reads() {
+        // As the fuser wrote it before the filters had their own tables.
+        let old = r#"{"process":"fuser","version":"0.1.0","filter":"paper","paper.gyro_noise_var":"5e-4","paper.acc_noise_var":"1e-2","paper.bias_walk_var":"1e-8","paper.initial_angle_var":"5e-4","paper.initial_bias_var":"5e-4","paper.gravity_mps2":"9.80665e0","paper.max_dt_s":"1e-1","paper.min_cos_pitch":"1e-3","paper.acc_gate_fraction":"5e-1","paper.divergence_var":"1e1"}"#;
+        let cfg = filter_config_from_session(&as_metadata(old)).unwrap();
+        assert_eq!(cfg.filter, FilterKind::Paper);
+        assert_eq!(cfg.paper, crate::paper::Params::default());
     }
 }

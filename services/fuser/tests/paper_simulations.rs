@@ -29,6 +29,7 @@ fn simulate(profile: Profile, seed: u64, acc_noise_var: f64) -> Outcome {
     let mut filter = FilterConfig {
         filter: FilterKind::Paper,
         paper: params,
+        ..Default::default()
     }
     .build()
     .unwrap();

@@ -362,6 +362,9 @@ pub struct AttitudeDetailMsg {
     pub t_host_read_ns: u64,
     /// ns.
     pub t_host_publish_ns: u64,
+    /// The filter's accelerometer vibration measure, m/s² RMS. Recordings made before it
+    /// existed end before this field; they decode with 0.
+    pub vibration_mps2: f32,
 }
 
 fn encode<T: Serialize>(schema: &'static str, msg: &T) -> Result<Vec<u8>, CdrError> {
@@ -578,6 +581,7 @@ pub fn encode_attitude(a: &Attitude) -> Result<AttitudeMessages, CdrError> {
         t_device_ns: a.t_device_ns,
         t_host_read_ns: a.t_host_read_ns,
         t_host_publish_ns: a.t_host_publish_ns,
+        vibration_mps2: a.vibration_mps2,
     };
     Ok(AttitudeMessages {
         quaternion: encode("geometry_msgs/msg/QuaternionStamped", &quaternion)?,
@@ -586,10 +590,19 @@ pub fn encode_attitude(a: &Attitude) -> Result<AttitudeMessages, CdrError> {
     })
 }
 
-/// Decodes an `attitude_msgs/msg/AttitudeDetail` back into the exact attitude (`reserved` = 0,
-/// which is all it may hold).
+/// Decodes an `attitude_msgs/msg/AttitudeDetail` back into the exact attitude.
 pub fn decode_attitude_detail(bytes: &[u8]) -> Result<Attitude, CdrError> {
-    let m: AttitudeDetailMsg = decode("attitude_msgs/msg/AttitudeDetail", bytes)?;
+    const SCHEMA: &str = "attitude_msgs/msg/AttitudeDetail";
+    let m: AttitudeDetailMsg = match decode(SCHEMA, bytes) {
+        Ok(m) => m,
+        Err(e) => {
+            // A recording older than `vibration_mps2` ends right before it; the field follows a
+            // u64, so it needs no padding and four zero bytes are exactly the 0 it stands for.
+            let mut padded = bytes.to_vec();
+            padded.extend_from_slice(&[0; 4]);
+            decode(SCHEMA, &padded).map_err(|_| e)?
+        }
+    };
     Ok(Attitude {
         seq: m.seq,
         t_device_ns: m.t_device_ns,
@@ -604,7 +617,7 @@ pub fn decode_attitude_detail(bytes: &[u8]) -> Result<Attitude, CdrError> {
         ],
         covariance_diag: m.covariance_diag,
         status: m.status,
-        reserved: 0,
+        vibration_mps2: m.vibration_mps2,
     })
 }
 
@@ -791,9 +804,11 @@ mod tests {
 
     prop_compose! {
         fn any_attitude()(seq in any::<u64>(), t in any::<[u64; 3]>(), q in arr::<4>(),
-            rpy in arr::<3>(), bias in arr::<3>(), cov in arr::<6>(), status in any::<u32>()) -> Attitude {
+            rpy in arr::<3>(), bias in arr::<3>(), cov in arr::<6>(), status in any::<u32>(),
+            vibration in any::<u32>().prop_map(f32::from_bits)) -> Attitude {
             Attitude { seq, t_device_ns: t[0], t_host_read_ns: t[1], t_host_publish_ns: t[2], q,
-                rpy_rad: rpy, gyro_bias_radps: bias, covariance_diag: cov, status, reserved: 0 }
+                rpy_rad: rpy, gyro_bias_radps: bias, covariance_diag: cov, status,
+                vibration_mps2: vibration }
         }
     }
 
@@ -822,7 +837,7 @@ mod tests {
             prop_assert_eq!(bits(&back.rpy_rad), bits(&a.rpy_rad));
             prop_assert_eq!(bits(&back.gyro_bias_radps), bits(&a.gyro_bias_radps));
             prop_assert_eq!(bits(&back.covariance_diag), bits(&a.covariance_diag));
-            prop_assert_eq!((back.status, back.reserved), (a.status, 0));
+            prop_assert_eq!((back.status, back.vibration_mps2.to_bits()), (a.status, a.vibration_mps2.to_bits()));
         }
 
         #[test]

@@ -88,6 +88,7 @@ uint32 status
 uint64 t_device_ns
 uint64 t_host_read_ns
 uint64 t_host_publish_ns
+float32 vibration_mps2
 ";
 
 /// One schema the logger writes.

@@ -76,7 +76,7 @@ pub fn attitude(i: u64, rng: &mut Rng) -> Attitude {
         gyro_bias_radps: [rng.unit() * 1e-4, rng.unit() * 1e-4, -0.0],
         covariance_diag: [1e-4, 2e-4, 3e-4, 1e-8, 2e-8, 3e-8],
         status: (i % 64) as u32,
-        reserved: 0,
+        vibration_mps2: rng.unit().abs() as f32,
     }
 }
 
@@ -207,7 +207,7 @@ pub fn attitude_bits(a: &Attitude) -> Vec<u64> {
     for x in [&a.q[..], &a.rpy_rad, &a.gyro_bias_radps, &a.covariance_diag] {
         v.extend(x.iter().map(|x| x.to_bits()));
     }
-    v.extend([u64::from(a.status), u64::from(a.reserved)]);
+    v.extend([u64::from(a.status), u64::from(a.vibration_mps2.to_bits())]);
     v
 }
 

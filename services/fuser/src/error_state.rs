@@ -1,0 +1,369 @@
+//! The multiplicative (error-state) quaternion Kalman filter core that `mekf` and `keel` share.
+//!
+//! Nominal state: the orientation `q` (body → ENU) and the gyro bias `b` (rad/s, body frame).
+//! Error state, named blocks of six: `δθ` ([`ATT`], rad, a rotation about the *world* axes,
+//! `q_true = Exp(δθ) ⊗ q`) and `δb` ([`BIAS`], rad/s, body frame). The covariance `P` is over
+//! `[δθ, δb]`, so its diagonal is directly `Attitude::covariance_diag`.
+//!
+//! With a world-frame attitude error the error dynamics are `δθ̇ = −R(q)·δb + R(q)·n_g`,
+//! `δḃ = n_b`; `R·n_g` has the same isotropic covariance as `n_g`, so the prediction needs no
+//! Jacobian of the rotation beyond `R` itself (Solà, "Quaternion kinematics for the error-state
+//! Kalman filter", 2017, §7 with global angular errors). The gravity observation is the full,
+//! non-linear one: the measured specific force is rotated into the world by `q`, and the
+//! residual is the rotation vector that brings it onto the vertical, exact at any attitude,
+//! upside down included. Jacobians are hand-written; `tests` check them against finite
+//! differences.
+
+use nalgebra::{Matrix2, Matrix3, SMatrix, UnitQuaternion, Vector2, Vector3};
+use shared::frames::{Quat, V3};
+
+/// 6×6 covariance.
+pub type M6 = SMatrix<f64, 6, 6>;
+
+/// Index of the attitude-error block (δθ, world x, y, z).
+pub const ATT: usize = 0;
+/// Index of the gyro-bias error block (δb, body x, y, z).
+pub const BIAS: usize = 3;
+
+/// The nominal state and its error covariance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ErrorState {
+    /// Orientation, body → ENU.
+    pub q: UnitQuaternion<f64>,
+    /// Gyro bias, rad/s, body frame.
+    pub bias: Vector3<f64>,
+    /// Covariance of `[δθ, δb]` (rad², (rad/s)²).
+    pub p: M6,
+}
+
+/// The tilt residual of one accelerometer sample, before it is applied.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TiltInnovation {
+    /// Rotation (rad) about world x and y that brings the measured vertical onto the true one.
+    pub residual: Vector2<f64>,
+    /// `H·P·Hᵀ`, rad²: the part of the innovation covariance the state explains.
+    pub predicted_cov: Matrix2<f64>,
+}
+
+impl TiltInnovation {
+    /// Normalised innovation squared `yᵀ·(HPHᵀ + r·I)⁻¹·y` for a measurement variance `r`.
+    pub fn nis(&self, r: f64) -> f64 {
+        let s = self.predicted_cov + Matrix2::identity() * r;
+        match s.try_inverse() {
+            Some(inv) => (self.residual.transpose() * inv * self.residual)[0],
+            None => f64::INFINITY,
+        }
+    }
+}
+
+impl ErrorState {
+    /// A state at `q` with diagonal covariance: attitude error σ per world axis (rad) and bias σ
+    /// (rad/s).
+    pub fn new(q: UnitQuaternion<f64>, attitude_sigma: V3, bias_sigma: f64) -> Self {
+        let mut p = M6::zeros();
+        for i in 0..3 {
+            p[(ATT + i, ATT + i)] = attitude_sigma[i] * attitude_sigma[i];
+            p[(BIAS + i, BIAS + i)] = bias_sigma * bias_sigma;
+        }
+        Self {
+            q,
+            bias: Vector3::zeros(),
+            p,
+        }
+    }
+
+    /// Strapdown with the bias-corrected gyro over `dt` s, and the covariance with it.
+    /// `gyro_var_rate` is the gyro noise PSD ((rad/s)²/Hz = rad²/s), `bias_var_rate` the bias
+    /// random walk ((rad/s)²/s).
+    pub fn predict(&mut self, gyro_radps: V3, dt: f64, gyro_var_rate: f64, bias_var_rate: f64) {
+        let omega = Vector3::from(gyro_radps) - self.bias;
+        let r = self.q.to_rotation_matrix().into_inner();
+        self.q = self.q * UnitQuaternion::from_scaled_axis(omega * dt);
+        self.q.renormalize_fast();
+        // P⁻ = F·P·Fᵀ + Q with F = [[I, −R·dt], [0, I]], in 3×3 blocks (F is sparse).
+        let p00 = self.p.fixed_view::<3, 3>(ATT, ATT).into_owned();
+        let p01 = self.p.fixed_view::<3, 3>(ATT, BIAS).into_owned();
+        let p11 = self.p.fixed_view::<3, 3>(BIAS, BIAS).into_owned();
+        let rp11 = r * p11;
+        let p01_r = p01 * r.transpose();
+        let p01_new = p01 - rp11 * dt;
+        let mut p00_new = p00 - (p01_r + p01_r.transpose()) * dt + rp11 * r.transpose() * (dt * dt);
+        let q_att = gyro_var_rate * dt;
+        let q_bias = bias_var_rate * dt;
+        let mut p11_new = p11;
+        for i in 0..3 {
+            p00_new[(i, i)] += q_att;
+            p11_new[(i, i)] += q_bias;
+        }
+        self.set_blocks(&p00_new, &p01_new, &p11_new);
+    }
+
+    fn set_blocks(&mut self, p00: &Matrix3<f64>, p01: &Matrix3<f64>, p11: &Matrix3<f64>) {
+        self.p.fixed_view_mut::<3, 3>(ATT, ATT).copy_from(p00);
+        self.p.fixed_view_mut::<3, 3>(ATT, BIAS).copy_from(p01);
+        self.p
+            .fixed_view_mut::<3, 3>(BIAS, ATT)
+            .copy_from(&p01.transpose());
+        self.p.fixed_view_mut::<3, 3>(BIAS, BIAS).copy_from(p11);
+    }
+
+    /// The world-frame direction of a body vector.
+    pub fn to_world(&self, v: V3) -> Vector3<f64> {
+        self.q * Vector3::from(v)
+    }
+
+    /// The tilt residual of specific force `acc_mps2` (body frame); `None` for a zero vector.
+    pub fn tilt_innovation(&self, acc_mps2: V3) -> Option<TiltInnovation> {
+        let n = Vector3::from(acc_mps2).norm();
+        if !(n > 0.0) {
+            return None;
+        }
+        let u = self.to_world(acc_mps2) / n;
+        // The rotation that turns u onto e_z has axis u × e_z = (u_y, −u_x, 0) and angle
+        // acos(u_z); as δθ it is (u_y, −u_x)·angle/sin(angle), exact at any angle.
+        let s = (u.x * u.x + u.y * u.y).sqrt();
+        let angle = s.atan2(u.z);
+        let scale = if s > 1e-9 { angle / s } else { 1.0 };
+        let residual = Vector2::new(u.y * scale, -u.x * scale);
+        let p = &self.p;
+        Some(TiltInnovation {
+            residual,
+            predicted_cov: Matrix2::new(p[(0, 0)], p[(0, 1)], p[(1, 0)], p[(1, 1)]),
+        })
+    }
+
+    /// Applies a tilt innovation with measurement variance `r` (rad², per world axis).
+    pub fn apply_tilt(&mut self, inn: &TiltInnovation, r: f64) -> bool {
+        let s = inn.predicted_cov + Matrix2::identity() * r;
+        let Some(s_inv) = s.try_inverse() else {
+            return false;
+        };
+        // H selects δθ_x, δθ_y: P·Hᵀ is the first two columns of P.
+        let pht = self.p.fixed_view::<6, 2>(0, ATT).into_owned();
+        let k = pht * s_inv;
+        let dx = k * inn.residual;
+        self.p -= k * pht.transpose();
+        self.symmetrise();
+        self.inject(&dx.into());
+        true
+    }
+
+    /// A direct observation of the heading error `residual_rad` (rotation about world z) with
+    /// variance `r` (rad²).
+    pub fn apply_heading(&mut self, residual_rad: f64, r: f64) {
+        let s = self.p[(ATT + 2, ATT + 2)] + r;
+        if !(s > 0.0) {
+            return;
+        }
+        let pht = self.p.fixed_view::<6, 1>(0, ATT + 2).into_owned();
+        let k = pht / s;
+        let dx = k * residual_rad;
+        self.p -= k * pht.transpose();
+        self.symmetrise();
+        self.inject(&dx.into());
+    }
+
+    /// A direct observation of the gyro bias (the gyro at rest) with variance `r` ((rad/s)² per
+    /// axis).
+    pub fn apply_bias_observation(&mut self, gyro_radps: V3, r: f64) {
+        let s = self.p.fixed_view::<3, 3>(BIAS, BIAS).into_owned() + Matrix3::identity() * r;
+        let Some(s_inv) = s.try_inverse() else {
+            return;
+        };
+        let pht = self.p.fixed_view::<6, 3>(0, BIAS).into_owned();
+        let k = pht * s_inv;
+        let dx = k * (Vector3::from(gyro_radps) - self.bias);
+        self.p -= k * pht.transpose();
+        self.symmetrise();
+        self.inject(&dx.into());
+    }
+
+    fn symmetrise(&mut self) {
+        self.p = (self.p + self.p.transpose()) * 0.5;
+    }
+
+    /// Moves the nominal state by an error estimate and resets the error to zero.
+    fn inject(&mut self, dx: &[f64; 6]) {
+        let dtheta = Vector3::new(dx[0], dx[1], dx[2]);
+        self.q = UnitQuaternion::from_scaled_axis(dtheta) * self.q;
+        self.q.renormalize_fast();
+        self.bias += Vector3::new(dx[3], dx[4], dx[5]);
+    }
+
+    /// Whether every value is finite, every variance non-negative and the attitude variance
+    /// below `max_attitude_var` rad².
+    pub fn is_healthy(&self, max_attitude_var: f64) -> bool {
+        self.q.coords.iter().all(|v| v.is_finite())
+            && self.bias.iter().all(|v| v.is_finite())
+            && self.p.iter().all(|v| v.is_finite())
+            && (0..6).all(|i| self.p[(i, i)] >= 0.0)
+            && (0..3).all(|i| self.p[(i, i)] <= max_attitude_var)
+    }
+
+    /// `q` as (w, x, y, z).
+    pub fn quat(&self) -> Quat {
+        let c = self.q.coords; // nalgebra stores (x, y, z, w)
+        [c[3], c[0], c[1], c[2]]
+    }
+
+    /// The covariance diagonal: attitude error (world x, y, z), then bias (body x, y, z).
+    pub fn covariance_diag(&self) -> [f64; 6] {
+        std::array::from_fn(|i| self.p[(i, i)])
+    }
+
+    /// Turns the heading by `angle` rad about world z, keeping the tilt.
+    pub fn rotate_heading(&mut self, angle: f64) {
+        self.q = UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.0, angle)) * self.q;
+    }
+}
+
+/// The orientation whose vertical is the measured specific force `acc_mps2` (body frame) and
+/// whose heading is as close to zero as that allows (shortest rotation from the body z axis).
+/// `None` for a zero vector.
+pub fn level_from_acc(acc_mps2: V3) -> Option<UnitQuaternion<f64>> {
+    let a = Vector3::from(acc_mps2);
+    let n = a.norm();
+    if !(n > 0.0) {
+        return None;
+    }
+    // The rotation body → world takes the measured "up" onto e_z.
+    Some(
+        UnitQuaternion::rotation_between(&(a / n), &Vector3::z()).unwrap_or_else(|| {
+            // Exactly upside down: any half turn about a horizontal axis.
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+        }),
+    )
+}
+
+/// The heading error of a magnetic field `mag` (body frame) seen through `q`: the rotation
+/// about world z (rad) that would turn the estimate so the field's horizontal part points north
+/// (+y in ENU). `None` when the field is (nearly) vertical.
+pub fn heading_residual(q: &UnitQuaternion<f64>, mag: V3) -> Option<f64> {
+    let m = q * Vector3::from(mag);
+    let horizontal = (m.x * m.x + m.y * m.y).sqrt();
+    if !(horizontal > 1e-3 * m.norm()) {
+        return None;
+    }
+    // A heading error ε (estimate = Exp(−ε·e_z)·truth) shows north at (sin ε, cos ε).
+    Some(m.x.atan2(m.y))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::{FRAC_PI_2, PI};
+
+    fn quat(roll: f64, pitch: f64, yaw: f64) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_euler_angles(roll, pitch, yaw)
+    }
+
+    fn gravity_in_body(q: &UnitQuaternion<f64>) -> V3 {
+        (q.inverse() * Vector3::new(0.0, 0.0, 9.80665)).into()
+    }
+
+    #[test]
+    fn the_tilt_residual_is_the_rotation_back_to_the_truth_at_any_angle() {
+        let truth = quat(0.3, -0.2, 1.0);
+        for &(ax, ay, angle) in &[
+            (1.0, 0.0, 0.01),
+            (0.0, 1.0, 0.5),
+            (0.6, 0.8, 1.5),
+            (0.6, -0.8, 3.0),
+        ] {
+            let err = Vector3::new(ax, ay, 0.0) * angle;
+            // The estimate is the truth turned by −err: the residual must give +err back.
+            let estimate = UnitQuaternion::from_scaled_axis(-err) * truth;
+            let s = ErrorState::new(estimate, [0.1; 3], 0.01);
+            let inn = s.tilt_innovation(gravity_in_body(&truth)).unwrap();
+            assert!((inn.residual.x - err.x).abs() < 1e-9, "{inn:?} vs {err}");
+            assert!((inn.residual.y - err.y).abs() < 1e-9, "{inn:?} vs {err}");
+        }
+    }
+
+    #[test]
+    fn the_heading_residual_is_the_yaw_error() {
+        let truth = quat(0.4, 0.3, -2.0);
+        let north_world = Vector3::new(0.0, 0.2, -0.4);
+        let mag: V3 = (truth.inverse() * north_world).into();
+        for eps in [-3.0, -0.5, 0.0, 0.2, 2.5] {
+            let estimate = UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.0, -eps)) * truth;
+            let r = heading_residual(&estimate, mag).unwrap();
+            assert!((r - eps).abs() < 1e-9, "ε {eps}: {r}");
+        }
+    }
+
+    #[test]
+    fn block_prediction_equals_the_dense_f_p_ft_plus_q() {
+        let mut s = ErrorState::new(quat(0.5, -0.7, 2.0), [0.1, 0.2, 0.3], 0.02);
+        for i in 0..6 {
+            for j in 0..6 {
+                s.p[(i, j)] += 1e-4 * ((i * 7 + j * 3) % 5) as f64;
+            }
+        }
+        s.symmetrise();
+        let before = s;
+        let dt = 0.01;
+        s.predict([0.1, 0.2, -0.3], dt, 1e-4, 1e-8);
+        let r = before.q.to_rotation_matrix().into_inner();
+        let mut f = M6::identity();
+        f.fixed_view_mut::<3, 3>(ATT, BIAS).copy_from(&(-r * dt));
+        let mut q = M6::zeros();
+        for i in 0..3 {
+            q[(i, i)] = 1e-4 * dt;
+            q[(i + 3, i + 3)] = 1e-8 * dt;
+        }
+        let dense = f * before.p * f.transpose() + q;
+        assert!((s.p - dense).abs().max() < 1e-15);
+    }
+
+    #[test]
+    fn the_bias_coupling_matches_a_finite_difference_of_the_strapdown() {
+        // δθ after one step from a bias error δb must be −R·δb·dt (first order), as F says.
+        let q0 = quat(0.2, 0.9, -1.0);
+        let dt = 0.01;
+        let gyro = [0.5, -0.2, 0.3];
+        let db = Vector3::new(1e-4, -2e-4, 3e-4);
+        let mut nominal = ErrorState::new(q0, [0.0; 3], 0.0);
+        let mut perturbed = nominal;
+        perturbed.bias = db; // true bias = nominal + δb ⇒ the truth integrates gyro − δb
+        nominal.predict(gyro, dt, 0.0, 0.0);
+        perturbed.predict(gyro, dt, 0.0, 0.0);
+        let dtheta = (perturbed.q * nominal.q.inverse()).scaled_axis();
+        let expected = -(q0.to_rotation_matrix().into_inner() * db) * dt;
+        // First order: the rest is the body's own turn within the step, |ω|·dt/2 of it.
+        assert!(
+            (dtheta - expected).norm() < 0.01 * expected.norm(),
+            "{dtheta} vs {expected}"
+        );
+    }
+
+    #[test]
+    fn levelling_from_the_accelerometer_gives_the_true_inclination() {
+        for truth in [
+            quat(0.0, 0.0, 0.0),
+            quat(0.3, -0.4, 0.0),
+            quat(PI, 0.0, 0.0),
+            quat(0.0, FRAC_PI_2, 0.0),
+            quat(2.0, -1.2, 0.7),
+        ] {
+            let q = level_from_acc(gravity_in_body(&truth)).unwrap();
+            let up_est = q.inverse() * Vector3::z();
+            let up_true = truth.inverse() * Vector3::z();
+            assert!((up_est - up_true).norm() < 1e-9, "{truth:?}");
+        }
+        assert!(level_from_acc([0.0; 3]).is_none());
+    }
+
+    #[test]
+    fn repeated_tilt_updates_converge_from_upside_down() {
+        let truth = quat(0.0, 0.0, 0.0);
+        let mut s = ErrorState::new(quat(PI - 0.01, 0.0, 0.0), [1.0; 3], 0.0);
+        for _ in 0..200 {
+            let inn = s.tilt_innovation(gravity_in_body(&truth)).unwrap();
+            s.apply_tilt(&inn, 0.01);
+            s.predict([0.0; 3], 0.01, 1e-2, 0.0);
+        }
+        let up = s.q.inverse() * Vector3::z();
+        assert!((up - Vector3::z()).norm() < 1e-3, "{up}");
+    }
+}
