@@ -570,6 +570,13 @@ def bench_ours(binary: Path, filters):
         print(f"warning: `attitude bench --json` printed no JSON:\n{r.stdout[:500]}",
               file=sys.stderr)
         return None
+    return {"command": " ".join(["attitude"] + cmd[1:]), "filters": bench_rates(doc),
+            "raw": doc}
+
+
+def bench_rates(doc):
+    """{filter: {samples_per_s, ns_per_step}} from `attitude bench --json`, whatever the
+    nesting: every object with a filter name (`filter` or `name`) and a `samples_per_s`."""
     found = {}
 
     def walk(v):
@@ -577,8 +584,7 @@ def bench_ours(binary: Path, filters):
             name = v.get("filter") or v.get("name")
             rate = next((v[k] for k in v if re.fullmatch(r"samples_per_s(ec(ond)?)?", k)), None)
             if isinstance(name, str) and isinstance(rate, (int, float)):
-                found[name] = {"samples_per_s": float(rate),
-                               "ns_per_step": v.get("ns_per_step")}
+                found[name] = {"samples_per_s": float(rate), "ns_per_step": v.get("ns_per_step")}
             for x in v.values():
                 walk(x)
         elif isinstance(v, list):
@@ -586,7 +592,7 @@ def bench_ours(binary: Path, filters):
                 walk(x)
 
     walk(doc)
-    return {"command": " ".join(["attitude"] + cmd[1:]), "filters": found, "raw": doc}
+    return found
 
 
 def bench_vqf_core(samples: int, runs: int, source: Recording):
@@ -605,6 +611,51 @@ def bench_vqf_core(samples: int, runs: int, source: Recording):
     return {"samples": samples, "runs": runs, "source": source.name,
             "best_samples_per_s": samples / times[0],
             "median_samples_per_s": samples / times[len(times) // 2]}
+
+
+# ---------------------------------------------------------------------------------------
+# A stand-in synthetic set: the paper's simulations, recorded and exported
+# ---------------------------------------------------------------------------------------
+
+# The paper profiles' gyro bias, body axes, rad/s: π/540 on each of the paper's axes, whose
+# z is −body y (services/imu-reader/src/synthetic.rs, `MotionSpec::paper`).
+PAPER_BIAS_RADPS = (math.pi / 540.0, -math.pi / 540.0, math.pi / 540.0)
+PAPER_SIMS = [("paper-sim1", 100), ("paper-sim2", 100), ("paper-sim2", 400), ("paper-sim2", 1000)]
+
+
+def make_paper_sims(binary: Path, out_dir: Path, duration_s: float, seed: int) -> None:
+    """Records the paper's simulations with `attitude run`, exports them with `attitude
+    export`, and writes them as the comparison reads a synthetic set: one CSV per run (the
+    estimate columns dropped, the known bias added as true_bias_*) and a manifest.json."""
+    import csv
+    out_dir.mkdir(parents=True, exist_ok=True)
+    manifest = []
+    with tempfile.TemporaryDirectory(prefix="paper_sims_") as tmp:
+        for profile, rate in PAPER_SIMS:
+            stem = f"{profile}_{rate}hz_seed{seed}"
+            mcap, exported = Path(tmp) / f"{stem}.mcap", Path(tmp) / f"{stem}.csv"
+            subprocess.run([str(binary), "run", "--profile", profile, "--rate", str(rate),
+                            "--duration", str(duration_s), "--seed", str(seed),
+                            "--as-fast-as-possible", "--flow", "as-fast-as-possible",
+                            "--prefix", f"cmp{os.getpid()}{rate}", "-o", str(mcap)],
+                           check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            subprocess.run([str(binary), "export", str(mcap), "-o", str(exported)], check=True,
+                           stdout=subprocess.DEVNULL)
+            with open(exported, newline="") as src, open(out_dir / f"{stem}.csv", "w",
+                                                         newline="") as dst:
+                reader = csv.reader(src)
+                header = next(reader)
+                keep = [i for i, h in enumerate(header) if not h.startswith("est_")]
+                w = csv.writer(dst)
+                w.writerow([header[i] for i in keep] + ["true_bias_x", "true_bias_y",
+                                                         "true_bias_z"])
+                bias = [repr(b) for b in PAPER_BIAS_RADPS]
+                for row in reader:
+                    w.writerow([row[i] for i in keep] + bias)
+            manifest.append({"file": f"{stem}.csv", "scenario": profile, "rate_hz": rate,
+                             "seed": seed, "has_mag": False})
+    (out_dir / "manifest.json").write_text(json.dumps(manifest, indent=1) + "\n")
+    print(f"wrote {len(manifest)} recordings and manifest.json to {out_dir}", file=sys.stderr)
 
 
 # ---------------------------------------------------------------------------------------
@@ -669,7 +720,8 @@ def markdown(rows, recs, groups, bench, vqf_core, meta):
         L.append("| filter | causal | files | inclination RMSE | inclination max | "
                  "heading RMSE | bias error | NaN | samples/s |")
         L.append("|---|---|---|---|---|---|---|---|---|")
-        for t in sorted(table, key=lambda t: (t["kind"] != "ours", t["incl_rmse_deg"] or 1e9)):
+        order = lambda t: (t["kind"] != "ours", not t["causal"], t["incl_rmse_deg"] or 1e9)
+        for t in sorted(table, key=order):
             name = f"**{t['filter']}**" if t["kind"] == "ours" else t["filter"]
             bias = fmt(t["bias_err_dps"], 3) + (" ≈" if t["bias_approx"] and
                                                 t["bias_err_dps"] is not None else "")
@@ -752,6 +804,11 @@ def parse_args(argv):
                          "'none' skips them")
     ap.add_argument("--vqf-core-samples", type=int, default=2_000_000,
                     help="samples for VQF's C++ core throughput (0 skips; default 2000000)")
+    ap.add_argument("--make-paper-sims", type=Path, metavar="DIR",
+                    help="first record the paper's simulations (sim 1 at 100 Hz, sim 2 at 100, "
+                         "400 and 1000 Hz) into DIR as a synthetic set, and compare on it too")
+    ap.add_argument("--sim-duration", type=float, default=60.0,
+                    help="seconds per paper simulation (default 60)")
     ap.add_argument("--out", type=Path, help="write the Markdown table here too")
     ap.add_argument("--json", type=Path, help="write every number as JSON here")
     ap.add_argument("--setup", action="store_true",
@@ -770,6 +827,9 @@ def main(argv):
         ok = unittest.TextTestRunner(verbosity=2).run(suite).wasSuccessful()
         return 0 if ok else 1
 
+    if args.make_paper_sims:
+        make_paper_sims(args.binary, args.make_paper_sims, args.sim_duration, seed=1)
+        args.synthetic.append(args.make_paper_sims)
     recs = []
     if not args.no_shared:
         shared = sorted((args.shared / "data").glob("*.csv"))
@@ -946,6 +1006,16 @@ class MetricTests(unittest.TestCase):
         self.assertEqual(m["truth_samples"], 9)
         self.assertAlmostEqual(m["incl_rmse_deg"], 3.0, places=5)
         self.assertNotIn("heading_rmse_deg", m)
+
+
+    def test_bench_rates_are_found_in_a_list_or_a_nested_object(self):
+        flat = [{"filter": "paper", "samples_per_s": 3.5e6, "ns_per_step": 285.0}]
+        nested = {"machine": "x", "results": {"filters": [{"name": "keel",
+                                                           "samples_per_second": 4e6}]}}
+        self.assertEqual(bench_rates(flat)["paper"]["samples_per_s"], 3.5e6)
+        self.assertEqual(bench_rates(nested), {"keel": {"samples_per_s": 4e6,
+                                                         "ns_per_step": None}})
+        self.assertEqual(bench_rates({"samples_per_s": 1.0}), {})
 
 
 class PeerFrameTests(unittest.TestCase):
