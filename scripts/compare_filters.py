@@ -595,22 +595,32 @@ def bench_rates(doc):
     return found
 
 
-def bench_vqf_core(samples: int, runs: int, source: Recording):
+def bench_vqf_core(samples: int, runs: int, source: Recording, batch: int = 100_000):
     """samples/s of VQF's C++ core through `vqf.VQF.updateBatch` on `samples` samples of a
-    recorded motion (the given file repeated), best and median of `runs`."""
+    recorded motion (the given file repeated), best and median of `runs`, two ways: one call
+    over everything, and calls of `batch` samples on one filter. A single call allocates
+    ≈ 150 B of outputs per sample, and touching that fresh memory (page faults) costs more
+    than the filter on a cold run; in batches the outputs fit in reused memory, which is the
+    figure to hold `attitude bench` against."""
     import vqf
     reps = -(-samples // source.n)
     gyr = np.ascontiguousarray(np.tile(source.gyr, (reps, 1))[:samples])
     acc = np.ascontiguousarray(np.tile(source.acc, (reps, 1))[:samples])
-    times = []
-    for _ in range(runs):
+
+    def one_call():
+        vqf.VQF(1.0 / source.rate_hz).updateBatch(gyr, acc)
+
+    def batches():
         f = vqf.VQF(1.0 / source.rate_hz)
-        _, s = timed(lambda: f.updateBatch(gyr, acc))
-        times.append(s)
-    times.sort()
-    return {"samples": samples, "runs": runs, "source": source.name,
-            "best_samples_per_s": samples / times[0],
-            "median_samples_per_s": samples / times[len(times) // 2]}
+        for k in range(0, samples, batch):
+            f.updateBatch(gyr[k:k + batch], acc[k:k + batch])
+
+    out = {"samples": samples, "runs": runs, "batch": batch, "source": source.name}
+    for label, fn in (("one_call", one_call), ("batched", batches)):
+        times = sorted(timed(fn)[1] for _ in range(runs))
+        out[label] = {"best_samples_per_s": samples / times[0],
+                      "median_samples_per_s": samples / times[len(times) // 2]}
+    return out
 
 
 # ---------------------------------------------------------------------------------------
@@ -753,9 +763,13 @@ def markdown(rows, recs, groups, bench, vqf_core, meta):
         for name, b in bench["filters"].items():
             L.append(f"| `attitude bench`: **{name}** | {fmt_rate(b['samples_per_s'])} |")
     if vqf_core:
-        L.append(f"| VQF C++ core, `vqf.VQF.updateBatch` on {vqf_core['samples']:,} samples "
-                 f"(best / median of {vqf_core['runs']}) | {fmt_rate(vqf_core['best_samples_per_s'])}"
-                 f" / {fmt_rate(vqf_core['median_samples_per_s'])} |")
+        for key, how in (("batched", f"in calls of {vqf_core['batch']:,} samples"),
+                         ("one_call", "in one call (fresh output memory)")):
+            v = vqf_core[key]
+            L.append(f"| VQF C++ core, `vqf.VQF.updateBatch`, {vqf_core['samples']:,} samples "
+                     f"{how}, best / median of {vqf_core['runs']} | "
+                     f"{fmt_rate(v['best_samples_per_s'])} / "
+                     f"{fmt_rate(v['median_samples_per_s'])} |")
     L.append("")
     L.append("Per file:")
     L.append("")
