@@ -723,6 +723,23 @@ def markdown(rows, recs, groups, bench, vqf_core, meta):
              + (f" and {len(recs) - 6} more" if len(recs) > 6 else "")
              + f". {meta['date']}, {meta['machine']}.")
     L.append("")
+    # Overview: the headline metric, filters × groups.
+    names = list(groups)
+    L.append("Inclination RMSE, degrees, mean over each group's files:")
+    L.append("")
+    L.append("| filter | " + " | ".join(names) + " |")
+    L.append("|---|" + "---|" * len(names))
+    by_name = {}
+    for g, table in groups.items():
+        for t in table:
+            by_name.setdefault(t["filter"], {})[g] = t
+    for name, per in by_name.items():
+        t0 = next(iter(per.values()))
+        label = f"**{name}**" if t0["kind"] == "ours" else name
+        label += "" if t0["causal"] else " (non-causal)"
+        L.append(f"| {label} | " + " | ".join(
+            fmt(per[g]["incl_rmse_deg"]) if g in per else "" for g in names) + " |")
+    L.append("")
     for g, table in groups.items():
         L.append(f"**{g}** (mean over files; inclination and heading in degrees, bias error "
                  "in °/s)")
