@@ -54,6 +54,7 @@ import sys
 import tempfile
 import time
 import unittest
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -633,6 +634,24 @@ PAPER_BIAS_RADPS = (math.pi / 540.0, -math.pi / 540.0, math.pi / 540.0)
 PAPER_SIMS = [("paper-sim1", 100), ("paper-sim2", 100), ("paper-sim2", 400), ("paper-sim2", 1000)]
 
 
+def record_run(binary: Path, options, mcap: Path, attempts: int = 3) -> None:
+    """`attitude run OPTIONS -o MCAP` as fast as possible, nothing dropped. A run that fails
+    is repeated (the samples come from the seed, so a repeat records the same ones): on the
+    2-core VMs about one run in four ended with `fuser failed: send on ".../attitude"
+    failed: InternalError` (2026-12-15), which is the pipeline's bug, not the data's."""
+    for attempt in range(1, attempts + 1):
+        prefix = f"cmp{os.getpid()}_{attempt}_{zlib.crc32(mcap.name.encode())}"
+        r = subprocess.run([str(binary), "run", *options, "--as-fast-as-possible",
+                            "--flow", "as-fast-as-possible", "--prefix", prefix,
+                            "-o", str(mcap)], capture_output=True, text=True)
+        if r.returncode == 0:
+            return
+        errors = [l for l in r.stderr.splitlines() + r.stdout.splitlines() if "error" in l]
+        print(f"warning: attitude run {' '.join(options)} failed (attempt {attempt}): "
+              f"{'; '.join(errors[-2:])}", file=sys.stderr)
+    raise RuntimeError(f"attitude run {' '.join(options)} failed {attempts} times")
+
+
 def make_paper_sims(binary: Path, out_dir: Path, duration_s: float, seed: int) -> None:
     """Records the paper's simulations with `attitude run`, exports them with `attitude
     export`, and writes them as the comparison reads a synthetic set: one CSV per run (the
@@ -644,11 +663,8 @@ def make_paper_sims(binary: Path, out_dir: Path, duration_s: float, seed: int) -
         for profile, rate in PAPER_SIMS:
             stem = f"{profile}_{rate}hz_seed{seed}"
             mcap, exported = Path(tmp) / f"{stem}.mcap", Path(tmp) / f"{stem}.csv"
-            subprocess.run([str(binary), "run", "--profile", profile, "--rate", str(rate),
-                            "--duration", str(duration_s), "--seed", str(seed),
-                            "--as-fast-as-possible", "--flow", "as-fast-as-possible",
-                            "--prefix", f"cmp{os.getpid()}{rate}", "-o", str(mcap)],
-                           check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            record_run(binary, ["--profile", profile, "--rate", str(rate), "--duration",
+                                str(duration_s), "--seed", str(seed)], mcap)
             subprocess.run([str(binary), "export", str(mcap), "-o", str(exported)], check=True,
                            stdout=subprocess.DEVNULL)
             with open(exported, newline="") as src, open(out_dir / f"{stem}.csv", "w",
@@ -882,6 +898,7 @@ def main(argv):
     peers = [] if args.peers == "none" else PEERS if args.peers == "all" else \
         [p for p in PEERS if p.name in {x.strip() for x in args.peers.split(",")}]
 
+    load_at_start = os.getloadavg()[0]
     rows = {}
     with tempfile.TemporaryDirectory(prefix="compare_filters_") as tmp:
         for rec in recs:
@@ -925,8 +942,8 @@ def main(argv):
 
     groups = group_means(rows, recs)
     meta = {"date": time.strftime("%Y-%m-%d"),
-            "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python "
-                       f"{platform.python_version()}",
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores, load average "
+                       f"{load_at_start:.1f} at the start, Python {platform.python_version()}",
             "command": " ".join(["python3", "scripts/compare_filters.py"] + argv),
             "versions": peer_versions()}
     md = markdown(rows, recs, groups, bench, vqf_core, meta)
