@@ -354,13 +354,23 @@ def binary_filters(binary: Path):
     """The values `attitude fuse --filter` accepts, from its --help."""
     text = subprocess.run([str(binary), "fuse", "--help"], capture_output=True, text=True,
                           check=True).stdout
-    m = re.search(r"--filter <[^>]+>.*?\[possible values: ([^\]]+)\]", text, re.S)
-    if m:
-        return [v.strip() for v in m.group(1).split(",")]
-    m = re.search(r"--filter <[^>]+>.*?Possible values:\n((?:\s+- [^\n]+\n)+)", text, re.S)
-    if m:
-        return [re.match(r"\s+- ([\w-]+)", l).group(1) for l in m.group(1).splitlines() if l.strip()]
-    raise RuntimeError("cannot find the --filter values in `attitude fuse --help`")
+    values = filter_values_from_help(text)
+    if not values:
+        raise RuntimeError("cannot find the --filter values in `attitude fuse --help`")
+    return values
+
+
+def filter_values_from_help(text):
+    """The possible values of `--filter` in clap's help: the short form `[possible values:
+    a, b]` or the long form (a `Possible values:` list of `- name: doc` lines)."""
+    m = re.search(r"--filter <[^>]+>(.*?)(?:\n\s*-{1,2}\w|\Z)", text, re.S)
+    if not m:
+        return []
+    block = m.group(1)
+    short = re.search(r"\[possible values: ([^\]]+)\]", block)
+    if short:
+        return [v.strip() for v in short.group(1).split(",")]
+    return re.findall(r"^\s+- ([\w-]+)", block, re.M)
 
 
 def has_subcommand(binary: Path, name: str) -> bool:
@@ -1055,6 +1065,17 @@ class MetricTests(unittest.TestCase):
         self.assertAlmostEqual(m["incl_rmse_deg"], 3.0, places=5)
         self.assertNotIn("heading_rmse_deg", m)
 
+
+    def test_filter_names_are_read_from_either_form_of_clap_help(self):
+        long_form = ("      --filter <FILTER>\n          Filter to run\n\n"
+                     "          Possible values:\n          - paper: the paper's filter\n"
+                     "          - mekf:  error-state quaternion filter\n\n"
+                     "      --acc-noise-var <VAR>\n          Possible values:\n"
+                     "          - not-a-filter: x\n")
+        short_form = "  --filter <FILTER>  Filter to run [possible values: paper, keel]\n  -h"
+        self.assertEqual(filter_values_from_help(long_form), ["paper", "mekf"])
+        self.assertEqual(filter_values_from_help(short_form), ["paper", "keel"])
+        self.assertEqual(filter_values_from_help("no such option"), [])
 
     def test_bench_rates_are_found_in_a_list_or_a_nested_object(self):
         flat = [{"filter": "paper", "samples_per_s": 3.5e6, "ns_per_step": 285.0}]
