@@ -67,7 +67,7 @@ fn sample_bits(s: &ImuSample) -> Vec<u64> {
 fn offline_fuse_gives_the_live_bits_and_verify_passes_then_names_a_changed_parameter() {
     // GIVEN a recording of the live pipeline with a non-default parameter.
     let sb = Sandbox::new("fuseverify");
-    let live_path = record(&sb, "s.mcap", &["--acc-noise-var", "0.02"]);
+    let live_path = record(&sb, "s.mcap", &["-P", "keel.motion_acc_density=0.4"]);
     let live = read(&live_path);
     assert_eq!(live.attitudes.len(), 2000);
 
@@ -79,7 +79,7 @@ fn offline_fuse_gives_the_live_bits_and_verify_passes_then_names_a_changed_param
     assert!(fused.complete);
     assert_same_attitudes(&live.attitudes, &fused.attitudes);
     assert_eq!(fused.samples, live.samples);
-    assert_eq!(fused.metadata["fuser"]["paper.acc_noise_var"], "2e-2");
+    assert_eq!(fused.metadata["fuser"]["keel.motion_acc_density"], "0.4");
     assert_eq!(fused.metadata["session"]["tool"], "attitude fuse");
 
     // AND verify reproduces both the live recording and the offline one.
@@ -92,7 +92,10 @@ fn offline_fuse_gives_the_live_bits_and_verify_passes_then_names_a_changed_param
     }
 
     // AND with a changed parameter it fails with exit 1, naming the first mismatch.
-    let out = sb.run(&["verify", "s.mcap", "--acc-noise-var", "0.01"], WATCHDOG);
+    let out = sb.run(
+        &["verify", "s.mcap", "-P", "keel.initial_bias_sigma=0.2"],
+        WATCHDOG,
+    );
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     let err = stderr(&out);
     assert!(
@@ -159,7 +162,7 @@ fn eval_json_parses_and_against_a_second_file_matches_by_device_time() {
     assert_success(&out);
     let own: serde_json::Value = serde_json::from_str(&stdout(&out)).expect("eval --json");
     assert_eq!(own["compared"], 2000);
-    assert_eq!(own["filter"], "paper");
+    assert_eq!(own["filter"], "keel");
     assert_eq!(own["yaw_meaningful"], false);
     assert_eq!(own["over_time"].as_array().unwrap().len(), 4);
     let incl = own["accuracy"]["filter"]["inclination"]["rmse_deg"]
@@ -554,17 +557,17 @@ fn a_streamed_fuse_that_fails_halfway_leaves_the_old_output_and_no_partial_file(
 
 #[test]
 fn a_config_file_given_to_verify_and_fuse_chooses_the_filter() {
-    // GIVEN a recording made with acc_noise_var 0.02.
+    // GIVEN a recording made with motion_acc_density 0.4.
     let sb = Sandbox::new("offconfig");
-    record(&sb, "c.mcap", &["--acc-noise-var", "0.02"]);
+    record(&sb, "c.mcap", &["-P", "keel.motion_acc_density=0.4"]);
     std::fs::write(
         sb.path("same.toml"),
-        "[fuser.paper]\nacc_noise_var = 0.02\n",
+        "[fuser.keel]\nmotion_acc_density = 0.4\n",
     )
     .unwrap();
     std::fs::write(
         sb.path("other.toml"),
-        "[fuser.paper]\nacc_noise_var = 0.5\n",
+        "[fuser.keel]\nmotion_acc_density = 0.5\n",
     )
     .unwrap();
     // THEN a config file with the recorded value verifies, and says where the filter came from,
@@ -580,8 +583,8 @@ fn a_config_file_given_to_verify_and_fuse_chooses_the_filter() {
             "c.mcap",
             "--config",
             "other.toml",
-            "--acc-noise-var",
-            "0.02",
+            "-P",
+            "keel.motion_acc_density=0.4",
         ],
         WATCHDOG,
     );
@@ -593,5 +596,5 @@ fn a_config_file_given_to_verify_and_fuse_chooses_the_filter() {
     );
     assert_success(&out);
     let fused = read(&sb.path("f.mcap"));
-    assert_eq!(fused.metadata["fuser"]["paper.acc_noise_var"], "5e-1");
+    assert_eq!(fused.metadata["fuser"]["keel.motion_acc_density"], "0.5");
 }

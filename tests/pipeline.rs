@@ -21,12 +21,10 @@ fn comparable(a: &Attitude) -> Attitude {
     }
 }
 
-fn offline(samples: &[ImuSample], extra_acc_var: Option<f64>) -> Vec<Attitude> {
-    let mut cfg = fuser::filter::FilterConfig::default();
-    if let Some(v) = extra_acc_var {
-        cfg.paper.acc_noise_var = v;
-    }
-    let mut f = cfg.build().expect("filter");
+fn offline(samples: &[ImuSample]) -> Vec<Attitude> {
+    let mut f = fuser::filter::FilterConfig::default()
+        .build()
+        .expect("filter");
     fuser::fuse_offline(f.as_mut(), samples)
 }
 
@@ -59,7 +57,7 @@ fn run_at_1khz_records_every_sample_with_its_attitude_bit_for_bit() {
     assert_eq!(rec.counts.get("/attitude"), Some(&3000));
     assert_eq!(rec.counts.get("/imu/reference"), Some(&3000));
     // AND the attitude stream is bit for bit what the same filter computes offline.
-    let again = offline(&rec.samples, None);
+    let again = offline(&rec.samples);
     for (i, (live, off)) in rec.attitudes.iter().zip(&again).enumerate() {
         assert_eq!(
             comparable(live),
@@ -78,7 +76,7 @@ fn run_at_1khz_records_every_sample_with_its_attitude_bit_for_bit() {
     assert!(sum["latency"]["p99_us"].as_f64().unwrap() > 0.0);
     // AND the session metadata says how it was made.
     assert_eq!(rec.metadata["imu-reader"]["profile"], "paper-sim2");
-    assert_eq!(rec.metadata["fuser"]["filter"], "paper");
+    assert_eq!(rec.metadata["fuser"]["filter"], "keel");
 }
 
 fn paper_simulation(profile: &str, acc_noise_var: &str, seed: u64) -> serde_json::Value {
@@ -96,6 +94,8 @@ fn paper_simulation(profile: &str, acc_noise_var: &str, seed: u64) -> serde_json
             "--as-fast-as-possible",
             "--flow",
             "as-fast-as-possible",
+            "--filter",
+            "paper",
             "--acc-noise-var",
             acc_noise_var,
             "--output",

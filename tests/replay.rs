@@ -74,7 +74,10 @@ fn a_replay_at_max_speed_reproduces_the_recording_bit_for_bit() {
     // a changed parameter.
     let out = sb.run(&["verify", "b.mcap"], WATCHDOG);
     assert_success(&out);
-    let out = sb.run(&["verify", "b.mcap", "--acc-noise-var", "0.5"], WATCHDOG);
+    let out = sb.run(
+        &["verify", "b.mcap", "-P", "keel.initial_bias_sigma=0.2"],
+        WATCHDOG,
+    );
     assert_eq!(out.status.code(), Some(1));
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);

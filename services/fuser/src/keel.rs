@@ -218,7 +218,9 @@ struct Monitors {
     disturbance_power: f64,
     /// Seconds of accelerometer samples skipped in a row.
     acc_rejected_s: f64,
-    /// Rest test means.
+    /// Rest test: the signals with vibration filtered out, and their means.
+    rest_gyro_smooth: Vector3<f64>,
+    rest_acc_smooth: Vector3<f64>,
     rest_gyro_mean: Vector3<f64>,
     rest_acc_mean: Vector3<f64>,
     /// Variance of the gyro about its mean, (rad/s)² per axis.
@@ -237,6 +239,8 @@ impl Monitors {
             acc_mean: acc,
             disturbance_power: 0.0,
             acc_rejected_s: 0.0,
+            rest_gyro_smooth: Vector3::from(gyro),
+            rest_acc_smooth: acc,
             rest_gyro_mean: Vector3::from(gyro),
             rest_acc_mean: acc,
             rest_gyro_var: 0.0,
@@ -318,14 +322,22 @@ impl Keel {
             m.rest_s = 0.0;
             return 0;
         };
+        // A vehicle on the ground with its rotors turning is at rest too: the test looks at the
+        // signals smoothed over a tenth of the rest time constant (rotor vibration, even
+        // aliased to a few Hz, averages out) against their mean.
         let k = lowpass_gain(dt, p.rest_time_constant_s);
+        let k_smooth = lowpass_gain(dt, 0.1 * p.rest_time_constant_s);
         let (w, a) = (Vector3::from(gyro), Vector3::from(acc));
-        m.rest_gyro_mean += (w - m.rest_gyro_mean) * k;
-        m.rest_acc_mean += (a - m.rest_acc_mean) * k;
-        let gyro_dev2 = (w - m.rest_gyro_mean).norm_squared();
-        m.rest_gyro_var += (gyro_dev2 / 3.0 - m.rest_gyro_var) * k;
-        let steady = gyro_dev2 <= p.rest_gyro_threshold_radps.powi(2)
-            && (a - m.rest_acc_mean).norm_squared() <= p.rest_acc_threshold_mps2.powi(2);
+        m.rest_gyro_smooth += (w - m.rest_gyro_smooth) * k_smooth;
+        m.rest_acc_smooth += (a - m.rest_acc_smooth) * k_smooth;
+        m.rest_gyro_mean += (m.rest_gyro_smooth - m.rest_gyro_mean) * k;
+        m.rest_acc_mean += (m.rest_acc_smooth - m.rest_acc_mean) * k;
+        // The bias observation's noise is the raw gyro's spread, vibration included.
+        m.rest_gyro_var += ((w - m.rest_gyro_mean).norm_squared() / 3.0 - m.rest_gyro_var) * k;
+        let steady = (m.rest_gyro_smooth - m.rest_gyro_mean).norm_squared()
+            <= p.rest_gyro_threshold_radps.powi(2)
+            && (m.rest_acc_smooth - m.rest_acc_mean).norm_squared()
+                <= p.rest_acc_threshold_mps2.powi(2);
         m.rest_s = if steady { m.rest_s + dt } else { 0.0 };
         if m.rest_s < p.rest_min_s || dt <= 0.0 {
             return 0;
