@@ -3,11 +3,13 @@
 //! - [`frames`]: conventions, quaternion and Euler helpers, the paper-axes mapping;
 //! - [`paper`]: the paper's filter as pure functions (`predict`, `update_acc`);
 //! - [`filter`]: the [`filter::Filter`] trait and filter selection;
+//! - [`allan`]: Allan deviation and the noise terms read off it (`attitude tune`);
 //! - [`baselines`]: accelerometer-only and gyro-only solutions the paper compares against;
 //! - [`eval`]: attitude errors against a reference;
 //! - [`compare`]: bit-for-bit comparison of attitudes (`attitude verify`);
 //! - [`service`]: the event-driven fuser process.
 
+pub mod allan;
 pub mod baselines;
 pub mod compare;
 pub mod eval;
