@@ -1,6 +1,7 @@
 //! `attitude`: the attitude-estimation pipeline in one binary: `run` starts the whole pipeline;
 //! `imu-reader`, `fuser` and `logger` run one service each (for systemd, or by hand); `fuse`,
-//! `verify`, `eval`, `plot`, `import` and `export` work on recordings offline.
+//! `verify`, `eval`, `plot`, `tune`, `import` and `export` work on recordings offline; `bench`
+//! measures the filters' speed.
 
 mod config;
 mod import_xbus;
@@ -139,6 +140,46 @@ enum Command {
         /// The angle to plot.
         #[arg(long, value_enum, default_value = "roll")]
         angle: offline::plot::Angle,
+    },
+    /// Noise parameters of the IMU from a recording at rest, by Allan deviation, and the
+    /// filter settings that follow.
+    ///
+    /// On each gyro and accelerometer axis: the white-noise density N (angle random walk,
+    /// rad/s/√Hz; velocity random walk, m/s²/√Hz) from the −1/2 slope read at τ = 1 s, the
+    /// bias instability B from the flat minimum (σ_min / 0.664), and the rate random walk K
+    /// where the curve rises again (+1/2, read at τ = 3 s). Then the `[fuser.keel]` and
+    /// `[fuser.mekf]` settings to paste (the worst axis of each). Record the sensor still on a
+    /// steady support for 30 min to 2 h; a recording that moves, or is too short for the
+    /// bias-instability floor, is refused with the reason.
+    Tune {
+        /// Recording at rest (.mcap) or samples (.csv).
+        file: PathBuf,
+        /// Also draw the Allan deviation curves and the fitted lines as a PNG.
+        #[arg(long, value_name = "FILE")]
+        plot: Option<PathBuf>,
+        /// Print JSON (for scripts) instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Each filter's in-memory throughput on one thread (samples/s, ns per step, share of a
+    /// core at 2 kHz).
+    ///
+    /// On a standard motion made once in memory by the synthetic source (1 kHz, several
+    /// sinusoids, rotor vibration, noise, gyro bias); each filter built and stepped as the
+    /// fuser does; one warm-up pass, then the median of the timed passes.
+    Bench {
+        /// The filter to measure (repeat for several); default: every filter.
+        #[arg(long = "filter", value_enum, value_name = "NAME")]
+        filters: Vec<fuser::filter::FilterKind>,
+        /// Samples per pass.
+        #[arg(long, value_name = "N", default_value_t = 1_000_000)]
+        samples: usize,
+        /// Timed passes per filter (the median is reported).
+        #[arg(long, value_name = "R", default_value_t = 5)]
+        repeats: usize,
+        /// Print JSON (for scripts) instead of a table.
+        #[arg(long)]
+        json: bool,
     },
     /// Make a recording (.mcap) from another format.
     Import {
@@ -306,6 +347,13 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
             output,
             angle,
         } => offline::plot::run(&file, &output, angle)?,
+        Command::Tune { file, plot, json } => offline::tune::run(&file, plot.as_deref(), json)?,
+        Command::Bench {
+            filters,
+            samples,
+            repeats,
+            json,
+        } => offline::bench::run(&filters, samples, repeats, json)?,
         Command::Import {
             format: ImportFormat::Csv { file, output },
         } => offline::convert::import_csv(&file, &output)?,

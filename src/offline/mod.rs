@@ -1,14 +1,18 @@
-//! Offline tools on recordings: `fuse`, `verify`, `eval`, `plot`, `import csv`, `export`.
+//! Offline tools on recordings: `fuse`, `verify`, `eval`, `plot`, `tune`, `import csv`,
+//! `export`; and `bench`, which runs the filters on a motion made in memory.
 //!
 //! Everything here works on a [`Recording`]: an MCAP file read back by the logger's linear,
 //! truncation-safe reader, or a CSV file (see `logger::csv`) turned into one. The filter code is
 //! the live fuser's, called without IPC.
 
+pub mod allan_plot;
+pub mod bench;
 pub mod convert;
 pub mod eval;
 pub mod fuse;
 pub mod pipeline;
 pub mod plot;
+pub mod tune;
 pub mod verify;
 
 use anyhow::{bail, Context, Result};

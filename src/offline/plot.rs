@@ -17,7 +17,8 @@ use std::path::Path;
 
 /// The font every label is drawn with.
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
-const FONT_FAMILY: &str = "sans-serif";
+/// The family every label is drawn in (after [`register_font`]).
+pub(super) const FONT_FAMILY: &str = "sans-serif";
 /// At most this many points per line: more do not show at this width and slow the drawing.
 const MAX_POINTS: usize = 4000;
 const WIDTH: u32 = 1400;
@@ -158,8 +159,7 @@ pub fn run(file: &Path, output: &Path, angle: Angle) -> Result<()> {
     let top = lines(acc, gyro, filter, Some(reference));
     let bottom = lines(acc_err, gyro_err, filter_err, None);
 
-    plotters::style::register_font(FONT_FAMILY, FontStyle::Normal, FONT)
-        .map_err(|_| anyhow!("the built-in font cannot be loaded"))?;
+    register_font()?;
     {
         // The bitmap backend encodes the PNG (pure Rust) when the drawing is presented.
         let root = BitMapBackend::new(output, (WIDTH, HEIGHT)).into_drawing_area();
@@ -221,7 +221,13 @@ pub fn run(file: &Path, output: &Path, angle: Angle) -> Result<()> {
     Ok(())
 }
 
-fn draw_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+/// Makes the compiled-in font the one [`FONT_FAMILY`] draws with.
+pub(super) fn register_font() -> Result<()> {
+    plotters::style::register_font(FONT_FAMILY, FontStyle::Normal, FONT)
+        .map_err(|_| anyhow!("the built-in font cannot be loaded"))
+}
+
+pub(super) fn draw_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("cannot draw the plot: {e:?}")
 }
 

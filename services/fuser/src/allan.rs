@@ -45,9 +45,13 @@ const MIN_ABOVE_WHITE: f64 = 1.2;
 /// floor yet.
 const FLOOR_ABOVE_WHITE: f64 = 2.0;
 
+/// Fewest clusters of a point that may be the curve's minimum (its scatter about ±17 %).
+const ANCHOR_CLUSTERS: usize = 2 * MIN_CLUSTERS;
+
 /// Points within this factor of the minimum, next to it, form the flat stretch the floor is
-/// fitted to (a slope of ±0.32 between octaves at most).
-const FLAT_BAND: f64 = 1.25;
+/// fitted to: wide enough to hold the scatter of the long-τ points (one point from 9
+/// clusters is ±25 %), narrow enough to leave out the slopes on either side.
+const FLAT_BAND: f64 = 1.4;
 
 /// A rise after the minimum (and a rate-random-walk stretch) must reach at least this factor
 /// above it, so that the noisy last points of a flat curve are not taken for one.
@@ -210,10 +214,11 @@ impl FittedLine {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct NoiseFit {
     /// White-noise density N (unit/√Hz: rad/s/√Hz for a gyro, the angle random walk; m/s²/√Hz
-    /// for an accelerometer, the velocity random walk): the −1/2 line read at τ = 1 s.
+    /// for an accelerometer, the velocity random walk): the −1/2 line read at τ = 1 s, fitted
+    /// to the longest −1/2 stretch (with the floor's share taken out where there is one).
     pub white: FittedLine,
     /// Bias instability B (unit of the series): the floor / 0.664, the floor being the mean
-    /// (in log) of the flat stretch around the curve's minimum; only where the curve rises
+    /// (in log) of the flat stretch around the curve's minimum, white noise taken out; only where the curve rises
     /// clearly after the minimum, or levels off into a flat end at least twice above the
     /// white line (`None`: not reached, the recording is too short). The τ span is the flat
     /// stretch's.
@@ -296,25 +301,28 @@ pub fn fit_noise(curve: &[AllanPoint]) -> Result<NoiseFit, AllanError> {
     let slopes = segment_slopes(curve);
     let white_run = longest_run(&slopes, 0, -0.5).ok_or(AllanError::NoWhiteNoise)?;
     let white_end = *white_run.end();
-    let white = fixed_slope_line(curve, white_run, -0.5);
+    let white = fixed_slope_line(curve, white_run.clone(), -0.5);
 
+    // The minimum is sought among the points of at least ANCHOR_CLUSTERS clusters: the last,
+    // most scattered points may join the flat stretch below, but not decide where it is.
     let (i_min, p_min) = curve
         .iter()
         .enumerate()
         .skip(white_end)
+        .filter(|(_, p)| p.clusters >= ANCHOR_CLUSTERS)
         .min_by(|a, b| a.1.adev.total_cmp(&b.1.adev))
         .map(|(i, p)| (i, *p))
         .unwrap_or((white_end, curve[white_end]));
     // The flat stretch: the points next to the minimum (either side, contiguous) within
-    // FLAT_BAND of it, and before it only those well off the white line. Its mean, not the lowest point, is the floor: the lowest of several
-    // scattered points lies below the curve.
+    // FLAT_BAND of it, and before it only those well off the white line. The floor is their
+    // mean (in log), each with the white noise's share N²/τ taken out of its variance: not
+    // the lowest point, which lies below the curve as the lowest of scattered points does.
     let in_band = |p: &AllanPoint| p.adev <= FLAT_BAND * p_min.adev;
-    let first = (0..i_min)
+    let first = (white_end..i_min)
         .rev()
         .take_while(|&i| {
-            // Not where white noise is still more than a quarter of the variance.
             let p = &curve[i];
-            i >= white_end && in_band(p) && p.adev >= FLOOR_ABOVE_WHITE * white.adev_at(p.tau_s)
+            in_band(p) && p.adev >= FLOOR_ABOVE_WHITE * white.adev_at(p.tau_s)
         })
         .last()
         .unwrap_or(i_min);
@@ -323,7 +331,12 @@ pub fn fit_noise(curve: &[AllanPoint]) -> Result<NoiseFit, AllanError> {
         .last()
         .unwrap_or(i_min);
     let flat = &curve[first..=last];
-    let floor = (flat.iter().map(|p| p.adev.ln()).sum::<f64>() / flat.len() as f64).exp();
+    let floors: Vec<f64> = flat
+        .iter()
+        .map(|p| p.adev * p.adev - white.adev_at(p.tau_s).powi(2))
+        .filter(|&v| v > 0.0)
+        .map(f64::sqrt)
+        .collect();
     // A minimum is one where the curve rises clearly after it, or levels off into a flat
     // stretch well above the white line (a flat end); either way off the white line beyond
     // the scatter of points.
@@ -331,17 +344,50 @@ pub fn fit_noise(curve: &[AllanPoint]) -> Result<NoiseFit, AllanError> {
     let rises = curve[i_min..]
         .iter()
         .any(|p| p.adev >= WALK_ABOVE_FLOOR * p_min.adev);
-    let floor_reached = above_white >= MIN_ABOVE_WHITE
+    let floor_reached = !floors.is_empty()
+        && above_white >= MIN_ABOVE_WHITE
         && (rises || (flat.len() >= 2 && above_white >= FLOOR_ABOVE_WHITE));
-    let bias_instability = floor_reached.then_some(FittedLine {
-        value: floor / BIAS_INSTABILITY_FACTOR,
-        slope: 0.0,
-        tau_from_s: flat[0].tau_s,
-        tau_to_s: flat[flat.len() - 1].tau_s,
+    let bias_instability = floor_reached.then(|| {
+        let floor = (floors.iter().map(|v| v.ln()).sum::<f64>() / floors.len() as f64).exp();
+        FittedLine {
+            value: floor / BIAS_INSTABILITY_FACTOR,
+            slope: 0.0,
+            tau_from_s: flat[0].tau_s,
+            tau_to_s: flat[flat.len() - 1].tau_s,
+        }
     });
 
+    // With a floor, the white line is fitted again with the floor's share taken out of each
+    // point's variance: near the floor's corner the points lie above the −1/2 line.
+    let white = match bias_instability {
+        Some(b) => {
+            let f2 = (b.value * BIAS_INSTABILITY_FACTOR).powi(2);
+            let run = &curve[white_run.clone()];
+            let cleaned: Vec<AllanPoint> = run
+                .iter()
+                .filter(|p| p.adev * p.adev > 2.0 * f2)
+                .map(|p| AllanPoint {
+                    adev: (p.adev * p.adev - f2).sqrt(),
+                    ..*p
+                })
+                .collect();
+            if cleaned.is_empty() {
+                white
+            } else {
+                fixed_slope_line(&cleaned, 0..=cleaned.len() - 1, -0.5)
+            }
+        }
+        None => white,
+    };
+
+    // A walk is two octaves of +1/2 slope, or one that ends twice above the minimum: a single
+    // rising segment between the last, scattered points is not one.
     let rate_random_walk = longest_run(&slopes, i_min, 0.5)
-        .filter(|run| curve[*run.end()].adev >= WALK_ABOVE_FLOOR * p_min.adev)
+        .filter(|run| {
+            let end = curve[*run.end()].adev;
+            end >= WALK_ABOVE_FLOOR * p_min.adev
+                && (run.clone().count() >= 3 || end >= 2.0 * p_min.adev)
+        })
         .map(|run| fixed_slope_line(curve, run, 0.5));
 
     Ok(NoiseFit {
