@@ -6,4 +6,5 @@ mod offline;
 mod pipeline;
 mod replay;
 mod services;
+mod tune_bench;
 mod util;

@@ -23,6 +23,12 @@ use std::time::Instant;
 const MOTION_RATE_HZ: f64 = 1000.0;
 /// The rate a user asks about: what share of a core one filter takes at 2 kHz.
 const REFERENCE_RATE_HZ: f64 = 2000.0;
+/// The build profile this binary was made with.
+const BUILD: &str = if cfg!(debug_assertions) {
+    "debug"
+} else {
+    "release"
+};
 /// Seed of the motion's noise: every run steps the same samples.
 const MOTION_SEED: u64 = 8;
 
@@ -103,6 +109,8 @@ pub struct Bench {
     pub motion_rate_hz: f64,
     /// The processor, as `/proc/cpuinfo` names it (empty when unknown).
     pub cpu: String,
+    /// `release` or `debug`: a debug build's figures say nothing of the filters' speed.
+    pub build: &'static str,
     /// One entry per filter, in the order asked.
     pub filters: Vec<FilterBench>,
 }
@@ -193,6 +201,12 @@ pub fn run(named: &[FilterKind], samples: usize, repeats: usize, json: bool) -> 
         bail!("--repeats must be at least 1");
     }
     let kinds = filters_to_run(named);
+    if BUILD == "debug" {
+        eprintln!(
+            "note: this is a debug build, many times slower than a release one: measure with \
+             `cargo run --release -- bench` or an installed binary"
+        );
+    }
     if !json {
         eprintln!("making {samples} samples of the standard motion ({MOTION_RATE_HZ} Hz)…");
     }
@@ -209,6 +223,7 @@ pub fn run(named: &[FilterKind], samples: usize, repeats: usize, json: bool) -> 
         repeats,
         motion_rate_hz: MOTION_RATE_HZ,
         cpu: cpu_name(),
+        build: BUILD,
         filters,
     };
     if json {

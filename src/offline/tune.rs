@@ -271,9 +271,13 @@ fn median(v: &[f64]) -> f64 {
     quantile(&s, 0.5)
 }
 
-/// Refuses a recording that is not at rest, naming what moved, where and by how much.
+/// Refuses a recording that is not at rest, naming what moved, where and by how much. One
+/// shorter than a window is left to the length checks.
 fn check_static(s: &Series, dt_s: f64) -> Result<()> {
     let window = ((1.0 / dt_s).round() as usize).max(1);
+    if s.t_ns.len() < window {
+        return Ok(());
+    }
     let t_of = |w: usize| (w * window) as f64 * dt_s;
     for (i, axis) in AXES.iter().enumerate() {
         let means = window_means(&s.gyro[i], window);
@@ -306,8 +310,9 @@ fn check_static(s: &Series, dt_s: f64) -> Result<()> {
              ({G} m/s²): the sensor was not at rest, or its accelerometer is not in m/s²"
         );
     }
-    for w in 0..means[0].len() {
-        let v = [means[0][w], means[1][w], means[2][w]];
+    let windows = means[0].iter().zip(&means[1]).zip(&means[2]);
+    for (w, ((&x, &y), &z)) in windows.enumerate() {
+        let v = [x, y, z];
         let n_w = norm(&v);
         let cos = (v[0] * mean[0] + v[1] * mean[1] + v[2] * mean[2]) / (n_w * g_norm);
         let angle = cos.clamp(-1.0, 1.0).acos();
@@ -458,6 +463,15 @@ fn sci(v: f64) -> String {
     format!("{v:.2e}")
 }
 
+/// The τ stretch a line was fitted on: `10–164 s`, or `82 s` for one point.
+fn span(line: &fuser::allan::FittedLine) -> String {
+    if line.tau_to_s > line.tau_from_s {
+        format!("{:.0}–{:.0} s", line.tau_from_s, line.tau_to_s)
+    } else {
+        format!("{:.0} s", line.tau_from_s)
+    }
+}
+
 /// Which axis has the largest value of `f`.
 fn worst_axis(v: &[AxisNoise], f: fn(&AxisNoise) -> Option<f64>) -> &'static str {
     v.iter()
@@ -490,14 +504,14 @@ pub fn render(t: &Tuning) -> String {
     );
     let _ = writeln!(
         out,
-        "{:<8} {:>12}  {:<32} {:<38} {:<20}",
-        "axis", "mean", "white noise (N)", "bias instability (B, at τ)", "rate random walk (K)"
+        "{:<8} {:>12}  {:<32} {:<40} rate random walk (K)",
+        "axis", "mean", "white noise (N)", "bias instability (B, fitted on τ)"
     );
     for a in &t.gyro {
         let b = a.fit.bias_instability;
         let _ = writeln!(
             out,
-            "{:<8} {:>8} °/s  {:<32} {:<38} {:<20}",
+            "{:<8} {:>8} °/s  {:<32} {:<40} {}",
             format!("gyro {}", a.axis),
             format!("{:.3}", a.mean.to_degrees()),
             format!(
@@ -508,10 +522,10 @@ pub fn render(t: &Tuning) -> String {
             b.map_or_else(
                 || "— (not reached)".into(),
                 |b| format!(
-                    "{} rad/s ({:.2} °/h, {:.0} s)",
+                    "{} rad/s ({:.1} °/h, τ {})",
                     sci(b.value),
                     b.value.to_degrees() * 3600.0,
-                    b.tau_from_s
+                    span(&b)
                 )
             ),
             a.rate_random_walk.map_or_else(
@@ -524,7 +538,7 @@ pub fn render(t: &Tuning) -> String {
         let b = a.fit.bias_instability;
         let _ = writeln!(
             out,
-            "{:<8} {:>7} m/s²  {:<32} {:<38} {:<20}",
+            "{:<8} {:>7} m/s²  {:<32} {:<40} {}",
             format!("acc {}", a.axis),
             format!("{:.3}", a.mean),
             format!(
@@ -535,10 +549,10 @@ pub fn render(t: &Tuning) -> String {
             b.map_or_else(
                 || "— (not reached)".into(),
                 |b| format!(
-                    "{} m/s² ({:.0} µg, {:.0} s)",
+                    "{} m/s² ({:.0} µg, τ {})",
                     sci(b.value),
                     b.value / G * 1e6,
-                    b.tau_from_s
+                    span(&b)
                 )
             ),
             a.rate_random_walk.map_or_else(

@@ -561,7 +561,6 @@ mod tests {
     }
 
     #[test]
-    #[test]
     fn too_few_samples_and_bad_input_are_errors_not_panics() {
         assert!(matches!(
             allan_curve(&[0.0; 20], DT),
