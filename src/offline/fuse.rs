@@ -303,13 +303,8 @@ pub fn output_metadata(
     if let Some(note) = &rec.note {
         session.insert("input_note".to_owned(), note.clone());
     }
-    let service_cfg = fuser::service::Config {
-        filter: cfg.filter,
-        paper: cfg.paper,
-        ..fuser::service::Config::default()
-    };
-    let mut fuser_values =
-        logger::writer::session_values(&fuser::service::session_json(&service_cfg));
+    let fuser_json = serde_json::Value::Object(fuser::filter::session_object(cfg)).to_string();
+    let mut fuser_values = logger::writer::session_values(&fuser_json);
     fuser_values.insert("mode".to_owned(), format!("offline ({tool})"));
     let mut out = vec![("session", session)];
     if let Some(reader) = rec.metadata.get("imu-reader") {

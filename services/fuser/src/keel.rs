@@ -202,6 +202,37 @@ fn lowpass_gain(dt: f64, tau: f64) -> f64 {
     }
 }
 
+/// The low-pass gains for one step length: computed again only when `dt` changes (it rarely
+/// does), since three `exp` calls would be a fifth of a step's cost.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Gains {
+    dt: f64,
+    disturbance: f64,
+    rest: f64,
+    rest_smooth: f64,
+}
+
+impl Gains {
+    fn for_step(&mut self, p: &Params, dt: f64) -> Self {
+        if dt != self.dt {
+            *self = Self {
+                dt,
+                disturbance: lowpass_gain(dt, p.disturbance_time_constant_s),
+                rest: lowpass_gain(dt, p.rest_time_constant_s),
+                rest_smooth: lowpass_gain(dt, 0.1 * p.rest_time_constant_s),
+            };
+        }
+        *self
+    }
+}
+
+const NO_GAINS: Gains = Gains {
+    dt: 0.0,
+    disturbance: 0.0,
+    rest: 0.0,
+    rest_smooth: 0.0,
+};
+
 /// The learnt magnetic reference: norm and dip of the undisturbed field.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct MagReference {
@@ -258,6 +289,7 @@ pub struct Keel {
     coeffs: Coeffs,
     state: ErrorState,
     monitors: Monitors,
+    gains: Gains,
 }
 
 impl Keel {
@@ -268,6 +300,7 @@ impl Keel {
             coeffs: Coeffs::new(&params),
             state: initial_state(&params),
             monitors: Monitors::new(None, [0.0; 3]),
+            gains: NO_GAINS,
             params,
         })
     }
@@ -282,10 +315,10 @@ impl Keel {
         self.monitors.disturbance_power.sqrt()
     }
 
-    fn correct_acc(&mut self, acc: [f64; 3], dt: f64) -> u32 {
+    fn correct_acc(&mut self, acc: [f64; 3], dt: f64, gains: Gains) -> u32 {
         let m = &mut self.monitors;
         let a = Vector3::from(acc);
-        let k = lowpass_gain(dt, self.params.disturbance_time_constant_s);
+        let k = gains.disturbance;
         m.acc_mean += (a - m.acc_mean) * k;
         let departure = (a - m.acc_mean).norm_squared();
         m.disturbance_power += (departure - m.disturbance_power) * k;
@@ -315,7 +348,13 @@ impl Keel {
         status
     }
 
-    fn correct_rest(&mut self, gyro: [f64; 3], acc: Option<[f64; 3]>, dt: f64) -> u32 {
+    fn correct_rest(
+        &mut self,
+        gyro: [f64; 3],
+        acc: Option<[f64; 3]>,
+        dt: f64,
+        gains: Gains,
+    ) -> u32 {
         let p = &self.params;
         let m = &mut self.monitors;
         let Some(acc) = acc else {
@@ -325,8 +364,7 @@ impl Keel {
         // A vehicle on the ground with its rotors turning is at rest too: the test looks at the
         // signals smoothed over a tenth of the rest time constant (rotor vibration, even
         // aliased to a few Hz, averages out) against their mean.
-        let k = lowpass_gain(dt, p.rest_time_constant_s);
-        let k_smooth = lowpass_gain(dt, 0.1 * p.rest_time_constant_s);
+        let (k, k_smooth) = (gains.rest, gains.rest_smooth);
         let (w, a) = (Vector3::from(gyro), Vector3::from(acc));
         m.rest_gyro_smooth += (w - m.rest_gyro_smooth) * k_smooth;
         m.rest_acc_smooth += (a - m.rest_acc_smooth) * k_smooth;
@@ -434,11 +472,12 @@ impl Estimator for Keel {
     }
 
     fn correct(&mut self, input: &Input, dt_s: f64) -> u32 {
+        let gains = self.gains.for_step(&self.params, dt_s);
         let mut status = match input.acc_mps2 {
-            Some(acc) => self.correct_acc(acc, dt_s),
+            Some(acc) => self.correct_acc(acc, dt_s, gains),
             None => AttitudeStatus::NO_ACC_UPDATE,
         };
-        status |= self.correct_rest(input.gyro_radps, input.acc_mps2, dt_s);
+        status |= self.correct_rest(input.gyro_radps, input.acc_mps2, dt_s, gains);
         if let (Some(mag), true) = (input.mag, self.params.magnetometer) {
             status |= self.correct_mag(mag, dt_s);
         }
