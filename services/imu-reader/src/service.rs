@@ -106,12 +106,12 @@ pub struct Args {
     /// Synthetic noise seed.
     #[arg(long, help_heading = "Synthetic IMU")]
     pub seed: Option<u64>,
-    /// Sample rate, Hz: the synthetic rate (overrides the profile's 100 Hz; at most 2000) or
-    /// the MTi output rate to configure (default 100).
+    /// Sample rate, Hz: the synthetic rate (overrides the profile's: 100 Hz for the paper's,
+    /// 400 for the scenarios; at most 2000) or the MTi output rate to configure (default 100).
     #[arg(long, value_name = "HZ", help_heading = "Source")]
     pub rate: Option<f64>,
-    /// How long the source runs, s (synthetic default 10; mti default: until SIGINT/SIGTERM,
-    /// 10 under `attitude run`).
+    /// How long the source runs, s (synthetic default 10, a named scenario its own length;
+    /// mti default: until SIGINT/SIGTERM, 10 under `attitude run`).
     #[arg(long, value_name = "SECONDS", help_heading = "Source")]
     pub duration: Option<f64>,
     /// Emit synthetic samples as fast as possible instead of in real time.
@@ -137,6 +137,14 @@ impl Args {
         let synthetic = &mut cfg.synthetic;
         if let Some(p) = self.profile {
             synthetic.profile = p;
+            // A named scenario chosen on the command line runs for its whole length unless
+            // --duration says otherwise (not the `scenario` profile, whose length is the
+            // configuration's).
+            if self.duration.is_none() && p.is_scenario() && p != Profile::Scenario {
+                if let Some(spec) = synthetic.scenario_spec() {
+                    synthetic.duration_s = spec.duration_s;
+                }
+            }
         }
         if let Some(s) = self.seed {
             synthetic.seed = s;

@@ -3,7 +3,7 @@
 //! sources apart.
 
 use crate::replay::ReplayError;
-use crate::synthetic::{Synthetic, SyntheticConfig, SyntheticConfigError};
+use crate::synthetic::{Generator, GeneratorError, SyntheticConfig};
 use shared::{Health, ImuSample};
 use std::fmt;
 use std::path::PathBuf;
@@ -120,7 +120,7 @@ impl From<SourceKind> for String {
 pub enum SourceError {
     /// The synthetic source's configuration is out of range.
     #[error(transparent)]
-    Synthetic(#[from] SyntheticConfigError),
+    Synthetic(#[from] GeneratorError),
     /// The MTi could not be opened or configured.
     #[error(transparent)]
     Mti(#[from] crate::mti::MtiError),
@@ -144,7 +144,7 @@ pub trait Source {
 
 /// The synthetic IMU as a [`Source`].
 pub struct SyntheticSource {
-    generator: Synthetic,
+    generator: Generator,
     cfg: SyntheticConfig,
 }
 
@@ -152,7 +152,7 @@ impl SyntheticSource {
     /// Builds the generator from its configuration.
     pub fn new(cfg: &SyntheticConfig) -> Result<Self, SourceError> {
         Ok(Self {
-            generator: Synthetic::new(cfg)?,
+            generator: Generator::new(cfg)?,
             cfg: cfg.clone(),
         })
     }
@@ -172,47 +172,67 @@ impl Source for SyntheticSource {
     }
 
     fn describe(&self) -> Vec<(String, String)> {
-        let spec = self.generator.spec();
-        let mut out = vec![
-            ("source".to_owned(), "synthetic".to_owned()),
-            ("profile".to_owned(), self.cfg.profile.name().to_owned()),
-            ("seed".to_owned(), self.cfg.seed.to_string()),
-            ("rate_hz".to_owned(), spec.rate_hz.to_string()),
-            ("duration_s".to_owned(), self.cfg.duration_s.to_string()),
-            ("realtime".to_owned(), self.cfg.realtime.to_string()),
-            (
-                "acc_noise_std_mps2".to_owned(),
-                format!("{:e}", spec.acc_noise_std_mps2),
-            ),
-            (
-                "gyro_noise_std_radps".to_owned(),
-                format!("{:e}", spec.gyro_noise_std_radps),
-            ),
-            (
-                "gyro_bias_radps".to_owned(),
-                format!("{:?}", spec.gyro_bias_radps),
-            ),
-            (
-                "vibration_amplitude_mps2".to_owned(),
-                spec.vibration_amplitude_mps2.to_string(),
-            ),
-            (
-                "vibration_frequency_hz".to_owned(),
-                spec.vibration_frequency_hz.to_string(),
-            ),
-            ("gravity_mps2".to_owned(), spec.gravity_mps2.to_string()),
-        ];
-        for (i, s) in spec.motion.iter().enumerate() {
-            out.push((
-                format!("motion.{i}"),
-                format!(
-                    "{:?} {} deg {} Hz phase {} deg",
-                    s.axis, s.amplitude_deg, s.frequency_hz, s.phase_deg
-                ),
-            ));
-        }
-        out
+        describe_synthetic(&self.generator, &self.cfg)
     }
+}
+
+/// What the session metadata says about a synthetic run: the profile, seed, rate, duration
+/// and every motion and noise value.
+pub fn describe_synthetic(generator: &Generator, cfg: &SyntheticConfig) -> Vec<(String, String)> {
+    let mut out = vec![
+        ("source".to_owned(), "synthetic".to_owned()),
+        ("profile".to_owned(), cfg.profile.name().to_owned()),
+        ("seed".to_owned(), cfg.seed.to_string()),
+        ("rate_hz".to_owned(), generator.rate_hz().to_string()),
+        ("duration_s".to_owned(), cfg.duration_s.to_string()),
+        ("realtime".to_owned(), cfg.realtime.to_string()),
+    ];
+    let spec = match generator {
+        Generator::Scenario(g) => {
+            let spec = g.spec();
+            out.push(("description".to_owned(), spec.description.clone()));
+            out.push(("mag".to_owned(), spec.mag.is_some().to_string()));
+            // The whole scenario, so the recording says exactly how it was made.
+            let json = serde_json::to_string(spec)
+                .unwrap_or_else(|e| format!("(not serialisable: {e})"));
+            out.push(("scenario".to_owned(), json));
+            return out;
+        }
+        Generator::Euler(g) => g.spec(),
+    };
+    out.extend([
+        (
+            "acc_noise_std_mps2".to_owned(),
+            format!("{:e}", spec.acc_noise_std_mps2),
+        ),
+        (
+            "gyro_noise_std_radps".to_owned(),
+            format!("{:e}", spec.gyro_noise_std_radps),
+        ),
+        (
+            "gyro_bias_radps".to_owned(),
+            format!("{:?}", spec.gyro_bias_radps),
+        ),
+        (
+            "vibration_amplitude_mps2".to_owned(),
+            spec.vibration_amplitude_mps2.to_string(),
+        ),
+        (
+            "vibration_frequency_hz".to_owned(),
+            spec.vibration_frequency_hz.to_string(),
+        ),
+        ("gravity_mps2".to_owned(), spec.gravity_mps2.to_string()),
+    ]);
+    for (i, s) in spec.motion.iter().enumerate() {
+        out.push((
+            format!("motion.{i}"),
+            format!(
+                "{:?} {} deg {} Hz phase {} deg",
+                s.axis, s.amplitude_deg, s.frequency_hz, s.phase_deg
+            ),
+        ));
+    }
+    out
 }
 
 #[cfg(test)]

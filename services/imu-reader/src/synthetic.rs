@@ -16,6 +16,28 @@
 //! let samples: Vec<_> = Synthetic::new(&cfg).unwrap().collect();
 //! assert_eq!(samples.len(), 100);
 //! ```
+//!
+//! **Scenarios** ([`scenario`], [`motion`], [`sensor`], [`catalog`]): a second generator whose
+//! truth is defined by the body's angular rate and its position, not by Euler angles, so it
+//! goes through any attitude (loops, flips, pitch ±90°), with linear acceleration, rotor
+//! vibration, bias drift and an optional magnetometer. The hard set (`flips`, `yaw-spins`,
+//! `tumble`, `rotor-vibration`, `dash`, `banked-turn`, `impacts`, `bias-drift`, `mag-turns`,
+//! `mag-disturbed`) and a `static` recording of known noise are named profiles; `scenario`
+//! takes one from `[reader.synthetic.scenario]`. [`Generator`] runs either kind.
+//!
+//! ```
+//! use imu_reader::synthetic::{Generator, Profile, SyntheticConfig};
+//! let cfg = SyntheticConfig { profile: Profile::Flips, duration_s: 0.5, ..Default::default() };
+//! let samples: Vec<_> = Generator::new(&cfg).unwrap().collect();
+//! assert_eq!(samples.len(), 200); // the scenario's 400 Hz
+//! ```
+
+pub mod catalog;
+pub mod motion;
+pub mod scenario;
+pub mod sensor;
+
+pub use scenario::{ScenarioError, ScenarioSpec, ScenarioSynth, TruthSample};
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -39,6 +61,30 @@ pub enum Profile {
     PaperSim2,
     /// The `[reader.synthetic.custom]` motion and noise.
     Custom,
+    /// The `[reader.synthetic.scenario]` motion model (body rate and position).
+    Scenario,
+    /// Hard set: pitch loop, 180° rolls, pitch ±90° held, barrel roll, flips (40 s).
+    Flips,
+    /// Hard set: full yaw turns at 360 °/s, 720 °/s spins tilted, turns while pitching (40 s).
+    YawSpins,
+    /// Hard set: three non-commuting rotations at once, up to ~25 rad/s (36 s).
+    Tumble,
+    /// Hard set: rotor tones 87–261 Hz (aliased), gyro tones, broadband vibration (40 s).
+    RotorVibration,
+    /// Hard set: sustained linear accelerations of 5–8 m/s² (40 s).
+    Dash,
+    /// Hard set: coordinated turns at 30° and 45° bank, 12 m/s (41 s).
+    BankedTurn,
+    /// Hard set: impacts of 5–30 g lasting 2–8 ms (36 s).
+    Impacts,
+    /// Hard set: gyro turn-on bias (4, −5, 3) °/s and a fast Markov drift (60 s).
+    BiasDrift,
+    /// Hard set, with magnetometer: full yaw turns, tilts, inverted, no disturbance (40 s).
+    MagTurns,
+    /// Hard set, with magnetometer: world- and body-frame magnetic disturbances (50 s).
+    MagDisturbed,
+    /// At rest with known gyro and accelerometer noise, for `attitude tune` (100 Hz, 1 h).
+    Static,
 }
 
 impl Profile {
@@ -48,7 +94,62 @@ impl Profile {
             Profile::PaperSim1 => "paper-sim1",
             Profile::PaperSim2 => "paper-sim2",
             Profile::Custom => "custom",
+            Profile::Scenario => "scenario",
+            Profile::Flips => "flips",
+            Profile::YawSpins => "yaw-spins",
+            Profile::Tumble => "tumble",
+            Profile::RotorVibration => "rotor-vibration",
+            Profile::Dash => "dash",
+            Profile::BankedTurn => "banked-turn",
+            Profile::Impacts => "impacts",
+            Profile::BiasDrift => "bias-drift",
+            Profile::MagTurns => "mag-turns",
+            Profile::MagDisturbed => "mag-disturbed",
+            Profile::Static => "static",
         }
+    }
+
+    /// The profiles of the hard synthetic set, in order.
+    pub const HARD_SET: [Profile; 10] = [
+        Profile::Flips,
+        Profile::YawSpins,
+        Profile::Tumble,
+        Profile::RotorVibration,
+        Profile::Dash,
+        Profile::BankedTurn,
+        Profile::Impacts,
+        Profile::BiasDrift,
+        Profile::MagTurns,
+        Profile::MagDisturbed,
+    ];
+
+    /// The scenario a motion-model profile stands for (`scenario`: the configured one);
+    /// `None` for the Euler-angle profiles (`paper-sim1`, `paper-sim2`, `custom`).
+    pub fn scenario(self, configured: &ScenarioSpec) -> Option<ScenarioSpec> {
+        use catalog::*;
+        Some(match self {
+            Profile::PaperSim1 | Profile::PaperSim2 | Profile::Custom => return None,
+            Profile::Scenario => configured.clone(),
+            Profile::Flips => flips(),
+            Profile::YawSpins => yaw_spins(),
+            Profile::Tumble => tumble(),
+            Profile::RotorVibration => rotor_vibration(),
+            Profile::Dash => dash(),
+            Profile::BankedTurn => banked_turn(),
+            Profile::Impacts => impacts(),
+            Profile::BiasDrift => bias_drift(),
+            Profile::MagTurns => mag_turns(),
+            Profile::MagDisturbed => mag_disturbed(),
+            Profile::Static => {
+                let (gyro, acc) = static_noise();
+                static_recording(gyro, acc)
+            }
+        })
+    }
+
+    /// Whether this profile runs the motion-model generator.
+    pub fn is_scenario(self) -> bool {
+        !matches!(self, Profile::PaperSim1 | Profile::PaperSim2 | Profile::Custom)
     }
 }
 
@@ -164,6 +265,9 @@ pub struct SyntheticConfig {
     pub realtime: bool,
     /// The motion of the `custom` profile.
     pub custom: MotionSpec,
+    /// The motion model of the `scenario` profile (`[reader.synthetic.scenario]`). Default: at
+    /// rest, noise-free, 400 Hz.
+    pub scenario: ScenarioSpec,
 }
 
 impl Default for SyntheticConfig {
@@ -175,22 +279,34 @@ impl Default for SyntheticConfig {
             duration_s: 10.0,
             realtime: true,
             custom: MotionSpec::default(),
+            scenario: ScenarioSpec::default(),
         }
     }
 }
 
 impl SyntheticConfig {
-    /// The motion and noise this configuration stands for, rate override applied.
+    /// The Euler-angle motion and noise this configuration stands for, rate override applied
+    /// (for a scenario profile, which this generator does not run: the `custom` one).
     pub fn spec(&self) -> MotionSpec {
         let mut spec = match self.profile {
             Profile::PaperSim1 => MotionSpec::paper(0.0005),
             Profile::PaperSim2 => MotionSpec::paper(0.01),
-            Profile::Custom => self.custom.clone(),
+            _ => self.custom.clone(),
         };
         if let Some(rate) = self.rate_hz {
             spec.rate_hz = rate;
         }
         spec
+    }
+
+    /// The scenario of a motion-model profile, rate override applied; `None` for the
+    /// Euler-angle profiles.
+    pub fn scenario_spec(&self) -> Option<ScenarioSpec> {
+        let mut spec = self.profile.scenario(&self.scenario)?;
+        if let Some(rate) = self.rate_hz {
+            spec.rate_hz = rate;
+        }
+        Some(spec)
     }
 }
 
@@ -224,6 +340,13 @@ impl Synthetic {
             value,
             expected,
         };
+        if cfg.profile.is_scenario() {
+            return Err(err(
+                "profile",
+                f64::NAN,
+                "paper-sim1, paper-sim2 or custom here (scenario profiles run in Generator)",
+            ));
+        }
         if !(spec.rate_hz.is_finite() && spec.rate_hz > 0.0 && spec.rate_hz <= MAX_RATE_HZ) {
             return Err(err("rate_hz", spec.rate_hz, "0 < rate ≤ 2000 Hz"));
         }
@@ -349,6 +472,92 @@ impl Iterator for Synthetic {
             status_word: 0,
             flags: SampleFlags::ACC | SampleFlags::GYRO | SampleFlags::REFERENCE,
         })
+    }
+}
+
+/// Either generator, as the configuration's profile says: an iterator of samples.
+#[derive(Debug, Clone)]
+pub enum Generator {
+    /// The Euler-angle generator (`paper-sim1`, `paper-sim2`, `custom`).
+    Euler(Synthetic),
+    /// The motion-model generator (every other profile).
+    Scenario(Box<ScenarioSynth>),
+}
+
+/// A synthetic configuration that cannot be generated.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GeneratorError {
+    /// A value of the Euler-angle generator is out of range.
+    #[error(transparent)]
+    Config(#[from] SyntheticConfigError),
+    /// The scenario is malformed or out of range.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+}
+
+impl Generator {
+    /// Builds the generator the profile asks for, for `cfg.duration_s` seconds.
+    pub fn new(cfg: &SyntheticConfig) -> Result<Self, GeneratorError> {
+        match cfg.scenario_spec() {
+            None => Ok(Self::Euler(Synthetic::new(cfg)?)),
+            Some(spec) => Ok(Self::Scenario(Box::new(ScenarioSynth::new(
+                spec,
+                cfg.seed,
+                cfg.duration_s,
+            )?))),
+        }
+    }
+
+    /// How many samples the run has.
+    pub fn len(&self) -> u64 {
+        match self {
+            Self::Euler(g) => g.len(),
+            Self::Scenario(g) => g.len(),
+        }
+    }
+
+    /// Whether the run has no samples.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The sample rate, Hz.
+    pub fn rate_hz(&self) -> f64 {
+        match self {
+            Self::Euler(g) => g.spec().rate_hz,
+            Self::Scenario(g) => g.spec().rate_hz,
+        }
+    }
+
+    /// Whether the samples carry a magnetic field.
+    pub fn has_mag(&self) -> bool {
+        matches!(self, Self::Scenario(g) if g.spec().mag.is_some())
+    }
+
+    /// The next sample with the bias truth in it.
+    pub fn next_truth(&mut self) -> Option<TruthSample> {
+        match self {
+            Self::Euler(g) => {
+                let bias = g.spec().gyro_bias_radps;
+                g.next().map(|sample| TruthSample {
+                    sample,
+                    gyro_bias_radps: bias,
+                    acc_bias_mps2: [0.0; 3],
+                })
+            }
+            Self::Scenario(g) => g.next_truth(),
+        }
+    }
+}
+
+impl Iterator for Generator {
+    type Item = ImuSample;
+
+    fn next(&mut self) -> Option<ImuSample> {
+        match self {
+            Self::Euler(g) => g.next(),
+            Self::Scenario(g) => g.next_truth().map(|t| t.sample),
+        }
     }
 }
 

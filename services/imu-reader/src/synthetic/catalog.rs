@@ -1,0 +1,678 @@
+//! The named scenarios: the hard set every filter is scored on, and a static recording of
+//! known noise for `attitude tune`.
+//!
+//! Every moving scenario starts with two seconds at rest (filters initialise from the first
+//! accelerometer samples) at a tilted attitude, and has a hobby-grade MEMS IMU: gyro white
+//! noise 0.01 °/s/√Hz, a random turn-on bias of 0.5 °/s per axis and a slow Markov drift;
+//! accelerometer white noise 150 µg/√Hz and a small bias. Each adds its own difficulty on top.
+//! Rates are continuous except where a rotation at constant rate starts or ends (the banked
+//! turns), so the gyro has no steps elsewhere.
+
+use super::motion::{
+    AngleProfile, AxisRotation, Frame, PulseShape, RotationSegment, TranslationEvent,
+};
+use super::scenario::ScenarioSpec;
+use super::sensor::{MagDisturbance, MagModel, SensorModel, Tone, Vibration};
+use shared::frames::V3;
+
+const G: f64 = 9.80665;
+const X: V3 = [1.0, 0.0, 0.0];
+const Y: V3 = [0.0, 1.0, 0.0];
+const Z: V3 = [0.0, 0.0, 1.0];
+
+/// The hard set, in order: (profile name, scenario).
+pub fn hard_set() -> Vec<(&'static str, ScenarioSpec)> {
+    vec![
+        ("flips", flips()),
+        ("yaw-spins", yaw_spins()),
+        ("tumble", tumble()),
+        ("rotor-vibration", rotor_vibration()),
+        ("dash", dash()),
+        ("banked-turn", banked_turn()),
+        ("impacts", impacts()),
+        ("bias-drift", bias_drift()),
+        ("mag-turns", mag_turns()),
+        ("mag-disturbed", mag_disturbed()),
+    ]
+}
+
+fn dps(v: f64) -> f64 {
+    v.to_radians()
+}
+
+/// A hobby-grade gyro: 0.01 °/s/√Hz, turn-on bias 0.5 °/s (random per seed), Markov drift
+/// 0.05 °/s over 100 s.
+fn hobby_gyro() -> SensorModel {
+    SensorModel {
+        noise_density: dps(0.01),
+        bias_std: dps(0.5),
+        markov_std: dps(0.05),
+        markov_tau_s: 100.0,
+        ..Default::default()
+    }
+}
+
+/// A hobby-grade accelerometer: 150 µg/√Hz, turn-on bias 0.01 m/s² (random per seed).
+fn hobby_acc() -> SensorModel {
+    SensorModel {
+        noise_density: 150e-6 * G,
+        bias_std: 0.01,
+        ..Default::default()
+    }
+}
+
+fn base(description: &str, duration_s: f64, initial_rpy_deg: V3) -> ScenarioSpec {
+    ScenarioSpec {
+        description: description.to_owned(),
+        rate_hz: 400.0,
+        duration_s,
+        initial_rpy_deg,
+        gyro: hobby_gyro(),
+        acc: hobby_acc(),
+        ..Default::default()
+    }
+}
+
+fn smooth(duration_s: f64, frame: Frame, axis: V3, angle_deg: f64) -> RotationSegment {
+    RotationSegment::one(duration_s, frame, axis, AngleProfile::Smooth { angle_deg })
+}
+
+fn hold(duration_s: f64) -> RotationSegment {
+    RotationSegment::hold(duration_s)
+}
+
+/// Swing about `axis` by ±`amplitude_deg` at `frequency_hz`; from rest to rest over a
+/// segment of whole periods.
+fn swing(frame: Frame, axis: V3, amplitude_deg: f64, frequency_hz: f64) -> AxisRotation {
+    AxisRotation {
+        axis,
+        frame,
+        profile: AngleProfile::Oscillation {
+            amplitude_deg,
+            frequency_hz,
+            phase_deg: -90.0,
+        },
+    }
+}
+
+fn segment(duration_s: f64, rotations: Vec<AxisRotation>) -> RotationSegment {
+    RotationSegment {
+        duration_s,
+        rotations,
+    }
+}
+
+/// A mild rotor hum, for scenarios whose difficulty is elsewhere.
+fn mild_vibration() -> Vibration {
+    Vibration {
+        start_s: 1.0,
+        acc_tones: vec![Tone {
+            frequency_hz: 137.0,
+            amplitude: [0.3, 0.3, 0.6],
+            phase_deg: [0.0, 60.0, 120.0],
+            wander_hz: 5.0,
+            wander_period_s: 7.0,
+        }],
+        gyro_tones: Vec::new(),
+        acc_broadband_std_mps2: 0.1,
+        gyro_broadband_std_radps: dps(0.1),
+    }
+}
+
+/// Loops and rolls: pitch through ±90° (and held there), 180° rolls held upside down, a
+/// full pitch loop, a barrel roll and flips about a diagonal axis at up to 720 °/s.
+pub fn flips() -> ScenarioSpec {
+    let mut s = base(
+        "flips: a full pitch loop, 180° rolls held inverted, pitch held at ±90° with a yaw \
+         turn there (gimbal lock), a barrel roll, diagonal flips, a fast back flip",
+        40.0,
+        [5.0, -3.0, 30.0],
+    );
+    s.rotation = vec![
+        hold(2.0),
+        smooth(2.0, Frame::Body, Y, 360.0),
+        hold(1.0),
+        smooth(1.0, Frame::Body, X, 180.0),
+        hold(2.0),
+        smooth(1.0, Frame::Body, X, -180.0),
+        hold(1.0),
+        smooth(1.5, Frame::Body, Y, 90.0),
+        hold(1.0),
+        smooth(2.0, Frame::World, Z, 180.0),
+        hold(1.0),
+        smooth(1.5, Frame::Body, Y, -90.0),
+        hold(1.0),
+        smooth(1.5, Frame::Body, X, 360.0),
+        hold(1.0),
+        smooth(1.2, Frame::Body, [1.0, 1.0, 0.0], 360.0),
+        hold(1.0),
+        smooth(1.0, Frame::Body, Y, -90.0),
+        hold(1.5),
+        smooth(1.0, Frame::Body, Y, 90.0),
+        hold(1.0),
+        smooth(1.0, Frame::Body, Y, -360.0),
+        hold(1.0),
+        smooth(1.5, Frame::Body, [0.0, 1.0, -1.0], -360.0),
+        hold(1.0),
+        smooth(1.0, Frame::Body, X, 180.0),
+        smooth(1.0, Frame::Body, Y, 180.0),
+        hold(4.3),
+    ];
+    s.vibration = mild_vibration();
+    s
+}
+
+/// Full yaw turns: six turns at 360 °/s, fast spins about the tilted body z at 720 °/s, and
+/// turns about the vertical while the pitch swings.
+pub fn yaw_spins() -> ScenarioSpec {
+    let mut s = base(
+        "yaw-spins: spin-up to 360 °/s for six turns, a 720 °/s spin about the body z tilted \
+         30°, yaw turns while pitching ±40°",
+        40.0,
+        [10.0, 0.0, -60.0],
+    );
+    let ramp = |from_dps, to_dps| AngleProfile::Ramp { from_dps, to_dps };
+    s.rotation = vec![
+        hold(2.0),
+        RotationSegment::one(2.0, Frame::World, Z, ramp(0.0, 360.0)),
+        RotationSegment::one(
+            6.0,
+            Frame::World,
+            Z,
+            AngleProfile::ConstantRate { rate_dps: 360.0 },
+        ),
+        RotationSegment::one(2.0, Frame::World, Z, ramp(360.0, 0.0)),
+        hold(1.0),
+        smooth(1.0, Frame::Body, X, 20.0),
+        RotationSegment::one(1.5, Frame::Body, Z, ramp(0.0, -720.0)),
+        RotationSegment::one(
+            4.0,
+            Frame::Body,
+            Z,
+            AngleProfile::ConstantRate { rate_dps: -720.0 },
+        ),
+        RotationSegment::one(1.5, Frame::Body, Z, ramp(-720.0, 0.0)),
+        hold(1.0),
+        smooth(1.0, Frame::Body, X, -30.0),
+        hold(1.0),
+        segment(
+            8.0,
+            vec![
+                AxisRotation {
+                    axis: Z,
+                    frame: Frame::World,
+                    profile: AngleProfile::Smooth { angle_deg: -900.0 },
+                },
+                swing(Frame::Body, Y, 40.0, 0.5),
+            ],
+        ),
+        hold(8.0),
+    ];
+    s.vibration = mild_vibration();
+    s
+}
+
+/// Tumbling: three rotations at once about non-commuting axes, up to about 25 rad/s.
+pub fn tumble() -> ScenarioSpec {
+    let mut s = base(
+        "tumble: simultaneous rotations about three non-commuting axes (coning), peak rate \
+         about 25 rad/s",
+        36.0,
+        [-15.0, 10.0, 120.0],
+    );
+    s.rotation = vec![
+        hold(2.0),
+        segment(
+            6.0,
+            vec![
+                swing(Frame::World, Z, 150.0, 0.5),
+                swing(Frame::Body, X, 80.0, 1.0),
+                swing(Frame::Body, Y, 50.0, 1.5),
+            ],
+        ),
+        hold(2.0),
+        segment(
+            4.0,
+            vec![
+                swing(Frame::World, [0.3, -0.2, 1.0], 120.0, 1.0),
+                swing(Frame::Body, [1.0, 1.0, 0.0], 90.0, 2.0),
+                swing(Frame::Body, [0.0, 1.0, 1.0], 45.0, 3.0),
+            ],
+        ),
+        hold(2.0),
+        segment(
+            8.0,
+            vec![
+                AxisRotation {
+                    axis: Z,
+                    frame: Frame::World,
+                    profile: AngleProfile::Smooth { angle_deg: 1080.0 },
+                },
+                swing(Frame::Body, X, 170.0, 0.5),
+                swing(Frame::Body, Y, 60.0, 2.0),
+            ],
+        ),
+        hold(2.0),
+        segment(
+            6.0,
+            vec![
+                swing(Frame::Body, [1.0, 0.0, 0.3], 200.0, 1.0),
+                swing(Frame::Body, [0.0, 1.0, 0.0], 100.0, 1.5),
+            ],
+        ),
+        hold(4.0),
+    ];
+    s.vibration = mild_vibration();
+    s
+}
+
+/// Hover-like motion under strong rotor vibration: tones from 87 to 261 Hz (wandering with
+/// rotor speed; aliased at 100 and 400 Hz), one at 201 Hz that aliases to about 1 Hz at a
+/// 100 Hz rate, vibration on the gyro, and broadband noise, from t = 3 s (motors on).
+pub fn rotor_vibration() -> ScenarioSpec {
+    let mut s = base(
+        "rotor-vibration: gentle hover motion; from 3 s rotor tones 87–261 Hz on the \
+         accelerometer (to ±4 m/s², wandering ±10 Hz, one at 201 Hz aliasing to ~1 Hz at \
+         100 Hz), gyro tones, broadband noise",
+        40.0,
+        [3.0, -4.0, 75.0],
+    );
+    s.rotation = vec![
+        hold(2.0),
+        segment(
+            20.0,
+            vec![
+                swing(Frame::World, Z, 60.0, 0.05),
+                swing(Frame::Body, X, 15.0, 0.3),
+                swing(Frame::Body, Y, 12.0, 0.2),
+            ],
+        ),
+        segment(
+            10.0,
+            vec![
+                swing(Frame::Body, X, 30.0, 0.5),
+                swing(Frame::Body, Y, 25.0, 0.4),
+            ],
+        ),
+        hold(8.0),
+    ];
+    let tone = |f, a: V3, wander_hz, phase_deg| Tone {
+        frequency_hz: f,
+        amplitude: a,
+        phase_deg,
+        wander_hz,
+        wander_period_s: 6.0,
+    };
+    s.vibration = Vibration {
+        start_s: 3.0,
+        acc_tones: vec![
+            tone(87.0, [2.0, 2.0, 4.0], 10.0, [0.0, 90.0, 45.0]),
+            tone(173.0, [1.5, 1.5, 3.0], 10.0, [30.0, 0.0, 200.0]),
+            tone(261.0, [1.0, 1.0, 2.0], 8.0, [10.0, 100.0, 0.0]),
+            tone(201.0, [0.5, 0.5, 1.0], 1.5, [0.0, 120.0, 240.0]),
+        ],
+        gyro_tones: vec![
+            tone(87.0, [0.05, 0.05, 0.02], 10.0, [0.0, 90.0, 0.0]),
+            tone(173.0, [0.03, 0.03, 0.01], 10.0, [45.0, 0.0, 0.0]),
+        ],
+        acc_broadband_std_mps2: 1.0,
+        gyro_broadband_std_radps: dps(0.5),
+    };
+    s
+}
+
+/// Linear acceleration: a forward dash at 7 m/s² for seconds and back, a sideways dash while
+/// rolling, a climb, a dash while yawing, and a tilted (multirotor-like) dash.
+pub fn dash() -> ScenarioSpec {
+    let mut s = base(
+        "dash: sustained 5–8 m/s² accelerations for 2–3 s (forward and back, sideways while \
+         rolling, vertical, while yawing, tilted as a multirotor)",
+        40.0,
+        [0.0, 0.0, 30.0],
+    );
+    let push = |start_s, duration_s, accel_mps2| TranslationEvent::Push {
+        start_s,
+        duration_s,
+        accel_mps2,
+        shape: PulseShape::Plateau,
+    };
+    let (c, sn) = (30f64.to_radians().cos(), 30f64.to_radians().sin());
+    // Body x at yaw 30° points (cos 30°, sin 30°, 0) in ENU, body y (−sin 30°, cos 30°, 0).
+    let fwd = |a: f64| [a * c, a * sn, 0.0];
+    let left = |a: f64| [-a * sn, a * c, 0.0];
+    s.translation = vec![
+        push(3.0, 3.0, fwd(7.0)),
+        push(6.5, 3.0, fwd(-7.0)),
+        push(11.0, 2.5, left(6.0)),
+        push(14.0, 2.5, left(-6.0)),
+        push(18.0, 2.0, [0.0, 0.0, 5.0]),
+        push(20.5, 2.0, [0.0, 0.0, -5.0]),
+        push(24.0, 3.0, fwd(8.0)),
+        push(27.5, 3.0, fwd(-8.0)),
+        push(32.0, 2.5, fwd(6.0)),
+        push(35.0, 2.5, fwd(-6.0)),
+    ];
+    s.rotation = vec![
+        hold(11.0),
+        segment(6.0, vec![swing(Frame::Body, X, 20.0, 0.5)]),
+        hold(7.0),
+        segment(
+            7.0,
+            vec![AxisRotation {
+                axis: Z,
+                frame: Frame::World,
+                profile: AngleProfile::Smooth { angle_deg: 360.0 },
+            }],
+        ),
+        hold(0.5),
+        // A multirotor tilts nose down into the dash and nose up to brake (31° = atan(6/g)).
+        smooth(0.5, Frame::Body, Y, 31.0),
+        hold(1.5),
+        smooth(1.0, Frame::Body, Y, -62.0),
+        hold(3.0),
+        smooth(0.5, Frame::Body, Y, 31.0),
+        hold(2.0),
+    ];
+    s.vibration = mild_vibration();
+    s
+}
+
+/// The banked turn's speed, m/s.
+pub const TURN_SPEED_MPS: f64 = 12.0;
+
+/// The turn rate (°/s, positive to the left) of a coordinated level turn at `bank_deg`
+/// (positive = right side down, so a right turn) at [`TURN_SPEED_MPS`].
+pub fn coordinated_turn_rate_dps(bank_deg: f64) -> f64 {
+    -(G * bank_deg.to_radians().tan() / TURN_SPEED_MPS).to_degrees()
+}
+
+/// Coordinated banked turns: speed up to 12 m/s, one full circle to the right banked 30°
+/// and one to the left banked 45°, the accelerometer along the body z with |a| = g/cos(bank).
+pub fn banked_turn() -> ScenarioSpec {
+    let mut s = base(
+        "banked-turn: 12 m/s, a full circle to the right at 30° bank, one to the left at 45°: \
+         coordinated (the accelerometer reads g/cos(bank) along the body z for 13 s and 8 s)",
+        44.0,
+        [0.0, 0.0, 0.0],
+    );
+    let v = TURN_SPEED_MPS;
+    let (b1, b2) = (30.0, -45.0);
+    let (r1, r2) = (coordinated_turn_rate_dps(b1), coordinated_turn_rate_dps(b2));
+    let (d1, d2) = (360.0 / r1.abs(), 360.0 / r2.abs());
+    // 0–2 rest, 2–7 speed up (heading 0 = East), 7–8.5 roll in, turn 1, 2 s roll across,
+    // turn 2, 1.5 s roll out, slow down.
+    let t1 = 8.5;
+    let t2 = t1 + d1 + 2.0;
+    let t3 = t2 + d2 + 1.5;
+    s.translation = vec![
+        TranslationEvent::Push {
+            start_s: 2.0,
+            duration_s: 5.0,
+            accel_mps2: [v / 4.0, 0.0, 0.0],
+            shape: PulseShape::Plateau,
+        },
+        TranslationEvent::Turn {
+            start_s: t1,
+            duration_s: d1,
+            speed_mps: v,
+            heading_deg: 0.0,
+            turn_rate_dps: r1,
+        },
+        TranslationEvent::Turn {
+            start_s: t2,
+            duration_s: d2,
+            speed_mps: v,
+            heading_deg: 0.0,
+            turn_rate_dps: r2,
+        },
+        TranslationEvent::Push {
+            start_s: t3 + 0.5,
+            duration_s: 5.0,
+            accel_mps2: [-v / 4.0, 0.0, 0.0],
+            shape: PulseShape::Plateau,
+        },
+    ];
+    let turn = |d, r| {
+        RotationSegment::one(
+            d,
+            Frame::World,
+            Z,
+            AngleProfile::ConstantRate { rate_dps: r },
+        )
+    };
+    s.rotation = vec![
+        hold(7.0),
+        smooth(1.5, Frame::Body, X, b1),
+        turn(d1, r1),
+        smooth(2.0, Frame::Body, X, b2 - b1),
+        turn(d2, r2),
+        smooth(1.5, Frame::Body, X, -b2),
+    ];
+    s.duration_s = (t3 + 8.0).ceil();
+    s.vibration = mild_vibration();
+    s
+}
+
+/// Impacts of 5 to 30 g lasting 2–8 ms (half-sine knocks and full-sine jolts) in every
+/// direction, during slow swings.
+pub fn impacts() -> ScenarioSpec {
+    let mut s = base(
+        "impacts: knocks and jolts of 5–30 g lasting 2–8 ms in every direction, every ~2.5 s, \
+         during slow swings",
+        36.0,
+        [-8.0, 6.0, 200.0],
+    );
+    let hits: [(f64, f64, V3, PulseShape); 12] = [
+        (3.0037, 0.004, [0.0, 0.0, -5.0], PulseShape::HalfSine),
+        (5.5071, 0.003, [10.0, 0.0, 0.0], PulseShape::HalfSine),
+        (8.0013, 0.002, [0.0, 20.0, 0.0], PulseShape::FullSine),
+        (10.5049, 0.005, [-7.0, 7.0, 3.0], PulseShape::HalfSine),
+        (13.0021, 0.003, [0.0, 0.0, 30.0], PulseShape::HalfSine),
+        (15.5093, 0.008, [5.0, -5.0, 0.0], PulseShape::FullSine),
+        (18.0057, 0.002, [-25.0, 0.0, 10.0], PulseShape::HalfSine),
+        (20.5031, 0.004, [0.0, -15.0, -15.0], PulseShape::HalfSine),
+        (23.0077, 0.006, [8.0, 0.0, -8.0], PulseShape::FullSine),
+        (25.5011, 0.003, [0.0, 0.0, -20.0], PulseShape::HalfSine),
+        (28.0043, 0.005, [12.0, 12.0, 0.0], PulseShape::HalfSine),
+        (30.5069, 0.002, [0.0, 30.0, 0.0], PulseShape::FullSine),
+    ];
+    s.translation = hits
+        .iter()
+        .map(|&(start_s, duration_s, g, shape)| TranslationEvent::Push {
+            start_s,
+            duration_s,
+            accel_mps2: g.map(|x| x * G),
+            shape,
+        })
+        .collect();
+    s.rotation = vec![
+        hold(2.0),
+        segment(
+            30.0,
+            vec![
+                swing(Frame::Body, X, 20.0, 0.2),
+                swing(Frame::Body, Y, 15.0, 0.3),
+            ],
+        ),
+        hold(4.0),
+    ];
+    s
+}
+
+/// A large turn-on gyro bias (4, −5, 3 °/s, as on EuRoC's flights) plus a fast Markov drift
+/// (std 1 °/s, 30 s) and a rate random walk, during moderate motion with rests in between.
+pub fn bias_drift() -> ScenarioSpec {
+    let mut s = base(
+        "bias-drift: turn-on gyro bias (4, −5, 3) °/s plus a first-order Markov drift of \
+         1 °/s std over 30 s and a rate random walk; moderate motion with rests",
+        60.0,
+        [12.0, -7.0, 10.0],
+    );
+    s.gyro = SensorModel {
+        noise_density: dps(0.01),
+        bias: [dps(4.0), dps(-5.0), dps(3.0)],
+        markov_std: dps(1.0),
+        markov_tau_s: 30.0,
+        random_walk: dps(0.01),
+        ..Default::default()
+    };
+    s.rotation = vec![
+        hold(4.0),
+        smooth(3.0, Frame::World, Z, 90.0),
+        hold(3.0),
+        segment(
+            8.0,
+            vec![
+                swing(Frame::Body, X, 30.0, 0.25),
+                swing(Frame::Body, Y, 20.0, 0.5),
+            ],
+        ),
+        hold(4.0),
+        smooth(4.0, Frame::World, Z, -180.0),
+        hold(3.0),
+        smooth(2.0, Frame::Body, Y, 45.0),
+        hold(3.0),
+        smooth(2.0, Frame::Body, Y, -45.0),
+        hold(4.0),
+        segment(
+            10.0,
+            vec![
+                AxisRotation {
+                    axis: Z,
+                    frame: Frame::World,
+                    profile: AngleProfile::Smooth { angle_deg: 360.0 },
+                },
+                swing(Frame::Body, X, 25.0, 0.3),
+            ],
+        ),
+        hold(10.0),
+    ];
+    s
+}
+
+/// Earth's field with noise and no disturbance, during full yaw turns, tilts and a 180° roll:
+/// heading must be right at any attitude.
+pub fn mag_turns() -> ScenarioSpec {
+    let mut s = base(
+        "mag-turns: magnetometer without disturbances; full yaw turns both ways, tilted \
+         turns, a 180° roll held inverted",
+        40.0,
+        [4.0, 6.0, -100.0],
+    );
+    s.mag = Some(MagModel::default());
+    s.rotation = vec![
+        hold(2.0),
+        smooth(4.0, Frame::World, Z, 360.0),
+        hold(2.0),
+        smooth(3.0, Frame::World, Z, -450.0),
+        hold(2.0),
+        segment(
+            8.0,
+            vec![
+                AxisRotation {
+                    axis: Z,
+                    frame: Frame::World,
+                    profile: AngleProfile::Smooth { angle_deg: 360.0 },
+                },
+                swing(Frame::Body, X, 35.0, 0.5),
+                swing(Frame::Body, Y, 25.0, 0.25),
+            ],
+        ),
+        hold(2.0),
+        smooth(1.5, Frame::Body, X, 180.0),
+        hold(3.0),
+        smooth(3.0, Frame::World, Z, 120.0),
+        hold(2.0),
+        smooth(1.5, Frame::Body, X, -180.0),
+        hold(6.0),
+    ];
+    s.vibration = mild_vibration();
+    s
+}
+
+/// Magnetic disturbances in the world frame (flying past steel) and in the body frame (motor
+/// currents, a payload), during yaw turns and tilts, with clean stretches to recover in.
+pub fn mag_disturbed() -> ScenarioSpec {
+    let mut s = base(
+        "mag-disturbed: magnetometer with disturbances: world-frame (steel, 0.6 and 1.3 a.u.), \
+         body-frame (0.5 a.u.), one during a yaw turn; clean stretches between",
+        50.0,
+        [-5.0, 3.0, 45.0],
+    );
+    let world = |start_s, duration_s, field_au, ramp_s| MagDisturbance {
+        start_s,
+        duration_s,
+        field_au,
+        frame: Frame::World,
+        ramp_s,
+    };
+    s.mag = Some(MagModel {
+        disturbances: vec![
+            world(8.0, 6.0, [0.6, 0.0, 0.0], 1.0),
+            MagDisturbance {
+                start_s: 20.0,
+                duration_s: 6.0,
+                field_au: [0.3, -0.2, 0.35],
+                frame: Frame::Body,
+                ramp_s: 0.3,
+            },
+            world(31.0, 3.0, [0.0, -1.2, 0.5], 0.2),
+            world(40.0, 5.0, [-0.4, 0.4, -0.3], 2.0),
+        ],
+        ..MagModel::default()
+    });
+    s.rotation = vec![
+        hold(3.0),
+        smooth(4.0, Frame::World, Z, 180.0),
+        hold(2.0),
+        segment(
+            8.0,
+            vec![
+                swing(Frame::Body, X, 25.0, 0.25),
+                swing(Frame::Body, Y, 20.0, 0.5),
+            ],
+        ),
+        hold(1.0),
+        smooth(5.0, Frame::World, Z, -360.0),
+        hold(3.0),
+        smooth(4.0, Frame::World, Z, 90.0),
+        hold(2.0),
+        smooth(3.0, Frame::World, Z, -135.0),
+        hold(3.0),
+        smooth(4.0, Frame::World, Z, 270.0),
+        hold(8.0),
+    ];
+    s.vibration = mild_vibration();
+    s
+}
+
+/// The static recording's default noise: an MTi-class gyro (white 1e-4 rad/s/√Hz, bias
+/// instability 5e-5 rad/s, rate random walk 1e-6 rad/s/√s) and accelerometer (white 1e-3
+/// m/s²/√Hz, bias instability 2e-4 m/s², random walk 1e-5 m/s²/√s), flicker between 0.5 s
+/// and 20000 s, so the Allan curves show each term in its own decade.
+pub fn static_noise() -> (SensorModel, SensorModel) {
+    let model = |white, instability, walk| SensorModel {
+        noise_density: white,
+        bias_instability: instability,
+        bias_instability_tau_s: [0.5, 20000.0],
+        random_walk: walk,
+        ..Default::default()
+    };
+    (model(1e-4, 5e-5, 1e-6), model(1e-3, 2e-4, 1e-5))
+}
+
+/// A static recording (no motion, slightly tilted) with the given gyro and accelerometer
+/// noise, for `attitude tune`: 100 Hz, one hour by default.
+pub fn static_recording(gyro: SensorModel, acc: SensorModel) -> ScenarioSpec {
+    ScenarioSpec {
+        description: "static: at rest, tilted 2°/−1°, known white noise, bias instability and \
+                      random walk on both sensors"
+            .to_owned(),
+        rate_hz: 100.0,
+        duration_s: 3600.0,
+        initial_rpy_deg: [2.0, -1.0, 40.0],
+        gyro,
+        acc,
+        ..Default::default()
+    }
+}
