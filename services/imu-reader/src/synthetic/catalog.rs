@@ -2,7 +2,7 @@
 //! known noise for `attitude tune`.
 //!
 //! Every moving scenario starts with two seconds at rest (filters initialise from the first
-//! accelerometer samples) at a tilted attitude, and has a hobby-grade MEMS IMU: gyro white
+//! accelerometer samples), most at a tilted attitude, and has a hobby-grade MEMS IMU: gyro white
 //! noise 0.01 °/s/√Hz, a random turn-on bias of 0.5 °/s per axis and a slow Markov drift;
 //! accelerometer white noise 150 µg/√Hz and a small bias. Each adds its own difficulty on top.
 //! Rates are continuous except where a rotation at constant rate starts or ends (the banked
@@ -126,7 +126,7 @@ pub fn flips() -> ScenarioSpec {
         "flips: a full pitch loop, 180° rolls held inverted, pitch held at ±90° with a yaw \
          turn there (gimbal lock), a barrel roll, diagonal flips, a fast back flip",
         40.0,
-        [5.0, -3.0, 30.0],
+        [0.0, 0.0, 30.0],
     );
     s.rotation = vec![
         hold(2.0),
@@ -674,5 +674,237 @@ pub fn static_recording(gyro: SensorModel, acc: SensorModel) -> ScenarioSpec {
         gyro,
         acc,
         ..Default::default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::scenario::{ScenarioSynth, TruthSample};
+    use super::*;
+    use shared::frames::{norm, rpy_from_quat, up_in_body};
+
+    fn run(spec: ScenarioSpec, rate_hz: f64) -> (ScenarioSynth, Vec<TruthSample>) {
+        let spec = ScenarioSpec { rate_hz, ..spec };
+        let g = ScenarioSynth::new(spec.clone(), 1, spec.duration_s).unwrap();
+        let v = g.clone().collect();
+        (g, v)
+    }
+
+    fn t(s: &TruthSample) -> f64 {
+        s.sample.t_device_ns as f64 * 1e-9
+    }
+
+    /// Longest stretch (s) over which `pred` holds sample after sample.
+    fn longest(samples: &[TruthSample], dt: f64, pred: impl Fn(&TruthSample) -> bool) -> f64 {
+        let (mut best, mut run) = (0usize, 0usize);
+        for s in samples {
+            run = if pred(s) { run + 1 } else { 0 };
+            best = best.max(run);
+        }
+        best as f64 * dt
+    }
+
+    #[test]
+    fn every_scenario_starts_at_rest_and_stays_finite_and_unit_at_1_khz() {
+        for (name, spec) in hard_set() {
+            let natural = spec.duration_s;
+            let (g, v) = run(spec, 1000.0);
+            assert_eq!(v.len() as f64, natural * 1000.0, "{name}");
+            for s in &v {
+                let q = s.sample.reference_q;
+                let n = (q.iter().map(|c| c * c).sum::<f64>()).sqrt();
+                assert!((n - 1.0).abs() < 1e-12, "{name}: |q| = {n}");
+                let all = s.sample.gyro_radps.iter().chain(&s.sample.acc_mps2);
+                assert!(all.chain(&s.sample.mag_au).all(|x| x.is_finite()), "{name}");
+            }
+            for k in 0..20 {
+                let truth = g.truth_at(0.1 * k as f64);
+                assert_eq!(truth.rate_radps, [0.0; 3], "{name} moves before 2 s");
+                assert_eq!(truth.kinematics.a, [0.0; 3], "{name} accelerates before 2 s");
+            }
+            assert!(
+                g.boundaries_s().last().copied().unwrap_or(0.0) <= natural + 1e-9,
+                "{name}: the motion outlasts the scenario"
+            );
+        }
+    }
+
+    #[test]
+    fn flips_pitch_through_plus_and_minus_90_and_roll_to_180_held_inverted() {
+        let (_, v) = run(flips(), 400.0);
+        let rpy: Vec<_> = v
+            .iter()
+            .map(|s| rpy_from_quat(s.sample.reference_q).map(f64::to_degrees))
+            .collect();
+        assert!(rpy.iter().any(|a| a[1] > 89.9), "pitch +90° reached");
+        assert!(rpy.iter().any(|a| a[1] < -89.9), "pitch −90° reached");
+        assert!(rpy.iter().any(|a| a[0].abs() > 179.9), "roll 180° reached");
+        let inverted = longest(&v, 1.0 / 400.0, |s| {
+            up_in_body(s.sample.reference_q)[2] < -0.999
+        });
+        assert!(inverted >= 2.0, "held inverted {inverted} s");
+        let nose_down = longest(&v, 1.0 / 400.0, |s| {
+            rpy_from_quat(s.sample.reference_q)[1].to_degrees() > 89.0
+        });
+        assert!(nose_down >= 3.0, "held at pitch 90° {nose_down} s");
+        let peak = v.iter().map(|s| norm(s.sample.gyro_radps)).fold(0.0, f64::max);
+        assert!(peak.to_degrees() > 700.0, "peak rate {} °/s", peak.to_degrees());
+    }
+
+    #[test]
+    fn yaw_spins_turn_the_heading_many_full_turns_at_up_to_720_dps() {
+        let (_, v) = run(yaw_spins(), 400.0);
+        // Heading of the body x axis projected on the horizontal, unwrapped.
+        let mut total = 0.0f64;
+        let mut most = 0.0f64;
+        let mut prev = None;
+        for s in &v {
+            let x = shared::frames::rotate(s.sample.reference_q, [1.0, 0.0, 0.0]);
+            let h = x[1].atan2(x[0]);
+            if let Some(p) = prev {
+                total += shared::frames::wrap_pi(h - p);
+                most = most.max(total.abs());
+            }
+            prev = Some(h);
+        }
+        assert!(most.to_degrees() > 6.0 * 360.0, "{} turns", most.to_degrees() / 360.0);
+        let peak = v.iter().map(|s| norm(s.sample.gyro_radps)).fold(0.0, f64::max);
+        assert!((peak.to_degrees() - 720.0).abs() < 30.0, "peak {} °/s", peak.to_degrees());
+    }
+
+    #[test]
+    fn tumble_rotates_about_several_axes_at_once_at_about_25_rad_per_s() {
+        let (g, v) = run(tumble(), 1000.0);
+        let peak = v
+            .iter()
+            .map(|s| norm(g.truth_at(t(s)).rate_radps))
+            .fold(0.0, f64::max);
+        assert!((18.0..=30.0).contains(&peak), "peak {peak} rad/s");
+        let multi = v
+            .iter()
+            .filter(|s| {
+                let w = g.truth_at(t(s)).rate_radps;
+                w.iter().filter(|c| c.abs() > 3.0).count() >= 2
+            })
+            .count();
+        assert!(multi > 5000, "{multi} samples with two axes above 3 rad/s");
+    }
+
+    #[test]
+    fn rotor_vibration_shakes_the_accelerometer_from_3_s_on() {
+        let (g, v) = run(rotor_vibration(), 400.0);
+        let rms = |from: f64, to: f64| {
+            let d: Vec<f64> = v
+                .iter()
+                .filter(|s| t(s) >= from && t(s) < to)
+                .map(|s| {
+                    let f = g.truth_at(t(s)).specific_force_mps2;
+                    (0..3).map(|k| (s.sample.acc_mps2[k] - f[k]).powi(2)).sum::<f64>()
+                })
+                .collect();
+            (d.iter().sum::<f64>() / d.len() as f64).sqrt()
+        };
+        assert!(rms(0.0, 3.0) < 0.1, "quiet before the motors: {}", rms(0.0, 3.0));
+        assert!(rms(3.0, 40.0) > 3.0, "shaking after: {}", rms(3.0, 40.0));
+    }
+
+    #[test]
+    fn dash_accelerates_at_5_to_8_mps2_for_seconds() {
+        let (g, v) = run(dash(), 100.0);
+        let horizontal = |s: &TruthSample| {
+            let a = g.truth_at(t(s)).kinematics.a;
+            a[0].hypot(a[1])
+        };
+        let sustained = longest(&v, 0.01, |s| horizontal(s) >= 5.0);
+        assert!(sustained >= 2.0, "5 m/s² held for {sustained} s");
+        let peak = v.iter().map(horizontal).fold(0.0, f64::max);
+        assert!((7.9..=8.0 + 1e-9).contains(&peak), "peak {peak}");
+    }
+
+    #[test]
+    fn banked_turn_is_coordinated_the_accelerometer_along_body_z_at_g_over_cos_bank() {
+        let spec = banked_turn();
+        let (g, v) = run(spec, 100.0);
+        for bank in [30f64, 45.0] {
+            let expected = 9.80665 / bank.to_radians().cos();
+            let held = longest(&v, 0.01, |s| {
+                let f = g.truth_at(t(s)).specific_force_mps2;
+                f[0].abs() < 1e-9 && f[1].abs() < 1e-9 && (f[2] - expected).abs() < 1e-9
+            });
+            let turn = 360.0 / coordinated_turn_rate_dps(bank).abs();
+            assert!(held >= turn - 0.05, "bank {bank}: {held} s of {turn}");
+        }
+    }
+
+    #[test]
+    fn impacts_reach_30_g_and_a_1_khz_sensor_sees_them() {
+        let (g, v) = run(impacts(), 1000.0);
+        let fine = g
+            .spec()
+            .translation
+            .iter()
+            .flat_map(|e| {
+                let (a, b) = e.span_s();
+                (0..=100).map(move |k| a + (b - a) * k as f64 / 100.0)
+            })
+            .map(|t| norm(g.truth_at(t).specific_force_mps2))
+            .fold(0.0, f64::max);
+        assert!(fine / 9.80665 > 29.0, "peak {} g", fine / 9.80665);
+        let sampled = v.iter().filter(|s| norm(s.sample.acc_mps2) > 5.0 * 9.80665).count();
+        assert!(sampled >= 8, "{sampled} samples above 5 g");
+    }
+
+    #[test]
+    fn bias_drift_starts_near_its_turn_on_bias_and_drifts() {
+        let (_, v) = run(bias_drift(), 100.0);
+        let b0 = v[0].gyro_bias_radps.map(f64::to_degrees);
+        for (k, want) in [4.0, -5.0, 3.0].into_iter().enumerate() {
+            assert!((b0[k] - want).abs() < 3.0, "axis {k}: {} °/s", b0[k]);
+        }
+        let spread = (0..3)
+            .map(|k| {
+                let (lo, hi) = v.iter().fold((f64::MAX, f64::MIN), |(lo, hi), s| {
+                    let b = s.gyro_bias_radps[k].to_degrees();
+                    (lo.min(b), hi.max(b))
+                });
+                hi - lo
+            })
+            .fold(0.0, f64::max);
+        assert!(spread > 0.5, "the bias moves by {spread} °/s");
+    }
+
+    #[test]
+    fn mag_scenarios_carry_the_field_and_mag_disturbed_disturbs_it() {
+        let field_error = |spec: ScenarioSpec| {
+            let (_, v) = run(spec, 100.0);
+            assert!(v.iter().all(|s| s.sample.has(shared::SampleFlags::MAG)));
+            v.iter()
+                .map(|s| {
+                    let expected = shared::frames::rotate(
+                        super::super::motion::conj(s.sample.reference_q),
+                        MagModel::default().field_enu_au,
+                    );
+                    let d: V3 = std::array::from_fn(|k| s.sample.mag_au[k] - expected[k]);
+                    norm(d)
+                })
+                .fold(0.0, f64::max)
+        };
+        assert!(field_error(mag_turns()) < 0.05);
+        assert!(field_error(mag_disturbed()) > 1.0);
+        let no_mag = hard_set()
+            .into_iter()
+            .filter(|(_, s)| s.mag.is_none())
+            .count();
+        assert_eq!(no_mag, 8);
+    }
+
+    #[test]
+    fn static_recording_does_not_move() {
+        let (gyro, acc) = static_noise();
+        let mut spec = static_recording(gyro, acc);
+        spec.duration_s = 10.0;
+        let (g, v) = run(spec, 100.0);
+        assert!(v.iter().all(|s| s.sample.reference_q == v[0].sample.reference_q));
+        assert_eq!(g.truth_at(5.0).rate_radps, [0.0; 3]);
     }
 }
