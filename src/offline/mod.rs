@@ -1,4 +1,5 @@
-//! Offline tools on recordings: `fuse`, `verify`, `eval`, `plot`, `import csv`, `export`.
+//! Offline tools on recordings: `fuse`, `verify`, `eval`, `plot`, `import csv`, `export`;
+//! and `synth`, which writes synthetic data sets.
 //!
 //! Everything here works on a [`Recording`]: an MCAP file read back by the logger's linear,
 //! truncation-safe reader, or a CSV file (see `logger::csv`) turned into one. The filter code is
@@ -9,6 +10,7 @@ pub mod eval;
 pub mod fuse;
 pub mod pipeline;
 pub mod plot;
+pub mod synth;
 pub mod verify;
 
 use anyhow::{bail, Context, Result};
