@@ -6,4 +6,5 @@ mod offline;
 mod pipeline;
 mod replay;
 mod services;
+mod synth;
 mod util;
