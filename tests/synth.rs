@@ -16,7 +16,15 @@ fn synth_writes_the_hard_set_with_a_manifest_that_fuse_and_eval_read() {
     let sb = Sandbox::new("synth_set");
     let out = sb.run(
         &[
-            "synth", "--set", "hard", "--out-dir", "set", "--seed", "5", "--duration", "3",
+            "synth",
+            "--set",
+            "hard",
+            "--out-dir",
+            "set",
+            "--seed",
+            "5",
+            "--duration",
+            "3",
         ],
         WATCHDOG,
     );
@@ -35,7 +43,9 @@ fn synth_writes_the_hard_set_with_a_manifest_that_fuse_and_eval_read() {
         let mag = f["scenario"].as_str().unwrap().starts_with("mag-");
         assert_eq!(f["mag"], mag, "{name}");
         assert_eq!(header.contains("mag_x"), mag, "{name}");
-        assert!(header.ends_with("true_bias_x,true_bias_y,true_bias_z,true_acc_bias_x,true_acc_bias_y,true_acc_bias_z"));
+        assert!(header.ends_with(
+            "true_bias_x,true_bias_y,true_bias_z,true_acc_bias_x,true_acc_bias_y,true_acc_bias_z"
+        ));
         assert_eq!(f["seed"], 5);
     }
 
@@ -44,7 +54,13 @@ fn synth_writes_the_hard_set_with_a_manifest_that_fuse_and_eval_read() {
     // follows the vertical up to the mild rotor hum (about 0.3 m/s², 2°).
     assert_success(&sb.run(&["fuse", "set/flips_400hz.csv", "-o", "est.csv"], WATCHDOG));
     let out = sb.run(
-        &["eval", "est.csv", "--against", "set/flips_400hz.csv", "--json"],
+        &[
+            "eval",
+            "est.csv",
+            "--against",
+            "set/flips_400hz.csv",
+            "--json",
+        ],
         WATCHDOG,
     );
     assert_success(&out);
@@ -60,7 +76,13 @@ fn synth_writes_the_hard_set_with_a_manifest_that_fuse_and_eval_read() {
 
     // A magnetometer file keeps its field through an import.
     assert_success(&sb.run(
-        &["import", "csv", "set/mag-disturbed_100hz.csv", "-o", "m.mcap"],
+        &[
+            "import",
+            "csv",
+            "set/mag-disturbed_100hz.csv",
+            "-o",
+            "m.mcap",
+        ],
         WATCHDOG,
     ));
     let rec = logger::read_recording(&sb.path("m.mcap")).unwrap();
@@ -76,8 +98,17 @@ fn the_same_seed_writes_the_same_bytes_and_another_seed_other_ones() {
     let sb = Sandbox::new("synth_seed");
     for (file, seed) in [("a.csv", "3"), ("b.csv", "3"), ("c.csv", "4")] {
         let args = [
-            "synth", "--profile", "tumble", "--rate", "100", "--duration", "2", "--seed", seed,
-            "-o", file,
+            "synth",
+            "--profile",
+            "tumble",
+            "--rate",
+            "100",
+            "--duration",
+            "2",
+            "--seed",
+            seed,
+            "-o",
+            file,
         ];
         assert_success(&sb.run(&args, WATCHDOG));
     }
@@ -114,7 +145,15 @@ fn synth_static_writes_a_recording_with_the_noise_density_asked_for() {
     let std = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
     assert!((std / 0.02 - 1.0).abs() < 0.05, "{std}");
     let bad = sb.run(
-        &["synth", "--profile", "paper-sim2", "--gyro-noise-density", "1", "-o", "p.csv"],
+        &[
+            "synth",
+            "--profile",
+            "paper-sim2",
+            "--gyro-noise-density",
+            "1",
+            "-o",
+            "p.csv",
+        ],
         WATCHDOG,
     );
     assert_eq!(bad.status.code(), Some(1));

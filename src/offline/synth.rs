@@ -365,7 +365,8 @@ fn write_file(path: &Path, cfg: &SyntheticConfig) -> Result<(u64, bool)> {
 
 fn write_csv(path: &Path, generator: &mut Generator, mag: bool) -> Result<u64> {
     let file = std::fs::File::create(path)?;
-    let mut w = csv::WriterBuilder::new().from_writer(std::io::BufWriter::with_capacity(1 << 20, file));
+    let mut w =
+        csv::WriterBuilder::new().from_writer(std::io::BufWriter::with_capacity(1 << 20, file));
     w.write_record(header(mag))?;
     let mut float = ryu::Buffer::new();
     let mut int = itoa::Buffer::new();

@@ -193,8 +193,8 @@ pub fn describe_synthetic(generator: &Generator, cfg: &SyntheticConfig) -> Vec<(
             out.push(("description".to_owned(), spec.description.clone()));
             out.push(("mag".to_owned(), spec.mag.is_some().to_string()));
             // The whole scenario, so the recording says exactly how it was made.
-            let json = serde_json::to_string(spec)
-                .unwrap_or_else(|e| format!("(not serialisable: {e})"));
+            let json =
+                serde_json::to_string(spec).unwrap_or_else(|e| format!("(not serialisable: {e})"));
             out.push(("scenario".to_owned(), json));
             return out;
         }

@@ -149,7 +149,10 @@ impl Profile {
 
     /// Whether this profile runs the motion-model generator.
     pub fn is_scenario(self) -> bool {
-        !matches!(self, Profile::PaperSim1 | Profile::PaperSim2 | Profile::Custom)
+        !matches!(
+            self,
+            Profile::PaperSim1 | Profile::PaperSim2 | Profile::Custom
+        )
     }
 }
 
@@ -479,7 +482,7 @@ impl Iterator for Synthetic {
 #[derive(Debug, Clone)]
 pub enum Generator {
     /// The Euler-angle generator (`paper-sim1`, `paper-sim2`, `custom`).
-    Euler(Synthetic),
+    Euler(Box<Synthetic>),
     /// The motion-model generator (every other profile).
     Scenario(Box<ScenarioSynth>),
 }
@@ -499,7 +502,7 @@ impl Generator {
     /// Builds the generator the profile asks for, for `cfg.duration_s` seconds.
     pub fn new(cfg: &SyntheticConfig) -> Result<Self, GeneratorError> {
         match cfg.scenario_spec() {
-            None => Ok(Self::Euler(Synthetic::new(cfg)?)),
+            None => Ok(Self::Euler(Box::new(Synthetic::new(cfg)?))),
             Some(spec) => Ok(Self::Scenario(Box::new(ScenarioSynth::new(
                 spec,
                 cfg.seed,

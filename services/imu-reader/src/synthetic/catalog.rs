@@ -448,7 +448,7 @@ pub fn banked_turn() -> ScenarioSpec {
         turn(d2, r2),
         smooth(1.5, Frame::Body, X, -b2),
     ];
-    s.duration_s = (t3 + 8.0).ceil();
+    s.duration_s = (t3 + 8.0).round();
     s.vibration = mild_vibration();
     s
 }
@@ -720,7 +720,10 @@ mod tests {
             for k in 0..20 {
                 let truth = g.truth_at(0.1 * k as f64);
                 assert_eq!(truth.rate_radps, [0.0; 3], "{name} moves before 2 s");
-                assert_eq!(truth.kinematics.a, [0.0; 3], "{name} accelerates before 2 s");
+                assert_eq!(
+                    truth.kinematics.a, [0.0; 3],
+                    "{name} accelerates before 2 s"
+                );
             }
             assert!(
                 g.boundaries_s().last().copied().unwrap_or(0.0) <= natural + 1e-9,
@@ -747,8 +750,15 @@ mod tests {
             rpy_from_quat(s.sample.reference_q)[1].to_degrees() > 89.0
         });
         assert!(nose_down >= 3.0, "held at pitch 90° {nose_down} s");
-        let peak = v.iter().map(|s| norm(s.sample.gyro_radps)).fold(0.0, f64::max);
-        assert!(peak.to_degrees() > 700.0, "peak rate {} °/s", peak.to_degrees());
+        let peak = v
+            .iter()
+            .map(|s| norm(s.sample.gyro_radps))
+            .fold(0.0, f64::max);
+        assert!(
+            peak.to_degrees() > 700.0,
+            "peak rate {} °/s",
+            peak.to_degrees()
+        );
     }
 
     #[test]
@@ -767,9 +777,20 @@ mod tests {
             }
             prev = Some(h);
         }
-        assert!(most.to_degrees() > 6.0 * 360.0, "{} turns", most.to_degrees() / 360.0);
-        let peak = v.iter().map(|s| norm(s.sample.gyro_radps)).fold(0.0, f64::max);
-        assert!((peak.to_degrees() - 720.0).abs() < 30.0, "peak {} °/s", peak.to_degrees());
+        assert!(
+            most.to_degrees() > 6.0 * 360.0,
+            "{} turns",
+            most.to_degrees() / 360.0
+        );
+        let peak = v
+            .iter()
+            .map(|s| norm(s.sample.gyro_radps))
+            .fold(0.0, f64::max);
+        assert!(
+            (peak.to_degrees() - 720.0).abs() < 30.0,
+            "peak {} °/s",
+            peak.to_degrees()
+        );
     }
 
     #[test]
@@ -799,12 +820,18 @@ mod tests {
                 .filter(|s| t(s) >= from && t(s) < to)
                 .map(|s| {
                     let f = g.truth_at(t(s)).specific_force_mps2;
-                    (0..3).map(|k| (s.sample.acc_mps2[k] - f[k]).powi(2)).sum::<f64>()
+                    (0..3)
+                        .map(|k| (s.sample.acc_mps2[k] - f[k]).powi(2))
+                        .sum::<f64>()
                 })
                 .collect();
             (d.iter().sum::<f64>() / d.len() as f64).sqrt()
         };
-        assert!(rms(0.0, 3.0) < 0.1, "quiet before the motors: {}", rms(0.0, 3.0));
+        assert!(
+            rms(0.0, 3.0) < 0.1,
+            "quiet before the motors: {}",
+            rms(0.0, 3.0)
+        );
         assert!(rms(3.0, 40.0) > 3.0, "shaking after: {}", rms(3.0, 40.0));
     }
 
@@ -850,7 +877,10 @@ mod tests {
             .map(|t| norm(g.truth_at(t).specific_force_mps2))
             .fold(0.0, f64::max);
         assert!(fine / 9.80665 > 29.0, "peak {} g", fine / 9.80665);
-        let sampled = v.iter().filter(|s| norm(s.sample.acc_mps2) > 5.0 * 9.80665).count();
+        let sampled = v
+            .iter()
+            .filter(|s| norm(s.sample.acc_mps2) > 5.0 * 9.80665)
+            .count();
         assert!(sampled >= 8, "{sampled} samples above 5 g");
     }
 
@@ -904,7 +934,9 @@ mod tests {
         let mut spec = static_recording(gyro, acc);
         spec.duration_s = 10.0;
         let (g, v) = run(spec, 100.0);
-        assert!(v.iter().all(|s| s.sample.reference_q == v[0].sample.reference_q));
+        assert!(v
+            .iter()
+            .all(|s| s.sample.reference_q == v[0].sample.reference_q));
         assert_eq!(g.truth_at(5.0).rate_radps, [0.0; 3]);
     }
 }

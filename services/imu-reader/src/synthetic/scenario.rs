@@ -157,15 +157,16 @@ impl ScenarioSynth {
     /// seconds from `seed`.
     pub fn new(spec: ScenarioSpec, seed: u64, duration_s: f64) -> Result<Self, ScenarioError> {
         let value = |m: String| ScenarioError::Value(m);
-        if !(spec.rate_hz.is_finite() && spec.rate_hz > 0.0 && spec.rate_hz <= super::MAX_RATE_HZ)
-        {
+        if !(spec.rate_hz.is_finite() && spec.rate_hz > 0.0 && spec.rate_hz <= super::MAX_RATE_HZ) {
             return Err(value(format!(
                 "rate_hz = {} is out of range: 0 < rate ≤ 2000 Hz",
                 spec.rate_hz
             )));
         }
         if !(duration_s.is_finite() && duration_s >= 0.0) {
-            return Err(value(format!("duration_s = {duration_s} must be finite and ≥ 0")));
+            return Err(value(format!(
+                "duration_s = {duration_s} must be finite and ≥ 0"
+            )));
         }
         if !(spec.gravity_mps2.is_finite() && spec.gravity_mps2 >= 0.0) {
             return Err(value(format!(
@@ -403,13 +404,10 @@ mod tests {
                 let mut f: V3 = std::array::from_fn(|i| (a[i] - 2.0 * b[i] + c[i]) / (h * h));
                 f[2] += gravity;
                 let expected = rotate(conj(s.sample.reference_q), f);
-                for k in 0..3 {
-                    let err = (expected[k] - s.sample.acc_mps2[k]).abs();
+                for (k, (want, got)) in expected.iter().zip(s.sample.acc_mps2).enumerate() {
                     assert!(
-                        err < 1e-3 * (1.0 + expected[k].abs()),
-                        "{name} t {t}: axis {k}: {} vs {}",
-                        s.sample.acc_mps2[k],
-                        expected[k]
+                        (want - got).abs() < 1e-3 * (1.0 + want.abs()),
+                        "{name} t {t}: axis {k}: {got} vs {want}"
                     );
                 }
             }
@@ -426,7 +424,10 @@ mod tests {
             assert_eq!(a, b, "{name}");
             let c: Vec<_> = generator(spec, 10).collect();
             assert_ne!(a[100].sample.gyro_radps, c[100].sample.gyro_radps, "{name}");
-            assert_eq!(a[100].sample.reference_q, c[100].sample.reference_q, "{name}");
+            assert_eq!(
+                a[100].sample.reference_q, c[100].sample.reference_q,
+                "{name}"
+            );
         }
     }
 

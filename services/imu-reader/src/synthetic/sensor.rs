@@ -158,13 +158,9 @@ impl BiasProcess {
     pub fn value(&self) -> V3 {
         let mut b = self.turn_on;
         for (_, _, s) in &self.markov {
-            for k in 0..3 {
-                b[k] += s[k];
-            }
+            add_to(&mut b, s, 1.0);
         }
-        for k in 0..3 {
-            b[k] += self.walk[k];
-        }
+        add_to(&mut b, &self.walk, 1.0);
         b
     }
 
@@ -211,7 +207,8 @@ impl Tone {
     fn at(&self, t: f64) -> V3 {
         // Phase = ∫2π·f(t)dt, so a wandering tone stays continuous.
         let fm = 1.0 / self.wander_period_s;
-        let phase = TAU * self.frequency_hz * t + self.wander_hz / fm * (1.0 - (TAU * fm * t).cos());
+        let phase =
+            TAU * self.frequency_hz * t + self.wander_hz / fm * (1.0 - (TAU * fm * t).cos());
         std::array::from_fn(|k| self.amplitude[k] * (phase + self.phase_deg[k].to_radians()).sin())
     }
 
@@ -250,7 +247,12 @@ impl Vibration {
         if !self.start_s.is_finite() {
             return Err("vibration.start_s must be finite".into());
         }
-        if !self.acc_tones.iter().chain(&self.gyro_tones).all(Tone::finite) {
+        if !self
+            .acc_tones
+            .iter()
+            .chain(&self.gyro_tones)
+            .all(Tone::finite)
+        {
             return Err("vibration: every tone value must be finite (wander_period_s > 0)".into());
         }
         for (key, v) in [
@@ -392,11 +394,16 @@ impl MagModel {
                 Frame::World => &mut world,
                 Frame::Body => &mut body,
             };
-            for k in 0..3 {
-                target[k] += e * d.field_au[k];
-            }
+            add_to(target, &d.field_au, e);
         }
         (world, body)
+    }
+}
+
+/// `target += scale·v`.
+fn add_to(target: &mut V3, v: &V3, scale: f64) {
+    for (t, x) in target.iter_mut().zip(v) {
+        *t += scale * x;
     }
 }
 
