@@ -262,7 +262,8 @@ pub struct SyntheticConfig {
     pub seed: u64,
     /// Sample rate override, Hz (the profile's otherwise; 100 for the paper's).
     pub rate_hz: Option<f64>,
-    /// How long to generate, s. Default 10.
+    /// How long to generate, s. Default 10 (a named scenario chosen with `--profile` runs for
+    /// its own length unless `--duration` is given).
     pub duration_s: f64,
     /// Pace samples to real time (true, default) or emit them as fast as possible.
     pub realtime: bool,
