@@ -1,5 +1,6 @@
 //! Offline tools on recordings: `fuse`, `verify`, `eval`, `plot`, `tune`, `import csv`,
-//! `export`; and `bench`, which runs the filters on a motion made in memory.
+//! `export`; `bench`, which runs the filters on a motion made in memory; and `synth`, which
+//! writes synthetic data sets.
 //!
 //! Everything here works on a [`Recording`]: an MCAP file read back by the logger's linear,
 //! truncation-safe reader, or a CSV file (see `logger::csv`) turned into one. The filter code is
@@ -12,6 +13,7 @@ pub mod eval;
 pub mod fuse;
 pub mod pipeline;
 pub mod plot;
+pub mod synth;
 pub mod tune;
 pub mod verify;
 

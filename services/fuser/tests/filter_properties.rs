@@ -91,13 +91,12 @@ fn samples(steps: &[Step]) -> Vec<ImuSample> {
 }
 
 fn check_attitude(a: &Attitude) -> Result<(), TestCaseError> {
-    let finite = a
-        .q
-        .iter()
-        .chain(&a.rpy_rad)
-        .chain(&a.gyro_bias_radps)
-        .chain(&a.covariance_diag)
-        .all(|v| v.is_finite());
+    let finite =
+        a.q.iter()
+            .chain(&a.rpy_rad)
+            .chain(&a.gyro_bias_radps)
+            .chain(&a.covariance_diag)
+            .all(|v| v.is_finite());
     prop_assert!(finite, "non-finite output {a:?}");
     prop_assert!(a.vibration_mps2.is_finite());
     let n = a.q.iter().map(|v| v * v).sum::<f64>().sqrt();
