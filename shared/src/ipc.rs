@@ -346,6 +346,7 @@ impl Pipeline {
             publisher,
             notifier,
             stalled,
+            waits: self.flow == FlowMode::AsFastAsPossible,
         })
     }
 
@@ -458,19 +459,52 @@ pub struct Outbox<T: ZeroCopySend + Debug + Copy + 'static> {
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
     stalled: Arc<AtomicU64>,
+    /// Whether a send may wait for a full subscriber queue (as-fast-as-possible flow).
+    waits: bool,
+}
+
+/// Signals held back for as long as it lives: a send that waits for a full queue sleeps in
+/// iceoryx2's adaptive wait, which gives up with `InternalError` when a signal (the SIGTERM that
+/// asks the process to stop, a harmless SIGCONT) interrupts that sleep, leaving the sample
+/// delivered to only some subscribers. Held back, the signal arrives right after the send.
+struct SignalsHeld {
+    previous: libc::sigset_t,
+}
+
+impl SignalsHeld {
+    fn new() -> Self {
+        // SAFETY: plain libc calls on stack-owned sigsets; pthread_sigmask only changes this
+        // thread's mask and cannot fail with valid arguments.
+        unsafe {
+            let mut all: libc::sigset_t = std::mem::zeroed();
+            let mut previous: libc::sigset_t = std::mem::zeroed();
+            libc::sigfillset(&mut all);
+            libc::pthread_sigmask(libc::SIG_BLOCK, &all, &mut previous);
+            Self { previous }
+        }
+    }
+}
+
+impl Drop for SignalsHeld {
+    fn drop(&mut self) {
+        // SAFETY: restores the mask saved in `new`.
+        unsafe {
+            libc::pthread_sigmask(libc::SIG_SETMASK, &self.previous, std::ptr::null_mut());
+        }
+    }
 }
 
 impl<T: ZeroCopySend + Debug + Copy + 'static> Outbox<T> {
     /// Sends `value` to every subscriber and wakes them. Returns how many subscribers it reached.
     pub fn publish(&self, value: T) -> Result<usize, IpcError> {
-        let delivered = self
-            .publisher
-            .send_copy(value)
-            .map_err(|e| IpcError::Transfer {
-                op: "send",
-                service: self.name.clone(),
-                reason: reason(e),
-            })?;
+        let held = self.waits.then(SignalsHeld::new);
+        let sent = self.publisher.send_copy(value);
+        drop(held);
+        let delivered = sent.map_err(|e| IpcError::Transfer {
+            op: "send",
+            service: self.name.clone(),
+            reason: reason(e),
+        })?;
         self.notify()?;
         Ok(delivered)
     }
