@@ -78,7 +78,7 @@ impl ErrorState {
     pub fn predict(&mut self, gyro_radps: V3, dt: f64, gyro_var_rate: f64, bias_var_rate: f64) {
         let omega = Vector3::from(gyro_radps) - self.bias;
         let r = self.q.to_rotation_matrix().into_inner();
-        self.q = self.q * UnitQuaternion::from_scaled_axis(omega * dt);
+        self.q *= UnitQuaternion::from_scaled_axis(omega * dt);
         self.q.renormalize_fast();
         // P⁻ = F·P·Fᵀ + Q with F = [[I, −R·dt], [0, I]], in 3×3 blocks (F is sparse).
         let p00 = self.p.fixed_view::<3, 3>(ATT, ATT).into_owned();
@@ -115,7 +115,7 @@ impl ErrorState {
     /// The tilt residual of specific force `acc_mps2` (body frame); `None` for a zero vector.
     pub fn tilt_innovation(&self, acc_mps2: V3) -> Option<TiltInnovation> {
         let n = Vector3::from(acc_mps2).norm();
-        if !(n > 0.0) {
+        if n.is_nan() || n <= 0.0 {
             return None;
         }
         let u = self.to_world(acc_mps2) / n;
@@ -152,7 +152,7 @@ impl ErrorState {
     /// variance `r` (rad²).
     pub fn apply_heading(&mut self, residual_rad: f64, r: f64) {
         let s = self.p[(ATT + 2, ATT + 2)] + r;
-        if !(s > 0.0) {
+        if s.is_nan() || s <= 0.0 {
             return;
         }
         let pht = self.p.fixed_view::<6, 1>(0, ATT + 2).into_owned();
@@ -223,7 +223,7 @@ impl ErrorState {
 pub fn level_from_acc(acc_mps2: V3) -> Option<UnitQuaternion<f64>> {
     let a = Vector3::from(acc_mps2);
     let n = a.norm();
-    if !(n > 0.0) {
+    if n.is_nan() || n <= 0.0 {
         return None;
     }
     // The rotation body → world takes the measured "up" onto e_z.
@@ -241,7 +241,7 @@ pub fn level_from_acc(acc_mps2: V3) -> Option<UnitQuaternion<f64>> {
 pub fn heading_residual(q: &UnitQuaternion<f64>, mag: V3) -> Option<f64> {
     let m = q * Vector3::from(mag);
     let horizontal = (m.x * m.x + m.y * m.y).sqrt();
-    if !(horizontal > 1e-3 * m.norm()) {
+    if horizontal.is_nan() || horizontal <= 1e-3 * m.norm() {
         return None;
     }
     // A heading error ε (estimate = Exp(−ε·e_z)·truth) shows north at (sin ε, cos ε).

@@ -388,7 +388,7 @@ impl Keel {
     fn correct_mag(&mut self, mag: [f64; 3], dt: f64) -> u32 {
         let m_world = self.state.to_world(mag);
         let norm = m_world.norm();
-        if !(norm > 0.0) {
+        if norm.is_nan() || norm <= 0.0 {
             return 0;
         }
         let dip = (m_world.z / norm).clamp(-1.0, 1.0).asin();
