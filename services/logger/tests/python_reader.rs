@@ -1,27 +1,116 @@
 //! An independent reader (Python `mcap` + `mcap-ros2-support`) decodes every channel of a
-//! recording. Requires `pip install mcap mcap-ros2-support`; fails (does not skip) without it.
+//! recording.
+//!
+//! The tests set the reader up themselves: on first use they create a virtual environment
+//! under the target dir and install the pinned packages of `tests/python/requirements.txt`
+//! there (never into the system Python). Where that cannot be done (no network, no `venv`
+//! module) each test prints one line saying it was skipped and passes, unless
+//! `ATTITUDE_REQUIRE_PYTHON_READER=1` (set by `.ci/run`) makes that a failure.
 
 mod common;
 
 use common::*;
 use serde_json::Value;
-use std::path::Path;
-use std::process::Command;
+use std::fs::{self, File};
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
 
-const INSTALL: &str = "pip install mcap mcap-ros2-support";
+/// Set to `1` to fail, rather than skip, when the independent reader cannot be set up.
+const REQUIRE_READER: &str = "ATTITUDE_REQUIRE_PYTHON_READER";
 
-fn python_summary(path: &Path) -> Value {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_recording.py");
-    let out = Command::new("python3")
+fn tests_python_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python")
+}
+
+/// The Python interpreter of the reader's virtual environment, or why there is none. Set up
+/// once per test binary; a file lock keeps parallel test binaries from building it twice.
+fn reader_python() -> &'static Result<PathBuf, String> {
+    static PYTHON: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    PYTHON.get_or_init(set_up_reader_venv)
+}
+
+/// FNV-1a: a name for the environment that changes when the pinned versions do (stable
+/// across Rust versions, unlike `DefaultHasher`).
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+fn set_up_reader_venv() -> Result<PathBuf, String> {
+    let requirements = tests_python_dir().join("requirements.txt");
+    let pinned = fs::read(&requirements).map_err(|e| format!("{}: {e}", requirements.display()))?;
+    // CARGO_TARGET_TMPDIR is `<target dir>/tmp`, wherever CARGO_TARGET_DIR puts the target dir.
+    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
+    let venv = tmp.join(format!("python-reader-{:016x}", fnv1a(&pinned)));
+    let python = venv.join("bin/python");
+    let ready = venv.join("ready");
+    fs::create_dir_all(tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    let lock = File::create(venv.with_extension("lock")).map_err(|e| e.to_string())?;
+    lock.lock().map_err(|e| format!("cannot lock {}: {e}", venv.display()))?;
+    if ready.exists() {
+        return Ok(python);
+    }
+    // A half-made environment (an earlier run interrupted or offline) is started over.
+    if venv.exists() {
+        fs::remove_dir_all(&venv).map_err(|e| format!("{}: {e}", venv.display()))?;
+    }
+    run_step("python3 -m venv", Command::new("python3").arg("-m").arg("venv").arg(&venv))?;
+    run_step(
+        "pip install",
+        Command::new(&python)
+            .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"])
+            .args(["--no-input", "--retries", "1", "--timeout", "20", "-r"])
+            .arg(&requirements),
+    )?;
+    run_step(
+        "import mcap",
+        Command::new(&python).args(["-c", "import mcap.reader, mcap_ros2.decoder"]),
+    )?;
+    fs::write(&ready, &pinned).map_err(|e| format!("{}: {e}", ready.display()))?;
+    Ok(python)
+}
+
+/// Runs one set-up step; on failure, says which and the last line it printed.
+fn run_step(what: &str, command: &mut Command) -> Result<Output, String> {
+    let out = command.output().map_err(|e| format!("{what}: {e}"))?;
+    if out.status.success() {
+        return Ok(out);
+    }
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let last = stderr.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+    Err(format!("{what} failed ({}): {}", out.status, last.trim()))
+}
+
+/// The reader's interpreter, or `None` after printing one line saying `test` is skipped
+/// (a panic instead when [`REQUIRE_READER`] is `1`).
+fn reader_or_skip(test: &str) -> Option<&'static Path> {
+    match reader_python() {
+        Ok(python) => Some(python),
+        Err(why) if std::env::var(REQUIRE_READER).as_deref() == Ok("1") => {
+            panic!("{REQUIRE_READER}=1 but the independent Python reader is unavailable: {why}")
+        }
+        Err(why) => {
+            // Straight to stderr: the test harness captures `eprintln!` of passing tests.
+            let _ = writeln!(
+                std::io::stderr(),
+                "SKIPPED {test}: the independent Python reader is unavailable ({why})"
+            );
+            None
+        }
+    }
+}
+
+fn python_summary(python: &Path, path: &Path) -> Value {
+    let script = tests_python_dir().join("check_recording.py");
+    let out = Command::new(python)
         .arg(&script)
         .arg(path)
         .output()
-        .unwrap_or_else(|e| panic!("cannot run python3 ({e}): install Python 3, then `{INSTALL}`"));
+        .unwrap_or_else(|e| panic!("cannot run {} ({e})", python.display()));
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.code() != Some(3),
-        "the Python packages are missing: `{INSTALL}`\n{stderr}"
-    );
     assert!(
         out.status.success(),
         "the independent Python reader failed on {} ({}):\n{stderr}",
@@ -47,13 +136,17 @@ fn f(v: &Value) -> f64 {
 
 #[test]
 fn python_mcap_ros2_decodes_every_channel_with_the_written_values() {
+    let Some(python) = reader_or_skip("python_mcap_ros2_decodes_every_channel_with_the_written_values")
+    else {
+        return;
+    };
     // GIVEN a finished recording of 1200 samples and attitudes
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("py.mcap");
     let w = write_synthetic(&path, 1200, 2_500_000, &test_options(), true);
 
     // WHEN Python decodes every message with the schemas stored in the file
-    let py = python_summary(&path);
+    let py = python_summary(python, &path);
 
     // THEN counts, schemas and values match what was written
     assert_eq!(py["profile"], "ros2");
@@ -147,6 +240,11 @@ fn python_mcap_ros2_decodes_every_channel_with_the_written_values() {
 
 #[test]
 fn python_mcap_ros2_reads_the_offline_writer_output_as_the_mcap_crate_writer_output() {
+    let Some(python) = reader_or_skip(
+        "python_mcap_ros2_reads_the_offline_writer_output_as_the_mcap_crate_writer_output",
+    ) else {
+        return;
+    };
     // GIVEN one session written by the offline writer and by the mcap crate's writer, with
     // chunks closing by size and by time
     let dir = tempfile::tempdir().unwrap();
@@ -165,7 +263,7 @@ fn python_mcap_ros2_reads_the_offline_writer_output_as_the_mcap_crate_writer_out
     logger::write_session(&new, &options, &meta, &samples, &attitudes).unwrap();
 
     // WHEN Python decodes every message of both
-    let (mut py_old, mut py_new) = (python_summary(&old), python_summary(&new));
+    let (mut py_old, mut py_new) = (python_summary(python, &old), python_summary(python, &new));
 
     // THEN it finds the same header, counts, schemas, metadata and messages (all but the
     // writer's name)

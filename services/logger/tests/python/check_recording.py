@@ -3,7 +3,8 @@
 Decodes EVERY message of an MCAP file with mcap + mcap-ros2-support (ros2msg/CDR), using the
 schema texts stored in the file, and prints a JSON summary on stdout: message counts per topic,
 schema per topic, the header, metadata, and selected fields of the first and last message of
-each topic. Exit code 3 when the packages are missing.
+each topic. Exit code 3 when the packages are missing (the tests install the pinned ones of
+requirements.txt into a virtual environment under the target dir).
 
 Usage: python3 check_recording.py FILE.mcap
 """
@@ -16,7 +17,7 @@ try:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 except ImportError as e:  # pragma: no cover
-    print(f"missing Python package ({e}): pip install mcap mcap-ros2-support", file=sys.stderr)
+    print(f"missing Python package ({e}): pip install -r requirements.txt", file=sys.stderr)
     sys.exit(3)
 
 
