@@ -11,7 +11,7 @@
 
 use fuser::filter::FilterConfig;
 use imu_reader::synthetic::{Profile, Synthetic, SyntheticConfig};
-use logger::RecorderOptions;
+use recording::RecorderOptions;
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -89,7 +89,7 @@ fn main() {
     let filter_cfg = FilterConfig::default();
     let mut filter = filter_cfg.build().expect("filter");
     let attitudes = fuser::fuse_offline(filter.as_mut(), &samples);
-    let fuser_meta = logger::writer::session_values(&fuser::service::session_json(
+    let fuser_meta = recording::writer::session_values(&fuser::service::session_json(
         &fuser::service::Config::default(),
     ));
     // As `attitude fuse` writes (src/offline/fuse.rs: offline_options).
@@ -98,7 +98,7 @@ fn main() {
         compression_level: 1,
         ..RecorderOptions::default()
     };
-    logger::write_session(
+    recording::write_session(
         &mcap_in,
         &options,
         &[("fuser", fuser_meta)],
@@ -106,7 +106,7 @@ fn main() {
         &attitudes,
     )
     .expect("write input");
-    logger::csv::write_samples_csv(&csv_in, &samples, &|_| None).expect("write csv");
+    recording::csv::write_samples_csv(&csv_in, &samples, &|_| None).expect("write csv");
     let n = samples.len();
     let size = |p: &Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0) as f64 / 1e6;
     println!(
@@ -143,18 +143,18 @@ fn main() {
     // The phases, with the command's library calls.
     let mut runs = Vec::new();
     for _ in 0..RUNS {
-        let (d, rec) = time(|| logger::read_recording(&mcap_in).expect("read"));
+        let (d, rec) = time(|| recording::read_recording(&mcap_in).expect("read"));
         assert_eq!(rec.samples.len(), n);
         runs.push(d);
     }
     report("  read_recording (MCAP: samples + attitudes)", n, runs);
-    let lean = logger::ReadOptions { attitudes: false };
+    let lean = recording::ReadOptions { attitudes: false };
     let runs = (0..RUNS)
-        .map(|_| time(|| logger::read_recording_with(&mcap_in, lean).expect("read")).0)
+        .map(|_| time(|| recording::read_recording_with(&mcap_in, lean).expect("read")).0)
         .collect();
     report("  read_recording_with (samples only, as fuse)", n, runs);
     let runs = (0..RUNS)
-        .map(|_| time(|| logger::csv::read_csv(&csv_in).expect("read csv")).0)
+        .map(|_| time(|| recording::csv::read_csv(&csv_in).expect("read csv")).0)
         .collect();
     report("  read_csv", n, runs);
     let runs = (0..RUNS)
@@ -171,13 +171,16 @@ fn main() {
         // SAFETY: sync(2) takes no arguments and cannot fail.
         unsafe { libc::sync() };
         ours.push(
-            time(|| logger::write_session(&out, &options, &[], &samples, &attitudes).expect("w")).0,
+            time(|| {
+                recording::write_session(&out, &options, &[], &samples, &attitudes).expect("w")
+            })
+            .0,
         );
         // SAFETY: as above.
         unsafe { libc::sync() };
         crates.push(
             time(|| {
-                logger::writer::write_session_with_mcap_writer(
+                recording::writer::write_session_with_mcap_writer(
                     &out,
                     &options,
                     &[],
@@ -199,7 +202,7 @@ fn main() {
     report("  floor: zstd-compress every chunk, 1 thread", n, runs);
     let out = dir_path.join("phase.csv");
     let runs = (0..RUNS)
-        .map(|_| time(|| logger::csv::write_attitudes_csv(&out, &attitudes).expect("w")).0)
+        .map(|_| time(|| recording::csv::write_attitudes_csv(&out, &attitudes).expect("w")).0)
         .collect();
     report("  write_attitudes_csv", n, runs);
     let runs = (0..RUNS)

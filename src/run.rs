@@ -85,7 +85,7 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
     let _ = std::fs::remove_file(&config_path);
     let failures = result?;
 
-    let recording = logger::split::read_recording_or_parts(&output)
+    let recording = recording::split::read_recording_or_parts(&output)
         .with_context(|| format!("cannot read back the recording {}", output.display()))?;
     let summary = summarize_recording(&recording);
     print!("{}", render(&summary));

@@ -3,7 +3,7 @@
 
 use fuser::baselines::{accelerometer_rpy, GyroIntegrator};
 use fuser::eval::{AttitudeErrors, ErrorSeries};
-use logger::reader::Recording;
+use recording::reader::Recording;
 use serde::Serialize;
 use shared::latency::summarize;
 use shared::seq::SeqTracker;

@@ -33,7 +33,7 @@ fn sent_at<'a>(sent: &'a [SentMessage], s: &ImuSample) -> &'a SentMessage {
         .unwrap_or_else(|| panic!("nothing was sent at tick {tick}"))
 }
 
-fn final_reader_health(rec: &logger::reader::Recording) -> Health {
+fn final_reader_health(rec: &recording::reader::Recording) -> Health {
     *rec.health
         .iter()
         .rfind(|h| h.role == ProcessRole::ImuReader as u32 && h.final_report == 1)
@@ -74,7 +74,7 @@ fn run_on_an_emulated_mti_records_every_sample_sent_with_its_exact_values() {
     );
     assert_success(&out);
     // THEN the recording has all 300, in order, no gap, float32-exact
-    let rec = logger::reader::read_recording(&sb.path("s.mcap")).expect("recording");
+    let rec = recording::reader::read_recording(&sb.path("s.mcap")).expect("recording");
     assert!(rec.complete);
     let sent = emu.sent();
     assert_eq!(sent.len(), 300);
@@ -167,7 +167,7 @@ fn a_hang_up_mid_run_is_reconnected_within_two_seconds_and_only_the_gap_is_lost(
     assert!(first_request - back < Duration::from_secs(2));
     // AND the recording has one gap, exactly the messages that never reached the reader,
     // from the first message to the last
-    let rec = logger::reader::read_recording(&sb.path("h.mcap")).expect("recording");
+    let rec = recording::reader::read_recording(&sb.path("h.mcap")).expect("recording");
     let sent = emu.sent();
     assert_eq!(sent.len(), 500);
     let s = &rec.samples;
@@ -244,7 +244,7 @@ fn no_configure_decodes_a_preconfigured_fp1632_ned_stream_and_sends_nothing() {
     );
     assert_success(&out);
     // THEN it recorded the whole stream, values as sent, quaternion turned into ENU
-    let rec = logger::reader::read_recording(&sb.path("n.mcap")).expect("recording");
+    let rec = recording::reader::read_recording(&sb.path("n.mcap")).expect("recording");
     let sent = emu.sent();
     assert_eq!(rec.samples.len(), sent.len());
     for (i, (s, m)) in rec.samples.iter().zip(&sent).enumerate() {
@@ -278,7 +278,7 @@ fn import_xbus_turns_a_real_capture_into_a_recording_with_the_golden_values() {
         Duration::from_secs(60),
     );
     assert_success(&out);
-    let rec = logger::reader::read_recording(&sb.path("i.mcap")).expect("recording");
+    let rec = recording::reader::read_recording(&sb.path("i.mcap")).expect("recording");
     assert!(rec.complete);
     assert_eq!(rec.samples.len(), 96);
     // THEN the first sample is the golden first message: PacketCounter 43398, STF 51703123
@@ -325,7 +325,7 @@ fn import_xbus_skips_an_mtb_header_and_a_truncated_tail() {
     );
     assert_success(&out);
     // THEN all 42 (Euler orientation + DeltaV) become samples with a reference orientation
-    let rec = logger::reader::read_recording(&sb.path("w.mcap")).expect("recording");
+    let rec = recording::reader::read_recording(&sb.path("w.mcap")).expect("recording");
     assert_eq!(rec.samples.len(), 42);
     assert!(rec.samples.iter().all(|s| s.has(SampleFlags::REFERENCE)));
     let h = final_reader_health(&rec);

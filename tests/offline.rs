@@ -38,8 +38,8 @@ fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
-fn read(path: &Path) -> logger::Recording {
-    logger::read_recording(path).expect("read recording")
+fn read(path: &Path) -> recording::Recording {
+    recording::read_recording(path).expect("read recording")
 }
 
 fn assert_same_attitudes(a: &[Attitude], b: &[Attitude]) {
@@ -131,7 +131,7 @@ fn csv_export_import_and_fuse_round_trip_the_samples_and_the_estimate() {
     assert_success(&sb.run(&["fuse", "e.csv", "-o", "g.mcap"], WATCHDOG));
     assert_same_attitudes(&read(&sb.path("g.mcap")).attitudes, &live.attitudes);
     assert_success(&sb.run(&["fuse", "e.csv", "-o", "g.csv"], WATCHDOG));
-    let est = logger::csv::read_csv(&sb.path("g.csv")).unwrap();
+    let est = recording::csv::read_csv(&sb.path("g.csv")).unwrap();
     assert!(est.samples.is_empty());
     assert_eq!(est.attitudes.len(), 2000);
     for (a, b) in est.attitudes.iter().zip(&live.attitudes) {
@@ -369,12 +369,12 @@ fn write_recording(path: &Path, recorded: &[ImuSample], fused: &[ImuSample]) {
     let cfg = fuser::service::Config::default();
     let mut f = cfg.filter_config().build().unwrap();
     let attitudes = fuser::fuse_offline(f.as_mut(), fused);
-    let meta = logger::writer::session_values(&fuser::service::session_json(&cfg));
-    let options = logger::RecorderOptions {
+    let meta = recording::writer::session_values(&fuser::service::session_json(&cfg));
+    let options = recording::RecorderOptions {
         sync_each_chunk: false,
         ..Default::default()
     };
-    logger::write_session(path, &options, &[("fuser", meta)], recorded, &attitudes).unwrap();
+    recording::write_session(path, &options, &[("fuser", meta)], recorded, &attitudes).unwrap();
 }
 
 fn synthetic(n: u64) -> Vec<ImuSample> {
@@ -408,7 +408,7 @@ fn verify_feeds_the_filter_only_the_samples_the_live_fuser_saw() {
     // AND a filter fed every sample (offline fuse) differs after the loss, and verifies too.
     assert_success(&sb.run(&["fuse", "lossy.mcap", "-o", "all.mcap"], WATCHDOG));
     let (lossy, every) = (read(&sb.path("lossy.mcap")), read(&sb.path("all.mcap")));
-    let at = |r: &logger::Recording, seq| r.attitudes.iter().find(|a| a.seq == seq).map(|a| a.q);
+    let at = |r: &recording::Recording, seq| r.attitudes.iter().find(|a| a.seq == seq).map(|a| a.q);
     assert_eq!(at(&lossy, 4), at(&every, 4));
     assert_ne!(at(&lossy, 8), at(&every, 8));
     let out = sb.run(&["verify", "all.mcap"], WATCHDOG);
@@ -457,14 +457,14 @@ fn streamed_fuse_writes_the_bytes_of_the_phased_one_with_gaps_and_a_truncated_ta
     cfg.paper.acc_noise_var = 0.05;
     let mut f = cfg.filter_config().build().unwrap();
     let attitudes = fuser::fuse_offline(f.as_mut(), &samples);
-    let meta = logger::writer::session_values(&fuser::service::session_json(&cfg));
-    let options = logger::RecorderOptions {
+    let meta = recording::writer::session_values(&fuser::service::session_json(&cfg));
+    let options = recording::RecorderOptions {
         sync_each_chunk: false,
         chunk_size_bytes: 16 << 10,
         ..Default::default()
     };
     let full = sb.path("full.mcap");
-    logger::write_session(&full, &options, &[("fuser", meta)], &samples, &attitudes).unwrap();
+    recording::write_session(&full, &options, &[("fuser", meta)], &samples, &attitudes).unwrap();
     // AND the same file cut inside a chunk (a logger killed mid-write)
     let bytes = std::fs::read(&full).unwrap();
     std::fs::write(sb.path("cut.mcap"), &bytes[..bytes.len() * 3 / 5]).unwrap();
@@ -520,7 +520,7 @@ fn a_streamed_fuse_that_fails_halfway_leaves_the_old_output_and_no_partial_file(
         .chunk_size(Some(8 << 10))
         .create(file)
         .unwrap();
-    let schema = logger::Channel::ImuSample.schema();
+    let schema = recording::Channel::ImuSample.schema();
     let sid = w
         .add_schema(schema.name(), "ros2msg", schema.text().as_bytes())
         .unwrap();
@@ -528,7 +528,7 @@ fn a_streamed_fuse_that_fails_halfway_leaves_the_old_output_and_no_partial_file(
         .add_channel(sid, "/imu/sample", "cdr", &Default::default())
         .unwrap();
     for (i, s) in synthetic(400).iter().enumerate() {
-        let good = logger::cdr::encode_imu(s).unwrap().sample;
+        let good = recording::cdr::encode_imu(s).unwrap().sample;
         let data: &[u8] = if i == 200 { &[0, 1, 0, 0, 7] } else { &good };
         let header = mcap::records::MessageHeader {
             channel_id: channel,

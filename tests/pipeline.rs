@@ -50,7 +50,7 @@ fn run_at_1khz_records_every_sample_with_its_attitude_bit_for_bit() {
     );
     assert_success(&out);
     // THEN every sample was logged with its attitude, no gap, and a summary was printed.
-    let rec = logger::reader::read_recording(&sb.path("s.mcap")).expect("read recording");
+    let rec = recording::reader::read_recording(&sb.path("s.mcap")).expect("read recording");
     assert!(rec.complete, "recording not finished: {:?}", rec.note);
     assert_eq!(rec.samples.len(), 3000);
     assert_eq!(assert_contiguous(rec.samples.iter().map(|s| s.seq)), 3000);
@@ -207,8 +207,8 @@ fn two_pipelines_with_different_prefixes_never_see_each_other() {
     );
     assert_success(&oa);
     assert_success(&ob);
-    let ra = logger::reader::read_recording(&a.path("s.mcap")).unwrap();
-    let rb = logger::reader::read_recording(&b.path("s.mcap")).unwrap();
+    let ra = recording::reader::read_recording(&a.path("s.mcap")).unwrap();
+    let rb = recording::reader::read_recording(&b.path("s.mcap")).unwrap();
     assert_eq!((ra.samples.len(), rb.samples.len()), (1000, 400));
     assert_eq!((ra.attitudes.len(), rb.attitudes.len()), (1000, 400));
 }

@@ -1,7 +1,7 @@
 //! `--source replay:FILE`: a recording's samples through the live pipeline again.
 
 use crate::util::*;
-use logger::reader::{read_recording, Recording};
+use recording::reader::{read_recording, Recording};
 use shared::{Attitude, ImuSample};
 use std::time::Duration;
 
@@ -186,7 +186,7 @@ fn bad_replay_inputs_are_refused_with_their_reason() {
 }
 
 fn assert_parts_continue_each_other(sb: &Sandbox, stem: &str) -> usize {
-    let parts = logger::split::existing_parts(&sb.path(&format!("{stem}.mcap")));
+    let parts = recording::split::existing_parts(&sb.path(&format!("{stem}.mcap")));
     let mut next_sample = 0;
     let mut next_attitude = 0;
     for path in &parts {
@@ -263,7 +263,7 @@ fn a_recording_split_by_size_continues_seq_across_its_parts() {
     assert_success(&sb.run(&args, WATCHDOG));
     let parts = assert_parts_continue_each_other(&sb, "z");
     assert!(parts >= 5, "{parts} parts");
-    let stale = logger::split::part_path(&sb.path("z.mcap"), parts as u32);
+    let stale = recording::split::part_path(&sb.path("z.mcap"), parts as u32);
     std::fs::write(&stale, b"an extra part of an older, longer recording").unwrap();
     assert_success(&sb.run(&args, WATCHDOG));
     assert_parts_continue_each_other(&sb, "z");

@@ -34,7 +34,7 @@ fn services_started_alone_in_any_order_find_each_other() {
     signal(&logger, SIGTERM);
     assert!(wait_status(&mut logger, STOP).success());
     // THEN the logger has every sample and its attitude.
-    let rec = logger::reader::read_recording(&sb.path("s.mcap")).unwrap();
+    let rec = recording::reader::read_recording(&sb.path("s.mcap")).unwrap();
     assert!(rec.complete);
     assert_eq!(rec.samples.len(), 400);
     assert_eq!(rec.attitudes.len(), 400);
@@ -64,7 +64,7 @@ fn a_late_logger_simply_starts_receiving() {
     signal(&logger, SIGTERM);
     assert!(wait_status(&mut logger, STOP).success());
     // THEN it recorded a contiguous tail of the stream that did not start at 0.
-    let rec = logger::reader::read_recording(&sb.path("late.mcap")).unwrap();
+    let rec = recording::reader::read_recording(&sb.path("late.mcap")).unwrap();
     let first = rec.samples.first().expect("some samples").seq;
     assert!(first > 0, "the late logger saw the start");
     for (i, s) in rec.samples.iter().enumerate() {
@@ -82,7 +82,7 @@ fn a_logger_killed_with_sigkill_leaves_every_complete_chunk_readable() {
     // WHEN it is killed without warning.
     record_then_sigkill_logger(&sb, "k.mcap", Duration::from_millis(3800));
     // THEN the file reads back up to its last complete chunk: about 2–3 s of contiguous samples.
-    let rec = logger::reader::read_recording(&sb.path("k.mcap")).unwrap();
+    let rec = recording::reader::read_recording(&sb.path("k.mcap")).unwrap();
     assert!(!rec.complete);
     assert!(
         rec.samples.len() >= 1500,
@@ -123,7 +123,7 @@ fn reader_and_fuser_run_with_real_time_scheduling_when_the_system_allows_it() {
     );
     if allowed {
         assert_success(&out);
-        let rec = logger::reader::read_recording(&sb.path("rt.mcap")).unwrap();
+        let rec = recording::reader::read_recording(&sb.path("rt.mcap")).unwrap();
         assert_eq!(rec.attitudes.len(), 500);
     } else {
         assert!(!out.status.success());

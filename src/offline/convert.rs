@@ -20,7 +20,7 @@ pub fn import_csv(input: &Path, output: &Path) -> Result<()> {
         );
     }
     refuse_overwriting_input(input, output)?;
-    let data = logger::csv::read_csv(input)?;
+    let data = recording::csv::read_csv(input)?;
     if data.samples.is_empty() {
         bail!(
             "{} has no IMU samples (no gyr_*/acc_* columns): nothing to import",
@@ -35,7 +35,7 @@ pub fn import_csv(input: &Path, output: &Path) -> Result<()> {
     .into_iter()
     .map(|(k, v)| (k.to_owned(), v))
     .collect();
-    logger::write_session(
+    recording::write_session(
         output,
         &offline_options(),
         &[("session", session)],
@@ -70,7 +70,7 @@ pub fn export(input: &Path, output: &Path) -> Result<()> {
         bail!("{} has no IMU samples to export", input.display());
     }
     let by_seq: HashMap<u64, Attitude> = rec.attitudes.iter().map(|a| (a.seq, *a)).collect();
-    logger::csv::write_samples_csv(output, &rec.samples, &|s| by_seq.get(&s.seq).copied())?;
+    recording::csv::write_samples_csv(output, &rec.samples, &|s| by_seq.get(&s.seq).copied())?;
     println!(
         "exported {} samples ({} with an estimate) from {} → {}",
         rec.samples.len(),

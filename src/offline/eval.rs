@@ -9,7 +9,7 @@ use crate::summary::{render_accuracy, Accuracy, AccuracySeries, MatchBy};
 use anyhow::{bail, Result};
 use fuser::eval::WindowErrors;
 use fuser::filter::FilterKind;
-use logger::Recording;
+use recording::Recording;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::Path;

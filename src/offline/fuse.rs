@@ -7,7 +7,7 @@ use super::{describe, filter_config, load, load_with, pipeline, truncation_note,
 use super::{ConfigSource, Format};
 use anyhow::{bail, Context, Result};
 use fuser::filter::FilterConfig;
-use logger::{RecorderOptions, Recording};
+use recording::{RecorderOptions, Recording};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -101,7 +101,7 @@ fn run_phased(
     overrides: &FilterChoice,
 ) -> Result<Done> {
     // The recorded attitudes are recomputed, not read: only counted.
-    let rec = load_with(input, logger::ReadOptions { attitudes: false })?;
+    let rec = load_with(input, recording::ReadOptions { attitudes: false })?;
     if let Some(note) = truncation_note(&rec) {
         eprintln!("note: {note}");
     }
@@ -123,7 +123,7 @@ fn run_phased(
             &source,
             overrides,
         )?,
-        Format::Csv => logger::csv::write_attitudes_csv(output, &attitudes)?,
+        Format::Csv => recording::csv::write_attitudes_csv(output, &attitudes)?,
     }
     Ok(Done {
         estimates: attitudes.len(),
@@ -149,7 +149,7 @@ fn run_streamed(
     // slow part, and its rows come after a header that decides their meaning).
     let (head, csv_samples) = match in_format {
         Format::Mcap => {
-            let metadata = logger::read_metadata(input)?;
+            let metadata = recording::read_metadata(input)?;
             let head = Recording {
                 path: input.to_owned(),
                 metadata,
@@ -179,8 +179,8 @@ fn run_streamed(
         None => pipeline::run(
             filter.as_mut(),
             |tx| {
-                let options = logger::ReadOptions { attitudes: false };
-                Ok(logger::read_recording_streamed(
+                let options = recording::ReadOptions { attitudes: false };
+                Ok(recording::read_recording_streamed(
                     input,
                     options,
                     &mut pipeline::forward(&tx),
@@ -252,7 +252,7 @@ fn write_mcap(
 ) -> Result<()> {
     let metadata = output_metadata(rec, cfg, source, overrides, "attitude fuse");
     let metadata: Vec<(&str, _)> = metadata.iter().map(|(k, v)| (*k, v.clone())).collect();
-    logger::write_session(output, &offline_options(), &metadata, samples, attitudes)
+    recording::write_session(output, &offline_options(), &metadata, samples, attitudes)
         .with_context(|| format!("cannot write {}", output.display()))?;
     Ok(())
 }
@@ -309,7 +309,7 @@ pub fn output_metadata(
         ..fuser::service::Config::default()
     };
     let mut fuser_values =
-        logger::writer::session_values(&fuser::service::session_json(&service_cfg));
+        recording::writer::session_values(&fuser::service::session_json(&service_cfg));
     fuser_values.insert("mode".to_owned(), format!("offline ({tool})"));
     let mut out = vec![("session", session)];
     if let Some(reader) = rec.metadata.get("imu-reader") {

@@ -1,7 +1,7 @@
 //! Offline tools on recordings: `fuse`, `verify`, `eval`, `plot`, `import csv`, `export`.
 //!
 //! Everything here works on a [`Recording`]: an MCAP file read back by the logger's linear,
-//! truncation-safe reader, or a CSV file (see `logger::csv`) turned into one. The filter code is
+//! truncation-safe reader, or a CSV file (see `recording::csv`) turned into one. The filter code is
 //! the live fuser's, called without IPC.
 
 pub mod convert;
@@ -13,7 +13,7 @@ pub mod verify;
 
 use anyhow::{bail, Context, Result};
 use fuser::filter::FilterConfig;
-use logger::Recording;
+use recording::Recording;
 use std::path::Path;
 
 /// The two file formats, told apart by extension.
@@ -48,15 +48,17 @@ impl Format {
 /// complete chunk; what was lost is in [`Recording::note`]. A recording split into parts is
 /// named by its configured output (`session.mcap` for `session_000.mcap`, …).
 pub fn load(path: &Path) -> Result<Recording> {
-    load_with(path, logger::ReadOptions::default())
+    load_with(path, recording::ReadOptions::default())
 }
 
 /// As [`load`]; `options` says what an MCAP file's reader decodes.
-pub fn load_with(path: &Path, options: logger::ReadOptions) -> Result<Recording> {
+pub fn load_with(path: &Path, options: recording::ReadOptions) -> Result<Recording> {
     match Format::of(path)? {
-        Format::Mcap => Ok(logger::split::read_recording_or_parts_with(path, options)?),
+        Format::Mcap => Ok(recording::split::read_recording_or_parts_with(
+            path, options,
+        )?),
         Format::Csv => {
-            let data = logger::csv::read_csv(path)?;
+            let data = recording::csv::read_csv(path)?;
             let bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
             Ok(Recording {
                 path: path.to_owned(),

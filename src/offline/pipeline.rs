@@ -12,7 +12,7 @@
 
 use anyhow::{anyhow, Context, Result};
 use fuser::filter::Filter;
-use logger::csv::EstimateCsvWriter;
+use recording::csv::EstimateCsvWriter;
 use shared::{Attitude, ImuSample};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
@@ -156,7 +156,7 @@ pub fn send_in_batches(samples: &[ImuSample], tx: &SyncSender<Vec<ImuSample>>) {
     }
 }
 
-/// A sample sink for `logger::read_recording_streamed` that forwards to `tx` and stops the
+/// A sample sink for `recording::read_recording_streamed` that forwards to `tx` and stops the
 /// read once the pipeline has given up.
 pub fn forward(
     tx: &SyncSender<Vec<ImuSample>>,

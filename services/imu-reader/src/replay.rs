@@ -6,7 +6,7 @@
 //! recording (jumps in its `seq`) are kept as jumps in the replayed `seq`.
 
 use crate::source::{Next, Pacing, Source, SourceError};
-use logger::reader::{read_recording, ReadError};
+use recording::reader::{read_recording, ReadError};
 use serde::{Deserialize, Serialize};
 use shared::ImuSample;
 use std::fmt;
@@ -287,7 +287,7 @@ impl Source for ReplaySource {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use logger::writer::{Recorder, RecorderOptions};
+    use recording::writer::{Recorder, RecorderOptions};
 
     #[test]
     fn speeds_parse_and_print_back() {

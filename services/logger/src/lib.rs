@@ -1,39 +1,8 @@
-//! MCAP recording of every pipeline topic, with schemas standard tools understand
-//! (`ros2msg` + CDR), and reading recordings back, truncated ones included.
+//! The logger service: subscribes to every pipeline topic and records it to MCAP through
+//! [`recording`] (the file formats live there), split into parts if asked, until stopped.
 //!
-//! ```
-//! use logger::{read_recording, Recorder, RecorderOptions};
-//! use shared::{Attitude, ImuSample};
-//! let dir = tempfile::tempdir()?;
-//! let path = dir.path().join("session.mcap");
-//! let mut rec = Recorder::create(&path, &RecorderOptions::default())?;
-//! rec.write_imu(&ImuSample::default(), 1)?;
-//! rec.write_attitude(&Attitude::default(), 2)?;
-//! rec.finish()?;
-//! let back = read_recording(&path)?;
-//! assert_eq!((back.samples.len(), back.attitudes.len()), (1, 1));
-//! # Ok::<(), Box<dyn std::error::Error>>(())
-//! ```
-//!
-//! Modules: [`schemas`] (schema texts), [`cdr`] (encoding and decoding), [`writer`] (the
-//! [`Recorder`]), [`reader`] ([`read_recording`]), [`csv`] (samples and attitudes as CSV),
-//! [`service`] (the logger process: [`run`]), [`split`] (recordings in parts),
-//! [`offline_writer`] (the faster writer of [`write_session`], for offline tools).
+//! Modules: [`service`] (the logger process: [`run`], and [`run_until`] for a stop flag).
 
-pub mod cdr;
-mod chunk;
-pub mod csv;
-pub mod offline_writer;
-pub mod reader;
-pub mod schemas;
 pub mod service;
-mod session;
-pub mod split;
-pub mod writer;
 
-pub use reader::{
-    read_metadata, read_recording, read_recording_streamed, read_recording_with, ReadError,
-    ReadOptions, Recording,
-};
 pub use service::{run, run_until, Args, Config, Error, RunReport};
-pub use writer::{write_session, Channel, Recorder, RecorderOptions, RecorderStats, WriteError};

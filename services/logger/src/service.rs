@@ -12,7 +12,7 @@
 //!
 //! The file is written directly at `output` (no temporary name), so a logger killed with
 //! SIGKILL leaves a readable file there, complete up to its last closed chunk (see
-//! [`crate::reader`]).
+//! [`recording::reader`]).
 //!
 //! The logger's own [`Health`] (about once a second, and a final one with `final_report = 1`,
 //! which also goes into the file): `samples_in` = messages received from other processes,
@@ -20,8 +20,8 @@
 //! `ImuSample`s; `overruns` = attitudes lost by `seq` (jumps in the fuser's output as seen
 //! here); latency = `Attitude::t_host_publish_ns` → written to the file (host monotonic).
 
-use crate::split;
-use crate::writer::{Recorder, RecorderOptions, RecorderStats, WriteError};
+use recording::split;
+use recording::writer::{Recorder, RecorderOptions, RecorderStats, WriteError};
 use serde::{Deserialize, Serialize};
 use shared::config::ConfigError;
 use shared::ipc::{waitset, Inbox, IpcError, Outbox, Pipeline, Topic};

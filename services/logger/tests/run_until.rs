@@ -1,15 +1,35 @@
 //! The logger service in-process: real iceoryx2, a publisher in the test, a stop flag instead
 //! of a signal.
 
-mod common;
-
-use common::*;
 use logger::service::{run_until, Config, StopCause};
 use shared::ipc::{Pipeline, Topic};
 use shared::{Attitude, CommonConfig, FlowMode, Health, ImuSample, ProcessRole, SessionInfo};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
+
+/// Sample `i`, with values that tell samples apart (the recording crate's tests check the
+/// encoding bit for bit; here what matters is that every sample received is written).
+fn sample(i: u64) -> ImuSample {
+    let x = i as f64;
+    ImuSample {
+        seq: i,
+        t_device_ns: 5_000_000 + i * 2_500_000,
+        t_host_ns: 90_000_000_000 + i * 2_500_123,
+        acc_mps2: [x * 1e-3, -x * 1e-3, 9.81],
+        gyro_radps: [x * 1e-5, 0.0, -x * 1e-5],
+        ..ImuSample::default()
+    }
+}
+
+fn attitude(i: u64) -> Attitude {
+    Attitude {
+        seq: i,
+        t_device_ns: 5_000_000 + i * 2_500_000,
+        q: [1.0, 0.0, 0.0, 0.0],
+        ..Attitude::default()
+    }
+}
 
 #[test]
 fn run_until_records_everything_published_and_finishes_the_file_when_stopped() {
@@ -46,19 +66,16 @@ fn run_until_records_everything_published_and_finishes_the_file_when_stopped() {
     session
         .publish(SessionInfo::new(ProcessRole::ImuReader, r#"{"source":"synthetic"}"#).unwrap())
         .unwrap();
-    let mut rng = Rng::new(7);
     let mut sent = Vec::new();
     for i in (0..501u64).filter(|i| *i != 100) {
-        let s = sample(i, &mut rng);
+        let s = sample(i);
         imu.publish(s).unwrap();
-        let mut a = attitude(i, &mut rng);
+        let mut a = attitude(i);
         a.t_host_publish_ns = shared::time::monotonic_ns();
         att.publish(a).unwrap();
         sent.push(s);
     }
-    health
-        .publish(common::health(ProcessRole::Fuser, 1))
-        .unwrap();
+    health.publish(Health::new(ProcessRole::Fuser)).unwrap();
     std::thread::sleep(Duration::from_millis(300));
     stop.store(true, Ordering::Relaxed);
     let report = logger.join().unwrap().unwrap();
@@ -71,12 +88,9 @@ fn run_until_records_everything_published_and_finishes_the_file_when_stopped() {
     assert_eq!((report.attitude_gaps, report.attitude_lost), (1, 1));
     assert_eq!(report.health_received, 1);
     assert!(report.health_published >= 1);
-    let r = logger::read_recording(&output).unwrap();
+    let r = recording::read_recording(&output).unwrap();
     assert!(r.complete, "{:?}", r.note);
-    assert_eq!(r.samples.len(), 500);
-    for (a, b) in r.samples.iter().zip(&sent) {
-        assert_eq!(sample_bits(a), sample_bits(b));
-    }
+    assert_eq!(r.samples, sent);
     assert_eq!(r.attitudes.len(), 500);
     assert_eq!(r.metadata["imu-reader"]["source"], "synthetic");
     assert_eq!(r.metadata["session"]["prefix"], common.prefix);

@@ -18,7 +18,7 @@
 use crate::mti::decode::SampleDecoder;
 use crate::mti::session::describe_outputs;
 use crate::mti::StfWrap;
-use logger::writer::{Recorder, RecorderOptions, WriteError};
+use recording::writer::{Recorder, RecorderOptions, WriteError};
 use shared::time::realtime_ns;
 use shared::{Health, ProcessRole};
 use std::collections::BTreeMap;

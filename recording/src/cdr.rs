@@ -8,7 +8,7 @@
 //! included.
 //!
 //! ```
-//! use logger::cdr::{decode_imu_sample, encode_imu};
+//! use recording::cdr::{decode_imu_sample, encode_imu};
 //! use shared::{ImuSample, SampleFlags};
 //! let mut s = ImuSample::default();
 //! s.seq = 7;
@@ -16,7 +16,7 @@
 //! let msgs = encode_imu(&s)?;
 //! assert!(msgs.reference.is_none() && msgs.mag.is_none());
 //! assert_eq!(decode_imu_sample(&msgs.sample)?, s);
-//! # Ok::<(), logger::cdr::CdrError>(())
+//! # Ok::<(), recording::cdr::CdrError>(())
 //! ```
 //!
 //! Conventions (documented choices):

@@ -5,7 +5,7 @@
 //! Foxglove, `mcap-ros2-support` and `ros2 bag` decode the CDR messages without any ROS install.
 //!
 //! ```
-//! use logger::schemas::Schema;
+//! use recording::schemas::Schema;
 //! let text = Schema::Imu.text();
 //! assert!(text.starts_with("std_msgs/Header header\n"));
 //! assert!(text.contains(&format!("{}\nMSG: builtin_interfaces/Time\n", "=".repeat(80))));

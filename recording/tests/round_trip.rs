@@ -3,7 +3,7 @@
 mod common;
 
 use common::*;
-use logger::read_recording;
+use recording::read_recording;
 
 #[test]
 fn thousands_of_messages_read_back_bit_for_bit_with_counts_and_metadata() {
@@ -51,7 +51,7 @@ fn the_summary_of_a_finished_file_indexes_every_channel() {
         assert_eq!(schema.encoding, "ros2msg");
         assert_eq!(ch.message_encoding, "cdr");
         assert_eq!(
-            logger::Channel::from_topic(&ch.topic)
+            recording::Channel::from_topic(&ch.topic)
                 .unwrap()
                 .schema()
                 .name(),

@@ -6,8 +6,8 @@
 //! whose bytes are all there and whose CRC holds, and says what was lost.
 //!
 //! ```
-//! use logger::reader::read_recording;
-//! use logger::writer::{Recorder, RecorderOptions};
+//! use recording::reader::read_recording;
+//! use recording::writer::{Recorder, RecorderOptions};
 //! use shared::ImuSample;
 //! let dir = tempfile::tempdir()?;
 //! let path = dir.path().join("r.mcap");

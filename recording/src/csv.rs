@@ -26,7 +26,7 @@
 //! Rust's shortest round-trip form, so a value read back is the same `f64`.
 //!
 //! ```
-//! use logger::csv::read_csv_from;
+//! use recording::csv::read_csv_from;
 //! let text = "t_s,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,q_w,q_x,q_y,q_z\n\
 //!             0.01,0,0,0.1,0,0,9.81,1,0,0,0\n\
 //!             0.02,0,0,0.1,0,0,9.81,NaN,NaN,NaN,NaN\n";
@@ -35,7 +35,7 @@
 //! assert_eq!(data.samples[1].t_device_ns, 20_000_000);
 //! assert!(data.samples[0].has(shared::SampleFlags::REFERENCE));
 //! assert!(!data.samples[1].has(shared::SampleFlags::REFERENCE));
-//! # Ok::<(), logger::csv::CsvError>(())
+//! # Ok::<(), recording::csv::CsvError>(())
 //! ```
 
 use shared::frames::rpy_from_quat;

@@ -2,7 +2,7 @@
 //! by size or age and pushed to the OS at once, so a killed logger loses at most the open chunk.
 //!
 //! ```
-//! use logger::writer::{Recorder, RecorderOptions};
+//! use recording::writer::{Recorder, RecorderOptions};
 //! use shared::{Attitude, ImuSample};
 //! let dir = tempfile::tempdir()?;
 //! let path = dir.path().join("r.mcap");

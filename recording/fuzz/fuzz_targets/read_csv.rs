@@ -6,7 +6,7 @@ use libfuzzer_sys::fuzz_target;
 use std::io::Write;
 
 fuzz_target!(|data: &[u8]| {
-    let path = std::env::temp_dir().join(format!("logger-fuzz-{}.csv", std::process::id()));
+    let path = std::env::temp_dir().join(format!("recording-fuzz-{}.csv", std::process::id()));
     let Ok(mut f) = std::fs::File::create(&path) else {
         return;
     };
@@ -14,5 +14,5 @@ fuzz_target!(|data: &[u8]| {
         return;
     }
     drop(f);
-    let _ = logger::csv::read_csv(&path);
+    let _ = recording::csv::read_csv(&path);
 });

@@ -6,9 +6,9 @@
 mod common;
 
 use common::*;
-use logger::writer::write_session_with_mcap_writer;
-use logger::{read_recording, write_session, RecorderOptions, RecorderStats};
 use mcap::records::{op, Record};
+use recording::writer::write_session_with_mcap_writer;
+use recording::{read_recording, write_session, RecorderOptions, RecorderStats};
 use shared::{Attitude, ImuSample};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -100,7 +100,7 @@ fn our_reader_reads_the_same_recording_from_both_writers() {
         read_recording(&p.new).unwrap(),
     );
     assert!(new.complete && old.complete, "{:?}", new.note);
-    let bits = |r: &logger::Recording| {
+    let bits = |r: &recording::Recording| {
         (
             r.samples.iter().map(sample_bits).collect::<Vec<_>>(),
             r.attitudes.iter().map(attitude_bits).collect::<Vec<_>>(),
@@ -386,13 +386,13 @@ fn an_existing_file_is_kept_when_overwrite_is_off_and_a_finished_writer_refuses_
     assert_eq!(std::fs::read(&path).unwrap(), b"precious");
 
     let path = dir.path().join("w.mcap");
-    let mut w = logger::offline_writer::OfflineWriter::create(&path, &options()).unwrap();
+    let mut w = recording::offline_writer::OfflineWriter::create(&path, &options()).unwrap();
     let a = w.finish().unwrap();
     assert_eq!(w.finish().unwrap(), a);
     assert!(a.finished && a.chunks == 1 && a.messages == 0, "{a:?}");
     assert!(matches!(
         w.write_metadata("late", &BTreeMap::new()),
-        Err(logger::WriteError::Finished { .. })
+        Err(recording::WriteError::Finished { .. })
     ));
     let back = read_recording(&path).unwrap();
     assert!(back.complete && back.samples.is_empty(), "{:?}", back.note);

@@ -1,7 +1,7 @@
-//! Synthetic pipeline data and helpers shared by the logger's integration tests.
+//! Synthetic pipeline data and helpers shared by the recording crate's integration tests.
 #![allow(dead_code)]
 
-use logger::{Recorder, RecorderOptions};
+use recording::{Recorder, RecorderOptions};
 use shared::{Attitude, Health, ImuSample, ProcessRole, SampleFlags, SessionInfo};
 use std::collections::BTreeMap;
 use std::path::Path;

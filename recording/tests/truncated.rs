@@ -4,7 +4,7 @@
 mod common;
 
 use common::*;
-use logger::{read_recording, ReadError};
+use recording::{read_recording, ReadError};
 
 #[test]
 fn a_file_cut_in_its_last_chunk_yields_every_message_of_the_complete_chunks() {

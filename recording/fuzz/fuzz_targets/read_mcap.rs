@@ -7,7 +7,7 @@ use std::io::Write;
 
 fuzz_target!(|data: &[u8]| {
     // The readers take a path: a file in /dev/shm keeps it off the disk.
-    let path = std::env::temp_dir().join(format!("logger-fuzz-{}.mcap", std::process::id()));
+    let path = std::env::temp_dir().join(format!("recording-fuzz-{}.mcap", std::process::id()));
     let Ok(mut f) = std::fs::File::create(&path) else {
         return;
     };
@@ -16,9 +16,9 @@ fuzz_target!(|data: &[u8]| {
     }
     drop(f);
     for attitudes in [true, false] {
-        if let Ok(rec) = logger::read_recording_with(&path, logger::ReadOptions { attitudes }) {
+        if let Ok(rec) = recording::read_recording_with(&path, recording::ReadOptions { attitudes }) {
             assert!(rec.recovered_bytes <= rec.total_bytes.max(8));
         }
     }
-    let _ = logger::reader::read_metadata(&path);
+    let _ = recording::reader::read_metadata(&path);
 });

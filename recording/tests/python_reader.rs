@@ -49,7 +49,8 @@ fn set_up_reader_venv() -> Result<PathBuf, String> {
     let ready = venv.join("ready");
     fs::create_dir_all(tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
     let lock = File::create(venv.with_extension("lock")).map_err(|e| e.to_string())?;
-    lock.lock().map_err(|e| format!("cannot lock {}: {e}", venv.display()))?;
+    lock.lock()
+        .map_err(|e| format!("cannot lock {}: {e}", venv.display()))?;
     if ready.exists() {
         return Ok(python);
     }
@@ -57,11 +58,20 @@ fn set_up_reader_venv() -> Result<PathBuf, String> {
     if venv.exists() {
         fs::remove_dir_all(&venv).map_err(|e| format!("{}: {e}", venv.display()))?;
     }
-    run_step("python3 -m venv", Command::new("python3").arg("-m").arg("venv").arg(&venv))?;
+    run_step(
+        "python3 -m venv",
+        Command::new("python3").arg("-m").arg("venv").arg(&venv),
+    )?;
     run_step(
         "pip install",
         Command::new(&python)
-            .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"])
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                "--disable-pip-version-check",
+            ])
             .args(["--no-input", "--retries", "1", "--timeout", "20", "-r"])
             .arg(&requirements),
     )?;
@@ -80,7 +90,11 @@ fn run_step(what: &str, command: &mut Command) -> Result<Output, String> {
         return Ok(out);
     }
     let stderr = String::from_utf8_lossy(&out.stderr);
-    let last = stderr.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+    let last = stderr
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("");
     Err(format!("{what} failed ({}): {}", out.status, last.trim()))
 }
 
@@ -136,7 +150,8 @@ fn f(v: &Value) -> f64 {
 
 #[test]
 fn python_mcap_ros2_decodes_every_channel_with_the_written_values() {
-    let Some(python) = reader_or_skip("python_mcap_ros2_decodes_every_channel_with_the_written_values")
+    let Some(python) =
+        reader_or_skip("python_mcap_ros2_decodes_every_channel_with_the_written_values")
     else {
         return;
     };
@@ -159,7 +174,7 @@ fn python_mcap_ros2_decodes_every_channel_with_the_written_values() {
         w.counts.values().sum::<u64>()
     );
     for (topic, schema) in py["schemas"].as_object().unwrap() {
-        let ch = logger::Channel::from_topic(topic).unwrap();
+        let ch = recording::Channel::from_topic(topic).unwrap();
         assert_eq!(schema.as_str().unwrap(), ch.schema().name());
     }
     assert_eq!(py["metadata"]["fuser"]["filter"], "paper");
@@ -252,15 +267,15 @@ fn python_mcap_ros2_reads_the_offline_writer_output_as_the_mcap_crate_writer_out
     let samples: Vec<_> = (0..3000).map(|i| sample(i, &mut rng)).collect();
     let attitudes: Vec<_> = (0..3000).map(|i| attitude(i, &mut rng)).collect();
     let meta = [("fuser", [("filter".to_owned(), "paper".to_owned())].into())];
-    let options = logger::RecorderOptions {
+    let options = recording::RecorderOptions {
         chunk_size_bytes: 64 << 10,
         compression_level: 1,
         ..test_options()
     };
     let (old, new) = (dir.path().join("old.mcap"), dir.path().join("new.mcap"));
-    logger::writer::write_session_with_mcap_writer(&old, &options, &meta, &samples, &attitudes)
+    recording::writer::write_session_with_mcap_writer(&old, &options, &meta, &samples, &attitudes)
         .unwrap();
-    logger::write_session(&new, &options, &meta, &samples, &attitudes).unwrap();
+    recording::write_session(&new, &options, &meta, &samples, &attitudes).unwrap();
 
     // WHEN Python decodes every message of both
     let (mut py_old, mut py_new) = (python_summary(python, &old), python_summary(python, &new));
