@@ -23,7 +23,6 @@
 //! [`write_session`], for offline tools).
 
 pub mod cdr;
-mod chunk;
 pub mod csv;
 pub mod offline_writer;
 pub mod reader;
