@@ -205,29 +205,21 @@ pub fn open_source(cfg: &Config) -> Result<Box<dyn Source>, Error> {
     }
 }
 
+/// The imu-reader's session record (a JSON object of strings): process, version and what the
+/// source says about itself.
 fn session_json(source: &dyn Source) -> String {
-    let mut s = format!(
-        "{{\"process\":\"imu-reader\",\"version\":\"{}\"",
-        env!("CARGO_PKG_VERSION")
-    );
-    for (k, v) in source.describe() {
-        s.push_str(&format!(",\"{}\":\"{}\"", json_escape(&k), json_escape(&v)));
-    }
-    s.push('}');
-    s
+    session_record(source.describe())
 }
 
-fn json_escape(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    for c in s.chars() {
-        match c {
-            '"' => out.push_str("\\\""),
-            '\\' => out.push_str("\\\\"),
-            c if (c as u32) < 0x20 => out.push_str(&format!("\\u{:04x}", c as u32)),
-            c => out.push(c),
-        }
+/// A session record: process and version, then `entries` (a later key replaces an earlier).
+fn session_record(entries: impl IntoIterator<Item = (String, String)>) -> String {
+    let mut record = serde_json::Map::new();
+    record.insert("process".to_owned(), "imu-reader".into());
+    record.insert("version".to_owned(), env!("CARGO_PKG_VERSION").into());
+    for (k, v) in entries {
+        record.insert(k, v.into());
     }
-    out
+    serde_json::Value::Object(record).to_string()
 }
 
 /// Runs until the source ends or SIGINT/SIGTERM arrives.
@@ -362,4 +354,28 @@ fn report(
     source.report_health(health);
     health_out.publish(*health)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_session_record_reads_back_as_the_strings_the_source_described() {
+        let entries = [
+            ("source".to_owned(), "replay".to_owned()),
+            (
+                "path".to_owned(),
+                "/data/\"quoted\" \\ back\tslash\n.mcap".to_owned(),
+            ),
+            ("device".to_owned(), "MTi-630 \u{1}\u{7f} é".to_owned()),
+        ];
+        let back = recording::writer::session_values(&session_record(entries.clone()));
+        assert_eq!(back["process"], "imu-reader");
+        assert_eq!(back["version"], env!("CARGO_PKG_VERSION"));
+        for (k, v) in &entries {
+            assert_eq!(&back[k], v, "{k}");
+        }
+        assert_eq!(back.len(), entries.len() + 2);
+    }
 }
