@@ -3,14 +3,37 @@
 
 use crate::util::*;
 use imu_reader::mti::emulator::{Emulator, EmulatorConfig, Fault, SentMessage, StartState};
+use recording::Recording;
 use shared::{Health, ImuSample, ProcessRole, SampleFlags};
-use std::path::PathBuf;
-use std::process::Stdio;
+use std::path::{Path, PathBuf};
+use std::process::{Output, Stdio};
 use std::time::{Duration, Instant};
 use xbus::{data_id, messages::OutputConfigEntry, Precision};
 
 fn port(emu: &Emulator) -> String {
     emu.port().display().to_string()
+}
+
+const WATCHDOG: Duration = Duration::from_secs(60);
+
+/// An emulated MTi, started with `config`.
+fn emulator(config: EmulatorConfig) -> Emulator {
+    Emulator::start(config).expect("emulator")
+}
+
+/// `attitude run --source mti --port <the emulator's> ARGS… -o OUTPUT`, which must succeed:
+/// the recording it wrote.
+fn run_on(sb: &Sandbox, emu: &Emulator, args: &[&str], output: &str) -> Recording {
+    let port = port(emu);
+    let mut all = vec!["run", "--source", "mti", "--port", &port];
+    all.extend_from_slice(args);
+    sb.run_recording(&all, output, WATCHDOG).1
+}
+
+/// `attitude import xbus INPUT -o OUTPUT`, which must succeed: its output and recording.
+fn import_xbus(sb: &Sandbox, input: &Path, output: &str) -> (Output, Recording) {
+    let input = input.to_str().expect("a UTF-8 path");
+    sb.run_recording(&["import", "xbus", input], output, WATCHDOG)
 }
 
 fn f32_exact<const N: usize>(v: [f64; N]) -> [f64; N] {
@@ -33,7 +56,7 @@ fn sent_at<'a>(sent: &'a [SentMessage], s: &ImuSample) -> &'a SentMessage {
         .unwrap_or_else(|| panic!("nothing was sent at tick {tick}"))
 }
 
-fn final_reader_health(rec: &recording::reader::Recording) -> Health {
+fn final_reader_health(rec: &Recording) -> Health {
     *rec.health
         .iter()
         .rfind(|h| h.role == ProcessRole::ImuReader as u32 && h.final_report == 1)
@@ -50,31 +73,13 @@ fn fixture(rel: &str) -> PathBuf {
 fn run_on_an_emulated_mti_records_every_sample_sent_with_its_exact_values() {
     // GIVEN an emulated MTi-30 that will send 300 messages once measuring
     let sb = Sandbox::new("mtirun");
-    let emu = Emulator::start(EmulatorConfig {
+    let emu = emulator(EmulatorConfig {
         max_messages: Some(300),
         ..EmulatorConfig::default()
-    })
-    .expect("emulator");
+    });
     // WHEN the pipeline configures it at 100 Hz and records for 5 s
-    let out = sb.run(
-        &[
-            "run",
-            "--source",
-            "mti",
-            "--port",
-            &port(&emu),
-            "--rate",
-            "100",
-            "--duration",
-            "5",
-            "--output",
-            "s.mcap",
-        ],
-        Duration::from_secs(60),
-    );
-    assert_success(&out);
+    let rec = run_on(&sb, &emu, &["--rate", "100", "--duration", "5"], "s.mcap");
     // THEN the recording has all 300, in order, no gap, float32-exact
-    let rec = recording::reader::read_recording(&sb.path("s.mcap")).expect("recording");
     assert!(rec.complete);
     let sent = emu.sent();
     assert_eq!(sent.len(), 300);
@@ -119,11 +124,10 @@ fn run_on_an_emulated_mti_records_every_sample_sent_with_its_exact_values() {
 fn a_hang_up_mid_run_is_reconnected_within_two_seconds_and_only_the_gap_is_lost() {
     // GIVEN an emulated MTi sending 500 messages at 100 Hz
     let sb = Sandbox::new("mtihangup");
-    let emu = Emulator::start(EmulatorConfig {
+    let emu = emulator(EmulatorConfig {
         max_messages: Some(500),
         ..EmulatorConfig::default()
-    })
-    .expect("emulator");
+    });
     let child = sb
         .command(&[
             "run",
@@ -154,7 +158,7 @@ fn a_hang_up_mid_run_is_reconnected_within_two_seconds_and_only_the_gap_is_lost(
     emu.inject(Fault::HangUp {
         down_for: Duration::from_millis(600),
     });
-    let out = wait_output(child, Duration::from_secs(60));
+    let out = wait_output(child, WATCHDOG);
     assert_success(&out);
     // THEN the reader came back within 2 s of the port reappearing
     let back = emu.reopened()[0];
@@ -167,7 +171,7 @@ fn a_hang_up_mid_run_is_reconnected_within_two_seconds_and_only_the_gap_is_lost(
     assert!(first_request - back < Duration::from_secs(2));
     // AND the recording has one gap, exactly the messages that never reached the reader,
     // from the first message to the last
-    let rec = recording::reader::read_recording(&sb.path("h.mcap")).expect("recording");
+    let rec = sb.read_recording("h.mcap");
     let sent = emu.sent();
     assert_eq!(sent.len(), 500);
     let s = &rec.samples;
@@ -213,7 +217,7 @@ fn no_configure_decodes_a_preconfigured_fp1632_ned_stream_and_sends_nothing() {
     // GIVEN a device someone set up with MT Manager: fp16.32 reals, quaternion in NED, streaming
     let sb = Sandbox::new("mtinoconf");
     let e = |data_id, freq_hz| OutputConfigEntry { data_id, freq_hz };
-    let emu = Emulator::start(EmulatorConfig {
+    let emu = emulator(EmulatorConfig {
         start: StartState::Measurement,
         outputs: vec![
             e(data_id::PACKET_COUNTER, 0xFFFF),
@@ -224,27 +228,10 @@ fn no_configure_decodes_a_preconfigured_fp1632_ned_stream_and_sends_nothing() {
         ],
         max_messages: Some(150),
         ..EmulatorConfig::default()
-    })
-    .expect("emulator");
+    });
     // WHEN the pipeline only listens
-    let out = sb.run(
-        &[
-            "run",
-            "--source",
-            "mti",
-            "--no-configure",
-            "--port",
-            &port(&emu),
-            "--duration",
-            "3",
-            "--output",
-            "n.mcap",
-        ],
-        Duration::from_secs(60),
-    );
-    assert_success(&out);
+    let rec = run_on(&sb, &emu, &["--no-configure", "--duration", "3"], "n.mcap");
     // THEN it recorded the whole stream, values as sent, quaternion turned into ENU
-    let rec = recording::reader::read_recording(&sb.path("n.mcap")).expect("recording");
     let sent = emu.sent();
     assert_eq!(rec.samples.len(), sent.len());
     for (i, (s, m)) in rec.samples.iter().zip(&sent).enumerate() {
@@ -272,13 +259,7 @@ fn no_configure_decodes_a_preconfigured_fp1632_ned_stream_and_sends_nothing() {
 fn import_xbus_turns_a_real_capture_into_a_recording_with_the_golden_values() {
     // GIVEN einride set 1 (MTi-G-710, float32; 100 messages, 4 of them GNSS only)
     let sb = Sandbox::new("mtiimport");
-    let input = fixture("einride-mti-g-710/1/output.bin");
-    let out = sb.run(
-        &["import", "xbus", input.to_str().unwrap(), "-o", "i.mcap"],
-        Duration::from_secs(60),
-    );
-    assert_success(&out);
-    let rec = recording::reader::read_recording(&sb.path("i.mcap")).expect("recording");
+    let (_, rec) = import_xbus(&sb, &fixture("einride-mti-g-710/1/output.bin"), "i.mcap");
     assert!(rec.complete);
     assert_eq!(rec.samples.len(), 96);
     // THEN the first sample is the golden first message: PacketCounter 43398, STF 51703123
@@ -319,13 +300,8 @@ fn import_xbus_skips_an_mtb_header_and_a_truncated_tail() {
     bytes.extend(std::fs::read(fixture("wartek69-chunked/large_dump_chunked_stream.bin")).unwrap());
     let input = sb.path("log.mtb");
     std::fs::write(&input, &bytes).unwrap();
-    let out = sb.run(
-        &["import", "xbus", input.to_str().unwrap(), "-o", "w.mcap"],
-        Duration::from_secs(60),
-    );
-    assert_success(&out);
+    let (out, rec) = import_xbus(&sb, &input, "w.mcap");
     // THEN all 42 (Euler orientation + DeltaV) become samples with a reference orientation
-    let rec = recording::reader::read_recording(&sb.path("w.mcap")).expect("recording");
     assert_eq!(rec.samples.len(), 42);
     assert!(rec.samples.iter().all(|s| s.has(SampleFlags::REFERENCE)));
     let h = final_reader_health(&rec);

@@ -20,6 +20,7 @@ fn comparable_sample(s: &ImuSample) -> ImuSample {
     ImuSample { t_host_ns: 0, ..*s }
 }
 
+/// A recording of the synthetic pipeline at 1 kHz for `duration`, nothing dropped.
 fn record(sb: &Sandbox, output: &str, duration: &str) -> Recording {
     let args = [
         "run",
@@ -30,20 +31,16 @@ fn record(sb: &Sandbox, output: &str, duration: &str) -> Recording {
         "1000",
         "--duration",
         duration,
-        "--output",
-        output,
     ];
-    assert_success(&sb.run(&args, WATCHDOG));
-    read_recording(&sb.path(output)).expect("read recording")
+    sb.run_recording(&args, output, WATCHDOG).1
 }
 
+/// `input` replayed through the pipeline into `output`: the new recording, and stderr.
 fn replay(sb: &Sandbox, input: &str, output: &str, extra: &[&str]) -> (Recording, String) {
     let source = format!("replay:{}", sb.path(input).display());
-    let mut args = vec!["run", "--source", &source, "--output", output];
+    let mut args = vec!["run", "--source", &source];
     args.extend_from_slice(extra);
-    let out = sb.run(&args, WATCHDOG);
-    assert_success(&out);
-    let rec = read_recording(&sb.path(output)).expect("read replayed recording");
+    let (out, rec) = sb.run_recording(&args, output, WATCHDOG);
     (rec, String::from_utf8_lossy(&out.stderr).into_owned())
 }
 
@@ -128,7 +125,7 @@ fn a_recording_cut_by_sigkill_replays_up_to_its_last_complete_chunk() {
     // GIVEN a recording whose logger was killed mid-run.
     let sb = Sandbox::new("replaykill");
     record_then_sigkill_logger(&sb, "k.mcap", Duration::from_millis(3500));
-    let killed = read_recording(&sb.path("k.mcap")).expect("read killed recording");
+    let killed = sb.read_recording("k.mcap");
     assert!(!killed.complete);
     assert!(killed.samples.len() >= 1000, "{}", killed.samples.len());
     // WHEN it is replayed.
@@ -182,7 +179,7 @@ fn bad_replay_inputs_are_refused_with_their_reason() {
     let out = sb.run(&["run", "--source", &own, "--output", "in.mcap"], WATCHDOG);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("also the recording's output"));
-    assert!(read_recording(&sb.path("in.mcap")).unwrap().complete);
+    assert!(sb.read_recording("in.mcap").complete);
 }
 
 fn assert_parts_continue_each_other(sb: &Sandbox, stem: &str) -> usize {

@@ -1,5 +1,6 @@
 //! Helpers for tests that run the real binary.
 
+use recording::Recording;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -55,6 +56,26 @@ impl Sandbox {
             .spawn()
             .expect("spawn attitude");
         wait_output(child, watchdog)
+    }
+
+    /// Runs `attitude ARGS… -o OUTPUT` under a watchdog; it must succeed. Gives its output
+    /// and the recording it wrote (OUTPUT is a name in the sandbox).
+    pub fn run_recording(
+        &self,
+        args: &[&str],
+        output: &str,
+        watchdog: Duration,
+    ) -> (Output, Recording) {
+        let mut args = args.to_vec();
+        args.extend(["-o", output]);
+        let out = self.run(&args, watchdog);
+        assert_success(&out);
+        (out, self.read_recording(output))
+    }
+
+    /// Reads back the recording `name` in the sandbox.
+    pub fn read_recording(&self, name: &str) -> Recording {
+        recording::read_recording(&self.path(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
     }
 
     pub fn spawn(&self, args: &[&str]) -> Child {

@@ -3,9 +3,7 @@
 //! readers see the same recording, the chunks hold the same records byte for byte, and the
 //! file's own CRCs and indexes are right.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use mcap::records::{op, Record};
 use recording::writer::write_session_with_mcap_writer;
 use recording::{read_recording, write_session, RecorderOptions, RecorderStats};

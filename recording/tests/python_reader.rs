@@ -7,9 +7,7 @@
 //! module) each test prints one line saying it was skipped and passes, unless
 //! `ATTITUDE_REQUIRE_PYTHON_READER=1` (set by `.ci/run`) makes that a failure.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use serde_json::Value;
 use std::fs::{self, File};
 use std::io::Write as _;

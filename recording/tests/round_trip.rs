@@ -1,8 +1,6 @@
 //! A recording written by the Recorder reads back bit for bit.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use recording::read_recording;
 
 #[test]

@@ -1,9 +1,7 @@
 //! A killed logger leaves a file whose complete chunks are all readable; no bytes make the
 //! reader panic.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use recording::{read_recording, ReadError};
 
 #[test]

@@ -1,9 +1,7 @@
 //! The wartek69 capture, which a real serial read() split at arbitrary
 //! points, decodes identically however it is chunked.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use proptest::prelude::*;
 use xbus::{decode_mtdata2, Counters, Decoder};
 

@@ -1,8 +1,6 @@
 //! The real captures in tests/data decode cleanly and match their golden decodes.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use xbus::messages::{parse_output_configuration, OutputConfigEntry, FREQ_MAX};
 use xbus::mtdata2::{GnssPvt, UtcTime};
 use xbus::{data_id, decode_mtdata2, CoordFrame, DataFormat, MtData2Sample, Precision};
