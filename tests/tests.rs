@@ -6,4 +6,6 @@ mod offline;
 mod pipeline;
 mod replay;
 mod services;
+mod synth;
+mod tune_bench;
 mod util;

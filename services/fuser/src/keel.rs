@@ -202,6 +202,37 @@ fn lowpass_gain(dt: f64, tau: f64) -> f64 {
     }
 }
 
+/// The low-pass gains for one step length: computed again only when `dt` changes (it rarely
+/// does), since three `exp` calls would be a fifth of a step's cost.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Gains {
+    dt: f64,
+    disturbance: f64,
+    rest: f64,
+    rest_smooth: f64,
+}
+
+impl Gains {
+    fn for_step(&mut self, p: &Params, dt: f64) -> Self {
+        if dt != self.dt {
+            *self = Self {
+                dt,
+                disturbance: lowpass_gain(dt, p.disturbance_time_constant_s),
+                rest: lowpass_gain(dt, p.rest_time_constant_s),
+                rest_smooth: lowpass_gain(dt, 0.1 * p.rest_time_constant_s),
+            };
+        }
+        *self
+    }
+}
+
+const NO_GAINS: Gains = Gains {
+    dt: 0.0,
+    disturbance: 0.0,
+    rest: 0.0,
+    rest_smooth: 0.0,
+};
+
 /// The learnt magnetic reference: norm and dip of the undisturbed field.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct MagReference {
@@ -218,7 +249,9 @@ struct Monitors {
     disturbance_power: f64,
     /// Seconds of accelerometer samples skipped in a row.
     acc_rejected_s: f64,
-    /// Rest test means.
+    /// Rest test: the signals with vibration filtered out, and their means.
+    rest_gyro_smooth: Vector3<f64>,
+    rest_acc_smooth: Vector3<f64>,
     rest_gyro_mean: Vector3<f64>,
     rest_acc_mean: Vector3<f64>,
     /// Variance of the gyro about its mean, (rad/s)² per axis.
@@ -237,6 +270,8 @@ impl Monitors {
             acc_mean: acc,
             disturbance_power: 0.0,
             acc_rejected_s: 0.0,
+            rest_gyro_smooth: Vector3::from(gyro),
+            rest_acc_smooth: acc,
             rest_gyro_mean: Vector3::from(gyro),
             rest_acc_mean: acc,
             rest_gyro_var: 0.0,
@@ -254,6 +289,7 @@ pub struct Keel {
     coeffs: Coeffs,
     state: ErrorState,
     monitors: Monitors,
+    gains: Gains,
 }
 
 impl Keel {
@@ -264,6 +300,7 @@ impl Keel {
             coeffs: Coeffs::new(&params),
             state: initial_state(&params),
             monitors: Monitors::new(None, [0.0; 3]),
+            gains: NO_GAINS,
             params,
         })
     }
@@ -278,10 +315,10 @@ impl Keel {
         self.monitors.disturbance_power.sqrt()
     }
 
-    fn correct_acc(&mut self, acc: [f64; 3], dt: f64) -> u32 {
+    fn correct_acc(&mut self, acc: [f64; 3], dt: f64, gains: Gains) -> u32 {
         let m = &mut self.monitors;
         let a = Vector3::from(acc);
-        let k = lowpass_gain(dt, self.params.disturbance_time_constant_s);
+        let k = gains.disturbance;
         m.acc_mean += (a - m.acc_mean) * k;
         let departure = (a - m.acc_mean).norm_squared();
         m.disturbance_power += (departure - m.disturbance_power) * k;
@@ -311,21 +348,34 @@ impl Keel {
         status
     }
 
-    fn correct_rest(&mut self, gyro: [f64; 3], acc: Option<[f64; 3]>, dt: f64) -> u32 {
+    fn correct_rest(
+        &mut self,
+        gyro: [f64; 3],
+        acc: Option<[f64; 3]>,
+        dt: f64,
+        gains: Gains,
+    ) -> u32 {
         let p = &self.params;
         let m = &mut self.monitors;
         let Some(acc) = acc else {
             m.rest_s = 0.0;
             return 0;
         };
-        let k = lowpass_gain(dt, p.rest_time_constant_s);
+        // A vehicle on the ground with its rotors turning is at rest too: the test looks at the
+        // signals smoothed over a tenth of the rest time constant (rotor vibration, even
+        // aliased to a few Hz, averages out) against their mean.
+        let (k, k_smooth) = (gains.rest, gains.rest_smooth);
         let (w, a) = (Vector3::from(gyro), Vector3::from(acc));
-        m.rest_gyro_mean += (w - m.rest_gyro_mean) * k;
-        m.rest_acc_mean += (a - m.rest_acc_mean) * k;
-        let gyro_dev2 = (w - m.rest_gyro_mean).norm_squared();
-        m.rest_gyro_var += (gyro_dev2 / 3.0 - m.rest_gyro_var) * k;
-        let steady = gyro_dev2 <= p.rest_gyro_threshold_radps.powi(2)
-            && (a - m.rest_acc_mean).norm_squared() <= p.rest_acc_threshold_mps2.powi(2);
+        m.rest_gyro_smooth += (w - m.rest_gyro_smooth) * k_smooth;
+        m.rest_acc_smooth += (a - m.rest_acc_smooth) * k_smooth;
+        m.rest_gyro_mean += (m.rest_gyro_smooth - m.rest_gyro_mean) * k;
+        m.rest_acc_mean += (m.rest_acc_smooth - m.rest_acc_mean) * k;
+        // The bias observation's noise is the raw gyro's spread, vibration included.
+        m.rest_gyro_var += ((w - m.rest_gyro_mean).norm_squared() / 3.0 - m.rest_gyro_var) * k;
+        let steady = (m.rest_gyro_smooth - m.rest_gyro_mean).norm_squared()
+            <= p.rest_gyro_threshold_radps.powi(2)
+            && (m.rest_acc_smooth - m.rest_acc_mean).norm_squared()
+                <= p.rest_acc_threshold_mps2.powi(2);
         m.rest_s = if steady { m.rest_s + dt } else { 0.0 };
         if m.rest_s < p.rest_min_s || dt <= 0.0 {
             return 0;
@@ -422,11 +472,12 @@ impl Estimator for Keel {
     }
 
     fn correct(&mut self, input: &Input, dt_s: f64) -> u32 {
+        let gains = self.gains.for_step(&self.params, dt_s);
         let mut status = match input.acc_mps2 {
-            Some(acc) => self.correct_acc(acc, dt_s),
+            Some(acc) => self.correct_acc(acc, dt_s, gains),
             None => AttitudeStatus::NO_ACC_UPDATE,
         };
-        status |= self.correct_rest(input.gyro_radps, input.acc_mps2, dt_s);
+        status |= self.correct_rest(input.gyro_radps, input.acc_mps2, dt_s, gains);
         if let (Some(mag), true) = (input.mag, self.params.magnetometer) {
             status |= self.correct_mag(mag, dt_s);
         }

@@ -7,11 +7,13 @@
 //! - [`error_state`]: the error-state quaternion Kalman core of `mekf` and `keel`;
 //! - [`mekf`]: the plain multiplicative quaternion filter;
 //! - [`keel`]: the default filter (adaptive trust, bias learning, magnetometer heading);
+//! - [`allan`]: Allan deviation and the noise terms read off it (`attitude tune`);
 //! - [`baselines`]: accelerometer-only and gyro-only solutions the paper compares against;
 //! - [`eval`]: attitude errors against a reference;
 //! - [`compare`]: bit-for-bit comparison of attitudes (`attitude verify`);
 //! - [`service`]: the event-driven fuser process.
 
+pub mod allan;
 pub mod baselines;
 pub mod compare;
 pub mod error_state;
