@@ -7,7 +7,8 @@
 //! - [`time`]: SampleTimeFine unwrapping and PacketCounter gap tracking;
 //! - [`source`]: [`MtiSource`], the [`crate::source::Source`] that keeps a session alive across
 //!   cable faults (reconnect with backoff, reconfigure, gaps counted);
-//! - [`emulator`]: an MTi emulator on a pseudo-terminal, for tests and by hand;
+//! - `emulator` (with the `emulator` feature): an MTi emulator on a pseudo-terminal, for tests
+//!   and by hand (the `mti-emulator` binary);
 //! - [`import`]: a raw Xbus byte dump or MT Manager `.mtb` log → an MCAP recording.
 //!
 //! ```no_run
@@ -22,6 +23,7 @@
 //! ```
 
 pub mod decode;
+#[cfg(feature = "emulator")]
 pub mod emulator;
 pub mod import;
 pub mod session;
