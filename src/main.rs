@@ -15,10 +15,7 @@ use config::CommonArgs;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// Exit codes: 0 success, 1 the pipeline, a service or an offline tool failed (a bad input
-/// file; `verify`: the attitude is not reproduced), 2 bad command line or configuration.
-const EXIT_FAILURE: u8 = 1;
-const EXIT_USAGE: u8 = 2;
+use shared::exit::USAGE as EXIT_USAGE;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -286,9 +283,29 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::from(EXIT_FAILURE)
+            ExitCode::from(exit_code(&e))
         }
     }
+}
+
+/// The exit code of a failed command (see [`shared::exit`]): from the first error in the
+/// chain that says what kind of failure it is; [`shared::exit::FAILURE`] otherwise.
+fn exit_code(e: &anyhow::Error) -> u8 {
+    for cause in e.chain() {
+        if let Some(logger) = cause.downcast_ref::<logger::Error>() {
+            return logger.exit_code();
+        }
+        if cause.is::<shared::config::ConfigError>() {
+            return shared::exit::USAGE;
+        }
+        if cause.is::<shared::ipc::IpcError>() {
+            return shared::exit::IPC;
+        }
+        if cause.is::<recording::WriteError>() {
+            return shared::exit::RECORDING;
+        }
+    }
+    shared::exit::FAILURE
 }
 
 /// Which global options were given on the command line (not only defaulted).

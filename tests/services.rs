@@ -140,3 +140,30 @@ fn reader_and_fuser_run_with_real_time_scheduling_when_the_system_allows_it() {
         "{stderr}"
     );
 }
+
+#[test]
+fn a_service_that_cannot_join_its_pipeline_exits_with_code_3_and_says_why() {
+    // GIVEN a reader publishing in the default (live) flow, its services made.
+    let sb = Sandbox::new("exitipc");
+    let mut reader = sb.spawn(&[
+        "imu-reader",
+        "--rate",
+        "200",
+        "--duration",
+        "20",
+        "--wait-for-subscribers",
+        "1",
+    ]);
+    std::thread::sleep(Duration::from_millis(1000));
+    // WHEN a logger of the same prefix comes with the other flow mode.
+    let out = sb.run(
+        &["logger", "--flow", "as-fast-as-possible", "-o", "x.mcap"],
+        STOP,
+    );
+    signal(&reader, SIGTERM);
+    let _ = wait_status(&mut reader, STOP);
+    // THEN it exits with the IPC code, naming the flow mode as the thing to check.
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    assert!(err.contains("flow"), "{err}");
+}

@@ -23,6 +23,9 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::waitset::WaitSetGuard;
@@ -96,60 +99,73 @@ pub const SERVICE_CREATION_TIMEOUT: Duration = Duration::from_secs(15);
 /// delivery is counted.
 const STALLED_SUBSCRIBER_TIMEOUT: Duration = Duration::from_secs(10);
 
-/// Errors of the IPC layer, each naming the service or node concerned.
+/// An error as iceoryx2 (or this layer) reported it, kept with its type: a caller can
+/// `downcast_ref` it to, say, `PublisherCreateError` and match on the variant.
+pub type Iceoryx2Error = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// Errors of the IPC layer, each naming the service or node concerned, with iceoryx2's error
+/// as the source.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
-    /// A name was not accepted by iceoryx2.
-    #[error("invalid iceoryx2 name {name:?}: {reason}")]
+    /// A name was not accepted (by iceoryx2, or the prefix by the pipeline's rules).
+    #[error("invalid iceoryx2 name {name:?}: {source}")]
     BadName {
         /// The name.
         name: String,
-        /// iceoryx2's reason.
-        reason: String,
+        /// Why.
+        #[source]
+        source: Iceoryx2Error,
     },
     /// The node could not be created.
-    #[error("cannot create iceoryx2 node {name:?}: {reason}")]
+    #[error("cannot create iceoryx2 node {name:?}: {source}")]
     Node {
         /// The node name.
         name: String,
-        /// iceoryx2's reason.
-        reason: String,
+        /// iceoryx2's error.
+        #[source]
+        source: Iceoryx2Error,
     },
     /// A service could not be opened or created.
-    #[error("cannot open service {service:?}: {reason}{hint}")]
+    #[error("cannot open service {service:?}: {source}{hint}")]
     Service {
         /// The service name.
         service: String,
-        /// iceoryx2's reason.
-        reason: String,
+        /// iceoryx2's error.
+        #[source]
+        source: Iceoryx2Error,
         /// What to check.
         hint: &'static str,
     },
     /// A port (publisher, subscriber, notifier, listener) could not be created.
-    #[error("cannot create {port} on {service:?}: {reason}")]
+    #[error("cannot create {port} on {service:?}: {source}")]
     Port {
         /// Which kind of port.
         port: &'static str,
         /// The service name.
         service: String,
-        /// iceoryx2's reason.
-        reason: String,
+        /// iceoryx2's error.
+        #[source]
+        source: Iceoryx2Error,
     },
     /// Sending or receiving failed.
-    #[error("{op} on {service:?} failed: {reason}")]
+    #[error("{op} on {service:?} failed: {source}")]
     Transfer {
         /// What was attempted.
         op: &'static str,
         /// The service name.
         service: String,
-        /// iceoryx2's reason.
-        reason: String,
+        /// iceoryx2's error.
+        #[source]
+        source: Iceoryx2Error,
     },
-    /// The WaitSet could not be created or run.
-    #[error("waitset: {reason}")]
+    /// The WaitSet could not be created, attached to or run.
+    #[error("waitset ({what}): {source}")]
     WaitSet {
-        /// iceoryx2's reason.
-        reason: String,
+        /// What was attempted.
+        what: &'static str,
+        /// iceoryx2's error.
+        #[source]
+        source: Iceoryx2Error,
     },
     /// Waiting for subscribers timed out.
     #[error("no {wanted} subscriber(s) on {service:?} after {waited:?} (found {found})")]
@@ -168,8 +184,18 @@ pub enum IpcError {
     Interrupted,
 }
 
-fn reason(e: impl Debug) -> String {
-    format!("{e:?}")
+impl IpcError {
+    /// A WaitSet error: `source` is what failed (an iceoryx2 error, or a message).
+    pub fn waitset(what: &'static str, source: impl Into<Iceoryx2Error>) -> Self {
+        Self::WaitSet {
+            what,
+            source: source.into(),
+        }
+    }
+}
+
+fn boxed(e: impl std::error::Error + Send + Sync + 'static) -> Iceoryx2Error {
+    Box::new(e)
 }
 
 /// The node of one process, in the pipeline's namespace.
@@ -189,13 +215,13 @@ impl Pipeline {
     pub fn open_named(node_name: &str, common: &CommonConfig) -> Result<Self, IpcError> {
         common.validate().map_err(|e| IpcError::BadName {
             name: common.prefix.clone(),
-            reason: e.to_string(),
+            source: boxed(e),
         })?;
         let config = domain_config(&common.prefix)?;
         let name = format!("{}-{}", common.prefix, node_name);
         let node_name: NodeName = name.as_str().try_into().map_err(|e| IpcError::BadName {
             name: name.clone(),
-            reason: reason(e),
+            source: boxed(e),
         })?;
         let node = NodeBuilder::new()
             .name(&node_name)
@@ -204,7 +230,7 @@ impl Pipeline {
             .create::<ipc::Service>()
             .map_err(|e| IpcError::Node {
                 name,
-                reason: reason(e),
+                source: boxed(e),
             })?;
         // iceoryx2 installs its SIGINT/SIGTERM handler on the first termination check, not when
         // the node is made. Until then SIGTERM kills the process, and one killed while creating
@@ -258,12 +284,17 @@ impl Pipeline {
             .open_or_create()
             .map_err(|e| IpcError::Service {
                 service: name.clone(),
-                hint: if format!("{e:?}").contains("Overflow") {
+                hint: if matches!(
+                    e,
+                    PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                        PublishSubscribeOpenError::IncompatibleOverflowBehavior
+                    )
+                ) {
                     " (the service exists with the other flow mode: every process of one pipeline needs the same `flow`)"
                 } else {
                     ""
                 },
-                reason: reason(e),
+                source: boxed(e),
             })?;
         Ok((name, factory))
     }
@@ -278,7 +309,7 @@ impl Pipeline {
             .open_or_create()
             .map_err(|e| IpcError::Service {
                 service: name.to_owned(),
-                reason: reason(e),
+                source: boxed(e),
                 hint: "",
             })
     }
@@ -329,7 +360,7 @@ impl Pipeline {
             .map_err(|e| IpcError::Port {
                 port: "publisher",
                 service: name.clone(),
-                reason: reason(e),
+                source: boxed(e),
             })?;
         let notifier = events
             .notifier_builder()
@@ -337,7 +368,7 @@ impl Pipeline {
             .map_err(|e| IpcError::Port {
                 port: "notifier",
                 service: name.clone(),
-                reason: reason(e),
+                source: boxed(e),
             })?;
         Ok(Outbox {
             name,
@@ -381,7 +412,7 @@ impl Pipeline {
             .map_err(|e| IpcError::Port {
                 port: "subscriber",
                 service: name.clone(),
-                reason: reason(e),
+                source: boxed(e),
             })?;
         let listener = if woken {
             Some(
@@ -391,7 +422,7 @@ impl Pipeline {
                     .map_err(|e| IpcError::Port {
                         port: "listener",
                         service: name.clone(),
-                        reason: reason(e),
+                        source: boxed(e),
                     })?,
             )
         } else {
@@ -433,7 +464,7 @@ pub fn domain_config(prefix: &str) -> Result<Config, IpcError> {
     let resource = format!("iox2_{prefix}_");
     config.global.prefix = FileName::new(resource.as_bytes()).map_err(|e| IpcError::BadName {
         name: resource.clone(),
-        reason: reason(e),
+        source: boxed(e),
     })?;
     // Services are created by whichever process comes first while the others wait for it to
     // finish. iceoryx2 waits 1 s by default; a loaded machine with a busy disk (creation
@@ -446,7 +477,7 @@ pub fn domain_config(prefix: &str) -> Result<Config, IpcError> {
 fn service_name(name: &str) -> Result<ServiceName, IpcError> {
     name.try_into().map_err(|e| IpcError::BadName {
         name: name.to_owned(),
-        reason: reason(e),
+        source: boxed(e),
     })
 }
 
@@ -469,7 +500,7 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Outbox<T> {
             .map_err(|e| IpcError::Transfer {
                 op: "send",
                 service: self.name.clone(),
-                reason: reason(e),
+                source: boxed(e),
             })?;
         self.notify()?;
         Ok(delivered)
@@ -483,7 +514,7 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Outbox<T> {
             .map_err(|e| IpcError::Transfer {
                 op: "notify",
                 service: self.name.clone(),
-                reason: reason(e),
+                source: boxed(e),
             })
     }
 
@@ -496,7 +527,7 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Outbox<T> {
             .map_err(|e| IpcError::Transfer {
                 op: "update connections",
                 service: self.name.clone(),
-                reason: reason(e),
+                source: boxed(e),
             })
     }
 
@@ -561,7 +592,7 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Inbox<T> {
             .as_ref()
             .map(|listener| waitset.attach_notification(listener))
             .transpose()
-            .map_err(|e| IpcError::WaitSet { reason: reason(e) })
+            .map_err(|e| IpcError::waitset("attach a subscriber", boxed(e)))
     }
 
     /// Consumes pending wake-ups, then hands every queued sample to `f`; returns how many.
@@ -586,14 +617,14 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Inbox<T> {
             listener.try_wait(|_| {}).map_err(|e| IpcError::Transfer {
                 op: "consume events",
                 service: self.name.clone(),
-                reason: reason(e),
+                source: boxed(e),
             })?;
         }
         let mut n = 0;
         while let Some(sample) = self.subscriber.receive().map_err(|e| IpcError::Transfer {
             op: "receive",
             service: self.name.clone(),
-            reason: reason(e),
+            source: boxed(e),
         })? {
             if let Err(e) = f(sample.payload()) {
                 return Ok(Err(e));
@@ -614,7 +645,7 @@ pub fn waitset() -> Result<WaitSet<ipc::Service>, IpcError> {
     WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()
-        .map_err(|e| IpcError::WaitSet { reason: reason(e) })
+        .map_err(|e| IpcError::waitset("create", boxed(e)))
 }
 
 #[cfg(test)]
@@ -631,5 +662,29 @@ mod tests {
     fn data_queues_hold_at_least_one_second_at_2khz() {
         assert!(Topic::Imu.buffer_size() >= 2000);
         assert!(Topic::Attitude.buffer_size() >= 2000);
+    }
+
+    #[test]
+    fn a_refused_name_keeps_the_error_that_refused_it_as_its_source() {
+        use std::error::Error as _;
+        let common = CommonConfig {
+            prefix: "no/slashes".to_owned(),
+            ..CommonConfig::default()
+        };
+        let Err(err) = Pipeline::open_named("t", &common) else {
+            panic!("a prefix with a slash was accepted");
+        };
+        let source = err.source().expect("a source");
+        assert!(
+            source
+                .downcast_ref::<crate::config::ConfigError>()
+                .is_some(),
+            "{source:?}"
+        );
+        // iceoryx2's own refusal of a file name, as iceoryx2 typed it.
+        let err = domain_config("a/b").expect_err("a slash in a file name");
+        assert!(matches!(err, IpcError::BadName { .. }));
+        let source = err.source().expect("iceoryx2's error");
+        assert!(err.to_string().ends_with(&source.to_string()), "{err}");
     }
 }

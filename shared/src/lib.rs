@@ -6,6 +6,7 @@
 //! beside the checkout.
 
 pub mod config;
+pub mod exit;
 pub mod frames;
 pub mod ipc;
 pub mod latency;

@@ -275,24 +275,21 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         health: Health::new(ProcessRole::Fuser),
     });
     let waitset = ipc::waitset()?;
-    let on_sample = samples_in
-        .attach(&waitset)?
-        .ok_or_else(|| IpcError::WaitSet {
-            reason: "the sample subscriber has no listener".to_owned(),
-        })?;
+    let on_sample = samples_in.attach(&waitset)?.ok_or_else(|| {
+        IpcError::waitset(
+            "attach the samples",
+            "the sample subscriber has no listener",
+        )
+    })?;
     let on_tick = waitset
         .attach_interval(Duration::from_secs_f64(cfg.health_period_s.max(0.01)))
-        .map_err(|e| IpcError::WaitSet {
-            reason: format!("{e:?}"),
-        })?;
+        .map_err(|e| IpcError::waitset("attach the health timer", e))?;
     // Receiving attaches this subscriber to publishers that appeared since; a reader in
     // as-fast-as-possible mode fills a queue in milliseconds and cannot wait for a subscriber
     // that has not attached yet, so attach on a short period, not only on the first wake-up.
     let on_attach = waitset
         .attach_interval(ATTACH_PERIOD)
-        .map_err(|e| IpcError::WaitSet {
-            reason: format!("{e:?}"),
-        })?;
+        .map_err(|e| IpcError::waitset("attach the attach timer", e))?;
     let mut failure: Option<IpcError> = None;
     let drain = |failure: &mut Option<IpcError>| {
         let mut r = runner.borrow_mut();
@@ -335,9 +332,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     if let Some(e) = failure {
         return Err(e.into());
     }
-    outcome.map_err(|e| IpcError::WaitSet {
-        reason: format!("{e:?}"),
-    })?;
+    outcome.map_err(|e| IpcError::waitset("wait for samples", e))?;
     let r = runner.borrow();
     let report = RunReport {
         samples_in: r.health.samples_in,

@@ -266,12 +266,13 @@ pub enum Error {
 }
 
 impl Error {
-    /// The process exit code for this error: 2 configuration, 3 IPC, 4 recording.
+    /// The process exit code for this error ([`shared::exit`]): bad configuration, IPC, or
+    /// the recording could not be written.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Error::Config { .. } => 2,
-            Error::Ipc { .. } => 3,
-            Error::Write { .. } => 4,
+            Error::Config { .. } => shared::exit::USAGE,
+            Error::Ipc { .. } => shared::exit::IPC,
+            Error::Write { .. } => shared::exit::RECORDING,
         }
     }
 }
@@ -690,11 +691,9 @@ fn event_loop(
     stop: &AtomicBool,
 ) -> Result<StopCause, Error> {
     let ws = waitset().map_err(ipc("create the waitset"))?;
-    let attach = |e| Error::Ipc {
+    let attach = |e: iceoryx2::waitset::WaitSetAttachmentError| Error::Ipc {
         what: "attach to the waitset",
-        source: IpcError::WaitSet {
-            reason: format!("{e:?}"),
-        },
+        source: IpcError::waitset("attach", e),
     };
     let attach_inbox = |e| Error::Ipc {
         what: "attach to the waitset",
@@ -751,9 +750,7 @@ fn event_loop(
         }
         Err(e) => Err(Error::Ipc {
             what: "wait for messages",
-            source: IpcError::WaitSet {
-                reason: format!("{e:?}"),
-            },
+            source: IpcError::waitset("run", e),
         }),
     }
 }
