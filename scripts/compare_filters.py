@@ -300,8 +300,10 @@ def manifest_entries(directory: Path):
     if not m.exists():
         return None
     doc = json.loads(m.read_text())
-    entries = doc if isinstance(doc, list) else next(
-        (v for k, v in doc.items() if isinstance(v, list)), [])
+    # The list of file entries: the document itself, or its "files" (or first list of objects).
+    entries = doc if isinstance(doc, list) else doc.get("files") or next(
+        (v for v in doc.values()
+         if isinstance(v, list) and v and all(isinstance(e, dict) for e in v)), [])
     out = []
     for e in entries:
         f = e.get("file") or e.get("path") or e.get("csv")

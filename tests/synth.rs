@@ -85,7 +85,7 @@ fn synth_writes_the_hard_set_with_a_manifest_that_fuse_and_eval_read() {
         ],
         WATCHDOG,
     ));
-    let rec = logger::read_recording(&sb.path("m.mcap")).unwrap();
+    let rec = recording::read_recording(&sb.path("m.mcap")).unwrap();
     assert_eq!(rec.samples.len(), 300);
     assert!(rec.samples.iter().all(|s| s.has(SampleFlags::MAG)));
     let field = rec.samples[0].mag_au;
@@ -136,7 +136,7 @@ fn synth_static_writes_a_recording_with_the_noise_density_asked_for() {
         "static.mcap",
     ];
     assert_success(&sb.run(&args, WATCHDOG));
-    let rec = logger::read_recording(&sb.path("static.mcap")).unwrap();
+    let rec = recording::read_recording(&sb.path("static.mcap")).unwrap();
     assert_eq!(rec.samples.len(), 6000);
     assert_eq!(rec.metadata["imu-reader"]["source"], "synthetic");
     // White noise of density N at 100 Hz: per-sample std N·√100.

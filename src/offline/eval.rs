@@ -8,7 +8,7 @@ use super::load;
 use crate::summary::{render_accuracy, Accuracy, AccuracySeries, MatchBy};
 use anyhow::{bail, Result};
 use fuser::eval::WindowErrors;
-use logger::Recording;
+use recording::Recording;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::Path;

@@ -350,7 +350,7 @@ fn write_file(path: &Path, cfg: &SyntheticConfig) -> Result<(u64, bool)> {
             .into_iter()
             .map(|(k, v)| (k.to_owned(), v))
             .collect();
-            logger::write_session(
+            recording::write_session(
                 path,
                 &offline_options(),
                 &[("session", session), ("imu-reader", reader_meta)],

@@ -140,7 +140,7 @@ struct Series {
     acc: [Vec<f64>; 3],
 }
 
-fn series(rec: &logger::Recording, notes: &mut Vec<String>) -> Result<Series> {
+fn series(rec: &recording::Recording, notes: &mut Vec<String>) -> Result<Series> {
     let mut s = Series {
         t_ns: Vec::with_capacity(rec.samples.len()),
         gyro: Default::default(),

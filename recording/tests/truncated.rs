@@ -1,10 +1,8 @@
 //! A killed logger leaves a file whose complete chunks are all readable; no bytes make the
 //! reader panic.
 
-mod common;
-
-use common::*;
-use logger::{read_recording, ReadError};
+use crate::common::*;
+use recording::{read_recording, ReadError};
 
 #[test]
 fn a_file_cut_in_its_last_chunk_yields_every_message_of_the_complete_chunks() {
