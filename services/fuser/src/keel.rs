@@ -27,7 +27,7 @@
 //! # let _ = filter;
 //! ```
 
-use crate::error_state::{heading_residual, level_from_acc, ErrorState};
+use crate::error_state::{heading_residual, level_from_acc, ErrorState, BIAS};
 use crate::filter::{non_negative, positive, ParamError};
 use crate::harness::{Estimate, Estimator, Input};
 use crate::mekf::{DIVERGED_ATTITUDE_VAR, INITIAL_HEADING_SIGMA, INITIAL_TILT_SIGMA};
@@ -80,6 +80,10 @@ pub struct Params {
     pub rest_min_s: f64,
     /// Time constant of the means the rest test compares against, s. Default 0.5. Valid: > 0.
     pub rest_time_constant_s: f64,
+    /// Smoothing of the signals before the rest test, s (0 = none): above 0, rotor vibration
+    /// on a vehicle standing still averages out, but so does the unsteadiness of a slow
+    /// manoeuvre. Default 0. Valid: ≥ 0.
+    pub rest_smoothing_s: f64,
     /// Use the magnetometer for heading when samples carry a field. Default true.
     pub magnetometer: bool,
     /// Heading noise of the magnetometer, rad·√s (rad/√Hz). Default 0.05. Valid: > 0.
@@ -117,6 +121,7 @@ impl Default for Params {
             rest_acc_threshold_mps2: 0.5,
             rest_min_s: 1.5,
             rest_time_constant_s: 0.5,
+            rest_smoothing_s: 0.0,
             magnetometer: true,
             mag_noise_density: 0.05,
             mag_norm_tolerance: 0.1,
@@ -152,6 +157,7 @@ impl Params {
         non_negative("keel.rest_acc_threshold_mps2", self.rest_acc_threshold_mps2)?;
         positive("keel.rest_min_s", self.rest_min_s)?;
         positive("keel.rest_time_constant_s", self.rest_time_constant_s)?;
+        non_negative("keel.rest_smoothing_s", self.rest_smoothing_s)?;
         positive("keel.mag_noise_density", self.mag_noise_density)?;
         positive("keel.mag_norm_tolerance", self.mag_norm_tolerance)?;
         positive("keel.mag_dip_tolerance_rad", self.mag_dip_tolerance_rad)?;
@@ -219,7 +225,11 @@ impl Gains {
                 dt,
                 disturbance: lowpass_gain(dt, p.disturbance_time_constant_s),
                 rest: lowpass_gain(dt, p.rest_time_constant_s),
-                rest_smooth: lowpass_gain(dt, 0.1 * p.rest_time_constant_s),
+                rest_smooth: if p.rest_smoothing_s > 0.0 {
+                    lowpass_gain(dt, p.rest_smoothing_s)
+                } else {
+                    1.0
+                },
             };
         }
         *self
@@ -361,9 +371,8 @@ impl Keel {
             m.rest_s = 0.0;
             return 0;
         };
-        // A vehicle on the ground with its rotors turning is at rest too: the test looks at the
-        // signals smoothed over a tenth of the rest time constant (rotor vibration, even
-        // aliased to a few Hz, averages out) against their mean.
+        // The test compares the signals (smoothed over `rest_smoothing_s`, if asked) with their
+        // means.
         let (k, k_smooth) = (gains.rest, gains.rest_smooth);
         let (w, a) = (Vector3::from(gyro), Vector3::from(acc));
         m.rest_gyro_smooth += (w - m.rest_gyro_smooth) * k_smooth;
@@ -372,8 +381,16 @@ impl Keel {
         m.rest_acc_mean += (m.rest_acc_smooth - m.rest_acc_mean) * k;
         // The bias observation's noise is the raw gyro's spread, vibration included.
         m.rest_gyro_var += ((w - m.rest_gyro_mean).norm_squared() / 3.0 - m.rest_gyro_var) * k;
-        let steady = (m.rest_gyro_smooth - m.rest_gyro_mean).norm_squared()
-            <= p.rest_gyro_threshold_radps.powi(2)
+        // Steady is not enough: a steady spin about the vertical is steady too. The mean rate
+        // must also be one the bias could explain, within three of its standard deviations.
+        let bias_explains_rate = (0..3).all(|i| {
+            let sigma = self.state.p[(BIAS + i, BIAS + i)].max(0.0).sqrt();
+            (m.rest_gyro_mean[i] - self.state.bias[i]).abs()
+                <= p.rest_gyro_threshold_radps + 3.0 * sigma
+        });
+        let steady = bias_explains_rate
+            && (m.rest_gyro_smooth - m.rest_gyro_mean).norm_squared()
+                <= p.rest_gyro_threshold_radps.powi(2)
             && (m.rest_acc_smooth - m.rest_acc_mean).norm_squared()
                 <= p.rest_acc_threshold_mps2.powi(2);
         m.rest_s = if steady { m.rest_s + dt } else { 0.0 };
