@@ -145,6 +145,7 @@ impl<'s> State<'s> {
 
     /// Counts a decoded message of channel `id` and keeps it; one that did not decode ends
     /// the read with an error naming the topic and the message.
+    #[inline]
     fn push_message(
         &mut self,
         id: u16,

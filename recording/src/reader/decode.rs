@@ -42,7 +42,9 @@ impl Decoder {
         }
     }
 
-    /// Decodes one message's CDR.
+    /// Decodes one message's CDR. Inlined: the decoded value is then built in place in the
+    /// chunk's item instead of being copied there (the per-message hot path).
+    #[inline]
     pub(super) fn decode(self, data: &[u8]) -> Result<Message, CdrError> {
         Ok(match self {
             Self::Sample => Message::Sample(cdr::decode_imu_sample(data)?),
