@@ -149,16 +149,24 @@ impl ErrorState {
     }
 
     /// A direct observation of the heading error `residual_rad` (rotation about world z) with
-    /// variance `r` (rad²).
+    /// variance `r` (rad²). It corrects the heading and the biases, never the tilt: a magnetic
+    /// disturbance that slips past the checks can turn the heading, but cannot tilt the estimate
+    /// through the covariance's cross terms. With that gain the optimal form of the
+    /// covariance update no longer holds, so it is the Joseph form.
     pub fn apply_heading(&mut self, residual_rad: f64, r: f64) {
-        let s = self.p[(ATT + 2, ATT + 2)] + r;
+        const Z: usize = ATT + 2;
+        let s = self.p[(Z, Z)] + r;
         if s.is_nan() || s <= 0.0 {
             return;
         }
-        let pht = self.p.fixed_view::<6, 1>(0, ATT + 2).into_owned();
-        let k = pht / s;
+        let mut k = self.p.fixed_view::<6, 1>(0, Z).into_owned() / s;
+        k[ATT] = 0.0;
+        k[ATT + 1] = 0.0;
         let dx = k * residual_rad;
-        self.p -= k * pht.transpose();
+        // (I − K·H)·P·(I − K·H)ᵀ + K·r·Kᵀ with H = e_zᵀ.
+        let a = self.p - k * self.p.fixed_view::<1, 6>(Z, 0);
+        let a_col = a.fixed_view::<6, 1>(0, Z).into_owned();
+        self.p = a - a_col * k.transpose() + k * k.transpose() * r;
         self.symmetrise();
         self.inject(&dx.into());
     }

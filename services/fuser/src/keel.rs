@@ -30,7 +30,7 @@
 use crate::error_state::{heading_residual, level_from_acc, ErrorState, BIAS};
 use crate::filter::{non_negative, positive, ParamError};
 use crate::harness::{Estimate, Estimator, Input};
-use crate::mekf::{DIVERGED_ATTITUDE_VAR, INITIAL_HEADING_SIGMA, INITIAL_TILT_SIGMA};
+use crate::mekf::{DIVERGED_ATTITUDE_VAR, GRAVITY_MPS2, INITIAL_HEADING_SIGMA, INITIAL_TILT_SIGMA};
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use shared::AttitudeStatus;
@@ -64,6 +64,11 @@ pub struct Params {
     /// Time constant of the accelerometer mean the disturbance is measured against, and of the
     /// disturbance power itself, s. Default 0.5. Valid: > 0.
     pub disturbance_time_constant_s: f64,
+    /// How much a lasting departure of |a| from g counts as accelerometer noise (a banked
+    /// turn reads g/cos(bank) along the body z, a dash adds its acceleration): the squared
+    /// departure of the accelerometer mean's norm, times `disturbance_time_constant_s`, times
+    /// this. Default 50. Valid: ≥ 0.
+    pub norm_disturbance_gain: f64,
     /// Accelerometer innovations beyond this many standard deviations are skipped (impacts).
     /// Default 6. Valid: > 0.
     pub acc_gate_sigma: f64,
@@ -80,6 +85,10 @@ pub struct Params {
     pub rest_min_s: f64,
     /// Time constant of the means the rest test compares against, s. Default 0.5. Valid: > 0.
     pub rest_time_constant_s: f64,
+    /// What a rest phase may hide of a real rotation (the slow start of a motion, a creep), as
+    /// an error of the bias it observes, rad/s; correlated over `rest_time_constant_s`.
+    /// Default 0.01 (0.57 °/s: a rest phase is evidence, not proof). Valid: ≥ 0.
+    pub rest_bias_sigma: f64,
     /// Smoothing of the signals before the rest test, s (0 = none): above 0, rotor vibration
     /// on a vehicle standing still averages out, but so does the unsteadiness of a slow
     /// manoeuvre. Default 0. Valid: ≥ 0.
@@ -115,12 +124,14 @@ impl Default for Params {
             motion_acc_density: 0.3,
             disturbance_gain: 2.0,
             disturbance_time_constant_s: 0.5,
+            norm_disturbance_gain: 50.0,
             acc_gate_sigma: 6.0,
             acc_max_rejection_s: 2.0,
             rest_gyro_threshold_radps: 0.035,
             rest_acc_threshold_mps2: 0.5,
             rest_min_s: 1.5,
             rest_time_constant_s: 0.5,
+            rest_bias_sigma: 1e-2,
             rest_smoothing_s: 0.0,
             magnetometer: true,
             mag_noise_density: 0.05,
@@ -148,6 +159,7 @@ impl Params {
             "keel.disturbance_time_constant_s",
             self.disturbance_time_constant_s,
         )?;
+        non_negative("keel.norm_disturbance_gain", self.norm_disturbance_gain)?;
         positive("keel.acc_gate_sigma", self.acc_gate_sigma)?;
         non_negative("keel.acc_max_rejection_s", self.acc_max_rejection_s)?;
         non_negative(
@@ -157,6 +169,7 @@ impl Params {
         non_negative("keel.rest_acc_threshold_mps2", self.rest_acc_threshold_mps2)?;
         positive("keel.rest_min_s", self.rest_min_s)?;
         positive("keel.rest_time_constant_s", self.rest_time_constant_s)?;
+        non_negative("keel.rest_bias_sigma", self.rest_bias_sigma)?;
         non_negative("keel.rest_smoothing_s", self.rest_smoothing_s)?;
         positive("keel.mag_noise_density", self.mag_noise_density)?;
         positive("keel.mag_norm_tolerance", self.mag_norm_tolerance)?;
@@ -178,9 +191,13 @@ struct Coeffs {
     acc_psd: f64,
     /// PSD per unit of measured disturbance power, s.
     disturbance_psd_per_power: f64,
+    /// PSD per squared departure of |a| from g, s.
+    norm_psd_per_power: f64,
     /// Squared gates.
     acc_gate2: f64,
     mag_gate2: f64,
+    /// PSD of what a rest phase may hide, (rad/s)²·s.
+    rest_bias_psd: f64,
     /// Magnetometer heading PSD, rad²·s.
     mag_psd: f64,
 }
@@ -192,8 +209,10 @@ impl Coeffs {
             bias_var_rate: p.gyro_bias_instability.powi(2) / p.bias_time_constant_s,
             acc_psd: p.acc_noise_density.powi(2) + p.motion_acc_density.powi(2),
             disturbance_psd_per_power: p.disturbance_gain * p.disturbance_time_constant_s,
+            norm_psd_per_power: p.norm_disturbance_gain * p.disturbance_time_constant_s,
             acc_gate2: p.acc_gate_sigma.powi(2),
             mag_gate2: p.mag_gate_sigma.powi(2),
+            rest_bias_psd: p.rest_bias_sigma.powi(2) * p.rest_time_constant_s,
             mag_psd: p.mag_noise_density.powi(2),
         }
     }
@@ -339,7 +358,9 @@ impl Keel {
         let Some(inn) = self.state.tilt_innovation(acc) else {
             return AttitudeStatus::NO_ACC_UPDATE;
         };
-        let disturbance_psd = self.coeffs.disturbance_psd_per_power * m.disturbance_power;
+        let norm_departure = m.acc_mean.norm() - GRAVITY_MPS2;
+        let disturbance_psd = self.coeffs.disturbance_psd_per_power * m.disturbance_power
+            + self.coeffs.norm_psd_per_power * norm_departure * norm_departure;
         let psd = self.coeffs.acc_psd + disturbance_psd;
         let r = psd / dt / norm2;
         let mut status = 0;
@@ -397,7 +418,7 @@ impl Keel {
         if m.rest_s < p.rest_min_s || dt <= 0.0 {
             return 0;
         }
-        let r = self.coeffs.gyro_var_rate / dt + m.rest_gyro_var;
+        let r = (self.coeffs.gyro_var_rate + self.coeffs.rest_bias_psd) / dt + m.rest_gyro_var;
         self.state.apply_bias_observation(gyro, r);
         AttitudeStatus::AT_REST
     }
