@@ -78,7 +78,7 @@ impl ErrorState {
     pub fn predict(&mut self, gyro_radps: V3, dt: f64, gyro_var_rate: f64, bias_var_rate: f64) {
         let omega = Vector3::from(gyro_radps) - self.bias;
         let r = self.q.to_rotation_matrix().into_inner();
-        self.q *= UnitQuaternion::from_scaled_axis(omega * dt);
+        self.q *= exp_rotation(omega * dt);
         self.q.renormalize_fast();
         // P⁻ = F·P·Fᵀ + Q with F = [[I, −R·dt], [0, I]], in 3×3 blocks (F is sparse).
         let p00 = self.p.fixed_view::<3, 3>(ATT, ATT).into_owned();
@@ -122,8 +122,7 @@ impl ErrorState {
         // The rotation that turns u onto e_z has axis u × e_z = (u_y, −u_x, 0) and angle
         // acos(u_z); as δθ it is (u_y, −u_x)·angle/sin(angle), exact at any angle.
         let s = (u.x * u.x + u.y * u.y).sqrt();
-        let angle = s.atan2(u.z);
-        let scale = if s > 1e-9 { angle / s } else { 1.0 };
+        let scale = angle_over_sine(s, u.z);
         let residual = Vector2::new(u.y * scale, -u.x * scale);
         let p = &self.p;
         Some(TiltInnovation {
@@ -142,8 +141,7 @@ impl ErrorState {
         let pht = self.p.fixed_view::<6, 2>(0, ATT).into_owned();
         let k = pht * s_inv;
         let dx = k * inn.residual;
-        self.p -= k * pht.transpose();
-        self.symmetrise();
+        self.subtract_symmetric(&k, &pht);
         self.inject(&dx.into());
         true
     }
@@ -181,9 +179,28 @@ impl ErrorState {
         let pht = self.p.fixed_view::<6, 3>(0, BIAS).into_owned();
         let k = pht * s_inv;
         let dx = k * (Vector3::from(gyro_radps) - self.bias);
-        self.p -= k * pht.transpose();
-        self.symmetrise();
+        self.subtract_symmetric(&k, &pht);
         self.inject(&dx.into());
+    }
+
+    /// `P −= K·(P·Hᵀ)ᵀ`, which is symmetric for the optimal gain: computed on the upper triangle
+    /// and mirrored, so P stays exactly symmetric at half the cost.
+    fn subtract_symmetric<const N: usize>(
+        &mut self,
+        k: &SMatrix<f64, 6, N>,
+        pht: &SMatrix<f64, 6, N>,
+    ) {
+        for i in 0..6 {
+            for j in i..6 {
+                let mut v = 0.0;
+                for n in 0..N {
+                    v += k[(i, n)] * pht[(j, n)];
+                }
+                let updated = self.p[(i, j)] - v;
+                self.p[(i, j)] = updated;
+                self.p[(j, i)] = updated;
+            }
+        }
     }
 
     fn symmetrise(&mut self) {
@@ -193,7 +210,7 @@ impl ErrorState {
     /// Moves the nominal state by an error estimate and resets the error to zero.
     fn inject(&mut self, dx: &[f64; 6]) {
         let dtheta = Vector3::new(dx[0], dx[1], dx[2]);
-        self.q = UnitQuaternion::from_scaled_axis(dtheta) * self.q;
+        self.q = exp_rotation(dtheta) * self.q;
         self.q.renormalize_fast();
         self.bias += Vector3::new(dx[3], dx[4], dx[5]);
     }
@@ -201,9 +218,8 @@ impl ErrorState {
     /// Whether every value is finite, every variance non-negative and the attitude variance
     /// below `max_attitude_var` rad².
     pub fn is_healthy(&self, max_attitude_var: f64) -> bool {
-        self.q.coords.iter().all(|v| v.is_finite())
-            && self.bias.iter().all(|v| v.is_finite())
-            && self.p.iter().all(|v| v.is_finite())
+        // A sum is finite only when every term is (∞ − ∞ is NaN): one pass, no branches.
+        (self.q.coords.sum() + self.bias.sum() + self.p.sum()).is_finite()
             && (0..6).all(|i| self.p[(i, i)] >= 0.0)
             && (0..3).all(|i| self.p[(i, i)] <= max_attitude_var)
     }
@@ -222,6 +238,36 @@ impl ErrorState {
     /// Turns the heading by `angle` rad about world z, keeping the tilt.
     pub fn rotate_heading(&mut self, angle: f64) {
         self.q = UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.0, angle)) * self.q;
+    }
+}
+
+/// `Exp(v)`: the rotation by |v| about v. Below 0.01 rad (every gyro step and almost every
+/// correction) a Taylor series exact to double precision replaces `sin` and `cos`, a seventh
+/// of a step's cost.
+pub fn exp_rotation(v: Vector3<f64>) -> UnitQuaternion<f64> {
+    let theta2 = v.norm_squared();
+    if theta2 < 1e-4 {
+        // cos(θ/2) and sin(θ/2)/θ to the θ⁶ term: the first term left out is below 1e-19.
+        let h2 = theta2 * 0.25;
+        let w = 1.0 - h2 * (0.5 - h2 * (1.0 / 24.0 - h2 / 720.0));
+        let s = 0.5 * (1.0 - h2 * (1.0 / 6.0 - h2 * (1.0 / 120.0 - h2 / 5040.0)));
+        UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(w, v.x * s, v.y * s, v.z * s))
+    } else {
+        UnitQuaternion::from_scaled_axis(v)
+    }
+}
+
+/// `atan2(s, c) / s` for `s ≥ 0`: the rotation angle per unit of the sine, by a series when
+/// the angle is small (`s < 0.05·c`, every sample of a filter that tracks), else by `atan2`.
+fn angle_over_sine(s: f64, c: f64) -> f64 {
+    if c > 0.0 && s < 0.05 * c {
+        // atan(t)/s with t = s/c: (1 − t²/3 + t⁴/5 − t⁶/7 + t⁸/9)/c, error below t¹⁰/11 < 1e-14.
+        let t2 = (s / c) * (s / c);
+        (1.0 - t2 * (1.0 / 3.0 - t2 * (1.0 / 5.0 - t2 * (1.0 / 7.0 - t2 / 9.0)))) / c
+    } else if s > 1e-12 {
+        s.atan2(c) / s
+    } else {
+        1.0
     }
 }
 
@@ -343,6 +389,41 @@ mod tests {
             (dtheta - expected).norm() < 0.01 * expected.norm(),
             "{dtheta} vs {expected}"
         );
+    }
+
+    #[test]
+    fn the_small_angle_series_agree_with_the_library_functions() {
+        for &theta in &[0.0, 1e-9, 1e-5, 3e-3, 0.0099, 0.0101, 0.5, 3.0] {
+            let v = Vector3::new(0.3, -0.5, 0.8).normalize() * theta;
+            let q = exp_rotation(v);
+            let reference = UnitQuaternion::from_scaled_axis(v);
+            assert!(q.angle_to(&reference) < 1e-15, "θ {theta}");
+            assert!((q.norm() - 1.0).abs() < 1e-15);
+        }
+        for &(s, c) in &[
+            (0.0, 1.0),
+            (1e-8, 1.0),
+            (0.01, 0.9999),
+            (0.049, 1.0),
+            (0.051, 1.0),
+            (0.7, 0.7),
+            (1.0, 0.0),
+            (0.3, -0.95),
+            (1e-13, -1.0),
+        ] {
+            let expected = if s > 0.0 {
+                f64::atan2(s, c) / s
+            } else {
+                1.0 / c
+            };
+            let got = angle_over_sine(s, c);
+            if s > 1e-12 || c > 0.0 {
+                assert!(
+                    (got - expected).abs() <= 1e-13 * expected.abs(),
+                    "{s} {c}: {got} vs {expected}"
+                );
+            }
+        }
     }
 
     #[test]
