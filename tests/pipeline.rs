@@ -79,32 +79,31 @@ fn run_at_1khz_records_every_sample_with_its_attitude_bit_for_bit() {
     assert_eq!(rec.metadata["fuser"]["filter"], "keel");
 }
 
-fn paper_simulation(profile: &str, acc_noise_var: &str, seed: u64) -> serde_json::Value {
+/// The paper's filter on one of its simulations; `extra` may set its parameters (without, the
+/// profile's own accelerometer noise applies, as in the paper).
+fn paper_simulation(profile: &str, extra: &[&str], seed: u64) -> serde_json::Value {
     let sb = Sandbox::new(profile);
     let seed = seed.to_string();
-    let out = sb.run(
-        &[
-            "run",
-            "--profile",
-            profile,
-            "--seed",
-            &seed,
-            "--duration",
-            "60",
-            "--as-fast-as-possible",
-            "--flow",
-            "as-fast-as-possible",
-            "--filter",
-            "paper",
-            "--acc-noise-var",
-            acc_noise_var,
-            "--output",
-            "s.mcap",
-            "--summary-json",
-            "sum.json",
-        ],
-        Duration::from_secs(120),
-    );
+    let mut args = vec![
+        "run",
+        "--profile",
+        profile,
+        "--seed",
+        &seed,
+        "--duration",
+        "60",
+        "--as-fast-as-possible",
+        "--flow",
+        "as-fast-as-possible",
+        "--filter",
+        "paper",
+        "--output",
+        "s.mcap",
+        "--summary-json",
+        "sum.json",
+    ];
+    args.extend_from_slice(extra);
+    let out = sb.run(&args, Duration::from_secs(120));
     assert_success(&out);
     let sum = read_json(&sb.path("sum.json"));
     assert_eq!(sum["imu_logged"]["recorded"], 6000, "{sum}");
@@ -134,7 +133,17 @@ fn assert_no_drift(sum: &serde_json::Value, angle: &str) {
 #[test]
 fn paper_simulation_1_through_the_pipeline_meets_the_papers_results() {
     for seed in 1..=3 {
-        let sum = paper_simulation("paper-sim1", "0.0005", seed);
+        // The profile sets the filter's accelerometer noise to the simulation's 0.0005 (m/s²)²,
+        // and the result is the paper's (0.14° pitch, 0.21° roll, by an independent
+        // implementation) within 10 %.
+        let sum = paper_simulation("paper-sim1", &[], seed);
+        for (angle, paper) in [("pitch", 0.14), ("roll", 0.21)] {
+            let e = rmse(&sum, "filter", angle);
+            assert!(
+                (e - paper).abs() <= 0.1 * paper,
+                "seed {seed} {angle}: {e}° against the paper's {paper}°"
+            );
+        }
         for angle in ["pitch", "roll"] {
             assert!(
                 rmse(&sum, "filter", angle) < 0.5,
@@ -154,7 +163,7 @@ fn paper_simulation_1_through_the_pipeline_meets_the_papers_results() {
 #[test]
 fn paper_simulation_2_through_the_pipeline_beats_the_accelerometer_alone() {
     for seed in 1..=3 {
-        let sum = paper_simulation("paper-sim2", "0.01", seed);
+        let sum = paper_simulation("paper-sim2", &["--acc-noise-var", "0.01"], seed);
         for angle in ["pitch", "roll"] {
             let f = rmse(&sum, "filter", angle);
             assert!(f < 0.5, "seed {seed} {angle}: {sum}");

@@ -290,6 +290,9 @@ struct Monitors {
     mag_reference: Option<MagReference>,
     /// Seconds of magnetometer samples rejected in a row.
     mag_rejected_s: f64,
+    /// Mean heading residual, rad: a disturbance shows in it long before a single sample, whose
+    /// noise is large, stands out.
+    mag_residual_mean: f64,
 }
 
 impl Monitors {
@@ -307,6 +310,7 @@ impl Monitors {
             rest_s: 0.0,
             mag_reference: None,
             mag_rejected_s: 0.0,
+            mag_residual_mean: 0.0,
         }
     }
 }
@@ -423,7 +427,7 @@ impl Keel {
         AttitudeStatus::AT_REST
     }
 
-    fn correct_mag(&mut self, mag: [f64; 3], dt: f64) -> u32 {
+    fn correct_mag(&mut self, mag: [f64; 3], dt: f64, gains: Gains) -> u32 {
         let m_world = self.state.to_world(mag);
         let norm = m_world.norm();
         if norm.is_nan() || norm <= 0.0 {
@@ -447,16 +451,24 @@ impl Keel {
             return AttitudeStatus::HEADING_OBSERVED;
         }
         let r = self.coeffs.mag_psd / dt;
+        mon.mag_residual_mean += (residual - mon.mag_residual_mean) * gains.disturbance;
+        // The mean's variance: the heading's own, plus the noise averaged over the mean's time
+        // constant.
+        let mean_var =
+            self.state.p[(2, 2)] + self.coeffs.mag_psd / (2.0 * p.disturbance_time_constant_s);
         let disturbed = (norm / reference.norm - 1.0).abs() > p.mag_norm_tolerance
             || (dip - reference.dip_rad).abs() > p.mag_dip_tolerance_rad
-            || residual * residual / (self.state.p[(2, 2)] + r) > self.coeffs.mag_gate2;
+            || mon.mag_residual_mean.powi(2) > self.coeffs.mag_gate2 * mean_var;
         if disturbed && mon.mag_rejected_s < p.mag_max_rejection_s {
             mon.mag_rejected_s += dt;
             return AttitudeStatus::HEADING_OBSERVED | AttitudeStatus::MAG_DISTURBED;
         }
         if disturbed {
-            // Disturbed for too long: the field has changed for good, take it as it is now.
+            // Disturbed for too long: the field has changed for good. Take it as it is now, with
+            // a heading uncertainty that lets the filter follow it.
             mon.mag_reference = Some(MagReference { norm, dip_rad: dip });
+            let p22 = &mut self.state.p[(2, 2)];
+            *p22 = p22.max(mon.mag_residual_mean.powi(2));
         } else {
             let k = lowpass_gain(dt, 10.0 * p.mag_max_rejection_s.max(1.0));
             mon.mag_reference = Some(MagReference {
@@ -517,7 +529,7 @@ impl Estimator for Keel {
         };
         status |= self.correct_rest(input.gyro_radps, input.acc_mps2, dt_s, gains);
         if let (Some(mag), true) = (input.mag, self.params.magnetometer) {
-            status |= self.correct_mag(mag, dt_s);
+            status |= self.correct_mag(mag, dt_s, gains);
         }
         status
     }
@@ -539,5 +551,195 @@ impl Estimator for Keel {
     fn reset(&mut self) {
         self.state = initial_state(&self.params);
         self.monitors = Monitors::new(None, [0.0; 3]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::filter::Filter;
+    use crate::harness::{Harness, InputLimits};
+    use crate::mekf::Mekf;
+    use shared::frames::{inclination_between, rpy_from_quat, wrap_pi};
+    use shared::{Attitude, ImuSample, SampleFlags};
+
+    const RATE_HZ: f64 = 200.0;
+
+    fn keel() -> Harness<Keel> {
+        Harness::new(
+            Keel::new(Params::default()).unwrap(),
+            InputLimits::default(),
+        )
+    }
+
+    /// A sample of a motion given by its truth `q` (body → ENU), body rate and world-frame
+    /// linear acceleration.
+    fn sample(
+        k: u64,
+        q: UnitQuaternion<f64>,
+        rate: Vector3<f64>,
+        lin_acc: Vector3<f64>,
+    ) -> ImuSample {
+        let f = q.inverse() * (lin_acc + Vector3::new(0.0, 0.0, GRAVITY_MPS2));
+        let c = q.coords;
+        ImuSample {
+            seq: k,
+            t_device_ns: (k as f64 * 1e9 / RATE_HZ) as u64,
+            gyro_radps: rate.into(),
+            acc_mps2: f.into(),
+            reference_q: [c[3], c[0], c[1], c[2]],
+            flags: SampleFlags::ACC | SampleFlags::GYRO | SampleFlags::REFERENCE,
+            ..ImuSample::default()
+        }
+    }
+
+    fn inclination_deg(a: &Attitude, s: &ImuSample) -> f64 {
+        inclination_between(a.q, s.reference_q).to_degrees()
+    }
+
+    #[test]
+    fn a_turn_on_bias_of_several_degrees_per_second_is_learnt_at_rest_on_every_axis() {
+        // GIVEN a sensor at rest, tilted, with a gyro bias of (3, −4, 5) °/s (beyond VQF's clip).
+        let bias = Vector3::new(3.0, -4.0, 5.0) * std::f64::consts::PI / 180.0;
+        let q = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.0);
+        let mut f = keel();
+        let mut last = Attitude::default();
+        // WHEN it has seen 20 s of samples
+        for k in 0..(20.0 * RATE_HZ) as u64 {
+            last = f.step(&sample(k, q, bias, Vector3::zeros()));
+        }
+        // THEN every axis of the bias is known to 0.05 °/s and the inclination is right.
+        for i in 0..3 {
+            let err = (last.gyro_bias_radps[i] - bias[i]).to_degrees().abs();
+            assert!(err < 0.05, "axis {i}: {err} °/s off ({last:?})");
+        }
+        assert_ne!(last.status & AttitudeStatus::AT_REST, 0);
+        let up = inclination_between(last.q, sample(0, q, bias, Vector3::zeros()).reference_q);
+        assert!(up.to_degrees() < 0.1, "{}°", up.to_degrees());
+    }
+
+    #[test]
+    fn starts_from_the_first_accelerometer_sample_even_upside_down() {
+        let q = UnitQuaternion::from_euler_angles(3.0, 0.4, -2.0);
+        let s = sample(0, q, Vector3::zeros(), Vector3::zeros());
+        let a = keel().step(&s);
+        assert!(inclination_deg(&a, &s) < 1e-6);
+        assert_ne!(a.status & AttitudeStatus::INITIALISED, 0);
+    }
+
+    /// A coordinated turn at 12 m/s: 5 s level, a 3 s roll into `bank` rad (positive: right
+    /// side down, a right turn), then `seconds` in the turn. Returns the worst inclination error
+    /// in the turn, degrees.
+    fn banked_turn(f: &mut dyn Filter, bank: f64, seconds: f64) -> f64 {
+        let speed = 12.0;
+        let (level, roll_in) = (5.0, 3.0);
+        let mut worst: f64 = 0.0;
+        let mut yaw = 0.0;
+        for k in 0..((level + roll_in + seconds) * RATE_HZ) as u64 {
+            let t = k as f64 / RATE_HZ;
+            // Bank and its rate: a smooth step from 0 to `bank` over the roll-in.
+            let x = ((t - level) / roll_in).clamp(0.0, 1.0);
+            let phi = bank * x * x * (3.0 - 2.0 * x);
+            let phi_rate = bank * 6.0 * x * (1.0 - x) / roll_in;
+            // Coordinated: the lift (body z) balances gravity and the centripetal force.
+            let yaw_rate = -GRAVITY_MPS2 * phi.tan() / speed;
+            let q = UnitQuaternion::from_euler_angles(phi, 0.0, yaw);
+            let rate = Vector3::new(phi_rate, 0.0, 0.0)
+                + UnitQuaternion::from_euler_angles(phi, 0.0, 0.0).inverse()
+                    * Vector3::new(0.0, 0.0, yaw_rate);
+            // Towards the centre of the turn, on the right of the velocity.
+            let centre = Vector3::new(yaw.sin(), -yaw.cos(), 0.0) * (yaw_rate.abs() * speed);
+            let s = sample(k, q, rate, centre);
+            let a = f.step(&s);
+            if t >= level + roll_in {
+                worst = worst.max(inclination_deg(&a, &s));
+            }
+            yaw += yaw_rate / RATE_HZ;
+        }
+        worst
+    }
+
+    #[test]
+    fn a_sustained_banked_turn_tilts_keel_far_less_than_a_filter_that_trusts_gravity() {
+        // GIVEN a 45° coordinated turn lasting 10 s: the accelerometer reads 1.41 g along the
+        // body z, exactly as a level vehicle at rest would, only stronger.
+        let bank = 45f64.to_radians();
+        let mut k = keel();
+        let mut m = Harness::new(
+            Mekf::new(Default::default()).unwrap(),
+            InputLimits::default(),
+        );
+        let (keel_worst, mekf_worst) = (
+            banked_turn(&mut k, bank, 10.0),
+            banked_turn(&mut m, bank, 10.0),
+        );
+        // THEN keel, which sees |a| ≠ g last, stays within a fifth of the bank angle, and within
+        // half of what the fixed-trust filter is pulled.
+        assert!(keel_worst < 9.0, "keel {keel_worst}°, mekf {mekf_worst}°");
+        assert!(
+            keel_worst < 0.5 * mekf_worst,
+            "keel {keel_worst}°, mekf {mekf_worst}°"
+        );
+    }
+
+    #[test]
+    fn rotor_vibration_raises_the_vibration_measure_and_does_not_tilt_the_estimate() {
+        let q = UnitQuaternion::from_euler_angles(0.1, 0.2, 0.0);
+        let mut f = keel();
+        let mut quiet = 0.0f32;
+        for k in 0..(20.0 * RATE_HZ) as u64 {
+            let t = k as f64 / RATE_HZ;
+            let mut s = sample(k, q, Vector3::zeros(), Vector3::zeros());
+            if t >= 10.0 {
+                // 87 Hz at 200 Hz: aliased to 87 Hz; 4 m/s² on every axis.
+                let v = 4.0 * (std::f64::consts::TAU * 87.0 * t).sin();
+                for (i, a) in s.acc_mps2.iter_mut().enumerate() {
+                    *a += v * (1.0 + 0.3 * i as f64);
+                }
+            }
+            let a = f.step(&s);
+            if (k as f64) == 10.0 * RATE_HZ - 1.0 {
+                quiet = a.vibration_mps2;
+            }
+            if t > 12.0 {
+                assert!(a.vibration_mps2 > 10.0 * quiet.max(0.01), "{a:?}");
+                assert!(
+                    inclination_deg(&a, &s) < 0.5,
+                    "{}°",
+                    inclination_deg(&a, &s)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_magnetometer_gives_the_heading_and_a_disturbance_is_rejected() {
+        // GIVEN a field of 1 a.u. dipping 60° towards north, and a vehicle yawed by 2 rad.
+        let north = Vector3::new(0.0, 0.5, -0.866);
+        let q = UnitQuaternion::from_euler_angles(0.2, -0.1, 2.0);
+        let mut f = keel();
+        for k in 0..(30.0 * RATE_HZ) as u64 {
+            let t = k as f64 / RATE_HZ;
+            let mut s = sample(k, q, Vector3::zeros(), Vector3::zeros());
+            // From 15 s to 20 s a steel beam adds a field that turns the horizontal one by 90°.
+            let steel = if (15.0..20.0).contains(&t) {
+                Vector3::new(0.6, -0.5, 0.0)
+            } else {
+                Vector3::zeros()
+            };
+            s.mag_au = (q.inverse() * (north + steel)).into();
+            s.flags |= SampleFlags::MAG;
+            let a = f.step(&s);
+            let yaw_err = wrap_pi(rpy_from_quat(a.q)[2] - 2.0).to_degrees().abs();
+            assert_ne!(a.status & AttitudeStatus::HEADING_OBSERVED, 0);
+            if t > 1.0 {
+                // THEN the heading is the truth's, and a 90° disturbance turns it by no more
+                // than a couple of degrees before it is recognised.
+                assert!(yaw_err < 2.0, "t {t}: heading {yaw_err}° off");
+            }
+            if (15.5..20.0).contains(&t) {
+                assert_ne!(a.status & AttitudeStatus::MAG_DISTURBED, 0, "t {t}");
+            }
+        }
     }
 }
