@@ -8,8 +8,12 @@ CPU is the scheduler's exact run time of every thread (/proc/PID/task/*/schedsta
 it over-charges a process that wakes in step with the timer tick, as a 1 kHz reader does.
 
     cargo build --release && python3 scripts/bench_pipeline.py --rate 1000 --duration 20
+    python3 scripts/bench_pipeline.py --rate 1000 --duration 12 --filter keel --filter paper --runs 3
+
+With several --filter values the filters alternate within each round (keel, paper, keel, paper,
+…), so that every filter sees the same machine load; the last lines are the medians per filter.
 """
-import argparse, json, os, subprocess, sys, tempfile, time
+import argparse, json, os, statistics, subprocess, sys, tempfile, time
 
 CLK = os.sysconf("SC_CLK_TCK")
 
@@ -49,19 +53,16 @@ def role(pid):
     except (OSError, IndexError):
         return "?"
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--rate", type=float, default=1000)
-    ap.add_argument("--duration", type=float, default=20)
-    ap.add_argument("--binary", default="target/release/attitude")
-    ap.add_argument("--config", help="TOML file passed to attitude run (e.g. [fuser.realtime])")
-    a = ap.parse_args()
+def run_once(a, filt):
+    """One `attitude run`; gives the summary's figures and each process's CPU % and peak RSS."""
     with tempfile.TemporaryDirectory() as d:
         out, js = os.path.join(d, "b.mcap"), os.path.join(d, "b.json")
-        p = subprocess.Popen([a.binary, "run", "--rate", str(a.rate), "--duration", str(a.duration),
-                              "--prefix", f"bench{os.getpid()}", "--output", out, "--summary-json", js]
-                             + (["--config", a.config] if a.config else []),
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        cmd = [a.binary, "run", "--rate", str(a.rate), "--duration", str(a.duration),
+               "--prefix", f"bench{os.getpid()}", "--output", out, "--summary-json", js]
+        cmd += ["--config", a.config] if a.config else []
+        cmd += ["--filter", filt] if filt else []
+        cmd += ["--profile", a.profile] if a.profile else []
+        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(2.0)  # start-up done
         first = {c: proc_stats(c) for c in children(p.pid)}
         t0 = time.monotonic()
@@ -71,15 +72,60 @@ def main():
         roles = {c: role(c) for c in first}
         p.wait()
         s = json.load(open(js))
-    print(f"rate {a.rate:g} Hz, {a.duration:g} s: latency p50 {s['latency']['p50_us']:.1f} us, "
-          f"p99 {s['latency']['p99_us']:.1f} us, max {s['latency']['max_us']:.1f} us; "
-          f"imu gaps {s['imu_logged']['gaps']}, logged {s['imu_logged']['recorded']}")
+    procs = {}
     for c, ((ticks0, ns0), _) in first.items():
         if c in last:
             (ticks1, ns1), hwm = last[c]
-            print(f"  {roles[c]:<11} CPU {100.0 * (ns1 - ns0) * 1e-9 / dt:5.2f} % of a core "
-                  f"(tick-sampled {100.0 * (ticks1 - ticks0) / CLK / dt:5.2f} %), "
-                  f"peak RSS {hwm / 1024:.1f} MiB")
+            procs[roles[c]] = {"cpu_pct": 100.0 * (ns1 - ns0) * 1e-9 / dt,
+                               "cpu_tick_pct": 100.0 * (ticks1 - ticks0) / CLK / dt,
+                               "rss_mib": hwm / 1024}
+    return {"filter": filt or "default", "latency": s["latency"],
+            "imu_gaps": s["imu_logged"]["gaps"], "attitude_gaps": s["attitude_logged"]["gaps"],
+            "logged": s["imu_logged"]["recorded"], "procs": procs}
+
+def report(a, r):
+    l = r["latency"]
+    print(f"rate {a.rate:g} Hz, {a.duration:g} s, filter {r['filter']}: latency p50 "
+          f"{l['p50_us']:.1f} us, p99 {l['p99_us']:.1f} us, max {l['max_us']:.1f} us; "
+          f"imu gaps {r['imu_gaps']}, attitude gaps {r['attitude_gaps']}, logged {r['logged']}")
+    for name, p in r["procs"].items():
+        print(f"  {name:<11} CPU {p['cpu_pct']:5.2f} % of a core "
+              f"(tick-sampled {p['cpu_tick_pct']:5.2f} %), peak RSS {p['rss_mib']:.1f} MiB")
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rate", type=float, default=1000)
+    ap.add_argument("--duration", type=float, default=20)
+    ap.add_argument("--binary", default="target/release/attitude")
+    ap.add_argument("--config", help="TOML file passed to attitude run (e.g. [fuser.realtime])")
+    ap.add_argument("--filter", action="append", default=[],
+                    help="filter to run (repeat to alternate several); default: the binary's")
+    ap.add_argument("--profile", help="synthetic profile passed to attitude run")
+    ap.add_argument("--runs", type=int, default=1, help="rounds; medians printed when > 1")
+    ap.add_argument("--json", help="also write every run's figures to this file")
+    a = ap.parse_args()
+    filters = a.filter or [None]
+    runs = []
+    for _ in range(a.runs):
+        for f in filters:
+            r = run_once(a, f)
+            report(a, r)
+            runs.append(r)
+    if a.runs > 1:
+        for f in filters:
+            mine = [r for r in runs if r["filter"] == (f or "default")]
+            med = lambda xs: statistics.median(xs)
+            print(f"median of {len(mine)}, filter {f or 'default'}: p50 "
+                  f"{med([r['latency']['p50_us'] for r in mine]):.1f} us, p99 "
+                  f"{med([r['latency']['p99_us'] for r in mine]):.1f} us; gaps "
+                  f"{sum(r['imu_gaps'] + r['attitude_gaps'] for r in mine)} in all")
+            for name in mine[0]["procs"]:
+                cpu = [r["procs"][name]["cpu_pct"] for r in mine if name in r["procs"]]
+                print(f"  {name:<11} CPU {med(cpu):5.2f} % of a core "
+                      f"({', '.join(f'{c:.2f}' for c in cpu)})")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(runs, f, indent=1)
 
 if __name__ == "__main__":
     sys.exit(main())
