@@ -598,3 +598,60 @@ fn a_config_file_given_to_verify_and_fuse_chooses_the_filter() {
     let fused = read(&sb.path("f.mcap"));
     assert_eq!(fused.metadata["fuser"]["keel.motion_acc_density"], "0.5");
 }
+
+#[test]
+fn every_filter_recorded_live_is_reproduced_bit_for_bit_by_fuse_and_by_verify() {
+    // GIVEN, for every filter, 4 s of the magnetometer scenario at 400 Hz through the three
+    // processes (2 s at rest, then turns), nothing lost.
+    let sb = Sandbox::new("everyfilter");
+    for kind in fuser::filter::FilterKind::ALL {
+        let filter = kind.name();
+        let live_name = format!("{filter}.mcap");
+        let fused_name = format!("{filter}-fused.mcap");
+        let out = sb.run(
+            &[
+                "run",
+                "--flow",
+                "as-fast-as-possible",
+                "--as-fast-as-possible",
+                "--profile",
+                "mag-turns",
+                "--rate",
+                "400",
+                "--duration",
+                "4",
+                "--filter",
+                filter,
+                "--output",
+                &live_name,
+            ],
+            WATCHDOG,
+        );
+        assert_success(&out);
+        let live = read(&sb.path(&live_name));
+        assert_eq!(live.attitudes.len(), 1600, "{filter}");
+        assert_eq!(live.metadata["fuser"]["filter"], filter);
+        // (keel takes its heading from the field the samples carry; the others cannot.)
+        assert_eq!(
+            fuser::filter::heading_observed(&live.attitudes),
+            kind == fuser::filter::FilterKind::Keel,
+            "{filter}"
+        );
+
+        // WHEN it is fused offline, THEN the attitudes are the live ones bit for bit.
+        let out = sb.run(&["fuse", &live_name, "-o", &fused_name], WATCHDOG);
+        assert_success(&out);
+        let fused = read(&sb.path(&fused_name));
+        assert_eq!(fused.metadata["fuser"]["filter"], filter);
+        assert_same_attitudes(&live.attitudes, &fused.attitudes);
+
+        // AND verify reproduces both the live recording and the offline one.
+        for file in [&live_name, &fused_name] {
+            let out = sb.run(&["verify", file], WATCHDOG);
+            assert_success(&out);
+            let text = stdout(&out);
+            assert!(text.contains("1600 of 1600"), "{filter} {file}: {text}");
+            assert!(text.contains("bit for bit"), "{filter} {file}: {text}");
+        }
+    }
+}

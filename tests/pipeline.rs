@@ -79,6 +79,51 @@ fn run_at_1khz_records_every_sample_with_its_attitude_bit_for_bit() {
     assert_eq!(rec.metadata["fuser"]["filter"], "keel");
 }
 
+#[test]
+fn run_at_2khz_with_the_default_filter_loses_no_sample_and_verifies() {
+    // GIVEN the pipeline in real time (live flow: a consumer that falls behind loses samples)
+    // at the highest rate, 2 kHz, for 3 s, with the default filter. A gap needs a stage to
+    // stall for 2 s (the 4096-deep queues); on the loaded 2-core VM the worst latency
+    // measured was 15 ms with this debug build and 122 ms with the release build.
+    let sb = Sandbox::new("run2khz");
+    let out = sb.run(
+        &[
+            "run",
+            "--rate",
+            "2000",
+            "--duration",
+            "3",
+            "--output",
+            "s.mcap",
+            "--summary-json",
+            "sum.json",
+        ],
+        Duration::from_secs(60),
+    );
+    assert_success(&out);
+    // THEN every sample was read, fused and logged, with no gap anywhere.
+    let sum = read_json(&sb.path("sum.json"));
+    assert_eq!(sum["samples_read"], 6000);
+    assert_eq!(sum["samples_fused"], 6000);
+    assert_eq!(sum["imu_logged"]["recorded"], 6000);
+    assert_eq!(sum["imu_logged"]["gaps"], 0);
+    assert_eq!(sum["attitude_logged"]["recorded"], 6000);
+    assert_eq!(sum["attitude_logged"]["gaps"], 0);
+    assert_eq!(sum["fuser_input_gaps"], 0);
+    let rec = recording::reader::read_recording(&sb.path("s.mcap")).expect("read recording");
+    assert_eq!(rec.metadata["fuser"]["filter"], "keel");
+    assert_eq!(assert_contiguous(rec.attitudes.iter().map(|a| a.seq)), 6000);
+    // AND the live attitudes are what the same filter computes offline, bit for bit.
+    let again = offline(&rec.samples);
+    for (i, (live, off)) in rec.attitudes.iter().zip(&again).enumerate() {
+        assert_eq!(
+            comparable(live),
+            comparable(off),
+            "first mismatch at sample {i}"
+        );
+    }
+}
+
 fn paper_simulation(profile: &str, acc_noise_var: &str, seed: u64) -> serde_json::Value {
     let sb = Sandbox::new(profile);
     let seed = seed.to_string();
