@@ -74,9 +74,10 @@ APPROX_BIAS_RADPS = {
     "euroc_V1_02_medium_first40s.csv": (-0.002, 0.020, 0.078),
 }
 
-# Our filters that do not observe heading: no heading error is reported for them even on
-# files with a magnetometer (their yaw is gyro-integrated from an arbitrary start).
-DEFAULT_NO_HEADING = "paper"
+# Our filters say per estimate whether they have a heading reference (AttitudeStatus
+# HEADING_OBSERVED in the `status` column); `--no-heading` can still force one off.
+HEADING_OBSERVED = 1 << 6
+DEFAULT_NO_HEADING = ""
 
 
 # ---------------------------------------------------------------------------------------
@@ -402,8 +403,11 @@ def run_ours(binary: Path, rec: Recording, name: str, no_heading, workdir: Path)
     has_bias = all(c in col for c in bias_cols)
     if has_bias:
         bias[rows[ok]] = d[ok][:, [col[c] for c in bias_cols]]
+    # The filter's own word, as eval reads it: a heading reference on most estimates.
+    observed = ("status" in col and len(d) > 0 and np.mean(
+        (d[:, col["status"]].astype(np.int64) & HEADING_OBSERVED) != 0) >= 0.5)
     return Estimate(q=q, bias_radps=bias if has_bias else None,
-                    uses_mag=rec.mag is not None and name not in no_heading,
+                    uses_mag=rec.mag is not None and observed and name not in no_heading,
                     seconds=seconds, timing="fuse wall time (process start and CSV I/O included)")
 
 
@@ -856,8 +860,8 @@ def parse_args(argv):
     ap.add_argument("--filters", default="auto",
                     help="our filters, comma-separated; 'auto' asks the binary, 'none' skips")
     ap.add_argument("--no-heading", default=DEFAULT_NO_HEADING,
-                    help="our filters that do not observe heading (comma-separated; "
-                         f"default {DEFAULT_NO_HEADING})")
+                    help="our filters whose heading error is not to be reported even when they "
+                         "say they observe heading (comma-separated; default none)")
     ap.add_argument("--peers", default="all",
                     help=f"peers, comma-separated, from: {', '.join(p.name for p in PEERS)}; "
                          "'none' skips them")
