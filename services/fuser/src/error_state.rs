@@ -14,6 +14,7 @@
 //! upside down included. Jacobians are hand-written; `tests` check them against finite
 //! differences.
 
+use crate::harness::Estimate;
 use nalgebra::{Matrix2, Matrix3, SMatrix, UnitQuaternion, Vector2, Vector3};
 use shared::frames::{Quat, V3};
 
@@ -35,6 +36,14 @@ pub struct ErrorState {
     /// Covariance of `[δθ, δb]` (rad², (rad/s)²).
     pub p: M6,
 }
+
+/// Initial attitude uncertainty, rad: the tilt after levelling from the accelerometer, and a
+/// heading nothing has observed yet.
+pub const INITIAL_TILT_SIGMA: f64 = 0.05;
+/// See [`INITIAL_TILT_SIGMA`].
+pub const INITIAL_HEADING_SIGMA: f64 = std::f64::consts::PI;
+/// Attitude variance (rad²) beyond which the state counts as diverged.
+pub const DIVERGED_ATTITUDE_VAR: f64 = 100.0;
 
 /// The tilt residual of one accelerometer sample, before it is applied.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,6 +79,39 @@ impl ErrorState {
             bias: Vector3::zeros(),
             p,
         }
+    }
+
+    /// The state before any sample: level, heading unknown, bias σ `bias_sigma` rad/s.
+    pub fn unknown(bias_sigma: f64) -> Self {
+        Self::new(
+            UnitQuaternion::identity(),
+            [
+                INITIAL_TILT_SIGMA,
+                INITIAL_TILT_SIGMA,
+                INITIAL_HEADING_SIGMA,
+            ],
+            bias_sigma,
+        )
+    }
+
+    /// The state after the first sample: levelled from its accelerometer when it has one.
+    pub fn from_first_sample(acc_mps2: Option<V3>, bias_sigma: f64) -> Self {
+        let mut s = Self::unknown(bias_sigma);
+        if let Some(q) = acc_mps2.and_then(level_from_acc) {
+            s.q = q;
+        }
+        s
+    }
+
+    /// The estimate the harness publishes.
+    pub fn estimate(&self) -> Estimate {
+        Estimate::from_quat(self.quat(), self.bias.into(), self.covariance_diag())
+    }
+
+    /// Whether the state is healthy, diverged meaning an attitude variance above
+    /// [`DIVERGED_ATTITUDE_VAR`].
+    pub fn is_sane(&self) -> bool {
+        self.is_healthy(DIVERGED_ATTITUDE_VAR)
     }
 
     /// Strapdown with the bias-corrected gyro over `dt` s, and the covariance with it.

@@ -27,11 +27,11 @@
 //! # let _ = filter;
 //! ```
 
-use crate::error_state::{heading_residual, level_from_acc, ErrorState, BIAS};
+use crate::error_state::{heading_residual, ErrorState, BIAS};
 use crate::filter::{non_negative, positive, ParamError};
 use crate::harness::{Estimate, Estimator, Input};
-use crate::mekf::{DIVERGED_ATTITUDE_VAR, GRAVITY_MPS2, INITIAL_HEADING_SIGMA, INITIAL_TILT_SIGMA};
-use nalgebra::{UnitQuaternion, Vector3};
+use crate::mekf::GRAVITY_MPS2;
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use shared::AttitudeStatus;
 
@@ -331,7 +331,7 @@ impl Keel {
         params.validate()?;
         Ok(Self {
             coeffs: Coeffs::new(&params),
-            state: initial_state(&params),
+            state: ErrorState::unknown(params.initial_bias_sigma),
             monitors: Monitors::new(None, [0.0; 3]),
             gains: NO_GAINS,
             params,
@@ -482,18 +482,6 @@ impl Keel {
     }
 }
 
-fn initial_state(p: &Params) -> ErrorState {
-    ErrorState::new(
-        UnitQuaternion::identity(),
-        [
-            INITIAL_TILT_SIGMA,
-            INITIAL_TILT_SIGMA,
-            INITIAL_HEADING_SIGMA,
-        ],
-        p.initial_bias_sigma,
-    )
-}
-
 impl Estimator for Keel {
     fn name(&self) -> &'static str {
         "keel"
@@ -504,10 +492,7 @@ impl Estimator for Keel {
     }
 
     fn initialise(&mut self, input: &Input) {
-        self.state = initial_state(&self.params);
-        if let Some(q) = input.acc_mps2.and_then(level_from_acc) {
-            self.state.q = q;
-        }
+        self.state = ErrorState::from_first_sample(input.acc_mps2, self.params.initial_bias_sigma);
         self.monitors = Monitors::new(input.acc_mps2, input.gyro_radps);
     }
 
@@ -535,21 +520,17 @@ impl Estimator for Keel {
     }
 
     fn estimate(&self) -> Estimate {
-        let mut e = Estimate::from_quat(
-            self.state.quat(),
-            self.state.bias.into(),
-            self.state.covariance_diag(),
-        );
+        let mut e = self.state.estimate();
         e.vibration_mps2 = self.vibration_mps2() as f32;
         e
     }
 
     fn is_healthy(&self) -> bool {
-        self.state.is_healthy(DIVERGED_ATTITUDE_VAR)
+        self.state.is_sane()
     }
 
     fn reset(&mut self) {
-        self.state = initial_state(&self.params);
+        self.state = ErrorState::unknown(self.params.initial_bias_sigma);
         self.monitors = Monitors::new(None, [0.0; 3]);
     }
 }
@@ -560,6 +541,7 @@ mod tests {
     use crate::filter::Filter;
     use crate::harness::{Harness, InputLimits};
     use crate::mekf::Mekf;
+    use nalgebra::UnitQuaternion;
     use shared::frames::{inclination_between, rpy_from_quat, wrap_pi};
     use shared::{Attitude, ImuSample, SampleFlags};
 

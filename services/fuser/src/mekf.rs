@@ -11,10 +11,9 @@
 //! # let _ = filter;
 //! ```
 
-use crate::error_state::{level_from_acc, ErrorState};
+use crate::error_state::ErrorState;
 use crate::filter::{non_negative, positive, ParamError};
 use crate::harness::{Estimate, Estimator, Input};
-use nalgebra::UnitQuaternion;
 use serde::{Deserialize, Serialize};
 use shared::AttitudeStatus;
 
@@ -76,12 +75,6 @@ impl Params {
     }
 }
 
-/// Initial attitude uncertainty after levelling from the accelerometer, rad: tilt, heading.
-pub(crate) const INITIAL_TILT_SIGMA: f64 = 0.05;
-pub(crate) const INITIAL_HEADING_SIGMA: f64 = std::f64::consts::PI;
-/// Attitude variance (rad²) beyond which the state counts as diverged.
-pub(crate) const DIVERGED_ATTITUDE_VAR: f64 = 100.0;
-
 /// The filter's state and its derived coefficients.
 #[derive(Debug, Clone)]
 pub struct Mekf {
@@ -108,7 +101,7 @@ impl Mekf {
             bias_var_rate: params.gyro_bias_instability.powi(2) / params.bias_time_constant_s,
             acc_psd: params.acc_noise_density.powi(2) + params.motion_acc_density.powi(2),
             acc_norm2_bounds: (lo * lo, hi * hi),
-            state: initial_state(&params),
+            state: ErrorState::unknown(params.initial_bias_sigma),
             params,
         })
     }
@@ -117,18 +110,6 @@ impl Mekf {
     pub fn state(&self) -> &ErrorState {
         &self.state
     }
-}
-
-fn initial_state(p: &Params) -> ErrorState {
-    ErrorState::new(
-        UnitQuaternion::identity(),
-        [
-            INITIAL_TILT_SIGMA,
-            INITIAL_TILT_SIGMA,
-            INITIAL_HEADING_SIGMA,
-        ],
-        p.initial_bias_sigma,
-    )
 }
 
 impl Estimator for Mekf {
@@ -141,10 +122,7 @@ impl Estimator for Mekf {
     }
 
     fn initialise(&mut self, input: &Input) {
-        self.state = initial_state(&self.params);
-        if let Some(q) = input.acc_mps2.and_then(level_from_acc) {
-            self.state.q = q;
-        }
+        self.state = ErrorState::from_first_sample(input.acc_mps2, self.params.initial_bias_sigma);
     }
 
     fn predict(&mut self, gyro_radps: [f64; 3], dt_s: f64) {
@@ -174,18 +152,14 @@ impl Estimator for Mekf {
     }
 
     fn estimate(&self) -> Estimate {
-        Estimate::from_quat(
-            self.state.quat(),
-            self.state.bias.into(),
-            self.state.covariance_diag(),
-        )
+        self.state.estimate()
     }
 
     fn is_healthy(&self) -> bool {
-        self.state.is_healthy(DIVERGED_ATTITUDE_VAR)
+        self.state.is_sane()
     }
 
     fn reset(&mut self) {
-        self.state = initial_state(&self.params);
+        self.state = ErrorState::unknown(self.params.initial_bias_sigma);
     }
 }
