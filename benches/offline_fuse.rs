@@ -2,16 +2,17 @@
 //! recording (the paper's simulation 2 at 2 kHz, with its live-style attitudes), streamed (the
 //! default) and `--phased` (read all, filter, write: the reference), runs alternating so that
 //! both see the same machine load; then the phases it is made of (read, filter, write) timed in
-//! process with the same library calls, and the floor of reading (zstd decompression alone).
+//! process by calling the command's own phases (`attitude::offline::fuse`), and the floors of
+//! reading and writing (zstd alone).
 //!
 //! Run: `cargo bench --bench offline_fuse` (release build). `OFFLINE_BENCH_MINUTES` sets the
 //! recording's length (default 10 min = 1.2 M samples); each case runs 5 times, medians printed.
 //! `OFFLINE_BENCH_DIR` keeps the files there instead of in a temporary directory.
 //! Target (issue 4): over 1 M samples/s from MCAP, i.e. an hour at 2 kHz in under 10 s.
 
+use attitude::offline::{fuse, ConfigSource, FilterChoice};
 use fuser::filter::FilterConfig;
 use imu_reader::synthetic::{Profile, Synthetic, SyntheticConfig};
-use recording::RecorderOptions;
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -92,12 +93,8 @@ fn main() {
     let fuser_meta = recording::writer::session_values(&fuser::service::session_json(
         &fuser::service::Config::default(),
     ));
-    // As `attitude fuse` writes (src/offline/fuse.rs: offline_options).
-    let options = RecorderOptions {
-        sync_each_chunk: false,
-        compression_level: 1,
-        ..RecorderOptions::default()
-    };
+    // The input is written as `attitude fuse` writes its outputs.
+    let options = fuse::offline_options();
     recording::write_session(
         &mcap_in,
         &options,
@@ -140,7 +137,45 @@ fn main() {
         println!("{:<44} {ratio:.2}× faster streamed", "");
     }
 
-    // The phases, with the command's library calls.
+    // The phases: the phased form's own functions, then the reader's variants around them.
+    let runs = (0..RUNS)
+        .map(|_| {
+            let (d, rec) = time(|| fuse::read_input(&mcap_in).expect("read"));
+            assert_eq!(rec.samples.len(), n);
+            d
+        })
+        .collect();
+    report("  fuse::read_input (MCAP, samples only)", n, runs);
+    let runs = (0..RUNS)
+        .map(|_| time(|| fuse::read_input(&csv_in).expect("read csv")).0)
+        .collect();
+    report("  fuse::read_input (CSV)", n, runs);
+    let runs = (0..RUNS)
+        .map(|_| time(|| fuse::fuse_samples(&filter_cfg, &samples).expect("fuse")).0)
+        .collect();
+    report("  fuse::fuse_samples (paper filter)", n, runs);
+    let input = fuse::read_input(&mcap_in).expect("read");
+    let out = dir_path.join("phase.mcap");
+    let runs = (0..RUNS)
+        .map(|_| {
+            // SAFETY: sync(2) takes no arguments and cannot fail.
+            unsafe { libc::sync() };
+            let write = || {
+                fuse::write_mcap(
+                    &out,
+                    &input,
+                    &samples,
+                    &attitudes,
+                    &filter_cfg,
+                    &ConfigSource::Recording,
+                    &FilterChoice::default(),
+                )
+                .expect("write")
+            };
+            time(write).0
+        })
+        .collect();
+    report("  fuse::write_mcap", n, runs);
     let mut runs = Vec::new();
     for _ in 0..RUNS {
         let (d, rec) = time(|| recording::read_recording(&mcap_in).expect("read"));
@@ -148,24 +183,7 @@ fn main() {
         runs.push(d);
     }
     report("  read_recording (MCAP: samples + attitudes)", n, runs);
-    let lean = recording::ReadOptions { attitudes: false };
-    let runs = (0..RUNS)
-        .map(|_| time(|| recording::read_recording_with(&mcap_in, lean).expect("read")).0)
-        .collect();
-    report("  read_recording_with (samples only, as fuse)", n, runs);
-    let runs = (0..RUNS)
-        .map(|_| time(|| recording::csv::read_csv(&csv_in).expect("read csv")).0)
-        .collect();
-    report("  read_csv", n, runs);
-    let runs = (0..RUNS)
-        .map(|_| {
-            let mut f = filter_cfg.build().expect("filter");
-            time(|| fuser::fuse_offline(f.as_mut(), &samples)).0
-        })
-        .collect();
-    report("  fuse_offline (paper filter)", n, runs);
     // The offline chunk writer and the mcap crate's writer, runs alternating.
-    let out = dir_path.join("phase.mcap");
     let (mut ours, mut crates) = (Vec::new(), Vec::new());
     for _ in 0..RUNS {
         // SAFETY: sync(2) takes no arguments and cannot fail.

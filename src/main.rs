@@ -3,15 +3,10 @@
 //! `verify`, `eval`, `plot`, `tune`, `import` and `export` work on recordings offline; `bench`
 //! measures the filters' speed; `synth` writes synthetic data sets to files.
 
-mod config;
-mod import_xbus;
-mod offline;
-mod run;
-mod summary;
-
 use anyhow::Context;
+use attitude::config::{self, CommonArgs};
+use attitude::{import_xbus, offline, run};
 use clap::{Parser, Subcommand};
-use config::CommonArgs;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -315,37 +310,6 @@ struct Given {
     config: bool,
 }
 
-/// The filter an offline command runs: the `--config` file's `[fuser]` when one was given,
-/// with the command-line options on top.
-fn filter_choice(
-    options: fuser::service::Args,
-    cfg: &config::FileConfig,
-    given: Given,
-) -> offline::FilterChoice {
-    offline::FilterChoice {
-        file: given.config.then(|| cfg.fuser.filter_config()),
-        options,
-    }
-}
-
-/// The paper runs its filter on each simulation with that simulation's accelerometer noise
-/// (section 1.3): on `--profile paper-sim1|paper-sim2`, the `paper` filter's `acc_noise_var`
-/// follows the profile unless it was set on the command line or in the configuration file.
-fn match_paper_noise_to_profile(cfg: &mut config::FileConfig, fuser: &fuser::service::Args) {
-    use imu_reader::synthetic::Profile;
-    let synthetic = &cfg.reader.synthetic;
-    let is_paper = matches!(synthetic.profile, Profile::PaperSim1 | Profile::PaperSim2);
-    let untouched = fuser.acc_noise_var.is_none()
-        && !fuser
-            .params
-            .iter()
-            .any(|p| p.starts_with("paper.acc_noise_var"))
-        && cfg.fuser.paper.acc_noise_var == fuser::paper::Params::default().acc_noise_var;
-    if cfg.reader.source == imu_reader::source::SourceKind::Synthetic && is_paper && untouched {
-        cfg.fuser.paper.acc_noise_var = synthetic.spec().acc_noise_std_mps2.powi(2);
-    }
-}
-
 fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyhow::Result<()> {
     match command {
         Command::Run {
@@ -355,7 +319,7 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
             summary_json,
         } => {
             reader.apply(&mut cfg.reader);
-            match_paper_noise_to_profile(&mut cfg, &fuser);
+            run::match_paper_noise_to_profile(&mut cfg, &fuser);
             fuser.apply(&mut cfg.fuser)?;
             logger.apply(&mut cfg.logger);
             if !given.flow && !cfg.reader.paced() {
@@ -403,10 +367,10 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
             } else {
                 offline::fuse::Mode::Streamed
             };
-            offline::fuse::run(&input, &output, &filter_choice(filter, &cfg, given), mode)?
+            offline::fuse::run(&input, &output, &offline::FilterChoice::new(filter, &cfg, given.config), mode)?
         }
         Command::Verify { file, filter } => {
-            offline::verify::run(&file, &filter_choice(filter, &cfg, given))?
+            offline::verify::run(&file, &offline::FilterChoice::new(filter, &cfg, given.config))?
         }
         Command::Eval {
             file,

@@ -24,6 +24,24 @@ const POLL: Duration = Duration::from_millis(20);
 /// How long `run` reads an MTi when neither the file nor `--duration` says, s.
 const DEFAULT_MTI_DURATION_S: f64 = 10.0;
 
+/// The paper runs its filter on each simulation with that simulation's accelerometer noise
+/// (section 1.3): on `--profile paper-sim1|paper-sim2`, the `paper` filter's `acc_noise_var`
+/// follows the profile unless it was set on the command line or in the configuration file.
+pub fn match_paper_noise_to_profile(cfg: &mut FileConfig, fuser: &fuser::service::Args) {
+    use imu_reader::synthetic::Profile;
+    let synthetic = &cfg.reader.synthetic;
+    let is_paper = matches!(synthetic.profile, Profile::PaperSim1 | Profile::PaperSim2);
+    let untouched = fuser.acc_noise_var.is_none()
+        && !fuser
+            .params
+            .iter()
+            .any(|p| p.starts_with("paper.acc_noise_var"))
+        && cfg.fuser.paper.acc_noise_var == fuser::paper::Params::default().acc_noise_var;
+    if cfg.reader.source == imu_reader::source::SourceKind::Synthetic && is_paper && untouched {
+        cfg.fuser.paper.acc_noise_var = synthetic.spec().acc_noise_std_mps2.powi(2);
+    }
+}
+
 struct Service {
     name: &'static str,
     child: Child,

@@ -100,8 +100,7 @@ fn run_phased(
     out_format: Format,
     overrides: &FilterChoice,
 ) -> Result<Done> {
-    // The recorded attitudes are recomputed, not read: only counted.
-    let rec = load_with(input, recording::ReadOptions { attitudes: false })?;
+    let rec = read_input(input)?;
     if let Some(note) = truncation_note(&rec) {
         eprintln!("note: {note}");
     }
@@ -110,8 +109,7 @@ fn run_phased(
     }
     let (cfg, source) = filter_config(&rec, overrides)?;
     let start = Instant::now();
-    let mut filter = build(&cfg)?;
-    let attitudes = fuser::fuse_offline(filter.as_mut(), &rec.samples);
+    let (attitudes, counters) = fuse_samples(&cfg, &rec.samples)?;
     let filter_time = start.elapsed();
     match out_format {
         Format::Mcap => write_mcap(
@@ -129,9 +127,26 @@ fn run_phased(
         estimates: attitudes.len(),
         cfg,
         source,
-        counters: filter.counters(),
+        counters,
         filter_time,
     })
+}
+
+/// The phased form's read: the input's samples and metadata. The recorded attitudes are
+/// recomputed, not read (only counted).
+pub fn read_input(input: &Path) -> Result<Recording> {
+    load_with(input, recording::ReadOptions { attitudes: false })
+}
+
+/// The phased form's filtering: `cfg`'s filter over every sample, one estimate each, and the
+/// filter's counters at the end.
+pub fn fuse_samples(
+    cfg: &FilterConfig,
+    samples: &[shared::ImuSample],
+) -> Result<(Vec<shared::Attitude>, fuser::filter::FilterCounters)> {
+    let mut filter = build(cfg)?;
+    let attitudes = fuser::fuse_offline(filter.as_mut(), samples);
+    Ok((attitudes, filter.counters()))
 }
 
 /// Read, filter and write at once (see [`super::pipeline`]). `None` when the configuration
@@ -241,7 +256,7 @@ fn run_streamed(
 }
 
 /// Writes the complete MCAP output: metadata saying how it was made, samples, estimates.
-fn write_mcap(
+pub fn write_mcap(
     output: &Path,
     rec: &Recording,
     samples: &[shared::ImuSample],

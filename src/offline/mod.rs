@@ -101,6 +101,19 @@ pub struct FilterChoice {
 }
 
 impl FilterChoice {
+    /// The filter an offline command runs: `cfg`'s `[fuser]` when the `--config` file was
+    /// given (`config_given`), with the command-line `options` on top.
+    pub fn new(
+        options: fuser::service::Args,
+        cfg: &crate::config::FileConfig,
+        config_given: bool,
+    ) -> Self {
+        FilterChoice {
+            file: config_given.then(|| cfg.fuser.filter_config()),
+            options,
+        }
+    }
+
     /// Whether the user asked for nothing, so that the recording's own filter is used as is.
     pub fn is_empty(&self) -> bool {
         self.file.is_none() && self.options.is_empty()
