@@ -1,7 +1,8 @@
 //! ROS 2 CDR (little-endian) encoding of the pipeline's messages, and decoding back.
 //!
-//! Every struct here mirrors a [`crate::schemas::Schema`] field for field, in `.msg` order, and is
-//! encoded with `cdr::serialize::<_, _, cdr::CdrLe>(&msg, cdr::Infinite)` (4-byte encapsulation
+//! Every struct here mirrors a [`crate::schemas::Schema`] field for field, in `.msg` order (the
+//! sample's fields are `shared`'s [`ImuSample`] itself; `recording/tests/layout.rs` decodes what
+//! each encoder writes by the schema text alone and compares), and is encoded with `cdr::serialize::<_, _, cdr::CdrLe>(&msg, cdr::Infinite)` (4-byte encapsulation
 //! header `00 01 00 00`, then the body). The project schemas (`attitude_msgs/msg/ImuSample`,
 //! `attitude_msgs/msg/AttitudeDetail`) carry every field bit for bit, so
 //! `decode_imu_sample(encode_imu(s).sample) == s` and the same for attitudes, NaN payloads
@@ -302,34 +303,24 @@ pub struct DiagnosticArrayMsg {
     pub status: Vec<DiagnosticStatus>,
 }
 
-/// `attitude_msgs/msg/ImuSample`.
+/// `attitude_msgs/msg/ImuSample`: the header, then the sample's own fields in their order.
+///
+/// CDR gives a nested struct no framing of its own, so serialising the [`ImuSample`] itself
+/// writes exactly the schema's flat field list; the fields are defined once, in `shared`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ImuSampleMsg {
     /// Stamp = device time, frame `imu_link`.
     pub header: Header,
-    /// See [`ImuSample`].
-    pub seq: u64,
-    /// ns.
-    pub t_device_ns: u64,
-    /// ns.
-    pub t_host_ns: u64,
-    /// m/s².
-    pub acc_mps2: [f64; 3],
-    /// rad/s.
-    pub gyro_radps: [f64; 3],
-    /// a.u.
-    pub mag_au: [f64; 3],
-    /// w, x, y, z.
-    pub reference_q: [f64; 4],
-    /// °C.
-    pub temperature_c: f64,
-    /// Device status word.
-    pub status_word: u32,
-    /// [`SampleFlags`] bits.
-    pub flags: u32,
+    /// Every field of the sample.
+    pub sample: ImuSample,
 }
 
 /// `attitude_msgs/msg/AttitudeDetail`.
+///
+/// Unlike [`ImuSampleMsg`], a layout of its own: the order recordings were first written in
+/// (quaternion and angles split into named fields, the times last), which differs from
+/// [`Attitude`]'s; so it cannot be the struct itself. `recording/tests/layout.rs` checks that
+/// the schema text, these fields and [`Attitude`]'s fields account for one another.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AttitudeDetailMsg {
     /// Stamp = device time of the input sample, frame `world`.
@@ -436,16 +427,7 @@ pub fn encode_imu(s: &ImuSample) -> Result<ImuMessages, CdrError> {
     };
     let sample = ImuSampleMsg {
         header: Header::new(s.t_device_ns, IMU_FRAME),
-        seq: s.seq,
-        t_device_ns: s.t_device_ns,
-        t_host_ns: s.t_host_ns,
-        acc_mps2: s.acc_mps2,
-        gyro_radps: s.gyro_radps,
-        mag_au: s.mag_au,
-        reference_q: s.reference_q,
-        temperature_c: s.temperature_c,
-        status_word: s.status_word,
-        flags: s.flags,
+        sample: *s,
     };
     Ok(ImuMessages {
         imu: encode("sensor_msgs/msg/Imu", &imu)?,
@@ -465,24 +447,15 @@ pub fn decode_imu_sample(bytes: &[u8]) -> Result<ImuSample, CdrError> {
 
 fn decode_imu_sample_with_serde(bytes: &[u8]) -> Result<ImuSample, CdrError> {
     let m: ImuSampleMsg = decode("attitude_msgs/msg/ImuSample", bytes)?;
-    Ok(ImuSample {
-        seq: m.seq,
-        t_device_ns: m.t_device_ns,
-        t_host_ns: m.t_host_ns,
-        acc_mps2: m.acc_mps2,
-        gyro_radps: m.gyro_radps,
-        mag_au: m.mag_au,
-        reference_q: m.reference_q,
-        temperature_c: m.temperature_c,
-        status_word: m.status_word,
-        flags: m.flags,
-    })
+    Ok(m.sample)
 }
 
 /// [`decode_imu_sample`]'s fast path (the reader's hottest decode): the layout the writer
 /// produces (little-endian CDR, a UTF-8 frame id, nothing after the last field), read field by
 /// field without allocating. `None` for anything else, which the serde decoder then decodes or
-/// refuses with its own error; so the result is always the serde decoder's.
+/// refuses with its own error; so the result is always the serde decoder's. Its offsets are the
+/// serde layout's, checked on random and damaged messages by the test
+/// `the_hand_decoder_of_samples_takes_what_the_writer_writes_and_agrees_with_serde`.
 fn decode_imu_sample_by_hand(bytes: &[u8]) -> Option<ImuSample> {
     /// seq, two times, acc, gyro, mag, reference, temperature: 8-byte fields after the header.
     const WORDS: usize = 3 + 3 + 3 + 3 + 4 + 1;
@@ -857,13 +830,7 @@ mod tests {
             cut in proptest::option::of(0usize..200),
             extra in proptest::collection::vec(any::<u8>(), 0..3),
         ) {
-            let msg = ImuSampleMsg {
-                header: Header::new(s.t_device_ns, &frame),
-                seq: s.seq, t_device_ns: s.t_device_ns, t_host_ns: s.t_host_ns,
-                acc_mps2: s.acc_mps2, gyro_radps: s.gyro_radps, mag_au: s.mag_au,
-                reference_q: s.reference_q, temperature_c: s.temperature_c,
-                status_word: s.status_word, flags: s.flags,
-            };
+            let msg = ImuSampleMsg { header: Header::new(s.t_device_ns, &frame), sample: s };
             let mut bytes = encode("attitude_msgs/msg/ImuSample", &msg).unwrap();
             // What the writer writes is taken by the fast path.
             prop_assert!(decode_imu_sample_by_hand(&encode_imu(&s).unwrap().sample).is_some());

@@ -3,6 +3,8 @@
 //! A schema text is the top-level `.msg` body, then, for every type it uses (transitively), a
 //! line of 80 `=`, a line `MSG: pkg/Type` and that type's body, as `ros2 bag` writes them, so
 //! Foxglove, `mcap-ros2-support` and `ros2 bag` decode the CDR messages without any ROS install.
+//! `recording/tests/layout.rs` decodes what every encoder of [`crate::cdr`] writes by these texts
+//! alone and compares it with the message it came from, so a text cannot drift from its struct.
 //!
 //! ```
 //! use recording::schemas::Schema;

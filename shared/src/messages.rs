@@ -15,6 +15,7 @@
 //! ```
 
 use iceoryx2::prelude::ZeroCopySend;
+use serde::{Deserialize, Serialize};
 
 /// Validity bits of an [`ImuSample`]: a field is meaningful only when its bit is set.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -40,7 +41,11 @@ impl SampleFlags {
 ///
 /// Frames (DESIGN.md §4): vectors are in the body frame = MTi sensor frame (x forward, y left,
 /// z up); the reference quaternion is scalar-first and rotates body vectors into ENU.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+///
+/// This struct is the one definition of the sample's fields: the recording's
+/// `attitude_msgs/msg/ImuSample` is a header followed by exactly these fields in this order
+/// (serialised through serde), and a test in `recording` checks the schema text against them.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("attitude::ImuSample")]
 pub struct ImuSample {
@@ -121,7 +126,11 @@ impl AttitudeStatus {
 }
 
 /// One fused attitude estimate, published by the fuser for every input sample.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+///
+/// The recording's `attitude_msgs/msg/AttitudeDetail` carries every field in another order
+/// (the one recordings were first written in); a test in `recording` checks that its schema
+/// text accounts for every field here and nothing else.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("attitude::Attitude")]
 pub struct Attitude {
