@@ -367,11 +367,17 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
             } else {
                 offline::fuse::Mode::Streamed
             };
-            offline::fuse::run(&input, &output, &offline::FilterChoice::new(filter, &cfg, given.config), mode)?
+            offline::fuse::run(
+                &input,
+                &output,
+                &offline::FilterChoice::new(filter, &cfg, given.config),
+                mode,
+            )?
         }
-        Command::Verify { file, filter } => {
-            offline::verify::run(&file, &offline::FilterChoice::new(filter, &cfg, given.config))?
-        }
+        Command::Verify { file, filter } => offline::verify::run(
+            &file,
+            &offline::FilterChoice::new(filter, &cfg, given.config),
+        )?,
         Command::Eval {
             file,
             against,
