@@ -1,0 +1,5 @@
+//! The fuser crate's integration tests, in one binary (it links once): every filter's
+//! properties over random input, and the paper's simulations reproduced.
+
+mod filter_properties;
+mod paper_simulations;
