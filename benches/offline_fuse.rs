@@ -229,29 +229,38 @@ fn main() {
     report("  floor: zstd-decompress every chunk, 1 thread", n, runs);
 }
 
-/// Decompresses every chunk of `path` on one thread and nothing else: what reading an MCAP
-/// file costs at the least (the top-level records are walked by their lengths).
-fn decompress_every_chunk(path: &Path) -> usize {
-    let bytes = std::fs::read(path).expect("read input");
-    let mut d = zstd::bulk::Decompressor::new().expect("zstd");
-    let mut out = Vec::new();
-    let (mut pos, mut total) = (8, 0);
+/// The compressed chunks of the MCAP file `bytes`, with their uncompressed sizes: the top-level
+/// records walked by their lengths up to the footer.
+fn chunks(bytes: &[u8]) -> Vec<(usize, &[u8])> {
     let u64_at = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().expect("8 bytes"));
+    let (mut pos, mut out) = (8, Vec::new());
     while pos + 9 <= bytes.len() {
         let (opcode, len) = (bytes[pos], u64_at(pos + 1) as usize);
         let body = &bytes[pos + 9..pos + 9 + len];
         if opcode == 0x06 {
             let uncompressed = u64::from_le_bytes(body[16..24].try_into().expect("8")) as usize;
             let name_len = u32::from_le_bytes(body[28..32].try_into().expect("4")) as usize;
-            let data = &body[32 + name_len + 8..];
-            out.clear();
-            out.reserve(uncompressed);
-            total += d.decompress_to_buffer(data, &mut out).expect("zstd chunk");
+            out.push((uncompressed, &body[32 + name_len + 8..]));
         }
         if opcode == 0x02 {
             break; // the footer
         }
         pos += 9 + len;
+    }
+    out
+}
+
+/// Decompresses every chunk of `path` on one thread and nothing else: what reading an MCAP
+/// file costs at the least.
+fn decompress_every_chunk(path: &Path) -> usize {
+    let bytes = std::fs::read(path).expect("read input");
+    let mut d = zstd::bulk::Decompressor::new().expect("zstd");
+    let mut out = Vec::new();
+    let mut total = 0;
+    for (uncompressed, data) in chunks(&bytes) {
+        out.clear();
+        out.reserve(uncompressed);
+        total += d.decompress_to_buffer(data, &mut out).expect("zstd chunk");
     }
     total
 }
@@ -264,28 +273,15 @@ fn compress_every_chunk(path: &Path, level: u32) -> Duration {
     let mut c = zstd::bulk::Compressor::new(level as i32).expect("zstd");
     let (mut raw, mut packed) = (Vec::new(), Vec::new());
     let mut spent = Duration::ZERO;
-    let mut pos = 8;
-    let u64_at = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().expect("8 bytes"));
-    while pos + 9 <= bytes.len() {
-        let (opcode, len) = (bytes[pos], u64_at(pos + 1) as usize);
-        let body = &bytes[pos + 9..pos + 9 + len];
-        if opcode == 0x06 {
-            let uncompressed = u64::from_le_bytes(body[16..24].try_into().expect("8")) as usize;
-            let name_len = u32::from_le_bytes(body[28..32].try_into().expect("4")) as usize;
-            raw.clear();
-            raw.reserve(uncompressed);
-            d.decompress_to_buffer(&body[32 + name_len + 8..], &mut raw)
-                .expect("zstd chunk");
-            packed.clear();
-            packed.reserve(zstd::compress_bound(raw.len()));
-            let (t, r) = time(|| c.compress_to_buffer(&raw, &mut packed));
-            r.expect("zstd compress");
-            spent += t;
-        }
-        if opcode == 0x02 {
-            break; // the footer
-        }
-        pos += 9 + len;
+    for (uncompressed, data) in chunks(&bytes) {
+        raw.clear();
+        raw.reserve(uncompressed);
+        d.decompress_to_buffer(data, &mut raw).expect("zstd chunk");
+        packed.clear();
+        packed.reserve(zstd::compress_bound(raw.len()));
+        let (t, r) = time(|| c.compress_to_buffer(&raw, &mut packed));
+        r.expect("zstd compress");
+        spent += t;
     }
     spent
 }

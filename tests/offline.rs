@@ -12,18 +12,8 @@ const WATCHDOG: Duration = Duration::from_secs(90);
 
 /// Records 2 s at 1 kHz through the three processes, nothing lost.
 fn record(sb: &Sandbox, name: &str, extra: &[&str]) -> PathBuf {
-    let mut args = vec![
-        "run",
-        "--flow",
-        "as-fast-as-possible",
-        "--as-fast-as-possible",
-        "--rate",
-        "1000",
-        "--duration",
-        "2",
-        "--output",
-        name,
-    ];
+    let mut args = unpaced_synthetic_run("2");
+    args.extend(["--output", name]);
     args.extend_from_slice(extra);
     let out = sb.run(&args, WATCHDOG);
     assert_success(&out);

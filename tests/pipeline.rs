@@ -32,20 +32,9 @@ fn offline(samples: &[ImuSample]) -> Vec<Attitude> {
 fn run_at_1khz_records_every_sample_with_its_attitude_bit_for_bit() {
     // GIVEN the pipeline in real time at 1 kHz for 3 s.
     let sb = Sandbox::new("run1khz");
-    let out = sb.run(
-        &[
-            "run",
-            "--rate",
-            "1000",
-            "--duration",
-            "3",
-            "--output",
-            "s.mcap",
-            "--summary-json",
-            "sum.json",
-        ],
-        Duration::from_secs(60),
-    );
+    let mut args = synthetic_run("3");
+    args.extend(["--output", "s.mcap", "--summary-json", "sum.json"]);
+    let out = sb.run(&args, Duration::from_secs(60));
     assert_success(&out);
     // THEN every sample was logged with its attitude, no gap, and a summary was printed.
     let rec = recording::reader::read_recording(&sb.path("s.mcap")).expect("read recording");

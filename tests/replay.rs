@@ -22,17 +22,8 @@ fn comparable_sample(s: &ImuSample) -> ImuSample {
 
 /// A recording of the synthetic pipeline at 1 kHz for `duration`, nothing dropped.
 fn record(sb: &Sandbox, output: &str, duration: &str) -> Recording {
-    let args = [
-        "run",
-        "--flow",
-        "as-fast-as-possible",
-        "--as-fast-as-possible",
-        "--rate",
-        "1000",
-        "--duration",
-        duration,
-    ];
-    sb.run_recording(&args, output, WATCHDOG).1
+    sb.run_recording(&unpaced_synthetic_run(duration), output, WATCHDOG)
+        .1
 }
 
 /// `input` replayed through the pipeline into `output`: the new recording, and stderr.
@@ -216,20 +207,9 @@ fn assert_parts_continue_each_other(sb: &Sandbox, stem: &str) -> usize {
 #[test]
 fn a_recording_split_by_time_continues_seq_across_its_parts() {
     let sb = Sandbox::new("splittime");
-    let out = sb.run(
-        &[
-            "run",
-            "--rate",
-            "1000",
-            "--duration",
-            "3",
-            "--output",
-            "t.mcap",
-            "--split-duration",
-            "1s",
-        ],
-        WATCHDOG,
-    );
+    let mut args = synthetic_run("3");
+    args.extend(["--output", "t.mcap", "--split-duration", "1s"]);
+    let out = sb.run(&args, WATCHDOG);
     assert_success(&out);
     assert!(!sb.path("t.mcap").exists());
     let parts = assert_parts_continue_each_other(&sb, "t");
@@ -243,22 +223,15 @@ fn a_recording_split_by_time_continues_seq_across_its_parts() {
 #[test]
 fn a_recording_split_by_size_continues_seq_across_its_parts() {
     let sb = Sandbox::new("splitsize");
-    let args = [
-        "run",
-        "--flow",
-        "as-fast-as-possible",
-        "--as-fast-as-possible",
-        "--rate",
-        "1000",
-        "--duration",
-        "3",
+    let mut args = unpaced_synthetic_run("3");
+    args.extend([
         "--output",
         "z.mcap",
         "--chunk-size",
         "65536",
         "--split-size",
         "128K",
-    ];
+    ]);
     // Twice: the second, shorter, recording must not leave the first one's extra parts.
     assert_success(&sb.run(&args, WATCHDOG));
     let parts = assert_parts_continue_each_other(&sb, "z");

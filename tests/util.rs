@@ -87,6 +87,20 @@ impl Sandbox {
     }
 }
 
+/// `attitude run` on the synthetic IMU at 1 kHz for `duration` s, in real time. Further
+/// options go after it.
+pub fn synthetic_run(duration: &str) -> Vec<&str> {
+    vec!["run", "--rate", "1000", "--duration", duration]
+}
+
+/// [`synthetic_run`] unpaced and with back-pressure (`--flow as-fast-as-possible`: nothing
+/// lost): the run most tests record their input with.
+pub fn unpaced_synthetic_run(duration: &str) -> Vec<&str> {
+    let mut args = synthetic_run(duration);
+    args.extend(["--flow", "as-fast-as-possible", "--as-fast-as-possible"]);
+    args
+}
+
 /// Waits for `child`'s output; kills it and panics if the watchdog expires.
 pub fn wait_output(mut child: Child, watchdog: Duration) -> Output {
     let start = Instant::now();
