@@ -55,13 +55,16 @@ pub struct TiltInnovation {
 }
 
 impl TiltInnovation {
-    /// Normalised innovation squared `yᵀ·(HPHᵀ + r·I)⁻¹·y` for a measurement variance `r`.
-    pub fn nis(&self, r: f64) -> f64 {
-        let s = self.predicted_cov + Matrix2::identity() * r;
-        match s.try_inverse() {
-            Some(inv) => (self.residual.transpose() * inv * self.residual)[0],
-            None => f64::INFINITY,
-        }
+    /// The inverse innovation covariance `(HPHᵀ + r·I)⁻¹` for a measurement variance `r`,
+    /// `None` when singular.
+    pub fn inverse_covariance(&self, r: f64) -> Option<Matrix2<f64>> {
+        (self.predicted_cov + Matrix2::identity() * r).try_inverse()
+    }
+
+    /// Normalised innovation squared `yᵀ·S⁻¹·y` for an inverse covariance from
+    /// [`TiltInnovation::inverse_covariance`].
+    pub fn nis(&self, s_inv: &Matrix2<f64>) -> f64 {
+        (self.residual.transpose() * s_inv * self.residual)[0]
     }
 }
 
@@ -175,17 +178,23 @@ impl ErrorState {
 
     /// Applies a tilt innovation with measurement variance `r` (rad², per world axis).
     pub fn apply_tilt(&mut self, inn: &TiltInnovation, r: f64) -> bool {
-        let s = inn.predicted_cov + Matrix2::identity() * r;
-        let Some(s_inv) = s.try_inverse() else {
-            return false;
-        };
+        match inn.inverse_covariance(r) {
+            Some(s_inv) => {
+                self.apply_tilt_with(inn, &s_inv);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// [`ErrorState::apply_tilt`] with the inverse innovation covariance already at hand.
+    pub fn apply_tilt_with(&mut self, inn: &TiltInnovation, s_inv: &Matrix2<f64>) {
         // H selects δθ_x, δθ_y: P·Hᵀ is the first two columns of P.
         let pht = self.p.fixed_view::<6, 2>(0, ATT).into_owned();
         let k = pht * s_inv;
         let dx = k * inn.residual;
         self.subtract_symmetric(&k, &pht);
         self.inject(&dx.into());
-        true
     }
 
     /// A direct observation of the heading error `residual_rad` (rotation about world z) with

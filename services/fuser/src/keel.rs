@@ -371,15 +371,17 @@ impl Keel {
         if disturbance_psd > 10.0 * self.coeffs.acc_psd {
             status |= AttitudeStatus::ACC_DISTURBED;
         }
-        if inn.nis(r) > self.coeffs.acc_gate2 && m.acc_rejected_s < self.params.acc_max_rejection_s
+        let Some(s_inv) = inn.inverse_covariance(r) else {
+            return status | AttitudeStatus::NO_ACC_UPDATE;
+        };
+        if inn.nis(&s_inv) > self.coeffs.acc_gate2
+            && m.acc_rejected_s < self.params.acc_max_rejection_s
         {
             m.acc_rejected_s += dt;
             return status | AttitudeStatus::NO_ACC_UPDATE | AttitudeStatus::ACC_DISTURBED;
         }
         m.acc_rejected_s = 0.0;
-        if !self.state.apply_tilt(&inn, r) {
-            status |= AttitudeStatus::NO_ACC_UPDATE;
-        }
+        self.state.apply_tilt_with(&inn, &s_inv);
         status
     }
 
@@ -406,18 +408,18 @@ impl Keel {
         m.rest_acc_mean += (m.rest_acc_smooth - m.rest_acc_mean) * k;
         // The bias observation's noise is the raw gyro's spread, vibration included.
         m.rest_gyro_var += ((w - m.rest_gyro_mean).norm_squared() / 3.0 - m.rest_gyro_var) * k;
-        // Steady is not enough: a steady spin about the vertical is steady too. The mean rate
-        // must also be one the bias could explain, within three of its standard deviations.
-        let bias_explains_rate = (0..3).all(|i| {
-            let sigma = self.state.p[(BIAS + i, BIAS + i)].max(0.0).sqrt();
-            (m.rest_gyro_mean[i] - self.state.bias[i]).abs()
-                <= p.rest_gyro_threshold_radps + 3.0 * sigma
-        });
-        let steady = bias_explains_rate
-            && (m.rest_gyro_smooth - m.rest_gyro_mean).norm_squared()
-                <= p.rest_gyro_threshold_radps.powi(2)
+        let steady = (m.rest_gyro_smooth - m.rest_gyro_mean).norm_squared()
+            <= p.rest_gyro_threshold_radps.powi(2)
             && (m.rest_acc_smooth - m.rest_acc_mean).norm_squared()
                 <= p.rest_acc_threshold_mps2.powi(2);
+        // Steady is not enough: a steady spin about the vertical is steady too. The mean rate
+        // must also be one the bias could explain, within three of its standard deviations.
+        let steady = steady
+            && (0..3).all(|i| {
+                let sigma = self.state.p[(BIAS + i, BIAS + i)].max(0.0).sqrt();
+                (m.rest_gyro_mean[i] - self.state.bias[i]).abs()
+                    <= p.rest_gyro_threshold_radps + 3.0 * sigma
+            });
         m.rest_s = if steady { m.rest_s + dt } else { 0.0 };
         if m.rest_s < p.rest_min_s || dt <= 0.0 {
             return 0;
