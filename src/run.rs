@@ -197,7 +197,7 @@ fn run_services(config: &Path, cfg: &FileConfig, output: &Path) -> Result<Vec<St
         if !failures.is_empty() {
             break;
         }
-        if guard.node().wait(POLL).is_err() {
+        if shared::ipc::stop_requested(guard.node(), POLL) {
             tracing::info!("stopping on request");
             break;
         }

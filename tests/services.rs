@@ -1,5 +1,5 @@
 //! Each service alone, started in any order; a late subscriber just starts receiving; a
-//! SIGKILLed logger leaves every complete chunk readable.
+//! SIGKILLed logger leaves every complete chunk readable; harmless signals stop nothing.
 
 use crate::util::*;
 use std::time::Duration;
@@ -166,4 +166,91 @@ fn a_service_that_cannot_join_its_pipeline_exits_with_code_3_and_says_why() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(3), "{err}");
     assert!(err.contains("flow"), "{err}");
+}
+
+/// Sends `sig` to `child`, then `then` after `gap` (e.g. SIGSTOP, then SIGCONT).
+fn signal_pair(child: &std::process::Child, sig: i32, then: i32, gap: Duration) {
+    signal(child, sig);
+    std::thread::sleep(gap);
+    signal(child, then);
+}
+
+#[test]
+fn harmless_signals_stop_no_service_and_lose_no_sample() {
+    // GIVEN the three services alone (as systemd runs them), a 4 s stream at 200 Hz.
+    let sb = Sandbox::new("harmless");
+    let mut fuser = sb.spawn(&["fuser"]);
+    let mut logger = sb.spawn(&["logger", "--output", "s.mcap"]);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut reader = sb.spawn(&[
+        "imu-reader",
+        "--rate",
+        "200",
+        "--duration",
+        "4",
+        "--wait-for-subscribers",
+        "2",
+    ]);
+    std::thread::sleep(Duration::from_millis(1000));
+    // WHEN each gets a SIGCONT, a Ctrl-Z (SIGTSTP, then SIGCONT) and a SIGSTOP/SIGCONT, as a
+    // shell's job control, a debugger or an operator would send them.
+    for child in [&fuser, &logger, &reader] {
+        signal(child, libc::SIGCONT);
+        std::thread::sleep(Duration::from_millis(50));
+        signal_pair(
+            child,
+            libc::SIGTSTP,
+            libc::SIGCONT,
+            Duration::from_millis(100),
+        );
+        signal_pair(
+            child,
+            libc::SIGSTOP,
+            libc::SIGCONT,
+            Duration::from_millis(100),
+        );
+    }
+    // THEN none of them has stopped,
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(fuser.try_wait().unwrap().is_none(), "the fuser stopped");
+    assert!(logger.try_wait().unwrap().is_none(), "the logger stopped");
+    assert!(wait_status(&mut reader, STOP).success());
+    std::thread::sleep(Duration::from_millis(200));
+    signal(&fuser, SIGTERM);
+    assert!(wait_status(&mut fuser, STOP).success());
+    signal(&logger, SIGTERM);
+    assert!(wait_status(&mut logger, STOP).success());
+    // AND the recording has every sample and its attitude (a stop of 100 ms is 20 samples,
+    // far inside the queues).
+    let rec = recording::reader::read_recording(&sb.path("s.mcap")).unwrap();
+    assert!(rec.complete);
+    assert_eq!(rec.samples.len(), 800);
+    assert_eq!(rec.attitudes.len(), 800);
+}
+
+#[test]
+fn a_harmless_signal_to_run_does_not_stop_the_pipeline() {
+    // GIVEN `attitude run` for 3 s at 1 kHz.
+    let sb = Sandbox::new("harmlessrun");
+    let mut args = synthetic_run("3");
+    args.extend(["--output", "s.mcap"]);
+    let run = sb.spawn(&args);
+    // WHEN its parent process gets a SIGCONT and a Ctrl-Z/SIGCONT a second in,
+    std::thread::sleep(Duration::from_millis(1000));
+    signal(&run, libc::SIGCONT);
+    signal_pair(
+        &run,
+        libc::SIGTSTP,
+        libc::SIGCONT,
+        Duration::from_millis(100),
+    );
+    // THEN the run goes to its end and records all of it.
+    let out = wait_output(run, STOP);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rec = recording::reader::read_recording(&sb.path("s.mcap")).unwrap();
+    assert_eq!(rec.samples.len(), 3000);
 }

@@ -17,6 +17,7 @@
 
 use crate::config::{CommonConfig, FlowMode};
 use crate::messages::ProcessRole;
+use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -28,7 +29,7 @@ use iceoryx2::service::builder::publish_subscribe::{
 };
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
-use iceoryx2::waitset::WaitSetGuard;
+use iceoryx2::waitset::{WaitSetAttachmentId, WaitSetGuard, WaitSetRunResult};
 use std::fmt::Debug;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -236,7 +237,7 @@ impl Pipeline {
         // the node is made. Until then SIGTERM kills the process, and one killed while creating
         // a service leaves it "hanging in creation" for every later process of this prefix
         // (seen when `run` stops services right after a failed start). Check once now.
-        if node.wait(Duration::ZERO).is_err() {
+        if stop_requested(&node, Duration::ZERO) {
             return Err(IpcError::Interrupted);
         }
         Ok(Self {
@@ -450,7 +451,7 @@ impl Pipeline {
             if start.elapsed() >= timeout {
                 return Ok(false);
             }
-            if self.node.wait(Duration::from_millis(1)).is_err() {
+            if stop_requested(&self.node, Duration::from_millis(1)) {
                 return Err(IpcError::Interrupted);
             }
         }
@@ -671,6 +672,42 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Inbox<T> {
     /// The service name.
     pub fn name(&self) -> &str {
         &self.name
+    }
+}
+
+/// Whether SIGINT or SIGTERM asked this process to stop (the request is taken: ask once per
+/// wake-up). Any other signal (SIGCONT after a Ctrl-Z or a SIGSTOP, a debugger attaching or
+/// detaching) only interrupts a wait, and a flight process must not stop for it: iceoryx2
+/// reports such an interrupted wait as `Interrupt`, exactly as it reports a SIGINT.
+pub fn termination_requested() -> bool {
+    iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+}
+
+/// `node.wait(cycle)` that is `true` only when the process was asked to stop; a wait cut
+/// short by a harmless signal is just a shorter wait.
+pub fn stop_requested(node: &Node<ipc::Service>, cycle: Duration) -> bool {
+    match node.wait(cycle) {
+        Ok(()) => false,
+        Err(NodeWaitFailure::Interrupt) => termination_requested(),
+        Err(_) => true,
+    }
+}
+
+/// [`WaitSet::wait_and_process`] until the callback stops it or the process is asked to stop:
+/// a wait cut short by a harmless signal (see [`termination_requested`]) goes on waiting.
+pub fn wait_and_process<F>(
+    waitset: &WaitSet<ipc::Service>,
+    mut callback: F,
+) -> Result<WaitSetRunResult, IpcError>
+where
+    F: FnMut(WaitSetAttachmentId<ipc::Service>) -> CallbackProgression,
+{
+    loop {
+        match waitset.wait_and_process(&mut callback) {
+            Ok(WaitSetRunResult::Interrupt) if !termination_requested() => continue,
+            Ok(result) => return Ok(result),
+            Err(e) => return Err(IpcError::waitset("wait", boxed(e))),
+        }
     }
 }
 

@@ -300,7 +300,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             }
         }
     };
-    let outcome = waitset.wait_and_process(|id| {
+    let outcome = ipc::wait_and_process(&waitset, |id| {
         if id.has_event_from(&on_sample) || id.has_event_from(&on_attach) {
             drain(&mut failure);
         }
@@ -332,7 +332,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     if let Some(e) = failure {
         return Err(e.into());
     }
-    outcome.map_err(|e| IpcError::waitset("wait for samples", e))?;
+    outcome?;
     let r = runner.borrow();
     let report = RunReport {
         samples_in: r.health.samples_in,

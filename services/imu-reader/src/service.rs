@@ -258,7 +258,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         // A publisher can wait only for subscribers that have attached to it, which they do on
         // their next receive (within 100 ms for the fuser and logger). Until then a full queue
         // would drop samples, and as fast as possible fills 4096 in milliseconds.
-        if pipeline.node().wait(ATTACH_GRACE).is_err() {
+        if shared::ipc::stop_requested(pipeline.node(), ATTACH_GRACE) {
             return Ok(RunReport {
                 published: 0,
                 interrupted: true,
@@ -290,7 +290,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             } => (sample, lost_before),
             Next::End => break,
             Next::Pending => {
-                if pipeline.node().wait(Duration::ZERO).is_err() {
+                if shared::ipc::stop_requested(pipeline.node(), Duration::ZERO) {
                     interrupted = true;
                     break;
                 }
@@ -317,7 +317,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             Pacing::AsFastAsPossible => published.is_multiple_of(256),
             Pacing::Live => published.is_multiple_of(64),
         };
-        if check_signals && pipeline.node().wait(Duration::ZERO).is_err() {
+        if check_signals && shared::ipc::stop_requested(pipeline.node(), Duration::ZERO) {
             interrupted = true;
             break;
         }

@@ -24,7 +24,7 @@ use recording::split;
 use recording::writer::{Recorder, RecorderOptions, RecorderStats, WriteError};
 use serde::{Deserialize, Serialize};
 use shared::config::ConfigError;
-use shared::ipc::{waitset, Inbox, IpcError, Outbox, Pipeline, Topic};
+use shared::ipc::{self, waitset, Inbox, IpcError, Outbox, Pipeline, Topic};
 use shared::latency::LatencyWindow;
 use shared::seq::SeqTracker;
 use shared::time::{monotonic_ns, realtime_ns};
@@ -709,7 +709,7 @@ fn event_loop(
 
     let mut failure: Option<Error> = None;
     let mut stopped_by_flag = false;
-    let result = ws.wait_and_process(|id| {
+    let result = ipc::wait_and_process(&ws, |id| {
         let woke = |guard: &Option<_>| guard.as_ref().is_some_and(|g| id.has_event_from(g));
         let step = if woke(&g_imu) {
             logger.drain_imu(&inboxes.imu)
@@ -750,7 +750,7 @@ fn event_loop(
         }
         Err(e) => Err(Error::Ipc {
             what: "wait for messages",
-            source: IpcError::waitset("run", e),
+            source: e,
         }),
     }
 }
