@@ -290,7 +290,10 @@ fn exit_code(e: &anyhow::Error) -> u8 {
         if let Some(logger) = cause.downcast_ref::<logger::Error>() {
             return logger.exit_code();
         }
-        if cause.is::<shared::config::ConfigError>() {
+        if cause.is::<shared::config::ConfigError>()
+            || cause.is::<fuser::filter::FilterError>()
+            || cause.is::<imu_reader::synthetic::GeneratorError>()
+        {
             return shared::exit::USAGE;
         }
         if cause.is::<shared::ipc::IpcError>() {

@@ -89,6 +89,7 @@ impl Service {
 
 /// Runs the pipeline; returns the summary of the recording.
 pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> {
+    validate_before_start(&cfg)?;
     check_replay_input(&cfg)?;
     cfg.fuser.wait_for_subscribers = 1;
     cfg.reader.wait_for_subscribers = 2;
@@ -132,6 +133,18 @@ fn check_replay_input(cfg: &FileConfig) -> Result<()> {
             "the replay input {} is also the recording's output: choose another --output",
             input.display()
         );
+    }
+    Ok(())
+}
+
+/// Every value the services would refuse, refused here, before any process starts and before
+/// the logger opens (and so replaces) its output: a typo must never cost a recording.
+fn validate_before_start(cfg: &FileConfig) -> Result<()> {
+    cfg.pipeline.validate()?;
+    cfg.logger.validate()?;
+    cfg.fuser.filter_config().validate()?;
+    if cfg.reader.source == imu_reader::source::SourceKind::Synthetic {
+        imu_reader::synthetic::Generator::new(&cfg.reader.synthetic)?;
     }
     Ok(())
 }

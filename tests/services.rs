@@ -254,3 +254,35 @@ fn a_harmless_signal_to_run_does_not_stop_the_pipeline() {
     let rec = recording::reader::read_recording(&sb.path("s.mcap")).unwrap();
     assert_eq!(rec.samples.len(), 3000);
 }
+
+#[test]
+fn a_bad_value_is_refused_with_exit_2_before_the_recording_is_touched() {
+    // GIVEN a recording worth keeping.
+    let sb = Sandbox::new("typo");
+    std::fs::write(sb.path("keep.mcap"), b"precious").unwrap();
+    // WHEN `run` is given an impossible value, of the reader, of the selected filter or of
+    // another filter's section,
+    for bad in [
+        &["--rate", "0"][..],
+        &["--duration", "nan"],
+        &["-P", "keel.acc_noise_density=0"],
+        &["--acc-noise-var", "0"],
+        &["-P", "limits.max_gyro_radps=-1"],
+    ] {
+        let mut args = vec!["run", "--output", "keep.mcap"];
+        args.extend_from_slice(bad);
+        let out = sb.run(&args, STOP);
+        // THEN it exits 2 (bad usage) naming the value, and the recording is as it was.
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{bad:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert_eq!(
+            std::fs::read(sb.path("keep.mcap")).unwrap(),
+            b"precious",
+            "{bad:?}"
+        );
+    }
+}

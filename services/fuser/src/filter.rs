@@ -174,6 +174,16 @@ pub struct FilterConfig {
 }
 
 impl FilterConfig {
+    /// Checks every value of every filter's section, not only the selected one's: a typo in a
+    /// configuration is an error before anything starts, whichever filter it belongs to.
+    pub fn validate(&self) -> Result<(), FilterError> {
+        self.limits.validate()?;
+        self.paper.validate()?;
+        self.mekf.validate()?;
+        self.keel.validate()?;
+        Ok(())
+    }
+
     /// Validates the parameters and builds the filter.
     pub fn build(&self) -> Result<Box<dyn Filter>, FilterError> {
         self.limits.validate()?;
