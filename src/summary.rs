@@ -80,10 +80,17 @@ pub struct AccuracySeries {
     pub unmatched: usize,
 }
 
+/// Whether a sample carries a reference orientation that can be scored against: flagged, finite
+/// and of (nearly) unit norm. An all-zero or NaN quaternion is no truth, whatever the flag says.
+fn has_usable_reference(s: &ImuSample) -> bool {
+    let n2: f64 = s.reference_q.iter().map(|v| v * v).sum();
+    s.has(SampleFlags::REFERENCE) && n2.is_finite() && (0.81..=1.21).contains(&n2)
+}
+
 impl AccuracySeries {
     /// Errors against the reference orientation of `samples` (`None` when no sample has one).
     pub fn compute(samples: &[ImuSample], attitudes: &[Attitude], by: MatchBy) -> Option<Self> {
-        if !samples.iter().any(|s| s.has(SampleFlags::REFERENCE)) {
+        if !samples.iter().any(has_usable_reference) {
             return None;
         }
         let key = |seq: u64, t: u64| match by {
@@ -98,7 +105,7 @@ impl AccuracySeries {
         let mut out = Self::default();
         for a in attitudes {
             match index.get(&key(a.seq, a.t_device_ns)).map(|&i| &samples[i]) {
-                Some(s) if s.has(SampleFlags::REFERENCE) => {
+                Some(s) if has_usable_reference(s) => {
                     out.filter.push_rpy(a.t_device_ns, a.rpy_rad, s.reference_q)
                 }
                 _ => out.unmatched += 1,
@@ -107,7 +114,7 @@ impl AccuracySeries {
         let mut integrator = GyroIntegrator::default();
         for s in samples {
             let g = integrator.step(s);
-            if s.has(SampleFlags::REFERENCE) {
+            if has_usable_reference(s) {
                 out.gyro_only.push_rpy(s.t_device_ns, g, s.reference_q);
                 if let Some(rpy) = accelerometer_rpy(s) {
                     out.accelerometer_only
@@ -287,5 +294,42 @@ pub fn render_accuracy(out: &mut String, a: &Accuracy, yaw_observed: bool) {
             yaw,
             cell(&e.inclination)
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(seq: u64, reference_q: [f64; 4]) -> ImuSample {
+        ImuSample {
+            seq,
+            t_device_ns: seq * 10_000_000,
+            acc_mps2: [0.0, 0.0, 9.80665],
+            reference_q,
+            flags: SampleFlags::ACC | SampleFlags::GYRO | SampleFlags::REFERENCE,
+            ..ImuSample::default()
+        }
+    }
+
+    #[test]
+    fn an_all_zero_or_nan_reference_is_no_truth_to_score_against() {
+        let attitudes: Vec<Attitude> = (0..4)
+            .map(|seq| Attitude {
+                seq,
+                ..Attitude::default()
+            })
+            .collect();
+        let zero = [sample(0, [0.0; 4]), sample(1, [f64::NAN, 0.0, 0.0, 0.0])];
+        assert!(AccuracySeries::compute(&zero, &attitudes, MatchBy::Seq).is_none());
+        let mixed = [
+            sample(0, [0.0; 4]),
+            sample(1, [1.0, 0.0, 0.0, 0.0]),
+            sample(2, [f64::NAN; 4]),
+            sample(3, [1.0, 0.0, 0.0, 0.0]),
+        ];
+        let series = AccuracySeries::compute(&mixed, &attitudes, MatchBy::Seq).unwrap();
+        assert_eq!(series.filter.len(), 2);
+        assert_eq!(series.unmatched, 2);
     }
 }
