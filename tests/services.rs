@@ -2,6 +2,7 @@
 //! SIGKILLed logger leaves every complete chunk readable; harmless signals stop nothing.
 
 use crate::util::*;
+use std::process::Child;
 use std::time::Duration;
 
 const STOP: Duration = Duration::from_secs(30);
@@ -10,9 +11,9 @@ const STOP: Duration = Duration::from_secs(30);
 fn services_started_alone_in_any_order_find_each_other() {
     // GIVEN the fuser first, then the logger, then the reader (the reverse of `run`).
     let sb = Sandbox::new("anyorder");
-    let mut fuser = sb.spawn(&["fuser"]);
+    let fuser = sb.spawn(&["fuser"]);
     std::thread::sleep(Duration::from_millis(300));
-    let mut logger = sb.spawn(&["logger", "--output", "s.mcap"]);
+    let logger = sb.spawn(&["logger", "--output", "s.mcap"]);
     std::thread::sleep(Duration::from_millis(300));
     // WHEN the reader waits for both subscribers and then runs 2 s at 200 Hz.
     let reader = sb.run(
@@ -28,16 +29,22 @@ fn services_started_alone_in_any_order_find_each_other() {
         STOP,
     );
     assert_success(&reader);
+    // THEN the logger has every sample and its attitude.
+    stop_and_expect_everything(&sb, fuser, logger, 400);
+}
+
+/// Stops the fuser, then the logger, with SIGTERM (as `run` does, so nothing queued is lost)
+/// and checks that `s.mcap` is complete with `samples` samples and as many attitudes.
+fn stop_and_expect_everything(sb: &Sandbox, mut fuser: Child, mut logger: Child, samples: usize) {
     std::thread::sleep(Duration::from_millis(200));
     signal(&fuser, SIGTERM);
     assert!(wait_status(&mut fuser, STOP).success());
     signal(&logger, SIGTERM);
     assert!(wait_status(&mut logger, STOP).success());
-    // THEN the logger has every sample and its attitude.
     let rec = recording::reader::read_recording(&sb.path("s.mcap")).unwrap();
     assert!(rec.complete);
-    assert_eq!(rec.samples.len(), 400);
-    assert_eq!(rec.attitudes.len(), 400);
+    assert_eq!(rec.samples.len(), samples);
+    assert_eq!(rec.attitudes.len(), samples);
 }
 
 #[test]
@@ -215,17 +222,9 @@ fn harmless_signals_stop_no_service_and_lose_no_sample() {
     assert!(fuser.try_wait().unwrap().is_none(), "the fuser stopped");
     assert!(logger.try_wait().unwrap().is_none(), "the logger stopped");
     assert!(wait_status(&mut reader, STOP).success());
-    std::thread::sleep(Duration::from_millis(200));
-    signal(&fuser, SIGTERM);
-    assert!(wait_status(&mut fuser, STOP).success());
-    signal(&logger, SIGTERM);
-    assert!(wait_status(&mut logger, STOP).success());
     // AND the recording has every sample and its attitude (a stop of 100 ms is 20 samples,
     // far inside the queues).
-    let rec = recording::reader::read_recording(&sb.path("s.mcap")).unwrap();
-    assert!(rec.complete);
-    assert_eq!(rec.samples.len(), 800);
-    assert_eq!(rec.attitudes.len(), 800);
+    stop_and_expect_everything(&sb, fuser, logger, 800);
 }
 
 #[test]
