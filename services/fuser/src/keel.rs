@@ -235,6 +235,8 @@ struct Gains {
     disturbance: f64,
     rest: f64,
     rest_smooth: f64,
+    /// Of the learnt magnetic reference (ten times the longest rejection).
+    mag_reference: f64,
 }
 
 impl Gains {
@@ -249,6 +251,7 @@ impl Gains {
                 } else {
                     1.0
                 },
+                mag_reference: lowpass_gain(dt, 10.0 * p.mag_max_rejection_s.max(1.0)),
             };
         }
         *self
@@ -260,6 +263,7 @@ const NO_GAINS: Gains = Gains {
     disturbance: 0.0,
     rest: 0.0,
     rest_smooth: 0.0,
+    mag_reference: 0.0,
 };
 
 /// The learnt magnetic reference: norm and dip of the undisturbed field.
@@ -472,7 +476,7 @@ impl Keel {
             let p22 = &mut self.state.p[(2, 2)];
             *p22 = p22.max(mon.mag_residual_mean.powi(2));
         } else {
-            let k = lowpass_gain(dt, 10.0 * p.mag_max_rejection_s.max(1.0));
+            let k = gains.mag_reference;
             mon.mag_reference = Some(MagReference {
                 norm: reference.norm + (norm - reference.norm) * k,
                 dip_rad: reference.dip_rad + (dip - reference.dip_rad) * k,
