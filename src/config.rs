@@ -34,6 +34,8 @@ pub struct FileConfig {
     pub fuser: fuser::service::Config,
     /// The logger.
     pub logger: logger::service::Config,
+    /// How `launch` and `run` restart services that die.
+    pub supervisor: crate::supervisor::RestartPolicy,
 }
 
 impl FileConfig {

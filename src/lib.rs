@@ -10,3 +10,4 @@ pub mod import_xbus;
 pub mod offline;
 pub mod run;
 pub mod summary;
+pub mod supervisor;

@@ -37,6 +37,9 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run the whole pipeline (three processes), record it, and print a summary.
+    ///
+    /// One-shot: it ends when its source does (10 s of synthetic IMU by default). A service
+    /// that dies meanwhile is restarted (see `launch`); the summary names every restart.
     Run {
         #[command(flatten)]
         reader: imu_reader::service::Args,
@@ -47,6 +50,24 @@ enum Command {
         /// Also write the summary as JSON to this file.
         #[arg(long, value_name = "PATH")]
         summary_json: Option<PathBuf>,
+    },
+    /// Run the pipeline on the vehicle: the three services supervised until SIGINT/SIGTERM.
+    ///
+    /// A service that dies is restarted with a back-off (and given up after too many restarts
+    /// in a row, `[supervisor]` in the configuration); the others keep running, so the fuser
+    /// goes on publishing attitudes while the logger is down. A restarted logger records into
+    /// NAME.restartN.mcap beside the output; a restarted imu-reader starts a new session that
+    /// the fuser notices and starts again from. SIGTERM stops the services in the order of the
+    /// data (reader, fuser, logger), so no published sample is lost. The services die with
+    /// the supervisor, even when it is killed. Exit status 0 when stopped with every service
+    /// healthy, 1 when one was given up.
+    Launch {
+        #[command(flatten)]
+        reader: imu_reader::service::Args,
+        #[command(flatten)]
+        fuser: fuser::service::Args,
+        #[command(flatten)]
+        logger: logger::service::Args,
     },
     /// Run the imu-reader service alone: read a source and publish its samples.
     ImuReader {
@@ -293,6 +314,8 @@ fn exit_code(e: &anyhow::Error) -> u8 {
         if cause.is::<shared::config::ConfigError>()
             || cause.is::<fuser::filter::FilterError>()
             || cause.is::<imu_reader::synthetic::GeneratorError>()
+            // Not allowed to schedule in real time: unchanged, it fails the same way again.
+            || cause.is::<shared::realtime::RealtimeError>()
         {
             return shared::exit::USAGE;
         }
@@ -331,6 +354,16 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
                 cfg.pipeline.flow = shared::FlowMode::AsFastAsPossible;
             }
             run::run(cfg, summary_json.as_deref())?;
+        }
+        Command::Launch {
+            reader,
+            fuser,
+            logger,
+        } => {
+            reader.apply(&mut cfg.reader);
+            fuser.apply(&mut cfg.fuser)?;
+            logger.apply(&mut cfg.logger);
+            run::launch(cfg)?;
         }
         Command::ImuReader {
             reader,

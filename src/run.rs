@@ -1,26 +1,24 @@
-//! `attitude run`: the whole pipeline as three OS processes (this same binary as logger, fuser
-//! and imu-reader), started so that no sample is lost at start and stopped so that none is lost
-//! at the end, then summarised from the recording.
+//! `attitude run` and `attitude launch`: the whole pipeline as three OS processes (this same
+//! binary as logger, fuser and imu-reader) under the [`Supervisor`], started so that no sample
+//! is lost at start and stopped so that none is lost at the end.
 //!
-//! Start: logger, fuser, reader, in any order really: the fuser subscribes to samples only once
-//! the logger listens to its attitudes, and the reader publishes only once two subscribers (fuser
-//! and logger) listen to its samples. Stop: the reader ends (its duration, or SIGTERM on Ctrl-C),
-//! then the fuser gets SIGTERM and fuses what is queued, then the logger gets SIGTERM, records
-//! what is queued and finishes the file. The children run in their own process group, so a
-//! Ctrl-C reaches only this process, which then stops them in that order.
+//! Start: logger, fuser, reader: the fuser subscribes to samples only once the logger listens to
+//! its attitudes, and the reader publishes only once two subscribers (fuser and logger) listen
+//! to its samples. Stop: the reader ends (its duration, or SIGTERM on Ctrl-C), then the fuser
+//! gets SIGTERM and fuses what is queued, then the logger gets SIGTERM, records what is queued
+//! and finishes the file. A service that dies meanwhile is restarted and the others go on; a
+//! restarted logger records into a continuation file (see [`continuation_path`]).
+//!
+//! `run` is one-shot: it ends with its source and prints a summary read back from the
+//! recording. `launch` is for the vehicle: it runs until stopped and never gives up the
+//! pipeline for one service's sake.
 
 use crate::config::FileConfig;
 use crate::summary::{render, summarize_recording, Summary};
+use crate::supervisor::{ArgsFor, Outcome, ServiceSpec, Supervisor};
 use anyhow::{bail, Context, Result};
 use shared::ipc::Pipeline;
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::time::{Duration, Instant};
-
-/// How long a stopping child may take before it is killed.
-const STOP_TIMEOUT: Duration = Duration::from_secs(20);
-const POLL: Duration = Duration::from_millis(20);
 /// How long `run` reads an MTi when neither the file nor `--duration` says, s.
 const DEFAULT_MTI_DURATION_S: f64 = 10.0;
 
@@ -42,49 +40,60 @@ pub fn match_paper_noise_to_profile(cfg: &mut FileConfig, fuser: &fuser::service
     }
 }
 
-struct Service {
-    name: &'static str,
-    child: Child,
+/// The file a logger restarted for the `n`-th time records into: beside the output, so that
+/// nothing the killed logger wrote is replaced (`session.mcap` → `session.restart1.mcap`).
+pub fn continuation_path(output: &Path, n: u32) -> PathBuf {
+    let stem = output
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "session".to_owned());
+    let ext = output
+        .extension()
+        .map(|e| e.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "mcap".to_owned());
+    output.with_file_name(format!("{stem}.restart{n}.{ext}"))
 }
 
-impl Service {
-    fn spawn(name: &'static str, config: &Path, extra: &[&str]) -> Result<Self> {
-        let exe =
-            std::env::current_exe().context("cannot find this executable to start the services")?;
-        let child = Command::new(exe)
-            .arg(name)
-            .arg("--config")
-            .arg(config)
-            .args(extra)
-            .stdin(Stdio::null())
-            .process_group(0)
-            .spawn()
-            .with_context(|| format!("cannot start the {name} process"))?;
-        Ok(Self { name, child })
-    }
-
-    fn terminate(&mut self) {
-        if let Ok(None) = self.child.try_wait() {
-            // SAFETY: kill(2) with a pid of a child we own; failure only means it is gone.
-            unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
-        }
-    }
-
-    /// Waits for the child to end; kills it after `timeout`.
-    fn wait(&mut self, timeout: Duration) -> Result<ExitStatus> {
-        let start = Instant::now();
-        loop {
-            if let Some(status) = self.child.try_wait()? {
-                return Ok(status);
+/// The three services in start order, with what each needs on a restart: the reader and the
+/// fuser start at once (no waiting for subscribers that are already there, or for a logger that
+/// may be the one that died), and a restarted logger writes a new file.
+pub fn pipeline_services(output: &Path) -> Vec<ServiceSpec> {
+    let output = output.to_owned();
+    let on_restart = |flag: &'static str| -> ArgsFor {
+        Box::new(move |start| {
+            if start == 0 {
+                Vec::new()
+            } else {
+                vec![flag.into(), "0".into()]
             }
-            if start.elapsed() > timeout {
-                tracing::error!("{} did not stop within {timeout:?}: killing it", self.name);
-                let _ = self.child.kill();
-                return Ok(self.child.wait()?);
-            }
-            std::thread::sleep(POLL);
-        }
-    }
+        })
+    };
+    vec![
+        ServiceSpec {
+            name: "logger",
+            args: Box::new(move |start| {
+                if start == 0 {
+                    Vec::new()
+                } else {
+                    vec![
+                        "--output".into(),
+                        continuation_path(&output, start).into_os_string(),
+                    ]
+                }
+            }),
+            ends_session: false,
+        },
+        ServiceSpec {
+            name: "fuser",
+            args: on_restart("--wait-for-subscribers"),
+            ends_session: false,
+        },
+        ServiceSpec {
+            name: "imu-reader",
+            args: on_restart("--wait-for-subscribers"),
+            ends_session: true,
+        },
+    ]
 }
 
 /// Runs the pipeline; returns the summary of the recording.
@@ -99,23 +108,82 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
         .duration_s
         .get_or_insert(DEFAULT_MTI_DURATION_S);
     let output = cfg.logger.output.clone();
-    let config_path = write_effective_config(&cfg)?;
-    let result = run_services(&config_path, &cfg, &output);
-    let _ = std::fs::remove_file(&config_path);
-    let failures = result?;
+    // One-shot: a service given up ends the run (there would be nothing to summarise).
+    let outcome = supervise(&cfg, true)?;
 
     let recording = recording::split::read_recording_or_parts(&output)
         .with_context(|| format!("cannot read back the recording {}", output.display()))?;
-    let summary = summarize_recording(&recording);
+    let mut summary = summarize_recording(&recording);
+    summary.incidents = outcome.incidents();
+    summary.continued_in = continuation_files(&output, &outcome);
     print!("{}", render(&summary));
     if let Some(path) = summary_json {
         let json = serde_json::to_string_pretty(&summary)?;
         std::fs::write(path, json).with_context(|| format!("cannot write {}", path.display()))?;
     }
-    if !failures.is_empty() {
-        bail!("{}", failures.join("; "));
+    let failed = outcome.failed();
+    if !failed.is_empty() {
+        bail!("{}", failed.join("; "));
     }
     Ok(summary)
+}
+
+/// `attitude launch`: the pipeline supervised until SIGINT/SIGTERM (or the end of its source),
+/// its services restarted when they die. Returns what happened to each.
+pub fn launch(mut cfg: FileConfig) -> Result<Outcome> {
+    validate_before_start(&cfg)?;
+    check_replay_input(&cfg)?;
+    // The first start loses no sample; restarts (see `pipeline_services`) never wait.
+    cfg.fuser.wait_for_subscribers = 1;
+    cfg.reader.wait_for_subscribers = 2;
+    let outcome = supervise(&cfg, false)?;
+    for line in outcome.incidents() {
+        tracing::warn!("{line}");
+    }
+    let failed = outcome.failed();
+    if !failed.is_empty() {
+        bail!("{}", failed.join("; "));
+    }
+    Ok(outcome)
+}
+
+/// Starts the services of `cfg` and supervises them until the session ends.
+fn supervise(cfg: &FileConfig, give_up_ends: bool) -> Result<Outcome> {
+    let toml = toml::to_string(cfg).context("cannot serialise the configuration")?;
+    // This process's own node: to receive SIGINT/SIGTERM the iceoryx2 way.
+    let guard = Pipeline::open_named("run", &cfg.pipeline)?;
+    let mut supervisor =
+        Supervisor::new(toml, cfg.supervisor, pipeline_services(&cfg.logger.output))?;
+    supervisor.start()?;
+    tracing::info!(
+        prefix = cfg.pipeline.prefix,
+        output = %cfg.logger.output.display(),
+        "pipeline started: {}",
+        supervisor
+            .pids()
+            .iter()
+            .map(|(name, pid)| format!("{name} {pid}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    supervisor.supervise(
+        |wait| shared::ipc::stop_requested(guard.node(), wait),
+        give_up_ends,
+    )
+}
+
+/// The continuation files of restarted loggers that exist, in order.
+fn continuation_files(output: &Path, outcome: &Outcome) -> Vec<String> {
+    let restarts = outcome
+        .services
+        .iter()
+        .find(|s| s.name == "logger")
+        .map_or(0, |s| s.restarts);
+    (1..=restarts)
+        .map(|n| continuation_path(output, n))
+        .filter(|p| p.exists())
+        .map(|p| p.display().to_string())
+        .collect()
 }
 
 /// A replay must read a file that exists and that the logger is not about to overwrite.
@@ -137,90 +205,36 @@ fn check_replay_input(cfg: &FileConfig) -> Result<()> {
     Ok(())
 }
 
+/// The logger can only create its file in a directory that exists: said now, as a usage
+/// error, rather than by a logger failing on every restart.
+fn check_output_directory(output: &Path) -> Result<()> {
+    let dir = match output.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        return Err(shared::config::ConfigError::OutOfRange {
+            key: "logger.output",
+            value: output.display().to_string(),
+            expected: "a file in an existing directory",
+        }
+        .into());
+    }
+    Ok(())
+}
+
 /// Every value the services would refuse, refused here, before any process starts and before
 /// the logger opens (and so replaces) its output: a typo must never cost a recording.
 fn validate_before_start(cfg: &FileConfig) -> Result<()> {
     cfg.pipeline.validate()?;
     cfg.logger.validate()?;
+    cfg.supervisor.validate()?;
+    cfg.fuser.realtime.validate("fuser.realtime")?;
+    cfg.reader.realtime.validate("reader.realtime")?;
+    check_output_directory(&cfg.logger.output)?;
     cfg.fuser.filter_config().validate()?;
     if cfg.reader.source == imu_reader::source::SourceKind::Synthetic {
         imu_reader::synthetic::Generator::new(&cfg.reader.synthetic)?;
     }
     Ok(())
-}
-
-fn write_effective_config(cfg: &FileConfig) -> Result<PathBuf> {
-    let text = toml::to_string(cfg).context("cannot serialise the configuration")?;
-    let path = std::env::temp_dir().join(format!(
-        "attitude-run-{}-{}.toml",
-        cfg.pipeline.prefix,
-        std::process::id()
-    ));
-    std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(path)
-}
-
-/// Starts the three processes, waits for the reader, stops the rest in order. Returns the
-/// failures of children (empty when all went well).
-fn run_services(config: &Path, cfg: &FileConfig, output: &Path) -> Result<Vec<String>> {
-    // This process's own node: only to receive SIGINT/SIGTERM the iceoryx2 way.
-    let guard = Pipeline::open_named("run", &cfg.pipeline)?;
-    let mut logger = Service::spawn("logger", config, &[])?;
-    let mut fuser = match Service::spawn("fuser", config, &[]) {
-        Ok(f) => f,
-        Err(e) => {
-            logger.terminate();
-            let _ = logger.wait(STOP_TIMEOUT);
-            return Err(e);
-        }
-    };
-    let mut reader = match Service::spawn("imu-reader", config, &[]) {
-        Ok(r) => r,
-        Err(e) => {
-            for s in [&mut fuser, &mut logger] {
-                s.terminate();
-                let _ = s.wait(STOP_TIMEOUT);
-            }
-            return Err(e);
-        }
-    };
-    tracing::info!(
-        prefix = cfg.pipeline.prefix,
-        output = %output.display(),
-        "pipeline started: imu-reader {}, fuser {}, logger {}",
-        reader.child.id(),
-        fuser.child.id(),
-        logger.child.id()
-    );
-
-    let mut failures = Vec::new();
-    // Wait for the reader to finish; stop early on a signal or if another process dies.
-    loop {
-        if let Some(status) = reader.child.try_wait()? {
-            if !status.success() {
-                failures.push(format!("imu-reader exited with {status}"));
-            }
-            break;
-        }
-        for s in [&mut fuser, &mut logger] {
-            if let Some(status) = s.child.try_wait()? {
-                failures.push(format!("{} exited early with {status}", s.name));
-            }
-        }
-        if !failures.is_empty() {
-            break;
-        }
-        if shared::ipc::stop_requested(guard.node(), POLL) {
-            tracing::info!("stopping on request");
-            break;
-        }
-    }
-    for s in [&mut reader, &mut fuser, &mut logger] {
-        s.terminate();
-        let status = s.wait(STOP_TIMEOUT)?;
-        if !status.success() && !failures.iter().any(|f| f.starts_with(s.name)) {
-            failures.push(format!("{} exited with {status}", s.name));
-        }
-    }
-    Ok(failures)
 }

@@ -161,6 +161,10 @@ pub struct Summary {
     pub yaw_observed: bool,
     /// Whether the file was closed properly.
     pub complete: bool,
+    /// Services that died and were restarted (or given up) during the run, one line each.
+    pub incidents: Vec<String>,
+    /// Files a restarted logger recorded into after the first one died, in order.
+    pub continued_in: Vec<String>,
 }
 
 /// Computes the summary of a recording.
@@ -202,6 +206,8 @@ pub fn summarize_recording(rec: &Recording) -> Summary {
         accuracy,
         yaw_observed,
         complete: rec.complete,
+        incidents: Vec::new(),
+        continued_in: Vec::new(),
     }
 }
 
@@ -258,6 +264,12 @@ pub fn render(s: &Summary) -> String {
                 );
             }
         }
+    }
+    for line in &s.incidents {
+        let _ = writeln!(out, "incident     {line}");
+    }
+    for path in &s.continued_in {
+        let _ = writeln!(out, "continued in {path} (after a logger restart)");
     }
     out
 }

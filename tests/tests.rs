@@ -6,6 +6,7 @@ mod offline;
 mod pipeline;
 mod replay;
 mod services;
+mod supervision;
 mod synth;
 mod tune_bench;
 mod util;

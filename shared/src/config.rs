@@ -105,14 +105,20 @@ pub enum ConfigError {
     },
 }
 
-/// Reads a TOML file into `T`; a missing `path` gives `T::default()`.
+/// Reads a TOML file into `T`; a missing `path` gives `T::default()`, and `-` reads standard
+/// input (how a supervisor hands its children their configuration without a file).
 pub fn load_toml<T: serde::de::DeserializeOwned + Default>(
     path: Option<&Path>,
 ) -> Result<T, ConfigError> {
     let Some(path) = path else {
         return Ok(T::default());
     };
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+    let read = if path == Path::new("-") {
+        std::io::read_to_string(std::io::stdin())
+    } else {
+        std::fs::read_to_string(path)
+    };
+    let text = read.map_err(|source| ConfigError::Read {
         path: path.to_owned(),
         source,
     })?;

@@ -123,6 +123,10 @@ impl AttitudeStatus {
     pub const MAG_DISTURBED: u32 = 1 << 8;
     /// The sensor was at rest: the gyro was taken as a measurement of its bias.
     pub const AT_REST: u32 = 1 << 9;
+    /// The sample source started again (its `seq` went back: a restarted imu-reader, a new
+    /// device session): the filter forgot the old state and started from this sample, as on the
+    /// first one (`INITIALISED` is set too).
+    pub const NEW_SESSION: u32 = 1 << 10;
 }
 
 /// One fused attitude estimate, published by the fuser for every input sample.
@@ -241,7 +245,8 @@ pub struct Health {
     pub resyncs: u64,
     /// Samples a publisher could not deliver to some subscriber, or a subscriber queue overflow.
     pub overruns: u64,
-    /// Source reconnects (a serial port that vanished and came back).
+    /// Source reconnects: for the reader a serial port that vanished and came back; for the
+    /// fuser a sample source that started again (a new session, e.g. a restarted reader).
     pub reconnects: u64,
     /// Filter resets after divergence (fuser).
     pub resets: u64,

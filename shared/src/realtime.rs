@@ -27,6 +27,34 @@ impl RealtimeConfig {
         apply(self.priority, &self.cpus)
     }
 
+    /// Checks what can be checked before the process starts: the priority's range and CPUs
+    /// that exist. `section` names the table in errors (`fuser.realtime`).
+    pub fn validate(&self, section: &'static str) -> Result<(), crate::config::ConfigError> {
+        if let Some(p) = self.priority {
+            if !(1..=MAX_PRIORITY).contains(&p) {
+                return Err(crate::config::ConfigError::OutOfRange {
+                    key: section,
+                    value: format!("priority = {p}"),
+                    expected: "a priority from 1 to 90",
+                });
+            }
+        }
+        // SAFETY: sysconf has no preconditions.
+        let online = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_CONF) }.max(1) as usize;
+        if self.cpus.iter().any(|c| *c >= online) {
+            return Err(crate::config::ConfigError::OutOfRange {
+                key: section,
+                value: format!("cpus = {:?}", self.cpus),
+                expected: if online == 1 {
+                    "CPU 0 (this machine has one)"
+                } else {
+                    "CPUs this machine has (numbered from 0)"
+                },
+            });
+        }
+        Ok(())
+    }
+
     /// Whether anything is asked for.
     pub fn is_set(&self) -> bool {
         self.priority.is_some() || !self.cpus.is_empty()

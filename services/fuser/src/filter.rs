@@ -45,6 +45,8 @@ pub struct FilterCounters {
     pub resets: u64,
     /// Steps whose `dt` exceeded the maximum and was clamped.
     pub gaps: u64,
+    /// New sessions of the source after the first (its `seq` went back): each one a restart.
+    pub sessions: u64,
 }
 
 /// The filters there are.

@@ -3,8 +3,12 @@
 //! A filter is only its state and its steps (an [`Estimator`]); everything around the math
 //! lives here once: `dt` from device time (never the host clock), input checks (missing,
 //! non-finite or physically absurd values are rejected and counted), clamping of gaps, time that
-//! does not advance, divergence detection and reset, counters, and the mapping of the estimate
-//! to an [`Attitude`].
+//! does not advance, divergence detection and reset, a source that starts again (a new session),
+//! counters, and the mapping of the estimate to an [`Attitude`].
+//!
+//! A new session is recognised from the samples alone (`seq` going back), not from the IPC
+//! around them, so the offline tools that re-run a recording (`fuse`, `verify`) restart exactly
+//! where the live fuser did.
 //!
 //! ```
 //! use fuser::filter::{Filter, FilterConfig, FilterKind};
@@ -121,6 +125,7 @@ pub struct Harness<E> {
     limits: InputLimits,
     initialised: bool,
     last_t_device_ns: Option<u64>,
+    last_seq: Option<u64>,
     counters: FilterCounters,
 }
 
@@ -132,6 +137,7 @@ impl<E: Estimator> Harness<E> {
             limits,
             initialised: false,
             last_t_device_ns: None,
+            last_seq: None,
             counters: FilterCounters::default(),
         }
     }
@@ -194,11 +200,22 @@ impl<E: Estimator> Filter for Harness<E> {
     }
 
     fn step(&mut self, sample: &ImuSample) -> Attitude {
+        // A restarted source counts from 0 again and its device clock from its own start: the
+        // old state (and above all the old device time) says nothing about the new samples.
+        let new_session = self.last_seq.is_some_and(|last| sample.seq < last);
+        self.last_seq = Some(sample.seq);
+        let mut status = 0;
+        if new_session {
+            self.estimator.reset();
+            self.initialised = false;
+            self.last_t_device_ns = None;
+            self.counters.sessions += 1;
+            status |= AttitudeStatus::NEW_SESSION;
+        }
         let Some(input) = self.accept(sample) else {
             self.counters.rejected += 1;
-            return self.output(sample, AttitudeStatus::REJECTED_INPUT);
+            return self.output(sample, status | AttitudeStatus::REJECTED_INPUT);
         };
-        let mut status = 0;
         let mut dt = 0.0;
         if !self.initialised {
             self.estimator.initialise(&input);
@@ -239,9 +256,67 @@ impl<E: Estimator> Filter for Harness<E> {
         self.estimator.reset();
         self.initialised = false;
         self.last_t_device_ns = None;
+        self.last_seq = None;
     }
 
     fn counters(&self) -> FilterCounters {
         self.counters
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::filter::{FilterConfig, FilterKind};
+    use shared::{AttitudeStatus, ImuSample, SampleFlags};
+
+    /// `n` samples at 100 Hz from `seq` 0 and device time 0, tilted by `roll` (rad).
+    fn session(n: u64, roll: f64) -> Vec<ImuSample> {
+        (0..n)
+            .map(|i| ImuSample {
+                seq: i,
+                t_device_ns: i * 10_000_000,
+                gyro_radps: [0.001, -0.002, 0.0005],
+                acc_mps2: [0.0, 9.80665 * roll.sin(), 9.80665 * roll.cos()],
+                flags: SampleFlags::ACC | SampleFlags::GYRO,
+                ..ImuSample::default()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_source_that_starts_again_is_a_new_session_fused_as_if_from_scratch() {
+        for filter in [FilterKind::Keel, FilterKind::Mekf, FilterKind::Paper] {
+            let cfg = FilterConfig {
+                filter,
+                ..FilterConfig::default()
+            };
+            let mut continued = cfg.build().unwrap();
+            for s in session(500, 0.0) {
+                continued.step(&s);
+            }
+            let mut fresh = cfg.build().unwrap();
+            let second = session(300, 0.3);
+            for (i, s) in second.iter().enumerate() {
+                let a = continued.step(s);
+                let b = fresh.step(s);
+                if i == 0 {
+                    assert_ne!(a.status & AttitudeStatus::NEW_SESSION, 0, "{filter:?}");
+                    assert_ne!(a.status & AttitudeStatus::INITIALISED, 0, "{filter:?}");
+                }
+                assert_eq!(
+                    a.status & AttitudeStatus::TIME_NOT_ADVANCING,
+                    0,
+                    "{filter:?} sample {i}"
+                );
+                assert_eq!(
+                    a.status & !AttitudeStatus::NEW_SESSION,
+                    b.status,
+                    "{filter:?} sample {i}"
+                );
+                assert_eq!(a.q, b.q, "{filter:?} sample {i}");
+            }
+            assert_eq!(continued.counters().sessions, 1, "{filter:?}");
+            assert_eq!(fresh.counters().sessions, 0, "{filter:?}");
+        }
     }
 }

@@ -10,7 +10,7 @@ use shared::latency::LatencyWindow;
 use shared::realtime::RealtimeConfig;
 use shared::seq::SeqTracker;
 use shared::time::monotonic_ns;
-use shared::{Attitude, CommonConfig, Health, ImuSample, ProcessRole, SessionInfo};
+use shared::{Attitude, AttitudeStatus, CommonConfig, Health, ImuSample, ProcessRole, SessionInfo};
 use std::cell::RefCell;
 use std::time::Duration;
 
@@ -191,6 +191,13 @@ impl Runner {
     fn process(&mut self, sample: &ImuSample, out: &ipc::Outbox<Attitude>) -> Result<(), IpcError> {
         self.seq.observe(sample.seq);
         let mut attitude = self.filter.step(sample);
+        if attitude.status & AttitudeStatus::NEW_SESSION != 0 {
+            tracing::warn!(
+                seq = sample.seq,
+                "the sample source started again (its seq went back): a new session, the \
+                 filter starts from this sample"
+            );
+        }
         attitude.t_host_publish_ns = monotonic_ns();
         out.publish(attitude)?;
         self.latency
@@ -209,6 +216,7 @@ impl Runner {
         h.lost_samples = self.seq.lost();
         h.rejected = c.rejected;
         h.resets = c.resets;
+        h.reconnects = c.sessions;
         h.latency_p50_ns = l.p50_ns;
         h.latency_p99_ns = l.p99_ns;
         h.latency_max_ns = l.max_ns;

@@ -224,6 +224,13 @@ fn session_record(entries: impl IntoIterator<Item = (String, String)>) -> String
     let mut record = serde_json::Map::new();
     record.insert("process".to_owned(), "imu-reader".into());
     record.insert("version".to_owned(), env!("CARGO_PKG_VERSION").into());
+    // Which process, started when: a restarted reader is a new session, and its record must
+    // differ from the last one's to be recorded as such.
+    record.insert("pid".to_owned(), std::process::id().to_string().into());
+    record.insert(
+        "started_unix_ns".to_owned(),
+        shared::time::realtime_ns().to_string().into(),
+    );
     for (k, v) in entries {
         record.insert(k, v.into());
     }
