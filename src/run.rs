@@ -232,6 +232,10 @@ fn validate_before_start(cfg: &FileConfig) -> Result<()> {
     cfg.fuser.realtime.validate("fuser.realtime")?;
     cfg.reader.realtime.validate("reader.realtime")?;
     check_output_directory(&cfg.logger.output)?;
+    let first_part = cfg.logger.part_path(0);
+    if !cfg.logger.overwrite && first_part.exists() {
+        return Err(recording::WriteError::Exists { path: first_part }.into());
+    }
     cfg.fuser.filter_config().validate()?;
     if cfg.reader.source == imu_reader::source::SourceKind::Synthetic {
         imu_reader::synthetic::Generator::new(&cfg.reader.synthetic)?;

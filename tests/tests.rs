@@ -4,6 +4,7 @@
 mod mti;
 mod offline;
 mod pipeline;
+mod recording_safety;
 mod replay;
 mod services;
 mod supervision;

@@ -250,6 +250,13 @@ pub struct Recorder {
     chunk_bytes: u64,
     last_health: BTreeMap<(u32, u32), Health>,
     stats: RecorderStats,
+    /// While an existing file at `path` is still kept: the name being written instead, until
+    /// the first sample or attitude is safely in the file.
+    pending: Option<PathBuf>,
+    /// Samples and attitudes written (what makes the recording worth more than the old file).
+    data_messages: u64,
+    /// A sample or an attitude has been pushed to the OS in a closed chunk.
+    holds_data: bool,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -372,15 +379,35 @@ pub(crate) fn create_output(path: &Path, overwrite: bool) -> Result<File, WriteE
     })
 }
 
+/// The name a recording is written under while an older file at `path` is kept: hidden, beside
+/// it (so that the final rename stays on one file system), and this process's own.
+pub fn pending_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    path.with_file_name(format!(".{name}.new-{}", std::process::id()))
+}
+
 impl Recorder {
-    /// Creates (or, with `overwrite`, truncates) `path`, writes the MCAP header, registers every
-    /// schema and channel and pushes that to the OS.
+    /// Creates `path` (with `overwrite`, over an existing file), writes the MCAP header,
+    /// registers every schema and channel and pushes that to the OS.
+    ///
+    /// An existing file is not replaced at once: the recording goes to [`pending_path`] and is
+    /// renamed over it once it holds a sample or an attitude (a logger that fails or is killed
+    /// before that leaves the old file as it was, and [`finish`](Self::finish) with nothing
+    /// recorded removes the new one).
     pub fn create(path: &Path, options: &RecorderOptions) -> Result<Self, WriteError> {
+        let (file, pending) = if options.overwrite && path.exists() {
+            let temp = pending_path(path);
+            (create_output(&temp, false)?, Some(temp))
+        } else {
+            (create_output(path, options.overwrite)?, None)
+        };
         let io = |op: &'static str| {
             let path = path.to_owned();
             move |source| WriteError::Io { op, path, source }
         };
-        let file = create_output(path, options.overwrite)?;
         let file_for_sync = file.try_clone().map_err(io("duplicate the handle of"))?;
         let mcap_err = |op: &'static str| {
             let path = path.to_owned();
@@ -434,6 +461,9 @@ impl Recorder {
                 chunks: 1,
                 ..RecorderStats::default()
             },
+            pending,
+            data_messages: 0,
+            holds_data: false,
         };
         rec.after_flush()?;
         Ok(rec)
@@ -442,6 +472,36 @@ impl Recorder {
     /// The file.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// Whether the file at [`path`](Self::path) is this recording (false while an older file
+    /// there is still kept, see [`create`](Self::create)).
+    pub fn is_in_place(&self) -> bool {
+        self.pending.is_none()
+    }
+
+    /// Whether a sample or an attitude is safely in the file (in a closed chunk, pushed to the
+    /// OS): from then on the recording is worth more than whatever it replaces.
+    pub fn holds_data(&self) -> bool {
+        self.holds_data
+    }
+
+    /// Once a sample or an attitude is safely in the file: the recording takes the place of the
+    /// older file. Called after each flush.
+    fn replace_older_file_if_due(&mut self) -> Result<(), WriteError> {
+        self.holds_data |= self.data_messages > 0;
+        if !self.holds_data {
+            return Ok(());
+        }
+        let Some(temp) = self.pending.take() else {
+            return Ok(());
+        };
+        std::fs::rename(&temp, &self.path).map_err(|source| WriteError::Io {
+            op: "replace the older file with",
+            path: self.path.clone(),
+            source,
+        })?;
+        Ok(())
     }
 
     /// What was written so far.
@@ -555,7 +615,7 @@ impl Recorder {
             })?;
         }
         self.stats.bytes_flushed = self.file.metadata().map(|m| m.len()).unwrap_or(0);
-        Ok(())
+        self.replace_older_file_if_due()
     }
 
     /// Closes the last chunk, writes the summary and footer, flushes and (with
@@ -586,6 +646,15 @@ impl Recorder {
         }
         self.stats.finished = true;
         self.stats.bytes_flushed = file.metadata().map(|m| m.len()).unwrap_or(0);
+        self.replace_older_file_if_due()?;
+        if let Some(temp) = self.pending.take() {
+            // Nothing was recorded: the older file stays.
+            std::fs::remove_file(&temp).map_err(|source| WriteError::Io {
+                op: "remove",
+                path: temp.clone(),
+                source,
+            })?;
+        }
         Ok(self.stats.clone())
     }
 }
@@ -622,6 +691,9 @@ impl MessageSink for Recorder {
             }
         }
         self.stats.messages += 1;
+        if matches!(channel, Channel::ImuSample | Channel::AttitudeDetail) {
+            self.data_messages += 1;
+        }
         self.chunk_bytes += MESSAGE_RECORD_OVERHEAD + data.len() as u64;
         self.chunk_start_ns.get_or_insert(log_time);
         Ok(())

@@ -369,6 +369,8 @@ struct Logger {
     sessions_seen: BTreeSet<(u32, String)>,
     last_health_ns: u64,
     pid: u32,
+    /// Parts of an older split recording may still lie beside the output.
+    stale_parts_pending: bool,
 }
 
 impl Logger {
@@ -481,6 +483,7 @@ impl Logger {
             debug!(chunks = self.rec.stats().chunks, "chunk closed by age");
         }
         self.split_if_due(realtime_ns())?;
+        self.remove_stale_parts_if_due()?;
         let period = HEALTH_PERIOD.as_nanos() as u64;
         if monotonic_ns().saturating_sub(self.last_health_ns) >= period {
             self.report_health(false)?;
@@ -512,6 +515,14 @@ fn open_part(
 }
 
 impl Logger {
+    fn remove_stale_parts_if_due(&mut self) -> Result<(), Error> {
+        if self.stale_parts_pending && (self.rec.holds_data() || self.report.parts.len() > 1) {
+            self.stale_parts_pending = false;
+            remove_stale_parts(&self.cfg, &self.report.parts)?;
+        }
+        Ok(())
+    }
+
     /// Finishes the current part and starts the next once the current one is big or old
     /// enough. Called between drains, so no message falls between two files.
     fn split_if_due(&mut self, now_ns: u64) -> Result<(), Error> {
@@ -554,12 +565,16 @@ fn add_stats(total: &mut RecorderStats, part: &RecorderStats) {
 }
 
 /// Removes the parts `NAME_NNN.mcap` that a previous, longer recording left beside `output`,
-/// so that the parts on disk are this recording's only.
-fn remove_stale_parts(cfg: &Config) -> Result<(), Error> {
+/// so that the parts on disk are this recording's only. Called once this recording holds data:
+/// a recording that fails at its start must not cost the older one.
+fn remove_stale_parts(cfg: &Config, ours: &[PathBuf]) -> Result<(), Error> {
     if !cfg.splits() || !cfg.overwrite {
         return Ok(());
     }
     for path in split::existing_parts(&cfg.output) {
+        if ours.contains(&path) {
+            continue;
+        }
         warn!(path = %path.display(), "removing a part of an earlier recording");
         std::fs::remove_file(&path).map_err(|source| WriteError::Io {
             op: "remove",
@@ -613,7 +628,6 @@ pub fn run_until(
         .publisher::<Health>(Topic::Health)
         .map_err(ipc("publish health"))?;
 
-    remove_stale_parts(cfg)?;
     let first = open_part(common, cfg, &host, 0, &[])?;
     info!(path = %first.path().display(), prefix = %common.prefix, "logger recording");
 
@@ -637,6 +651,7 @@ pub fn run_until(
         sessions_seen: BTreeSet::new(),
         last_health_ns: monotonic_ns(),
         pid: std::process::id(),
+        stale_parts_pending: cfg.splits() && cfg.overwrite,
     };
 
     let outcome = event_loop(&mut logger, &inboxes, stop);
@@ -649,7 +664,16 @@ pub fn run_until(
     if let Err(e) = &tail {
         first_error.get_or_insert_with(|| e.to_string());
     }
+    if !logger.rec.is_in_place() {
+        warn!(
+            path = %logger.rec.path().display(),
+            "nothing was recorded: the existing file is left as it was"
+        );
+    }
     let finished = logger.rec.finish();
+    if let Err(e) = logger.remove_stale_parts_if_due() {
+        first_error.get_or_insert_with(|| e.to_string());
+    }
     let mut stats = logger.finished.clone();
     add_stats(&mut stats, logger.rec.stats());
     let mut report = logger.report;
