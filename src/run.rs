@@ -108,6 +108,7 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
         .duration_s
         .get_or_insert(DEFAULT_MTI_DURATION_S);
     let output = cfg.logger.output.clone();
+    let started = std::time::SystemTime::now();
     // One-shot: a service given up ends the run (there would be nothing to summarise).
     let outcome = supervise(&cfg, true)?;
 
@@ -115,7 +116,7 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
         .with_context(|| format!("cannot read back the recording {}", output.display()))?;
     let mut summary = summarize_recording(&recording);
     summary.incidents = outcome.incidents();
-    summary.continued_in = continuation_files(&output, &outcome);
+    summary.continued_in = continuation_files(&output, started);
     print!("{}", render(&summary));
     if let Some(path) = summary_json {
         let json = serde_json::to_string_pretty(&summary)?;
@@ -172,17 +173,35 @@ fn supervise(cfg: &FileConfig, give_up_ends: bool) -> Result<Outcome> {
     )
 }
 
-/// The continuation files of restarted loggers that exist, in order.
-fn continuation_files(output: &Path, outcome: &Outcome) -> Vec<String> {
-    let restarts = outcome
-        .services
-        .iter()
-        .find(|s| s.name == "logger")
-        .map_or(0, |s| s.restarts);
-    (1..=restarts)
-        .map(|n| continuation_path(output, n))
-        .filter(|p| p.exists())
-        .map(|p| p.display().to_string())
+/// The files the run's recording went on in after its first one: those of restarted loggers
+/// (`NAME.restartN.mcap`) and of recordings resumed after a full disk (`NAME.resumedN.mcap`,
+/// and combinations), written since `since`, oldest first.
+fn continuation_files(output: &Path, since: std::time::SystemTime) -> Vec<String> {
+    let stem = output
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let dir = match output.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut found: Vec<(std::time::SystemTime, PathBuf)> = entries
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let rest = name.strip_prefix(&stem)?;
+            let continued = rest.starts_with(".restart") || rest.starts_with(".resumed");
+            let modified = e.metadata().and_then(|m| m.modified()).ok()?;
+            (continued && modified >= since).then(|| (modified, e.path()))
+        })
+        .collect();
+    found.sort();
+    found
+        .into_iter()
+        .map(|(_, p)| p.display().to_string())
         .collect()
 }
 

@@ -163,7 +163,8 @@ pub struct Summary {
     pub complete: bool,
     /// Services that died and were restarted (or given up) during the run, one line each.
     pub incidents: Vec<String>,
-    /// Files a restarted logger recorded into after the first one died, in order.
+    /// Files the recording went on in after the first one (a restarted logger, a recording
+    /// resumed after a full disk), in order.
     pub continued_in: Vec<String>,
 }
 
@@ -269,7 +270,7 @@ pub fn render(s: &Summary) -> String {
         let _ = writeln!(out, "incident     {line}");
     }
     for path in &s.continued_in {
-        let _ = writeln!(out, "continued in {path} (after a logger restart)");
+        let _ = writeln!(out, "continued in {path}");
     }
     out
 }

@@ -91,3 +91,100 @@ fn the_parts_of_an_older_split_recording_outlive_a_run_that_recorded_nothing() {
     }
     assert_eq!(leftovers(&sb), Vec::<String>::new());
 }
+
+/// A small file system of its own (tmpfs), unmounted at the end. Needs root (CAP_SYS_ADMIN):
+/// elsewhere the test is skipped, unless ATTITUDE_REQUIRE_DISK_FULL_TEST says it must run.
+struct SmallDisk {
+    dir: std::path::PathBuf,
+}
+
+impl SmallDisk {
+    fn mount(dir: std::path::PathBuf, size: &str) -> Option<Self> {
+        std::fs::create_dir_all(&dir).unwrap();
+        let ok = std::process::Command::new("mount")
+            .args([
+                "-t",
+                "tmpfs",
+                "-o",
+                &format!("size={size}"),
+                "attitude-test",
+            ])
+            .arg(&dir)
+            .status()
+            .is_ok_and(|s| s.success());
+        if !ok && std::env::var_os("ATTITUDE_REQUIRE_DISK_FULL_TEST").is_some() {
+            panic!("cannot mount a tmpfs for the disk-full test (needs root)");
+        }
+        ok.then_some(Self { dir })
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount")
+            .arg("-l")
+            .arg(&self.dir)
+            .status();
+    }
+}
+
+#[test]
+fn a_full_disk_pauses_the_recording_the_fuser_goes_on_and_logging_resumes_with_space() {
+    // GIVEN a recording disk with about 400 kB free (a second or two of recording),
+    let sb = Sandbox::new("diskfull");
+    let Some(disk) = SmallDisk::mount(sb.path("disk"), "3m") else {
+        eprintln!("skipped: no tmpfs (not root)");
+        return;
+    };
+    let ballast = disk.dir.join("ballast");
+    std::fs::write(&ballast, vec![0u8; 2_700_000]).unwrap();
+    // WHEN a 10 s run at 1 kHz records onto it, and space comes back 5 s in,
+    let output = disk.dir.join("s.mcap");
+    let output_arg = output.to_string_lossy().into_owned();
+    let mut args = synthetic_run("10");
+    args.extend(["--output", &output_arg]);
+    let run = sb
+        .command(&args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(5));
+    std::fs::remove_file(&ballast).unwrap();
+    let out = wait_output(run, STOP);
+    // THEN the run goes to its end, the logger having said the disk was full,
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_success(&out);
+    assert!(
+        stderr.contains("recording paused") && stderr.contains("No space left"),
+        "{stderr}"
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let resumed = disk.dir.join("s.resumed1.mcap");
+    assert!(
+        stdout.contains(&*resumed.to_string_lossy()),
+        "the summary names the continuation: {stdout}"
+    );
+    // AND the first file keeps its complete chunks, the continuation the rest of the run,
+    let first = recording::read_recording(&output).unwrap();
+    let second = recording::read_recording(&resumed).unwrap();
+    assert!(!first.samples.is_empty());
+    assert!(second.complete);
+    assert_eq!(second.samples.last().unwrap().seq, 9999);
+    let gap = second.samples[0].seq - first.samples.last().unwrap().seq - 1;
+    assert!(gap > 0, "some samples could not be written");
+    // AND the fuser never noticed: it fused every sample,
+    let final_of = |role: shared::ProcessRole| {
+        second
+            .health
+            .iter()
+            .rev()
+            .find(|h| h.role == role as u32 && h.final_report == 1)
+            .copied()
+            .unwrap_or_else(|| panic!("final report of {role:?}"))
+    };
+    assert_eq!(final_of(shared::ProcessRole::Fuser).samples_out, 10_000);
+    // AND the logger counted what it dropped (at least the samples lost between the files).
+    assert!(final_of(shared::ProcessRole::Logger).rejected >= gap);
+    drop(disk);
+}

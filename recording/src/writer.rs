@@ -257,6 +257,10 @@ pub struct Recorder {
     data_messages: u64,
     /// A sample or an attitude has been pushed to the OS in a closed chunk.
     holds_data: bool,
+    /// The descriptor the MCAP writer writes through (see [`abandon`](Recorder::abandon)).
+    writer_fd: std::os::fd::RawFd,
+    /// File length after the last flush that succeeded: the end of the last complete chunk.
+    good_len: u64,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -409,6 +413,7 @@ impl Recorder {
             move |source| WriteError::Io { op, path, source }
         };
         let file_for_sync = file.try_clone().map_err(io("duplicate the handle of"))?;
+        let writer_fd = std::os::fd::AsRawFd::as_raw_fd(&file);
         let mcap_err = |op: &'static str| {
             let path = path.to_owned();
             move |source| WriteError::Mcap { op, path, source }
@@ -464,6 +469,8 @@ impl Recorder {
             pending,
             data_messages: 0,
             holds_data: false,
+            writer_fd,
+            good_len: 0,
         };
         rec.after_flush()?;
         Ok(rec)
@@ -615,7 +622,32 @@ impl Recorder {
             })?;
         }
         self.stats.bytes_flushed = self.file.metadata().map(|m| m.len()).unwrap_or(0);
+        self.good_len = self.stats.bytes_flushed;
         self.replace_older_file_if_due()
+    }
+
+    /// Gives up a file that can no longer be written (the disk is full, the device failed):
+    /// cuts it back to its last complete chunk, so that it reads back like the file of a
+    /// killed logger, and frees the writer without it writing anything more. A file that holds
+    /// no data yet is removed (an older file it was to replace is kept). Returns the file left
+    /// behind, if any.
+    pub fn abandon(mut self) -> Option<PathBuf> {
+        // The MCAP writer finishes the file when dropped; on a file that failed mid-chunk that
+        // would append a summary after a torn record. Its descriptor is pointed at /dev/null
+        // first, so what it writes goes nowhere and its buffers are freed.
+        if let Ok(null) = std::fs::OpenOptions::new().write(true).open("/dev/null") {
+            // SAFETY: dup2 onto a descriptor this recorder owns (inside the writer); both are
+            // open, and the writer is dropped right after without the descriptor escaping.
+            unsafe { libc::dup2(std::os::fd::AsRawFd::as_raw_fd(&null), self.writer_fd) };
+        }
+        drop(self.writer.take());
+        let written = self.pending.clone().unwrap_or_else(|| self.path.clone());
+        if !self.holds_data {
+            let _ = std::fs::remove_file(&written);
+            return None;
+        }
+        let _ = self.file.set_len(self.good_len);
+        Some(written)
     }
 
     /// Closes the last chunk, writes the summary and footer, flushes and (with

@@ -332,6 +332,10 @@ pub struct RunReport {
     pub out_of_order: u64,
     /// Health reports this logger published (the final one included).
     pub health_published: u64,
+    /// Times the recording was paused by a failed write (a full disk).
+    pub pauses: u64,
+    /// Messages received but not written while paused.
+    pub dropped: u64,
     /// Why it stopped.
     pub stop: StopCause,
 }
@@ -350,8 +354,30 @@ struct Inboxes {
     session: Inbox<SessionInfo>,
 }
 
+/// The recording stopped by a failed write (a full disk, a failing card): the logger goes on
+/// receiving, counts what it cannot write, and tries a new file every [`RESUME_PERIOD`].
+struct Paused {
+    /// Log time of the failure, ns.
+    since_ns: u64,
+    /// Monotonic time of the next attempt, ns.
+    next_try_ns: u64,
+    /// Messages received since and not written.
+    dropped: u64,
+    /// Continuation files made so far, for the next one's name.
+    resumes: u32,
+    /// The recording could not even start: it resumes at its own name.
+    never_started: bool,
+}
+
+/// How often a paused recording tries to start again.
+pub const RESUME_PERIOD: Duration = Duration::from_secs(1);
+
 struct Logger {
-    rec: Recorder,
+    /// The file being written; `None` while the recording is paused.
+    rec: Option<Recorder>,
+    paused: Option<Paused>,
+    /// Continuation files made after failed writes.
+    resumes: u32,
     common: CommonConfig,
     cfg: Config,
     host: String,
@@ -380,8 +406,7 @@ impl Logger {
                 self.report.imu_received += 1;
                 self.imu_seq.observe(s.seq);
                 let now = realtime_ns();
-                self.rec.write_imu(s, now)?;
-                self.report.written += 1;
+                self.record(|rec| rec.write_imu(s, now))?;
                 // Checked per message: a drain as fast as possible can hold megabytes.
                 self.split_if_due(now)
             })
@@ -395,8 +420,7 @@ impl Logger {
                 self.report.attitudes_received += 1;
                 self.attitude_seq.observe(a.seq);
                 let now = realtime_ns();
-                self.rec.write_attitude(a, now)?;
-                self.report.written += 1;
+                self.record(|rec| rec.write_attitude(a, now))?;
                 self.latency
                     .record(monotonic_ns().saturating_sub(a.t_host_publish_ns));
                 self.split_if_due(now)
@@ -414,9 +438,7 @@ impl Logger {
                     return Ok(());
                 }
                 self.report.health_received += 1;
-                self.rec.write_health(h, realtime_ns())?;
-                self.report.written += 1;
-                Ok::<(), Error>(())
+                self.record(|rec| rec.write_health(h, realtime_ns()))
             })
             .map_err(ipc("receive health"))?
             .map(drop)
@@ -427,11 +449,11 @@ impl Logger {
             .try_drain(|s| {
                 self.report.session_received += 1;
                 // History is re-delivered to every new subscriber; record each setup once.
+                // Kept even while paused: every new file starts with them.
                 if self.sessions_seen.insert((s.role, s.text().to_owned())) {
-                    self.rec.write_session_info(s)?;
                     self.session_records.push(*s);
+                    self.record(|rec| rec.write_session_info(s))?;
                 }
-                self.report.written += 1;
                 Ok::<(), Error>(())
             })
             .map_err(ipc("receive session info"))?
@@ -457,6 +479,8 @@ impl Logger {
         h.gaps = self.imu_seq.gaps();
         h.lost_samples = self.imu_seq.lost();
         h.overruns = self.attitude_seq.lost();
+        // Received but not written (the recording paused by a full disk).
+        h.rejected = self.report.dropped;
         h.latency_p50_ns = lat.p50_ns;
         h.latency_p99_ns = lat.p99_ns;
         h.latency_max_ns = lat.max_ns;
@@ -466,7 +490,7 @@ impl Logger {
 
     fn report_health(&mut self, final_report: bool) -> Result<(), Error> {
         let h = self.health(final_report);
-        self.rec.write_health(&h, realtime_ns())?;
+        self.record(|rec| rec.write_health(&h, realtime_ns()))?;
         self.last_health_ns = h.t_host_ns;
         match self.health_out.publish(h) {
             Ok(_) => self.report.health_published += 1,
@@ -479,9 +503,9 @@ impl Logger {
     fn on_tick(&mut self, inboxes: &Inboxes) -> Result<(), Error> {
         // Notifications are coalesced; a tick also catches anything a wake-up did not cover.
         self.drain_all(inboxes)?;
-        if self.rec.flush_if_due(realtime_ns())? {
-            debug!(chunks = self.rec.stats().chunks, "chunk closed by age");
-        }
+        self.resume_if_due();
+        let flushed = self.record(|rec| rec.flush_if_due(realtime_ns()).map(drop));
+        flushed?;
         self.split_if_due(realtime_ns())?;
         self.remove_stale_parts_if_due()?;
         let period = HEALTH_PERIOD.as_nanos() as u64;
@@ -515,8 +539,109 @@ fn open_part(
 }
 
 impl Logger {
+    /// Runs one write on the recording and counts it. A failed write pauses the recording
+    /// instead of ending the logger (the pipeline must not lose its logger to a full disk);
+    /// while paused, the message is counted as dropped.
+    fn record(
+        &mut self,
+        write: impl FnOnce(&mut Recorder) -> Result<(), WriteError>,
+    ) -> Result<(), Error> {
+        let Some(rec) = self.rec.as_mut() else {
+            if let Some(p) = self.paused.as_mut() {
+                p.dropped += 1;
+            }
+            self.report.dropped += 1;
+            return Ok(());
+        };
+        match write(rec) {
+            Ok(()) => {
+                self.report.written += 1;
+                Ok(())
+            }
+            // Not the file's fault: a message that cannot be encoded is a bug to report.
+            Err(e @ WriteError::Encode { .. }) => Err(e.into()),
+            Err(e) => {
+                self.pause(e);
+                self.report.dropped += 1;
+                Ok(())
+            }
+        }
+    }
+
+    fn pause(&mut self, cause: WriteError) {
+        let resumes = self.paused.as_ref().map_or(self.resumes, |p| p.resumes);
+        let kept = self.rec.take().and_then(Recorder::abandon);
+        error!(
+            kept = %kept.as_ref().map_or("nothing".to_owned(), |p| p.display().to_string()),
+            "recording paused: {}; receiving goes on, what cannot be written is counted, and \
+             a new file is tried once there is space for a chunk",
+            error_chain(&cause)
+        );
+        self.report.pauses += 1;
+        self.paused = Some(Paused {
+            since_ns: realtime_ns(),
+            next_try_ns: monotonic_ns() + RESUME_PERIOD.as_nanos() as u64,
+            dropped: 0,
+            resumes,
+            never_started: false,
+        });
+    }
+
+    /// While paused: tries a new file (the next part of a split recording, else
+    /// `NAME.resumedN.mcap`), which works once there is space again.
+    fn resume_if_due(&mut self) {
+        let Some(p) = self.paused.as_mut() else {
+            return;
+        };
+        if monotonic_ns() < p.next_try_ns {
+            return;
+        }
+        p.next_try_ns = monotonic_ns() + RESUME_PERIOD.as_nanos() as u64;
+        // A new file on a disk that is still full would fail at its first chunk again: wait
+        // until a whole chunk fits.
+        if free_bytes(&self.cfg.output).is_some_and(|free| free < self.cfg.chunk_size_bytes) {
+            return;
+        }
+        let (index, path) = if p.never_started {
+            (0, self.cfg.part_path(0))
+        } else if self.cfg.splits() {
+            let index = u32::try_from(self.report.parts.len()).unwrap_or(u32::MAX);
+            (index, self.cfg.part_path(index))
+        } else {
+            (0, resumed_path(&self.cfg.output, p.resumes + 1))
+        };
+        let never_started = p.never_started;
+        let mut cfg = self.cfg.clone();
+        cfg.output = path.clone();
+        cfg.split_size_bytes = None;
+        cfg.split_duration_s = None;
+        match open_part(&self.common, &cfg, &self.host, index, &self.session_records) {
+            Ok(rec) => {
+                let lost_s = realtime_ns().saturating_sub(p.since_ns) as f64 * 1e-9;
+                warn!(
+                    path = %path.display(),
+                    dropped = p.dropped,
+                    "recording resumed after {lost_s:.1} s"
+                );
+                self.resumes = p.resumes + u32::from(!self.cfg.splits() && !never_started);
+                if !never_started {
+                    self.report.parts.push(path);
+                }
+                self.part_started_ns = realtime_ns();
+                self.rec = Some(rec);
+                self.paused = None;
+            }
+            Err(e) => {
+                debug!("recording still paused: {e}");
+                // What the failed attempt created holds nothing: not left behind to pile up.
+                let _ = std::fs::remove_file(&path);
+            }
+        }
+    }
+
     fn remove_stale_parts_if_due(&mut self) -> Result<(), Error> {
-        if self.stale_parts_pending && (self.rec.holds_data() || self.report.parts.len() > 1) {
+        let holds_data = self.rec.as_ref().is_some_and(Recorder::holds_data);
+        if self.stale_parts_pending && (holds_data || self.report.parts.len() > 1) {
             self.stale_parts_pending = false;
             remove_stale_parts(&self.cfg, &self.report.parts)?;
         }
@@ -526,10 +651,13 @@ impl Logger {
     /// Finishes the current part and starts the next once the current one is big or old
     /// enough. Called between drains, so no message falls between two files.
     fn split_if_due(&mut self, now_ns: u64) -> Result<(), Error> {
+        let Some(rec) = self.rec.as_ref() else {
+            return Ok(());
+        };
         let by_size = self
             .cfg
             .split_size_bytes
-            .is_some_and(|limit| self.rec.stats().bytes_flushed >= limit);
+            .is_some_and(|limit| rec.stats().bytes_flushed >= limit);
         let by_time = self.cfg.split_duration_s.is_some_and(|limit| {
             now_ns.saturating_sub(self.part_started_ns) as f64 * 1e-9 >= limit
         });
@@ -546,7 +674,9 @@ impl Logger {
         )?;
         self.part_started_ns = now_ns;
         self.report.parts.push(next.path().to_owned());
-        let mut done = std::mem::replace(&mut self.rec, next);
+        let Some(mut done) = self.rec.replace(next) else {
+            return Ok(());
+        };
         done.finish()?;
         add_stats(&mut self.finished, done.stats());
         info!(path = %done.path().display(), "recording part finished");
@@ -562,6 +692,67 @@ fn add_stats(total: &mut RecorderStats, part: &RecorderStats) {
     total.chunks += part.chunks;
     total.metadata_records += part.metadata_records;
     total.bytes_flushed += part.bytes_flushed;
+}
+
+/// The error and its sources, as one line ("MCAP flush failed …: … No space left on device").
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        let s_text = s.to_string();
+        if !text.contains(&s_text) {
+            text.push_str(": ");
+            text.push_str(&s_text);
+        }
+        source = s.source();
+    }
+    text
+}
+
+/// Whether a failed write may succeed later, unchanged (a full disk or quota, a file-size
+/// limit, a device error): the logger then waits instead of failing.
+fn is_transient(e: &WriteError) -> bool {
+    let mut source: Option<&dyn std::error::Error> = Some(e);
+    while let Some(s) = source {
+        if let Some(io) = s.downcast_ref::<std::io::Error>() {
+            return matches!(
+                io.raw_os_error(),
+                Some(libc::ENOSPC | libc::EDQUOT | libc::EFBIG | libc::EIO)
+            );
+        }
+        source = s.source();
+    }
+    false
+}
+
+/// Bytes free for this user on the file system of `path`'s directory.
+fn free_bytes(path: &std::path::Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => std::path::Path::new("."),
+    };
+    let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    // SAFETY: statvfs writes into the struct we pass; the path is NUL-terminated.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return None;
+    }
+    Some(st.f_bavail as u64 * st.f_frsize as u64)
+}
+
+/// Where a recording paused by a failed write goes on, the `n`-th time (not split):
+/// `session.mcap` → `session.resumed1.mcap`, beside it.
+pub fn resumed_path(output: &std::path::Path, n: u32) -> PathBuf {
+    let stem = output
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "session".to_owned());
+    let ext = output
+        .extension()
+        .map(|e| e.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "mcap".to_owned());
+    output.with_file_name(format!("{stem}.resumed{n}.{ext}"))
 }
 
 /// Removes the parts `NAME_NNN.mcap` that a previous, longer recording left beside `output`,
@@ -594,6 +785,10 @@ pub fn run_until(
 ) -> Result<RunReport, Error> {
     cfg.validate()?;
     common.validate()?;
+    // A file-size limit (ulimit -f) must fail a write (EFBIG, then a paused recording), not
+    // kill the logger.
+    // SAFETY: setting a signal's disposition to ignore has no preconditions.
+    unsafe { libc::signal(libc::SIGXFSZ, libc::SIG_IGN) };
     let host = hostname();
     let pipeline = Pipeline::open(ProcessRole::Logger, common).map_err(ipc("open the node"))?;
     // Session and health first: publishers wait for sample and attitude subscribers, then
@@ -628,11 +823,34 @@ pub fn run_until(
         .publisher::<Health>(Topic::Health)
         .map_err(ipc("publish health"))?;
 
-    let first = open_part(common, cfg, &host, 0, &[])?;
-    info!(path = %first.path().display(), prefix = %common.prefix, "logger recording");
+    // A full disk at start (a logger restarted on it) waits for space like a full disk later.
+    let (first, paused) = match open_part(common, cfg, &host, 0, &[]) {
+        Ok(rec) => {
+            info!(path = %rec.path().display(), prefix = %common.prefix, "logger recording");
+            (Some(rec), None)
+        }
+        Err(Error::Write { source: e }) if is_transient(&e) => {
+            let _ = std::fs::remove_file(cfg.part_path(0));
+            error!(
+                "cannot start the recording: {}; waiting for space",
+                error_chain(&e)
+            );
+            let paused = Paused {
+                since_ns: realtime_ns(),
+                next_try_ns: monotonic_ns(),
+                dropped: 0,
+                resumes: 0,
+                never_started: true,
+            };
+            (None, Some(paused))
+        }
+        Err(e) => return Err(e),
+    };
 
     let mut logger = Logger {
         rec: first,
+        paused,
+        resumes: 0,
         common: common.clone(),
         cfg: cfg.clone(),
         host,
@@ -664,18 +882,20 @@ pub fn run_until(
     if let Err(e) = &tail {
         first_error.get_or_insert_with(|| e.to_string());
     }
-    if !logger.rec.is_in_place() {
+    if let Some(rec) = logger.rec.as_ref().filter(|r| !r.is_in_place()) {
         warn!(
-            path = %logger.rec.path().display(),
+            path = %rec.path().display(),
             "nothing was recorded: the existing file is left as it was"
         );
     }
-    let finished = logger.rec.finish();
+    let finished = logger.rec.as_mut().map(Recorder::finish).transpose();
     if let Err(e) = logger.remove_stale_parts_if_due() {
         first_error.get_or_insert_with(|| e.to_string());
     }
     let mut stats = logger.finished.clone();
-    add_stats(&mut stats, logger.rec.stats());
+    if let Some(rec) = logger.rec.as_ref() {
+        add_stats(&mut stats, rec.stats());
+    }
     let mut report = logger.report;
     report.stop = stop_cause;
     report.mcap_messages = stats.messages;
