@@ -11,3 +11,4 @@ pub mod offline;
 pub mod run;
 pub mod summary;
 pub mod supervisor;
+pub mod units;

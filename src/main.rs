@@ -69,6 +69,42 @@ enum Command {
         #[command(flatten)]
         logger: logger::service::Args,
     },
+    /// Write systemd units for the three services (and attitude.target to start them).
+    ///
+    /// One unit per service, all as one user, Restart=on-failure (not after exit 2, a bad
+    /// configuration), iceoryx2's files in a private runtime directory (/run/NAME, 0700), and
+    /// real-time scheduling allowed for the reader and the fuser. Then:
+    /// `systemctl daemon-reload && systemctl enable --now attitude.target`.
+    InstallUnits {
+        /// Where to write the units.
+        #[arg(long, value_name = "DIR", default_value = "/etc/systemd/system")]
+        dir: PathBuf,
+        /// The configuration file the services read (absolute).
+        #[arg(
+            long = "unit-config",
+            value_name = "FILE",
+            default_value = "/etc/attitude/vehicle.toml"
+        )]
+        unit_config: PathBuf,
+        /// The attitude binary the units start (absolute) [default: this one].
+        #[arg(long, value_name = "PATH")]
+        binary: Option<PathBuf>,
+        /// The user the services run as (it needs the serial port: group dialout).
+        #[arg(long, default_value = "attitude")]
+        user: String,
+        /// Its group [default: the user's name].
+        #[arg(long)]
+        group: Option<String>,
+        /// The runtime directory's name under /run.
+        #[arg(long, value_name = "NAME", default_value = "attitude")]
+        runtime_directory: String,
+        /// Do not allow real-time scheduling (CAP_SYS_NICE, LimitRTPRIO).
+        #[arg(long)]
+        no_realtime: bool,
+        /// Replace unit files that differ.
+        #[arg(long)]
+        force: bool,
+    },
     /// Run the imu-reader service alone: read a source and publish its samples.
     ImuReader {
         #[command(flatten)]
@@ -364,6 +400,36 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
             fuser.apply(&mut cfg.fuser)?;
             logger.apply(&mut cfg.logger);
             run::launch(cfg)?;
+        }
+        Command::InstallUnits {
+            dir,
+            unit_config,
+            binary,
+            user,
+            group,
+            runtime_directory,
+            no_realtime,
+            force,
+        } => {
+            let binary = match binary {
+                Some(b) => b,
+                None => std::env::current_exe().context("cannot find this executable")?,
+            };
+            let opts = attitude::units::UnitOptions {
+                binary,
+                config: unit_config,
+                user,
+                group,
+                runtime_directory,
+                realtime: !no_realtime,
+            };
+            for path in attitude::units::install(&dir, &opts, force)? {
+                println!("wrote {}", path.display());
+            }
+            println!(
+                "now: systemctl daemon-reload && systemctl enable --now {}",
+                attitude::units::TARGET
+            );
         }
         Command::ImuReader {
             reader,

@@ -173,6 +173,7 @@ fn a_full_disk_pauses_the_recording_the_fuser_goes_on_and_logging_resumes_with_s
     assert_eq!(second.samples.last().unwrap().seq, 9999);
     let gap = second.samples[0].seq - first.samples.last().unwrap().seq - 1;
     assert!(gap > 0, "some samples could not be written");
+    eprintln!("fault-matrix: disk full ~4 s | samples not recorded {gap} | fused 10000 of 10000");
     // AND the fuser never noticed: it fused every sample,
     let final_of = |role: shared::ProcessRole| {
         second

@@ -122,6 +122,10 @@ fn a_fuser_killed_mid_run_is_restarted_and_the_run_goes_to_its_end() {
         .collect();
     assert_eq!(gaps.len(), 1, "one gap in the attitudes: {gaps:?}");
     let (before, after) = gaps[0];
+    eprintln!(
+        "fault-matrix: fuser SIGKILL | attitudes lost {} (of 6000, counted as one gap) | samples lost 0",
+        after - before - 1
+    );
     assert!(
         (1500..2800).contains(&before),
         "killed about 2 s in: {before}"
@@ -164,6 +168,7 @@ fn a_logger_killed_mid_run_continues_the_session_in_a_new_file() {
     let first_second = second.samples.first().unwrap().seq;
     assert!(first_second > last_first);
     let lost = first_second - last_first - 1;
+    eprintln!("fault-matrix: logger SIGKILL | samples not recorded {lost} (one seq gap between the files) | attitudes published 5000 of 5000");
     assert!(
         lost < 2500,
         "lost {lost} samples, expected well under 2.5 s"
@@ -221,6 +226,8 @@ fn a_killed_reader_starts_a_new_session_that_the_fuser_starts_again_from() {
         .expect("seq goes back once")
         + 1;
     let second: Vec<_> = rec.samples[restart_at..].to_vec();
+    let outage_ms = (second[0].t_host_ns - rec.samples[restart_at - 1].t_host_ns) as f64 * 1e-6;
+    eprintln!("fault-matrix: reader SIGKILL | no samples for {outage_ms:.0} ms until the restarted reader's first");
     assert_eq!(second[0].seq, 0);
     assert!(
         second.len() > 1000,
@@ -385,4 +392,99 @@ fn an_output_in_a_missing_directory_is_refused_before_anything_starts() {
     assert_eq!(out.status.code(), Some(2), "{}", stderr_of(&out));
     let err = stderr_of(&out);
     assert!(err.contains("no/such/dir"), "{err}");
+}
+
+#[test]
+fn install_units_writes_units_systemd_accepts() {
+    let sb = Sandbox::new("units");
+    let dir = sb.path("units");
+    let dir_arg = dir.to_string_lossy().into_owned();
+    let out = sb.run(
+        &["install-units", "--dir", &dir_arg, "--user", "root"],
+        STOP,
+    );
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let names: Vec<String> = ["attitude.target", "attitude-logger.service"]
+        .into_iter()
+        .chain(["attitude-fuser.service", "attitude-imu-reader.service"])
+        .map(String::from)
+        .collect();
+    for name in &names {
+        assert!(dir.join(name).is_file(), "{name}");
+    }
+    // systemd's own check, where the machine has it.
+    if let Ok(verify) = std::process::Command::new("systemd-analyze")
+        .arg("verify")
+        .args(names[1..].iter().map(|n| dir.join(n)))
+        .output()
+    {
+        let text = String::from_utf8_lossy(&verify.stderr);
+        let complaints: Vec<&str> = text
+            .lines()
+            .filter(|l| l.contains("attitude-") && !l.contains("attitude.target"))
+            .collect();
+        assert!(complaints.is_empty(), "{text}");
+    }
+    // A second install with other options does not silently replace the first.
+    let out = sb.run(
+        &["install-units", "--dir", &dir_arg, "--user", "nobody"],
+        STOP,
+    );
+    assert!(!out.status.success());
+    assert!(stderr_of(&out).contains("--force"), "{}", stderr_of(&out));
+}
+
+#[test]
+fn a_stalled_logger_slows_nothing_and_counts_what_it_lost() {
+    // GIVEN a 10 s run at 1 kHz (live flow: a slow consumer loses the oldest samples),
+    let sb = Sandbox::new("slowlogger");
+    let mut args = synthetic_run("10");
+    args.extend(["--output", "s.mcap"]);
+    let run = sb
+        .command(&args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // WHEN its logger is stopped (SIGSTOP) for 6 s, longer than its 4 s queues,
+    let logger = wait_for_service(run.id(), "logger");
+    std::thread::sleep(Duration::from_millis(1500));
+    kill(logger, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_secs(6));
+    kill(logger, libc::SIGCONT);
+    let out = wait_output(run, STOP);
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let rec = sb.read_recording("s.mcap");
+    let of = |role: shared::ProcessRole| {
+        rec.health
+            .iter()
+            .filter(move |h| h.role == role as u32)
+            .copied()
+    };
+    // THEN the fuser fused every sample, never waiting for the logger: no report of it shows a
+    // latency anywhere near the stall (a fuser blocked by the logger would show seconds),
+    let fuser_final = of(shared::ProcessRole::Fuser)
+        .find(|h| h.final_report == 1)
+        .expect("the fuser's final report");
+    assert_eq!(fuser_final.samples_out, 10_000);
+    assert_eq!(fuser_final.gaps, 0);
+    let p99s: Vec<u64> = of(shared::ProcessRole::Fuser)
+        .map(|h| h.latency_p99_ns / 1000)
+        .collect();
+    eprintln!("fuser p99 per report, µs: {p99s:?}");
+    let worst_p99 = of(shared::ProcessRole::Fuser)
+        .map(|h| h.latency_p99_ns)
+        .max()
+        .unwrap();
+    // (A bound far above scheduling noise on a loaded machine, far below the 6 s stall.)
+    assert!(worst_p99 < 1_000_000_000, "fuser p99 {worst_p99} ns");
+    // AND the logger counted the samples it lost while stalled, which the file lacks.
+    let logger_final = of(shared::ProcessRole::Logger)
+        .find(|h| h.final_report == 1)
+        .expect("the logger's final report");
+    let missing = 10_000 - rec.samples.len() as u64;
+    eprintln!("fault-matrix: logger stalled 6 s | fuser worst p99 {:.0} µs | samples not recorded {missing} (counted by the logger)", worst_p99 as f64 / 1e3);
+    assert!(missing > 1000, "only {missing} missing");
+    assert_eq!(logger_final.lost_samples, missing);
+    assert!(logger_final.gaps >= 1);
 }

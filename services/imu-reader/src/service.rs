@@ -391,6 +391,8 @@ mod tests {
         for (k, v) in &entries {
             assert_eq!(&back[k], v, "{k}");
         }
-        assert_eq!(back.len(), entries.len() + 2);
+        assert_eq!(back["pid"], std::process::id().to_string());
+        assert!(back["started_unix_ns"].parse::<u64>().is_ok());
+        assert_eq!(back.len(), entries.len() + 4);
     }
 }
