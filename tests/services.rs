@@ -176,6 +176,25 @@ fn a_service_that_cannot_join_its_pipeline_exits_with_code_3_and_says_why() {
 }
 
 /// Sends `sig` to `child`, then `then` after `gap` (e.g. SIGSTOP, then SIGCONT).
+/// What `strace -p` or a debugger does to a process: attach (it stops, its blocking calls are
+/// interrupted), wait a moment, detach (it continues).
+fn ptrace_attach_detach(child: &std::process::Child, hold: Duration) {
+    let pid = child.id() as libc::pid_t;
+    // SAFETY: ptrace and waitpid on our own child; the status is a plain integer.
+    unsafe {
+        assert_eq!(
+            libc::ptrace(libc::PTRACE_ATTACH, pid, 0, 0),
+            0,
+            "ptrace attach: {}",
+            std::io::Error::last_os_error()
+        );
+        let mut status = 0;
+        libc::waitpid(pid, &mut status, libc::__WALL);
+        std::thread::sleep(hold);
+        assert_eq!(libc::ptrace(libc::PTRACE_DETACH, pid, 0, 0), 0);
+    }
+}
+
 fn signal_pair(child: &std::process::Child, sig: i32, then: i32, gap: Duration) {
     signal(child, sig);
     std::thread::sleep(gap);
@@ -199,8 +218,8 @@ fn harmless_signals_stop_no_service_and_lose_no_sample() {
         "2",
     ]);
     std::thread::sleep(Duration::from_millis(1000));
-    // WHEN each gets a SIGCONT, a Ctrl-Z (SIGTSTP, then SIGCONT) and a SIGSTOP/SIGCONT, as a
-    // shell's job control, a debugger or an operator would send them.
+    // WHEN each gets a SIGCONT, a Ctrl-Z (SIGTSTP, then SIGCONT), a SIGSTOP/SIGCONT and a
+    // ptrace attach/detach, as a shell's job control, strace, a debugger or an operator would.
     for child in [&fuser, &logger, &reader] {
         signal(child, libc::SIGCONT);
         std::thread::sleep(Duration::from_millis(50));
@@ -216,6 +235,7 @@ fn harmless_signals_stop_no_service_and_lose_no_sample() {
             libc::SIGCONT,
             Duration::from_millis(100),
         );
+        ptrace_attach_detach(child, Duration::from_millis(100));
     }
     // THEN none of them has stopped,
     std::thread::sleep(Duration::from_millis(300));
