@@ -488,3 +488,63 @@ fn a_stalled_logger_slows_nothing_and_counts_what_it_lost() {
     assert_eq!(logger_final.lost_samples, missing);
     assert!(logger_final.gaps >= 1);
 }
+
+#[test]
+fn a_second_reader_started_by_hand_is_a_new_session_not_a_corrupted_estimate() {
+    // GIVEN the logger and the fuser running alone (as systemd runs them),
+    let sb = Sandbox::new("byhand");
+    let mut fuser = sb.spawn(&["fuser"]);
+    let mut logger = sb.spawn(&["logger", "--output", "s.mcap"]);
+    std::thread::sleep(Duration::from_millis(300));
+    // WHEN one reader runs 2 s of paper-sim2 at 1 kHz, and then a second one does the same
+    // (starting again at seq 0 and device time 0),
+    for _ in 0..2 {
+        let out = sb.run(
+            &[
+                "imu-reader",
+                "--profile",
+                "paper-sim2",
+                "--rate",
+                "1000",
+                "--duration",
+                "2",
+                "--wait-for-subscribers",
+                "2",
+            ],
+            STOP,
+        );
+        assert_success(&out);
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    signal(&fuser, SIGTERM);
+    assert!(wait_status(&mut fuser, STOP).success());
+    signal(&logger, SIGTERM);
+    assert!(wait_status(&mut logger, STOP).success());
+    // THEN both sessions are recorded whole, each with its attitudes,
+    let rec = sb.read_recording("s.mcap");
+    assert_eq!(rec.samples.len(), 4000);
+    assert_eq!(rec.attitudes.len(), 4000);
+    // AND the second starts a new session in the filter: no attitude is stuck on "time not
+    // advancing" (before, every one after the restart was, and roll was 7° off),
+    let second = &rec.attitudes[2000..];
+    assert_eq!(second[0].seq, 0);
+    assert_ne!(second[0].status & AttitudeStatus::NEW_SESSION, 0);
+    assert!(rec
+        .attitudes
+        .iter()
+        .all(|a| a.status & AttitudeStatus::TIME_NOT_ADVANCING == 0));
+    let mut worst = 0.0f64;
+    for (a, s) in second.iter().zip(&rec.samples[2000..]).skip(200) {
+        let truth = shared::frames::rpy_from_quat(s.reference_q);
+        worst = worst.max((a.rpy_rad[0] - truth[0]).abs().to_degrees());
+    }
+    assert!(worst < 3.0, "roll error after the restart {worst:.2}°");
+    // AND both readers' session records are kept (the boundary is in the file).
+    let fuser_health = rec
+        .health
+        .iter()
+        .filter(|h| h.role == shared::ProcessRole::Fuser as u32)
+        .map(|h| h.reconnects)
+        .max();
+    assert_eq!(fuser_health, Some(1));
+}
