@@ -548,3 +548,31 @@ fn a_second_reader_started_by_hand_is_a_new_session_not_a_corrupted_estimate() {
         .max();
     assert_eq!(fuser_health, Some(1));
 }
+
+#[test]
+fn run_hands_its_children_their_configuration_without_a_file() {
+    // GIVEN a private temporary directory (where run once wrote a predictable
+    // attitude-run-PREFIX-PID.toml that a planted symlink could redirect),
+    let sb = Sandbox::new("noconfigfile");
+    let tmp = sb.path("tmp");
+    std::fs::create_dir(&tmp).unwrap();
+    // WHEN a run with a configuration file goes to its end,
+    std::fs::write(sb.path("c.toml"), "[fuser]\nfilter = \"mekf\"\n").unwrap();
+    let mut args = synthetic_run("1");
+    args.extend(["--config", "c.toml", "--output", "s.mcap"]);
+    let out = sb
+        .command(&args)
+        .env("TMPDIR", &tmp)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let out = wait_output(out, STOP);
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    // THEN nothing was written to the temporary directory,
+    let left: Vec<_> = std::fs::read_dir(&tmp).unwrap().flatten().collect();
+    assert!(left.is_empty(), "{left:?}");
+    // AND the children still got the configuration (the fuser ran the filter it names).
+    let rec = sb.read_recording("s.mcap");
+    assert_eq!(rec.metadata["fuser"]["filter"], "mekf");
+}
