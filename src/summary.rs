@@ -7,6 +7,7 @@ use recording::reader::Recording;
 use serde::Serialize;
 use shared::latency::summarize;
 use shared::seq::SeqTracker;
+use shared::seq::Sessions;
 use shared::{Attitude, ImuSample, ProcessRole, SampleFlags};
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -93,18 +94,22 @@ impl AccuracySeries {
         if !samples.iter().any(has_usable_reference) {
             return None;
         }
-        let key = |seq: u64, t: u64| match by {
-            MatchBy::Seq => seq,
-            MatchBy::DeviceTime => t,
+        // By seq within a session: a recording with a restarted reader holds each seq twice.
+        let key = |sessions: &mut Sessions, seq: u64, t: u64| match by {
+            MatchBy::Seq => sessions.key(seq),
+            MatchBy::DeviceTime => (0, t),
         };
-        let index: HashMap<u64, usize> = samples
+        let mut sessions = Sessions::default();
+        let index: HashMap<(u32, u64), usize> = samples
             .iter()
             .enumerate()
-            .map(|(i, s)| (key(s.seq, s.t_device_ns), i))
+            .map(|(i, s)| (key(&mut sessions, s.seq, s.t_device_ns), i))
             .collect();
         let mut out = Self::default();
+        let mut sessions = Sessions::default();
         for a in attitudes {
-            match index.get(&key(a.seq, a.t_device_ns)).map(|&i| &samples[i]) {
+            let k = key(&mut sessions, a.seq, a.t_device_ns);
+            match index.get(&k).map(|&i| &samples[i]) {
                 Some(s) if has_usable_reference(s) => {
                     out.filter.push_rpy(a.t_device_ns, a.rpy_rad, s.reference_q)
                 }

@@ -539,6 +539,36 @@ fn a_second_reader_started_by_hand_is_a_new_session_not_a_corrupted_estimate() {
         worst = worst.max((a.rpy_rad[0] - truth[0]).abs().to_degrees());
     }
     assert!(worst < 3.0, "roll error after the restart {worst:.2}°");
+    // AND the offline tools take the two sessions apart: verify reproduces every attitude
+    // (it restarts the filter where the live fuser did), export attaches each estimate to its
+    // own sample, and the summary scores each against its own reference.
+    let out = sb.run(&["verify", "s.mcap"], STOP);
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        stderr_of(&out)
+    );
+    assert_success(&sb.run(&["export", "s.mcap", "-o", "e.csv"], STOP));
+    let csv = std::fs::read_to_string(sb.path("e.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (t_host, status) = (col("t_host_ns"), col("est_status"));
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 4000);
+    for (row, s) in rows.iter().zip(&rec.samples) {
+        assert_eq!(row[t_host], s.t_host_ns.to_string());
+    }
+    let new_session: u32 = rows[2000][status].parse().unwrap();
+    assert_ne!(
+        new_session & AttitudeStatus::NEW_SESSION,
+        0,
+        "export row 2000"
+    );
     // AND both readers' session records are kept (the boundary is in the file).
     let fuser_health = rec
         .health

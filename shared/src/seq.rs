@@ -8,6 +8,38 @@
 //! assert_eq!((t.gaps(), t.lost()), (1, 2));
 //! ```
 
+/// Numbers the sessions of a stream of sequence numbers: a new session starts where `seq` goes
+/// back (a restarted reader counts from 0 again), as the fuser's harness decides. A recording
+/// with several sessions holds each `seq` more than once; `(session, seq)` names one sample.
+///
+/// ```
+/// use shared::seq::Sessions;
+/// let mut s = Sessions::default();
+/// let keys: Vec<_> = [0, 1, 2, 0, 1].iter().map(|&q| s.key(q)).collect();
+/// assert_eq!(keys, [(0, 0), (0, 1), (0, 2), (1, 0), (1, 1)]);
+/// ```
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Sessions {
+    last: Option<u64>,
+    current: u32,
+}
+
+impl Sessions {
+    /// The session `seq` belongs to (0 for the first).
+    pub fn observe(&mut self, seq: u64) -> u32 {
+        if self.last.is_some_and(|last| seq < last) {
+            self.current += 1;
+        }
+        self.last = Some(seq);
+        self.current
+    }
+
+    /// `(session, seq)`: the key of this sample among all of the stream's.
+    pub fn key(&mut self, seq: u64) -> (u32, u64) {
+        (self.observe(seq), seq)
+    }
+}
+
 /// Counts gaps and lost samples in a stream of sequence numbers.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct SeqTracker {

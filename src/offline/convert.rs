@@ -7,6 +7,7 @@
 use super::fuse::{offline_options, refuse_overwriting_input};
 use super::{load, truncation_note, Format};
 use anyhow::{bail, Context, Result};
+use shared::seq::Sessions;
 use shared::Attitude;
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
@@ -69,15 +70,27 @@ pub fn export(input: &Path, output: &Path) -> Result<()> {
     if rec.samples.is_empty() {
         bail!("{} has no IMU samples to export", input.display());
     }
-    let by_seq: HashMap<u64, Attitude> = rec.attitudes.iter().map(|a| (a.seq, *a)).collect();
-    recording::csv::write_samples_csv(output, &rec.samples, &|s| by_seq.get(&s.seq).copied())?;
+    // By seq within a session: a recording with a restarted reader holds each seq twice.
+    let mut sessions = Sessions::default();
+    let by_seq: HashMap<(u32, u64), Attitude> = rec
+        .attitudes
+        .iter()
+        .map(|a| (sessions.key(a.seq), *a))
+        .collect();
+    let sample_sessions = std::cell::Cell::new(Sessions::default());
+    let matched = std::cell::Cell::new(0usize);
+    recording::csv::write_samples_csv(output, &rec.samples, &|s| {
+        let mut sessions = sample_sessions.get();
+        let key = sessions.key(s.seq);
+        sample_sessions.set(sessions);
+        let estimate = by_seq.get(&key).copied();
+        matched.set(matched.get() + usize::from(estimate.is_some()));
+        estimate
+    })?;
     println!(
         "exported {} samples ({} with an estimate) from {} → {}",
         rec.samples.len(),
-        rec.samples
-            .iter()
-            .filter(|s| by_seq.contains_key(&s.seq))
-            .count(),
+        matched.get(),
         input.display(),
         output.display()
     );

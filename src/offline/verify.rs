@@ -9,6 +9,7 @@
 use super::{describe, filter_config, load, truncation_note, FilterChoice};
 use anyhow::{bail, Result};
 use fuser::compare::first_difference;
+use shared::seq::Sessions;
 use std::collections::HashMap;
 use std::path::Path;
 
@@ -40,17 +41,20 @@ pub fn run(path: &Path, overrides: &FilterChoice) -> Result<()> {
         .build()
         .map_err(|e| anyhow::anyhow!("invalid filter configuration: {e}"))?;
 
-    let by_seq: HashMap<u64, usize> = rec
+    // By seq within a session: a recording with a restarted reader holds each seq twice.
+    let mut sessions = Sessions::default();
+    let by_seq: HashMap<(u32, u64), usize> = rec
         .samples
         .iter()
         .enumerate()
-        .map(|(i, s)| (s.seq, i))
+        .map(|(i, s)| (sessions.key(s.seq), i))
         .collect();
     let mut compared = 0usize;
     let mut mismatch = None;
     let mut unmatched_from: Option<u64> = None;
+    let mut sessions = Sessions::default();
     for recorded in &rec.attitudes {
-        let Some(&i) = by_seq.get(&recorded.seq) else {
+        let Some(&i) = by_seq.get(&sessions.key(recorded.seq)) else {
             unmatched_from = Some(recorded.seq);
             break;
         };
