@@ -230,6 +230,17 @@ enum Command {
         #[command(flatten)]
         noise: offline::synth::NoiseArgs,
     },
+    /// Print the documented configuration, or check a configuration file.
+    ///
+    /// `attitude config default > vehicle.toml` writes every key at its default, each with a
+    /// comment saying what it is, its unit, its range and its default. `attitude config check
+    /// vehicle.toml` reads the file and checks every value as `run` and `launch` do before they
+    /// start, without starting anything or writing any file: exit 0 and one line saying what
+    /// the file runs, or exit 2 and the error naming the key and what it accepts.
+    Config {
+        #[command(subcommand)]
+        action: ConfigAction,
+    },
     /// Make a recording (.mcap) from another format.
     Import {
         #[command(subcommand)]
@@ -243,6 +254,18 @@ enum Command {
         /// CSV file to write.
         #[arg(short, long, value_name = "FILE")]
         output: PathBuf,
+    },
+}
+
+/// What `attitude config` does.
+#[derive(Debug, Subcommand)]
+enum ConfigAction {
+    /// Print the configuration with every key at its default, documented (TOML).
+    Default,
+    /// Check a configuration file without starting anything; print what it would run.
+    Check {
+        /// The configuration file (TOML); --prefix and --flow apply on top, as for `launch`.
+        file: PathBuf,
     },
 }
 
@@ -295,7 +318,7 @@ fn main() -> ExitCode {
         flow: cli.common.flow.is_some(),
         config: cli.common.config.is_some(),
     };
-    match execute(cli.command, cfg, given) {
+    match execute(cli.command, cfg, given, &cli.common) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
@@ -304,12 +327,43 @@ fn main() -> ExitCode {
     }
 }
 
+/// `attitude config`: prints the documented default, or checks a file as `launch` would.
+fn config_command(action: &ConfigAction, common: &CommonArgs) -> anyhow::Result<()> {
+    match action {
+        ConfigAction::Default => print!("{}", config::DEFAULT_TOML),
+        ConfigAction::Check { file } => {
+            let args = CommonArgs {
+                config: Some(file.clone()),
+                ..common.clone()
+            };
+            let cfg = args.load()?;
+            run::check_before_start(&cfg)?;
+            println!("ok: {}: {}", file.display(), cfg.describe());
+        }
+    }
+    Ok(())
+}
+
 /// The exit code of a failed command (see [`shared::exit`]): from the first error in the
 /// chain that says what kind of failure it is; [`shared::exit::FAILURE`] otherwise.
 fn exit_code(e: &anyhow::Error) -> u8 {
     for cause in e.chain() {
         if let Some(logger) = cause.downcast_ref::<logger::Error>() {
             return logger.exit_code();
+        }
+        if let Some(e) = cause.downcast_ref::<imu_reader::mti::MtiError>() {
+            if matches!(e, imu_reader::mti::MtiError::Config { .. }) {
+                return shared::exit::USAGE;
+            }
+        }
+        if let Some(e) = cause.downcast_ref::<imu_reader::replay::ReplayError>() {
+            use imu_reader::replay::ReplayError;
+            if matches!(
+                e,
+                ReplayError::NoPath | ReplayError::Bound { .. } | ReplayError::Window { .. }
+            ) {
+                return shared::exit::USAGE;
+            }
         }
         if cause.is::<shared::config::ConfigError>()
             || cause.is::<fuser::filter::FilterError>()
@@ -336,7 +390,12 @@ struct Given {
     config: bool,
 }
 
-fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyhow::Result<()> {
+fn execute(
+    command: Command,
+    mut cfg: config::FileConfig,
+    given: Given,
+    common: &CommonArgs,
+) -> anyhow::Result<()> {
     match command {
         Command::Run {
             reader,
@@ -389,6 +448,7 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
             logger.apply(&mut cfg.logger);
             logger::service::run(&cfg.pipeline, &cfg.logger).context("logger failed")?;
         }
+        Command::Config { action } => config_command(&action, common)?,
         Command::Import {
             format: ImportFormat::Xbus { file, output },
         } => import_xbus::run(&file, &output, &cfg.reader.mti)?,

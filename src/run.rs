@@ -17,6 +17,7 @@ use crate::config::FileConfig;
 use crate::summary::{render, summarize_recording, Summary};
 use crate::supervisor::{ArgsFor, Outcome, ServiceSpec, Supervisor};
 use anyhow::{bail, Context, Result};
+use imu_reader::source::SourceKind;
 use shared::ipc::Pipeline;
 use std::path::{Path, PathBuf};
 /// How long `run` reads an MTi when neither the file nor `--duration` says, s.
@@ -35,7 +36,7 @@ pub fn match_paper_noise_to_profile(cfg: &mut FileConfig, fuser: &fuser::service
             .iter()
             .any(|p| p.starts_with("paper.acc_noise_var"))
         && cfg.fuser.paper.acc_noise_var == fuser::paper::Params::default().acc_noise_var;
-    if cfg.reader.source == imu_reader::source::SourceKind::Synthetic && is_paper && untouched {
+    if cfg.reader.source == SourceKind::Synthetic && is_paper && untouched {
         cfg.fuser.paper.acc_noise_var = synthetic.spec().acc_noise_std_mps2.powi(2);
     }
 }
@@ -98,8 +99,7 @@ pub fn pipeline_services(output: &Path) -> Vec<ServiceSpec> {
 
 /// Runs the pipeline; returns the summary of the recording.
 pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> {
-    validate_before_start(&cfg)?;
-    check_replay_input(&cfg)?;
+    check_before_start(&cfg)?;
     cfg.fuser.wait_for_subscribers = 1;
     cfg.reader.wait_for_subscribers = 2;
     // A device runs until stopped when alone; the pipeline run ends after 10 s unless told.
@@ -131,8 +131,7 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
 /// `attitude launch`: the pipeline supervised until SIGINT/SIGTERM (or the end of its source),
 /// its services restarted when they die. Returns what happened to each.
 pub fn launch(mut cfg: FileConfig) -> Result<Outcome> {
-    validate_before_start(&cfg)?;
-    check_replay_input(&cfg)?;
+    check_before_start(&cfg)?;
     // The first start loses no sample; restarts (see `pipeline_services`) never wait.
     cfg.fuser.wait_for_subscribers = 1;
     cfg.reader.wait_for_subscribers = 2;
@@ -186,9 +185,17 @@ fn continuation_files(output: &Path, outcome: &Outcome) -> Vec<String> {
         .collect()
 }
 
+/// Everything `run` and `launch` check before any process starts or any file is opened; also
+/// what `attitude config check` runs. Reads nothing but the replay input's existence, and
+/// creates nothing.
+pub fn check_before_start(cfg: &FileConfig) -> Result<()> {
+    validate_before_start(cfg)?;
+    check_replay_input(cfg)
+}
+
 /// A replay must read a file that exists and that the logger is not about to overwrite.
 fn check_replay_input(cfg: &FileConfig) -> Result<()> {
-    if !matches!(cfg.reader.source, imu_reader::source::SourceKind::Replay(_)) {
+    if !matches!(cfg.reader.source, SourceKind::Replay(_)) {
         return Ok(());
     }
     let Some(input) = cfg.reader.replay_path() else {
@@ -233,8 +240,59 @@ fn validate_before_start(cfg: &FileConfig) -> Result<()> {
     cfg.reader.realtime.validate("reader.realtime")?;
     check_output_directory(&cfg.logger.output)?;
     cfg.fuser.filter_config().validate()?;
-    if cfg.reader.source == imu_reader::source::SourceKind::Synthetic {
-        imu_reader::synthetic::Generator::new(&cfg.reader.synthetic)?;
+    check_waits(cfg)?;
+    match cfg.reader.source {
+        SourceKind::Synthetic => {
+            imu_reader::synthetic::Generator::new(&cfg.reader.synthetic)?;
+        }
+        SourceKind::Mti => cfg.reader.mti.validate()?,
+        SourceKind::Replay(_) => cfg.reader.replay.validate()?,
+    }
+    Ok(())
+}
+
+/// The services' waits and report periods: the services clamp what is too small, but a value
+/// too large (or infinite) cannot be a duration at all.
+fn check_waits(cfg: &FileConfig) -> Result<(), shared::config::ConfigError> {
+    let (wait, period) = ("0 to 86400 seconds", "0.01 to 3600 seconds");
+    let checks = [
+        (
+            "reader.wait_timeout_s",
+            cfg.reader.wait_timeout_s,
+            0.0,
+            86_400.0,
+            wait,
+        ),
+        (
+            "fuser.wait_timeout_s",
+            cfg.fuser.wait_timeout_s,
+            0.0,
+            86_400.0,
+            wait,
+        ),
+        (
+            "reader.health_period_s",
+            cfg.reader.health_period_s,
+            0.01,
+            3600.0,
+            period,
+        ),
+        (
+            "fuser.health_period_s",
+            cfg.fuser.health_period_s,
+            0.01,
+            3600.0,
+            period,
+        ),
+    ];
+    for (key, value, lo, hi, expected) in checks {
+        if !(value.is_finite() && (lo..=hi).contains(&value)) {
+            return Err(shared::config::ConfigError::OutOfRange {
+                key,
+                value: value.to_string(),
+                expected,
+            });
+        }
     }
     Ok(())
 }

@@ -89,6 +89,23 @@ pub struct ReplayConfig {
     pub progress: bool,
 }
 
+impl ReplayConfig {
+    /// Checks the window's bounds (what can be checked without reading the recording).
+    pub fn validate(&self) -> Result<(), ReplayError> {
+        for (key, value) in [("start_s", self.start_s), ("end_s", self.end_s)] {
+            if let Some(v) = value.filter(|v| !(v.is_finite() && *v >= 0.0)) {
+                return Err(ReplayError::Bound { key, value: v });
+            }
+        }
+        if let (Some(start_s), Some(end_s)) = (self.start_s, self.end_s) {
+            if end_s <= start_s {
+                return Err(ReplayError::Window { start_s, end_s });
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for ReplayConfig {
     fn default() -> Self {
         Self {
@@ -154,16 +171,7 @@ impl ReplaySource {
             .or(cfg.path.as_deref())
             .ok_or(ReplayError::NoPath)?
             .to_owned();
-        for (key, value) in [("start_s", cfg.start_s), ("end_s", cfg.end_s)] {
-            if let Some(v) = value.filter(|v| !(v.is_finite() && *v >= 0.0)) {
-                return Err(ReplayError::Bound { key, value: v });
-            }
-        }
-        if let (Some(start_s), Some(end_s)) = (cfg.start_s, cfg.end_s) {
-            if end_s <= start_s {
-                return Err(ReplayError::Window { start_s, end_s });
-            }
-        }
+        cfg.validate()?;
         let recording = read_recording(&path).map_err(|source| ReplayError::Read {
             path: path.clone(),
             source: Box::new(source),
