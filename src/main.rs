@@ -1,7 +1,8 @@
 //! `attitude`: the attitude-estimation pipeline in one binary: `run` starts the whole pipeline;
 //! `imu-reader`, `fuser` and `logger` run one service each (for systemd, or by hand); `fuse`,
 //! `verify`, `eval`, `plot`, `tune`, `import` and `export` work on recordings offline; `bench`
-//! measures the filters' speed; `synth` writes synthetic data sets to files.
+//! measures the filters' speed; `synth` writes synthetic data sets to files; `config` prints
+//! the documented configuration or checks a file.
 
 use anyhow::Context;
 use attitude::config::{self, CommonArgs};
