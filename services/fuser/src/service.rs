@@ -34,9 +34,10 @@ pub struct Config {
     /// Before subscribing to samples, wait until this many subscribers listen to `Attitude`
     /// (so that none of the first estimates is lost). Default 0: don't wait.
     pub wait_for_subscribers: usize,
-    /// How long to wait for them, s. Default 10.
+    /// How long to wait for them, s; the service starts anyway afterwards. Default 10; range
+    /// 0–86400 (checked by `run`, `launch` and `config check`).
     pub wait_timeout_s: f64,
-    /// Health report period, s. Default 1.
+    /// Health report period, s. Default 1; range 0.01–3600.
     pub health_period_s: f64,
     /// Real-time scheduling (`[fuser.realtime]`): SCHED_FIFO priority and CPUs.
     pub realtime: RealtimeConfig,

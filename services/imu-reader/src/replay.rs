@@ -77,13 +77,16 @@ impl From<Speed> for String {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReplayConfig {
-    /// The recording (`--source replay:PATH` overrides it).
+    /// The recording (`--source replay:PATH` overrides it). Default: none.
     pub path: Option<PathBuf>,
-    /// `1` real time (default), `4` four times, `max` as fast as the pipeline goes.
+    /// `1` real time (default), `4` four times (any factor above 0), `max` as fast as the
+    /// pipeline goes.
     pub speed: Speed,
-    /// Skip the samples before this much device time after the first, s.
+    /// Skip the samples before this much device time after the first, s (finite, ≥ 0).
+    /// Default: none (from the first sample).
     pub start_s: Option<f64>,
-    /// Stop at this much device time after the first sample, s.
+    /// Stop at this much device time after the first sample, s (finite, ≥ 0, after
+    /// `start_s`). Default: none (to the last sample).
     pub end_s: Option<f64>,
     /// Show a progress bar when stderr is a terminal. Default true.
     pub progress: bool,

@@ -25,9 +25,10 @@ pub struct Config {
     /// Before the first sample, wait until this many subscribers listen (so none is lost at
     /// start). Default 0: don't wait.
     pub wait_for_subscribers: usize,
-    /// How long to wait for them, s. Default 10.
+    /// How long to wait for them, s; the service starts anyway afterwards. Default 10; range
+    /// 0–86400 (checked by `run`, `launch` and `config check`).
     pub wait_timeout_s: f64,
-    /// Health report period, s. Default 1.
+    /// Health report period, s. Default 1; range 0.01–3600.
     pub health_period_s: f64,
     /// Real-time scheduling (`[reader.realtime]`): SCHED_FIFO priority and CPUs.
     pub realtime: RealtimeConfig,

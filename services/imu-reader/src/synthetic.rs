@@ -260,9 +260,10 @@ pub struct SyntheticConfig {
     pub profile: Profile,
     /// Random seed of the noise. Default 1.
     pub seed: u64,
-    /// Sample rate override, Hz (the profile's otherwise; 100 for the paper's).
+    /// Sample rate override, Hz, 0 < rate ≤ 2000. Default: none (the profile's own rate; 100
+    /// for the paper's).
     pub rate_hz: Option<f64>,
-    /// How long to generate, s. Default 10 (a named scenario chosen with `--profile` runs for
+    /// How long to generate, s (finite, ≥ 0). Default 10 (a named scenario chosen with `--profile` runs for
     /// its own length unless `--duration` is given).
     pub duration_s: f64,
     /// Pace samples to real time (true, default) or emit them as fast as possible.
