@@ -155,6 +155,7 @@ fn a_full_disk_pauses_the_recording_the_fuser_goes_on_and_logging_resumes_with_s
     // THEN the run goes to its end, the logger having said the disk was full,
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_success(&out);
+    assert!(!stderr.contains("panicked"), "{stderr}");
     assert!(
         stderr.contains("recording paused") && stderr.contains("No space left"),
         "{stderr}"

@@ -633,14 +633,28 @@ impl Recorder {
     /// behind, if any.
     pub fn abandon(mut self) -> Option<PathBuf> {
         // The MCAP writer finishes the file when dropped; on a file that failed mid-chunk that
-        // would append a summary after a torn record. Its descriptor is pointed at /dev/null
-        // first, so what it writes goes nowhere and its buffers are freed.
-        if let Ok(null) = std::fs::OpenOptions::new().write(true).open("/dev/null") {
-            // SAFETY: dup2 onto a descriptor this recorder owns (inside the writer); both are
-            // open, and the writer is dropped right after without the descriptor escaping.
-            unsafe { libc::dup2(std::os::fd::AsRawFd::as_raw_fd(&null), self.writer_fd) };
+        // would append a summary after a torn record. Its descriptor is pointed first at an
+        // anonymous in-memory file at the same offset (the writer's arithmetic needs its
+        // positions to hold), so what it writes goes nowhere and its buffers are freed.
+        // SAFETY: plain descriptor calls on descriptors this recorder owns (the writer's) or
+        // has just made; the writer is dropped right after, without its descriptor escaping.
+        unsafe {
+            let offset = libc::lseek(self.writer_fd, 0, libc::SEEK_CUR).max(0);
+            let scratch = libc::memfd_create(c"attitude-abandoned".as_ptr(), libc::MFD_CLOEXEC);
+            if scratch >= 0
+                && libc::lseek(scratch, offset, libc::SEEK_SET) == offset
+                && libc::dup2(scratch, self.writer_fd) >= 0
+            {
+                libc::close(scratch);
+                drop(self.writer.take());
+            } else {
+                if scratch >= 0 {
+                    libc::close(scratch);
+                }
+                // No way to make its last writes harmless: leak it rather than tear the file.
+                std::mem::forget(self.writer.take());
+            }
         }
-        drop(self.writer.take());
         let written = self.pending.clone().unwrap_or_else(|| self.path.clone());
         if !self.holds_data {
             let _ = std::fs::remove_file(&written);

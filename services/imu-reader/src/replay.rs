@@ -77,16 +77,36 @@ impl From<Speed> for String {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReplayConfig {
-    /// The recording (`--source replay:PATH` overrides it).
+    /// The recording (`--source replay:PATH` overrides it). Default: none.
     pub path: Option<PathBuf>,
-    /// `1` real time (default), `4` four times, `max` as fast as the pipeline goes.
+    /// `1` real time (default), `4` four times (any factor above 0), `max` as fast as the
+    /// pipeline goes.
     pub speed: Speed,
-    /// Skip the samples before this much device time after the first, s.
+    /// Skip the samples before this much device time after the first, s (finite, ≥ 0).
+    /// Default: none (from the first sample).
     pub start_s: Option<f64>,
-    /// Stop at this much device time after the first sample, s.
+    /// Stop at this much device time after the first sample, s (finite, ≥ 0, after
+    /// `start_s`). Default: none (to the last sample).
     pub end_s: Option<f64>,
     /// Show a progress bar when stderr is a terminal. Default true.
     pub progress: bool,
+}
+
+impl ReplayConfig {
+    /// Checks the window's bounds (what can be checked without reading the recording).
+    pub fn validate(&self) -> Result<(), ReplayError> {
+        for (key, value) in [("start_s", self.start_s), ("end_s", self.end_s)] {
+            if let Some(v) = value.filter(|v| !(v.is_finite() && *v >= 0.0)) {
+                return Err(ReplayError::Bound { key, value: v });
+            }
+        }
+        if let (Some(start_s), Some(end_s)) = (self.start_s, self.end_s) {
+            if end_s <= start_s {
+                return Err(ReplayError::Window { start_s, end_s });
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Default for ReplayConfig {
@@ -154,16 +174,7 @@ impl ReplaySource {
             .or(cfg.path.as_deref())
             .ok_or(ReplayError::NoPath)?
             .to_owned();
-        for (key, value) in [("start_s", cfg.start_s), ("end_s", cfg.end_s)] {
-            if let Some(v) = value.filter(|v| !(v.is_finite() && *v >= 0.0)) {
-                return Err(ReplayError::Bound { key, value: v });
-            }
-        }
-        if let (Some(start_s), Some(end_s)) = (cfg.start_s, cfg.end_s) {
-            if end_s <= start_s {
-                return Err(ReplayError::Window { start_s, end_s });
-            }
-        }
+        cfg.validate()?;
         let recording = read_recording(&path).map_err(|source| ReplayError::Read {
             path: path.clone(),
             source: Box::new(source),
