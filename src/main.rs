@@ -35,6 +35,33 @@ struct Cli {
     command: Command,
 }
 
+/// The options of every service, for the commands that start the whole pipeline.
+#[derive(Debug, clap::Args)]
+struct ServiceArgs {
+    #[command(flatten)]
+    reader: imu_reader::service::Args,
+    #[command(flatten)]
+    fuser: fuser::service::Args,
+    #[command(flatten)]
+    logger: logger::service::Args,
+}
+
+impl ServiceArgs {
+    /// Applies the command line over the configuration file.
+    fn apply(&self, cfg: &mut config::FileConfig, given: &Given) -> anyhow::Result<()> {
+        self.reader.apply(&mut cfg.reader);
+        run::match_paper_noise_to_profile(cfg, &self.fuser);
+        self.fuser.apply(&mut cfg.fuser)?;
+        self.logger.apply(&mut cfg.logger);
+        if !given.flow && !cfg.reader.paced() {
+            // An unpaced source fills any queue in milliseconds: only back-pressure keeps
+            // every sample, and that is what a user replaying at max speed wants.
+            cfg.pipeline.flow = shared::FlowMode::AsFastAsPossible;
+        }
+        Ok(())
+    }
+}
+
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run the whole pipeline (three processes), record it, and print a summary.
@@ -43,11 +70,7 @@ enum Command {
     /// that dies meanwhile is restarted (see `launch`); the summary names every restart.
     Run {
         #[command(flatten)]
-        reader: imu_reader::service::Args,
-        #[command(flatten)]
-        fuser: fuser::service::Args,
-        #[command(flatten)]
-        logger: logger::service::Args,
+        services: ServiceArgs,
         /// Also write the summary as JSON to this file.
         #[arg(long, value_name = "PATH")]
         summary_json: Option<PathBuf>,
@@ -64,11 +87,7 @@ enum Command {
     /// healthy, 1 when one was given up.
     Launch {
         #[command(flatten)]
-        reader: imu_reader::service::Args,
-        #[command(flatten)]
-        fuser: fuser::service::Args,
-        #[command(flatten)]
-        logger: logger::service::Args,
+        services: ServiceArgs,
     },
     /// Write systemd units for the three services (and attitude.target to start them).
     ///
@@ -435,30 +454,14 @@ fn execute(
 ) -> anyhow::Result<()> {
     match command {
         Command::Run {
-            reader,
-            fuser,
-            logger,
+            services,
             summary_json,
         } => {
-            reader.apply(&mut cfg.reader);
-            run::match_paper_noise_to_profile(&mut cfg, &fuser);
-            fuser.apply(&mut cfg.fuser)?;
-            logger.apply(&mut cfg.logger);
-            if !given.flow && !cfg.reader.paced() {
-                // An unpaced source fills any queue in milliseconds: only back-pressure keeps
-                // every sample, and that is what a user replaying at max speed wants.
-                cfg.pipeline.flow = shared::FlowMode::AsFastAsPossible;
-            }
+            services.apply(&mut cfg, &given)?;
             run::run(cfg, summary_json.as_deref())?;
         }
-        Command::Launch {
-            reader,
-            fuser,
-            logger,
-        } => {
-            reader.apply(&mut cfg.reader);
-            fuser.apply(&mut cfg.fuser)?;
-            logger.apply(&mut cfg.logger);
+        Command::Launch { services } => {
+            services.apply(&mut cfg, &given)?;
             run::launch(cfg)?;
         }
         Command::InstallUnits {

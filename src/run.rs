@@ -44,15 +44,7 @@ pub fn match_paper_noise_to_profile(cfg: &mut FileConfig, fuser: &fuser::service
 /// The file a logger restarted for the `n`-th time records into: beside the output, so that
 /// nothing the killed logger wrote is replaced (`session.mcap` → `session.restart1.mcap`).
 pub fn continuation_path(output: &Path, n: u32) -> PathBuf {
-    let stem = output
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "session".to_owned());
-    let ext = output
-        .extension()
-        .map(|e| e.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "mcap".to_owned());
-    output.with_file_name(format!("{stem}.restart{n}.{ext}"))
+    recording::split::continuation_path(output, "restart", n)
 }
 
 /// The three services in start order, with what each needs on a restart: the reader and the

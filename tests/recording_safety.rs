@@ -5,6 +5,25 @@ use std::time::Duration;
 
 const STOP: Duration = Duration::from_secs(60);
 
+/// `run` over `output` on an MTi that is not plugged in, stopped with SIGTERM 2 s later: a run
+/// that never records a sample.
+fn run_that_records_nothing(sb: &Sandbox, output: &str, extra: &[&str]) {
+    let mut args = vec![
+        "run",
+        "--source",
+        "mti",
+        "--port",
+        "/dev/attitude-no-such-port",
+        "--output",
+        output,
+    ];
+    args.extend_from_slice(extra);
+    let run = sb.spawn(&args);
+    std::thread::sleep(Duration::from_secs(2));
+    signal(&run, SIGTERM);
+    let _ = wait_output(run, STOP);
+}
+
 fn leftovers(sb: &Sandbox) -> Vec<String> {
     std::fs::read_dir(sb.dir.path())
         .unwrap()
@@ -19,19 +38,8 @@ fn a_run_stopped_before_its_first_sample_leaves_the_existing_recording_as_it_was
     // GIVEN a recording worth keeping, and an MTi that is not plugged in.
     let sb = Sandbox::new("keepold");
     std::fs::write(sb.path("keep.mcap"), b"precious").unwrap();
-    let run = sb.spawn(&[
-        "run",
-        "--source",
-        "mti",
-        "--port",
-        "/dev/attitude-no-such-port",
-        "--output",
-        "keep.mcap",
-    ]);
-    // WHEN the run is stopped before any sample came,
-    std::thread::sleep(Duration::from_secs(2));
-    signal(&run, SIGTERM);
-    let _ = wait_output(run, STOP);
+    // WHEN a run over it is stopped before any sample came,
+    run_that_records_nothing(&sb, "keep.mcap", &[]);
     // THEN the old recording is untouched and no half-made file is left beside it.
     assert_eq!(std::fs::read(sb.path("keep.mcap")).unwrap(), b"precious");
     assert_eq!(leftovers(&sb), Vec::<String>::new());
@@ -67,20 +75,7 @@ fn the_parts_of_an_older_split_recording_outlive_a_run_that_recorded_nothing() {
         std::fs::write(sb.path(&format!("s_{i:03}.mcap")), b"older part").unwrap();
     }
     // WHEN a split run over it is stopped before its first sample,
-    let run = sb.spawn(&[
-        "run",
-        "--source",
-        "mti",
-        "--port",
-        "/dev/attitude-no-such-port",
-        "--output",
-        "s.mcap",
-        "--split-size",
-        "1MiB",
-    ]);
-    std::thread::sleep(Duration::from_secs(2));
-    signal(&run, SIGTERM);
-    let _ = wait_output(run, STOP);
+    run_that_records_nothing(&sb, "s.mcap", &["--split-size", "1MiB"]);
     // THEN every old part is still there, unchanged.
     for i in 0..3 {
         assert_eq!(
@@ -143,12 +138,7 @@ fn a_full_disk_pauses_the_recording_the_fuser_goes_on_and_logging_resumes_with_s
     let output_arg = output.to_string_lossy().into_owned();
     let mut args = synthetic_run("10");
     args.extend(["--output", &output_arg]);
-    let run = sb
-        .command(&args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let run = sb.spawn_captured(&args);
     std::thread::sleep(Duration::from_secs(5));
     std::fs::remove_file(&ballast).unwrap();
     let out = wait_output(run, STOP);

@@ -83,12 +83,7 @@ fn a_fuser_killed_mid_run_is_restarted_and_the_run_goes_to_its_end() {
     let sb = Sandbox::new("killfuser");
     let mut args = synthetic_run("6");
     args.extend(["--output", "s.mcap"]);
-    let run = sb
-        .command(&args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let run = sb.spawn_captured(&args);
     let started = Instant::now();
     // WHEN its fuser is killed with SIGKILL 2 s in,
     let fuser = wait_for_service(run.id(), "fuser");
@@ -142,12 +137,7 @@ fn a_logger_killed_mid_run_continues_the_session_in_a_new_file() {
     let sb = Sandbox::new("killlogger");
     let mut args = synthetic_run("5");
     args.extend(["--output", "s.mcap"]);
-    let run = sb
-        .command(&args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let run = sb.spawn_captured(&args);
     // WHEN its logger is killed with SIGKILL 2 s in,
     let logger = wait_for_service(run.id(), "logger");
     std::thread::sleep(Duration::from_secs(2));
@@ -344,12 +334,7 @@ fn a_service_that_keeps_dying_is_given_up_and_the_run_says_so() {
     .unwrap();
     let mut args = synthetic_run("30");
     args.extend(["--output", "s.mcap", "--config", "p.toml"]);
-    let run = sb
-        .command(&args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let run = sb.spawn_captured(&args);
     let started = Instant::now();
     // WHEN its fuser is killed, and killed again once restarted,
     let first = wait_for_service(run.id(), "fuser");
@@ -440,12 +425,7 @@ fn a_stalled_logger_slows_nothing_and_counts_what_it_lost() {
     let sb = Sandbox::new("slowlogger");
     let mut args = synthetic_run("10");
     args.extend(["--output", "s.mcap"]);
-    let run = sb
-        .command(&args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let run = sb.spawn_captured(&args);
     // WHEN its logger is stopped (SIGSTOP) for 6 s, longer than its 4 s queues,
     let logger = wait_for_service(run.id(), "logger");
     std::thread::sleep(Duration::from_millis(1500));

@@ -78,6 +78,15 @@ impl Sandbox {
         recording::read_recording(&self.path(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
     }
 
+    /// Starts `attitude ARGS…` with its stdout and stderr kept, for [`wait_output`].
+    pub fn spawn_captured(&self, args: &[&str]) -> Child {
+        self.command(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn attitude")
+    }
+
     pub fn spawn(&self, args: &[&str]) -> Child {
         self.command(args)
             .stdout(Stdio::null())

@@ -19,6 +19,21 @@ pub fn part_path(output: &Path, index: u32) -> PathBuf {
     output.with_file_name(name)
 }
 
+/// A file that continues the recording at `output` after a break, beside it:
+/// `continuation_path("s.mcap", "restart", 1)` = `s.restart1.mcap` (a restarted logger),
+/// `… "resumed", 2` = `s.resumed2.mcap` (a recording resumed after a full disk).
+pub fn continuation_path(output: &Path, why: &str, n: u32) -> PathBuf {
+    let stem = output
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "session".to_owned());
+    let ext = output
+        .extension()
+        .map(|e| e.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "mcap".to_owned());
+    output.with_file_name(format!("{stem}.{why}{n}.{ext}"))
+}
+
 /// The parts of a split recording that exist, in order from part 0 up to the first missing one.
 pub fn existing_parts(output: &Path) -> Vec<PathBuf> {
     (0..)

@@ -744,15 +744,7 @@ fn free_bytes(path: &std::path::Path) -> Option<u64> {
 /// Where a recording paused by a failed write goes on, the `n`-th time (not split):
 /// `session.mcap` → `session.resumed1.mcap`, beside it.
 pub fn resumed_path(output: &std::path::Path, n: u32) -> PathBuf {
-    let stem = output
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "session".to_owned());
-    let ext = output
-        .extension()
-        .map(|e| e.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "mcap".to_owned());
-    output.with_file_name(format!("{stem}.resumed{n}.{ext}"))
+    split::continuation_path(output, "resumed", n)
 }
 
 /// Removes the parts `NAME_NNN.mcap` that a previous, longer recording left beside `output`,
