@@ -9,4 +9,5 @@ pub mod config;
 pub mod import_xbus;
 pub mod offline;
 pub mod run;
+pub mod status;
 pub mod summary;

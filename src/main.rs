@@ -69,6 +69,24 @@ enum Command {
         #[command(flatten)]
         logger: logger::service::Args,
     },
+    /// Show what a running pipeline is doing: each process up or down, pid, rate, gaps,
+    /// latency, CPU, memory, queue depth and filter health.
+    ///
+    /// Reads the health reports every process publishes about once a second (what the logger
+    /// records as /diagnostics) and iceoryx2's list of nodes, for the pipeline of --prefix
+    /// (and the same iceoryx2 root), however it was started: `run`, systemd or by hand. A
+    /// process is `up` while it reports, `stale` when its node lives but it has not reported
+    /// for 3 s (stopped, hung), `stopped` after a clean exit, `down` when it was killed or is
+    /// not there. It only watches: it starts, changes and removes nothing.
+    Status {
+        /// Print the state once as JSON and exit, after listening for reports 2.2 × --interval
+        /// (two reports of each process, for its rate, with the default 1 s).
+        #[arg(long)]
+        json: bool,
+        /// Redraw period of the live view, s.
+        #[arg(long, value_name = "S", default_value_t = 1.0, value_parser = parse_interval)]
+        interval: f64,
+    },
     /// Run the filter over a file offline (no IPC, as fast as the machine goes).
     ///
     /// The same filter code as the live fuser, so the same bits. INPUT and OUTPUT are MCAP or
@@ -250,6 +268,14 @@ enum ImportFormat {
     },
 }
 
+/// A redraw period: 0.1 to 60 s.
+fn parse_interval(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if (0.1..=60.0).contains(&v) => Ok(v),
+        _ => Err(format!("{text:?} is not a period of 0.1 to 60 s")),
+    }
+}
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
@@ -352,6 +378,13 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
             }
             fuser::service::run(&cfg.pipeline, &cfg.fuser).context("fuser failed")?;
         }
+        Command::Status { json, interval } => attitude::status::run(
+            &cfg.pipeline,
+            attitude::status::Request {
+                json,
+                interval: std::time::Duration::from_secs_f64(interval),
+            },
+        )?,
         Command::Logger { logger } => {
             logger.apply(&mut cfg.logger);
             logger::service::run(&cfg.pipeline, &cfg.logger).context("logger failed")?;

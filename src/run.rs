@@ -163,8 +163,9 @@ fn write_effective_config(cfg: &FileConfig) -> Result<PathBuf> {
 /// Starts the three processes, waits for the reader, stops the rest in order. Returns the
 /// failures of children (empty when all went well).
 fn run_services(config: &Path, cfg: &FileConfig, output: &Path) -> Result<Vec<String>> {
-    // This process's own node: only to receive SIGINT/SIGTERM the iceoryx2 way.
-    let guard = Pipeline::open_named("run", &cfg.pipeline)?;
+    // This process's own node: to receive SIGINT/SIGTERM the iceoryx2 way, and to own the
+    // prefix (refused while another pipeline's process runs on it).
+    let guard = Pipeline::open_supervisor("run", &cfg.pipeline)?;
     let mut logger = Service::spawn("logger", config, &[])?;
     let mut fuser = match Service::spawn("fuser", config, &[]) {
         Ok(f) => f,

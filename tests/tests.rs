@@ -4,8 +4,10 @@
 mod mti;
 mod offline;
 mod pipeline;
+mod prefix;
 mod replay;
 mod services;
+mod status;
 mod synth;
 mod tune_bench;
 mod util;

@@ -679,7 +679,7 @@ pub fn encode_health(
 }
 
 /// Decodes a `diagnostic_msgs/msg/DiagnosticArray` written by [`encode_health`] back into the
-/// exact report (`reserved` = 0).
+/// exact report (counters a recording made before they existed read as 0).
 pub fn decode_health(bytes: &[u8]) -> Result<Health, CdrError> {
     let m: DiagnosticArrayMsg = decode("diagnostic_msgs/msg/DiagnosticArray", bytes)?;
     let status = m.status.first().ok_or_else(|| CdrError::NotHealth {
@@ -724,7 +724,17 @@ pub fn decode_health(bytes: &[u8]) -> Result<Health, CdrError> {
     h.latency_p99_ns = get("latency_p99_ns")?;
     h.latency_max_ns = get("latency_max_ns")?;
     h.final_report = get32("final_report")?;
-    h.reserved = 0;
+    // Added later: a recording made before has none of them (zero).
+    let has = |key: &str| status.values.iter().any(|kv| kv.key.0 == key);
+    let optional = |key: &str| if has(key) { get(key) } else { Ok(0) };
+    h.cpu_time_ns = optional("cpu_time_ns")?;
+    h.rss_bytes = optional("rss_bytes")?;
+    h.queue_depth = optional("queue_depth")?;
+    h.filter_status = if has("filter_status") {
+        get32("filter_status")?
+    } else {
+        0
+    };
     Ok(h)
 }
 
@@ -814,11 +824,12 @@ mod tests {
         }
 
         #[test]
-        fn health_round_trips_exactly(c in any::<[u64; 16]>(), role in any::<u32>(), pid in any::<u32>(), fin in 0u32..2) {
+        fn health_round_trips_exactly(c in any::<[u64; 18]>(), role in any::<u32>(), pid in any::<u32>(), fin in 0u32..2, filter_status in any::<u32>()) {
             let h = Health { t_host_ns: c[0], role, pid, samples_in: c[1], samples_out: c[2], gaps: c[3],
                 lost_samples: c[4], rejected: c[5], frames: c[6], checksum_errors: c[7], resyncs: c[8],
                 overruns: c[9], reconnects: c[10], resets: c[11], latency_p50_ns: c[12],
-                latency_p99_ns: c[13], latency_max_ns: c[14], final_report: fin, reserved: 0 };
+                latency_p99_ns: c[13], latency_max_ns: c[14], cpu_time_ns: c[15], rss_bytes: c[16],
+                queue_depth: c[17], final_report: fin, filter_status };
             prop_assert_eq!(decode_health(&encode_health(&h, None, "host").unwrap()).unwrap(), h);
         }
 

@@ -33,6 +33,12 @@ pub struct CommonConfig {
     pub prefix: String,
     /// Flow control; every process of one pipeline must use the same. Default `live`.
     pub flow: FlowMode,
+    /// iceoryx2's root path (node and service records, event sockets): a directory of this
+    /// user that no one else can enter, created 0700 when missing; e.g. systemd's
+    /// `RuntimeDirectory=` (`/run/attitude`). Every process of one pipeline must use the same.
+    /// Default: `$ATTITUDE_IOX2_ROOT`, else iceoryx2's own (`/tmp/iceoryx2/`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iceoryx2_root: Option<PathBuf>,
 }
 
 impl Default for CommonConfig {
@@ -40,6 +46,7 @@ impl Default for CommonConfig {
         Self {
             prefix: "attitude".to_owned(),
             flow: FlowMode::Live,
+            iceoryx2_root: None,
         }
     }
 }
@@ -47,9 +54,23 @@ impl Default for CommonConfig {
 impl CommonConfig {
     /// Checks what serde cannot.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        validate_prefix(&self.prefix)
+        validate_prefix(&self.prefix)?;
+        match &self.iceoryx2_root {
+            Some(root) if !root.is_absolute() || root.as_os_str().len() > MAX_ROOT_LEN => {
+                Err(ConfigError::OutOfRange {
+                    key: "pipeline.iceoryx2_root",
+                    value: root.display().to_string(),
+                    expected: "an absolute path of at most 64 bytes",
+                })
+            }
+            _ => Ok(()),
+        }
     }
 }
+
+/// Longest accepted iceoryx2 root path: iceoryx2's event sockets live under it, with names of
+/// about 40 bytes plus the prefix, and a unix socket's path holds at most 108 bytes.
+const MAX_ROOT_LEN: usize = 64;
 
 /// Longest accepted prefix: node and service names must stay within iceoryx2's limits.
 pub const MAX_PREFIX_LEN: usize = 48;

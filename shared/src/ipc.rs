@@ -16,6 +16,7 @@
 //! ```
 
 use crate::config::{CommonConfig, FlowMode};
+use crate::domain::{self, Claim};
 use crate::messages::ProcessRole;
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::Listener;
@@ -30,6 +31,7 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use iceoryx2::waitset::{WaitSetAttachmentId, WaitSetGuard, WaitSetRunResult};
+use std::cell::Cell;
 use std::fmt::Debug;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -183,6 +185,24 @@ pub enum IpcError {
     /// A termination signal arrived while waiting.
     #[error("interrupted by a termination signal")]
     Interrupted,
+    /// Another process owns the prefix (or this service's place on it).
+    #[error("prefix {prefix:?} is in use: {holder} (pid {pid}) is running on it; stop it first, or choose another --prefix")]
+    InUse {
+        /// The prefix.
+        prefix: String,
+        /// The name of the process in the way (`fuser`, `run`, …).
+        holder: String,
+        /// Its pid.
+        pid: u32,
+    },
+    /// One of iceoryx2's files is not safe or not sound to use.
+    #[error("iceoryx2's file {}: {problem}", path.display())]
+    Files {
+        /// The file or directory.
+        path: std::path::PathBuf,
+        /// What is wrong and what to do.
+        problem: String,
+    },
 }
 
 impl IpcError {
@@ -207,32 +227,39 @@ pub struct Pipeline {
 }
 
 impl Pipeline {
-    /// Creates this process's node in the domain of `common.prefix`.
+    /// Creates this process's node in the domain of `common.prefix`; refused while another
+    /// process of this role runs on the prefix.
     pub fn open(role: ProcessRole, common: &CommonConfig) -> Result<Self, IpcError> {
-        Self::open_named(role.name(), common)
+        Self::open_claiming(role.name(), Claim::Sole, common)
     }
 
-    /// As [`Pipeline::open`] with a free node name (for tools and tests).
+    /// As [`Pipeline::open`] for a supervisor (`run`): refused while any process of a pipeline
+    /// runs on the prefix.
+    pub fn open_supervisor(node_name: &str, common: &CommonConfig) -> Result<Self, IpcError> {
+        Self::open_claiming(node_name, Claim::Pipeline, common)
+    }
+
+    /// As [`Pipeline::open`] with a free node name that claims nothing (for monitors, tools and
+    /// tests).
     pub fn open_named(node_name: &str, common: &CommonConfig) -> Result<Self, IpcError> {
+        Self::open_claiming(node_name, Claim::Nothing, common)
+    }
+
+    /// Creates the node `PREFIX-node_name` after checking and tidying the domain (see
+    /// [`crate::domain`]), then checks `claim`.
+    pub fn open_claiming(
+        node_name: &str,
+        claim: Claim,
+        common: &CommonConfig,
+    ) -> Result<Self, IpcError> {
         common.validate().map_err(|e| IpcError::BadName {
             name: common.prefix.clone(),
             source: boxed(e),
         })?;
-        let config = domain_config(&common.prefix)?;
-        let name = format!("{}-{}", common.prefix, node_name);
-        let node_name: NodeName = name.as_str().try_into().map_err(|e| IpcError::BadName {
-            name: name.clone(),
-            source: boxed(e),
-        })?;
-        let node = NodeBuilder::new()
-            .name(&node_name)
-            .config(&config)
-            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-            .create::<ipc::Service>()
-            .map_err(|e| IpcError::Node {
-                name,
-                source: boxed(e),
-            })?;
+        let config = domain::config(common)?;
+        domain::prepare(common, &config)?;
+        let node = make_node(node_name, &config, common)?;
+        domain::check_claim(&common.prefix, &config, node.id().value(), node_name, claim)?;
         // iceoryx2 installs its SIGINT/SIGTERM handler on the first termination check, not when
         // the node is made. Until then SIGTERM kills the process, and one killed while creating
         // a service leaves it "hanging in creation" for every later process of this prefix
@@ -240,6 +267,26 @@ impl Pipeline {
         if stop_requested(&node, Duration::ZERO) {
             return Err(IpcError::Interrupted);
         }
+        Ok(Self {
+            node,
+            prefix: common.prefix.clone(),
+            flow: common.flow,
+        })
+    }
+
+    /// A node that only watches (`status`): it claims nothing, and it leaves dead nodes where
+    /// they are, so that they can be reported (iceoryx2 would remove them when it makes the
+    /// node, opens a service, or drops the node).
+    pub fn open_monitor(node_name: &str, common: &CommonConfig) -> Result<Self, IpcError> {
+        common.validate().map_err(|e| IpcError::BadName {
+            name: common.prefix.clone(),
+            source: boxed(e),
+        })?;
+        let mut config = domain::config(common)?;
+        config.global.node.cleanup_dead_nodes_on_creation = false;
+        config.global.node.cleanup_dead_nodes_on_destruction = false;
+        config.global.service.cleanup_dead_nodes_on_open = false;
+        let node = make_node(node_name, &config, common)?;
         Ok(Self {
             node,
             prefix: common.prefix.clone(),
@@ -433,10 +480,55 @@ impl Pipeline {
         Ok(Inbox {
             name,
             _factory: factory,
-            _events: events,
+            _events: Some(events),
             subscriber,
             listener,
+            deepest: Cell::new(0),
         })
+    }
+
+    /// A polled subscriber on `topic` if the service exists, never creating it: for a monitor
+    /// (`status`) that must not make a service with settings the pipeline would then find
+    /// wrong (its flow mode, say). `None` while no process of the pipeline has made it.
+    pub fn existing_subscriber<T>(&self, topic: Topic) -> Result<Option<Inbox<T>>, IpcError>
+    where
+        T: ZeroCopySend + Debug + Copy + 'static,
+    {
+        use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as E;
+        let name = topic.service_name(&self.prefix);
+        let factory = match self
+            .node
+            .service_builder(&service_name(&name)?)
+            .publish_subscribe::<T>()
+            .open()
+        {
+            Ok(f) => f,
+            Err(E::DoesNotExist) => return Ok(None),
+            Err(e) => {
+                return Err(IpcError::Service {
+                    service: name,
+                    source: boxed(e),
+                    hint: "",
+                })
+            }
+        };
+        let subscriber = factory
+            .subscriber_builder()
+            .buffer_size(topic.buffer_size())
+            .create()
+            .map_err(|e| IpcError::Port {
+                port: "subscriber",
+                service: name.clone(),
+                source: boxed(e),
+            })?;
+        Ok(Some(Inbox {
+            name,
+            _factory: factory,
+            _events: None,
+            subscriber,
+            listener: None,
+            deepest: Cell::new(0),
+        }))
     }
 
     /// Waits, with the node's signal handling, until `done()` holds; checks every millisecond.
@@ -457,6 +549,43 @@ impl Pipeline {
         }
         Ok(true)
     }
+}
+
+/// Creates the node `PREFIX-node_name` with `config`, replacing a damaged node counter first
+/// when no one uses it (see [`domain::diagnose_creation_failure`]), and makes the counter
+/// private.
+fn make_node(
+    node_name: &str,
+    config: &Config,
+    common: &CommonConfig,
+) -> Result<Node<ipc::Service>, IpcError> {
+    let name = format!("{}-{}", common.prefix, node_name);
+    let iox_name: NodeName = name.as_str().try_into().map_err(|e| IpcError::BadName {
+        name: name.clone(),
+        source: boxed(e),
+    })?;
+    let create = || {
+        NodeBuilder::new()
+            .name(&iox_name)
+            .config(config)
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<ipc::Service>()
+    };
+    let node = match create() {
+        Ok(node) => node,
+        // A damaged node counter fails every node of the prefix: replaced when no one uses it,
+        // then one more try.
+        Err(e) => match domain::diagnose_creation_failure(&common.prefix, config)? {
+            true => create(),
+            false => Err(e),
+        }
+        .map_err(|e| IpcError::Node {
+            name: name.clone(),
+            source: boxed(e),
+        })?,
+    };
+    domain::secure_after_create(&common.prefix)?;
+    Ok(node)
 }
 
 /// The iceoryx2 configuration of the domain `prefix`: its own resource prefix, so that nodes,
@@ -606,9 +735,12 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Outbox<T> {
 pub struct Inbox<T: ZeroCopySend + Debug + Copy + 'static> {
     name: String,
     _factory: PubSubFactory<ipc::Service, T, ()>,
-    _events: EventFactory<ipc::Service>,
+    _events: Option<EventFactory<ipc::Service>>,
     subscriber: Subscriber<ipc::Service, T, ()>,
     listener: Option<Listener<ipc::Service>>,
+    /// The most samples one drain found waiting since [`Inbox::take_deepest`]: the queue
+    /// depth this consumer let build up.
+    deepest: Cell<u64>,
 }
 
 impl<T: ZeroCopySend + Debug + Copy + 'static> Inbox<T> {
@@ -661,12 +793,26 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Inbox<T> {
             service: self.name.clone(),
             source: boxed(e),
         })? {
+            n += 1;
             if let Err(e) = f(sample.payload()) {
+                self.note_depth(n);
                 return Ok(Err(e));
             }
-            n += 1;
         }
+        self.note_depth(n);
         Ok(Ok(n))
+    }
+
+    fn note_depth(&self, drained: usize) {
+        let drained = drained as u64;
+        if drained > self.deepest.get() {
+            self.deepest.set(drained);
+        }
+    }
+
+    /// The deepest queue a drain found since the last call (samples), and starts again.
+    pub fn take_deepest(&self) -> u64 {
+        self.deepest.replace(0)
     }
 
     /// The service name.

@@ -6,6 +6,7 @@
 //! beside the checkout.
 
 pub mod config;
+pub mod domain;
 pub mod exit;
 pub mod frames;
 pub mod ipc;
@@ -15,6 +16,7 @@ pub mod messages;
 pub mod realtime;
 pub mod seq;
 pub mod time;
+pub mod usage;
 pub mod units;
 
 pub use config::{CommonConfig, FlowMode};

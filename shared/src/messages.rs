@@ -252,10 +252,18 @@ pub struct Health {
     pub latency_p99_ns: u64,
     /// Maximum, ns.
     pub latency_max_ns: u64,
+    /// User plus system CPU time of the process since it started, ns.
+    pub cpu_time_ns: u64,
+    /// Resident memory of the process, bytes.
+    pub rss_bytes: u64,
+    /// The deepest input queue a drain found during the last report interval, samples (0 for
+    /// a process without an input queue: the imu-reader).
+    pub queue_depth: u64,
     /// 1 in the last report of a stopping process, else 0.
     pub final_report: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Fuser: every [`AttitudeStatus`] bit set in an estimate of the last report interval
+    /// (the filter's health); 0 for the other processes.
+    pub filter_status: u32,
 }
 
 impl Health {
@@ -279,13 +287,24 @@ impl Health {
             latency_p50_ns: 0,
             latency_p99_ns: 0,
             latency_max_ns: 0,
+            cpu_time_ns: 0,
+            rss_bytes: 0,
+            queue_depth: 0,
             final_report: 0,
-            reserved: 0,
+            filter_status: 0,
         }
     }
 
+    /// Stamps the report with the time and what this process costs now (CPU, memory).
+    pub fn stamp(&mut self) {
+        let usage = crate::usage::ProcessUsage::now();
+        self.t_host_ns = crate::time::monotonic_ns();
+        self.cpu_time_ns = usage.cpu_time_ns;
+        self.rss_bytes = usage.rss_bytes;
+    }
+
     /// The counters as (name, value) pairs, in a fixed order (used for `/diagnostics`).
-    pub fn counters(&self) -> [(&'static str, u64); 15] {
+    pub fn counters(&self) -> [(&'static str, u64); 19] {
         [
             ("samples_in", self.samples_in),
             ("samples_out", self.samples_out),
@@ -302,6 +321,10 @@ impl Health {
             ("latency_p99_ns", self.latency_p99_ns),
             ("latency_max_ns", self.latency_max_ns),
             ("final_report", u64::from(self.final_report)),
+            ("cpu_time_ns", self.cpu_time_ns),
+            ("rss_bytes", self.rss_bytes),
+            ("queue_depth", self.queue_depth),
+            ("filter_status", u64::from(self.filter_status)),
         ]
     }
 }

@@ -185,6 +185,8 @@ struct Runner {
     seq: SeqTracker,
     latency: LatencyWindow,
     health: Health,
+    /// Every status bit of the estimates since the last report.
+    status_seen: u32,
 }
 
 impl Runner {
@@ -193,6 +195,7 @@ impl Runner {
         let mut attitude = self.filter.step(sample);
         attitude.t_host_publish_ns = monotonic_ns();
         out.publish(attitude)?;
+        self.status_seen |= attitude.status;
         self.latency
             .record(attitude.t_host_publish_ns.saturating_sub(sample.t_host_ns));
         self.health.samples_in += 1;
@@ -200,11 +203,14 @@ impl Runner {
         Ok(())
     }
 
-    fn report(&mut self, final_report: bool) -> Health {
+    /// The health report now; `queue_depth` is the deepest sample queue since the last one.
+    fn report(&mut self, final_report: bool, queue_depth: u64) -> Health {
         let l = self.latency.take_summary();
         let c = self.filter.counters();
         let h = &mut self.health;
-        h.t_host_ns = monotonic_ns();
+        h.stamp();
+        h.queue_depth = queue_depth;
+        h.filter_status = std::mem::take(&mut self.status_seen);
         h.gaps = self.seq.gaps();
         h.lost_samples = self.seq.lost();
         h.rejected = c.rejected;
@@ -243,7 +249,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     // An early report connects subscribers to this publisher, so the final one is kept for them
     // even though this process exits right after sending it.
     let mut first = Health::new(ProcessRole::Fuser);
-    first.t_host_ns = monotonic_ns();
+    first.stamp();
     health_out.publish(first)?;
     if cfg.wait_for_subscribers > 0 {
         attitude_out.wait_for_subscribers(
@@ -273,6 +279,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         seq: SeqTracker::default(),
         latency: LatencyWindow::new(),
         health: Health::new(ProcessRole::Fuser),
+        status_seen: 0,
     });
     let waitset = ipc::waitset()?;
     let on_sample = samples_in.attach(&waitset)?.ok_or_else(|| {
@@ -310,7 +317,9 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             }
         }
         if id.has_event_from(&on_tick) {
-            let h = runner.borrow_mut().report(false);
+            let h = runner
+                .borrow_mut()
+                .report(false, samples_in.take_deepest());
             if let Err(e) = health_out
                 .publish(h)
                 .and_then(|_| session_out.update_connections())
@@ -327,7 +336,9 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     // Whatever ended the loop (a signal, mostly), what is already queued still gets fused.
     drain(&mut failure);
     session_out.update_connections()?;
-    let final_health = runner.borrow_mut().report(true);
+    let final_health = runner
+        .borrow_mut()
+        .report(true, samples_in.take_deepest());
     health_out.publish(final_health)?;
     if let Some(e) = failure {
         return Err(e.into());

@@ -244,7 +244,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     // A report now, so that subscribers are connected to this publisher long before the final
     // report: a sample sent just before the process exits is kept for a subscriber only on a
     // connection it already knows.
-    health.t_host_ns = monotonic_ns();
+    health.stamp();
     health_out.publish(health)?;
     if cfg.wait_for_subscribers > 0 {
         samples_out.wait_for_subscribers(
@@ -357,7 +357,7 @@ fn report(
     samples_out: &Outbox<ImuSample>,
     health_out: &Outbox<Health>,
 ) -> Result<(), Error> {
-    health.t_host_ns = monotonic_ns();
+    health.stamp();
     health.overruns = samples_out.stalled_deliveries();
     source.report_health(health);
     health_out.publish(*health)?;

@@ -443,10 +443,12 @@ impl Logger {
         self.drain_health(&inboxes.health)
     }
 
-    fn health(&mut self, final_report: bool) -> Health {
+    /// The health report now; `queue_depth` is the deepest input queue since the last one.
+    fn health(&mut self, final_report: bool, queue_depth: u64) -> Health {
         let lat = self.latency.take_summary();
         let mut h = Health::new(ProcessRole::Logger);
-        h.t_host_ns = monotonic_ns();
+        h.stamp();
+        h.queue_depth = queue_depth;
         h.samples_in = self.report.imu_received
             + self.report.attitudes_received
             + self.report.health_received
@@ -462,8 +464,9 @@ impl Logger {
         h
     }
 
-    fn report_health(&mut self, final_report: bool) -> Result<(), Error> {
-        let h = self.health(final_report);
+    fn report_health(&mut self, final_report: bool, inboxes: &Inboxes) -> Result<(), Error> {
+        let depth = inboxes.imu.take_deepest().max(inboxes.attitude.take_deepest());
+        let h = self.health(final_report, depth);
         self.rec.write_health(&h, realtime_ns())?;
         self.last_health_ns = h.t_host_ns;
         match self.health_out.publish(h) {
@@ -483,7 +486,7 @@ impl Logger {
         self.split_if_due(realtime_ns())?;
         let period = HEALTH_PERIOD.as_nanos() as u64;
         if monotonic_ns().saturating_sub(self.last_health_ns) >= period {
-            self.report_health(false)?;
+            self.report_health(false, inboxes)?;
         }
         Ok(())
     }
@@ -645,7 +648,7 @@ pub fn run_until(
     let stop_cause = outcome.as_ref().ok().copied().unwrap_or_default();
     let tail = logger
         .drain_all(&inboxes)
-        .and_then(|()| logger.report_health(true));
+        .and_then(|()| logger.report_health(true, &inboxes));
     if let Err(e) = &tail {
         first_error.get_or_insert_with(|| e.to_string());
     }

@@ -39,6 +39,7 @@ fn run_until_records_everything_published_and_finishes_the_file_when_stopped() {
     let common = CommonConfig {
         prefix: format!("logtest{}", std::process::id()),
         flow: FlowMode::AsFastAsPossible,
+        ..CommonConfig::default()
     };
     let cfg = Config {
         output: output.clone(),

@@ -1,0 +1,467 @@
+//! The pipeline's iceoryx2 domain: where its files live, who may touch them, and which process
+//! owns the prefix.
+//!
+//! - **Files.** iceoryx2 keeps node and service records and event sockets under its root path
+//!   (`/tmp/iceoryx2/` unless `[pipeline] iceoryx2_root` or `ATTITUDE_IOX2_ROOT` says otherwise)
+//!   and shared memory in `/dev/shm/iox2_PREFIX_…`. A configured root must be a directory of
+//!   this user that no one else can enter (it is created 0700 when missing), as systemd's
+//!   `RuntimeDirectory=` makes it. Every segment iceoryx2 makes is 0600 but one: the domain's
+//!   node counter (`…global_mgmt`), which iceoryx2 creates world-writable; it is set to 0600
+//!   here, and a pipeline refuses to start on one that another user owns.
+//! - **A damaged counter** (overwritten, or left by another iceoryx2 version) makes iceoryx2
+//!   refuse every node of the prefix. When no process of the prefix is alive it is removed and
+//!   made again (the counter only orders node creation); otherwise the error names the file.
+//! - **Ownership.** A service is alone on its prefix: a second fuser (say) is refused with the
+//!   pid of the first. A supervisor (`run`) needs the whole prefix: it is refused while any
+//!   process of a pipeline is alive on it. Of two started at the same moment the later one (in
+//!   iceoryx2's creation time) gives way, so exactly one wins.
+//! - **Dead nodes** of processes that were killed are removed at every start, with iceoryx2's
+//!   own detection (`Node::list`, `NodeState::Dead`, `try_remove_stale_resources`).
+
+use crate::config::CommonConfig;
+use crate::ipc::IpcError;
+use crate::messages::ProcessRole;
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+use std::os::unix::fs::{MetadataExt, PermissionsExt};
+use std::path::{Path as StdPath, PathBuf};
+
+/// Environment variable naming iceoryx2's root path when the configuration does not.
+pub const ROOT_ENV: &str = "ATTITUDE_IOX2_ROOT";
+
+/// Where POSIX shared memory lives on Linux.
+const SHM_DIR: &str = "/dev/shm";
+
+/// Node names (after `PREFIX-`) of supervisors: processes that start a whole pipeline.
+pub const SUPERVISOR_NAMES: [&str; 2] = ["run", "launch"];
+
+/// How a node takes its place on the prefix.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Claim {
+    /// One process of this name per prefix (a service): refused while an older one is alive.
+    Sole,
+    /// The whole prefix (a supervisor): refused while any pipeline process older than it is
+    /// alive (newer ones are its own children, or latecomers that give way themselves).
+    Pipeline,
+    /// Nothing: a monitor (`status`), a tool or a test.
+    Nothing,
+}
+
+/// One node of the domain as iceoryx2 lists it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NodeEntry {
+    /// The name after `PREFIX-` (`fuser`, `run`, `status`, …); empty when unreadable.
+    pub name: String,
+    /// The process that made it.
+    pub pid: u32,
+    /// Whether its process still lives.
+    pub alive: bool,
+    /// Creation order: iceoryx2's creation time of the node id (monotonic clock, ns), then
+    /// the raw id.
+    order: (u128, u128),
+}
+
+impl NodeEntry {
+    /// Whether it is a process of a pipeline (a service or a supervisor), not a monitor.
+    pub fn is_pipeline_process(&self) -> bool {
+        is_pipeline_name(&self.name)
+    }
+}
+
+fn is_pipeline_name(name: &str) -> bool {
+    [ProcessRole::ImuReader, ProcessRole::Fuser, ProcessRole::Logger]
+        .iter()
+        .any(|r| r.name() == name)
+        || SUPERVISOR_NAMES.contains(&name)
+}
+
+/// iceoryx2's root path for this pipeline, if not iceoryx2's default: the configuration's
+/// `iceoryx2_root`, else `$ATTITUDE_IOX2_ROOT`.
+pub fn root_override(common: &CommonConfig) -> Option<PathBuf> {
+    common.iceoryx2_root.clone().or_else(|| {
+        std::env::var_os(ROOT_ENV)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    })
+}
+
+fn boxed(e: impl std::error::Error + Send + Sync + 'static) -> crate::ipc::Iceoryx2Error {
+    Box::new(e)
+}
+
+/// The iceoryx2 configuration of the pipeline: its own resource prefix (so that nodes,
+/// services and shared memory of two prefixes never meet) and root path.
+pub fn config(common: &CommonConfig) -> Result<Config, IpcError> {
+    let mut config = crate::ipc::domain_config(&common.prefix)?;
+    if let Some(root) = root_override(common) {
+        let text = root.to_string_lossy().into_owned();
+        let path = Path::new(text.as_bytes()).map_err(|e| IpcError::BadName {
+            name: text.clone(),
+            source: boxed(e),
+        })?;
+        config.global.set_root_path(&path);
+    }
+    Ok(config)
+}
+
+/// What iceoryx2 would need to make this node, checked and tidied: the root path, the
+/// domain's counter file, dead nodes of killed processes. Returns the nodes of the domain
+/// as they were after the clean-up.
+pub fn prepare(common: &CommonConfig, config: &Config) -> Result<Vec<NodeEntry>, IpcError> {
+    if let Some(root) = root_override(common) {
+        check_private_root(&root)?;
+    }
+    if let Some(file) = counter_file(&common.prefix) {
+        check_own_file(&file)?;
+    }
+    remove_dead_nodes(&common.prefix, config)
+}
+
+/// Creates the root directory 0700 when missing; refuses one that is not this user's or that
+/// others can enter.
+fn check_private_root(root: &StdPath) -> Result<(), IpcError> {
+    let refuse = |why: String| IpcError::Files {
+        path: root.to_owned(),
+        problem: why,
+    };
+    if !root.is_absolute() {
+        return Err(refuse("iceoryx2's root path must be absolute".to_owned()));
+    }
+    if !root.exists() {
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(root)
+            .map_err(|e| refuse(format!("cannot create it: {e}")))?;
+    }
+    let meta = std::fs::symlink_metadata(root).map_err(|e| refuse(e.to_string()))?;
+    if !meta.is_dir() {
+        return Err(refuse(
+            "iceoryx2's root path is not a directory (a symbolic link is refused too)".to_owned(),
+        ));
+    }
+    if meta.uid() != effective_uid() {
+        return Err(refuse(format!(
+            "it belongs to uid {}, not to this user (uid {}): another user could read and change the pipeline's IPC",
+            meta.uid(),
+            effective_uid()
+        )));
+    }
+    let mode = meta.permissions().mode() & 0o777;
+    if mode & 0o077 != 0 {
+        return Err(refuse(format!(
+            "its mode is {mode:04o}: other users can enter it; make it private with `chmod 700 {}`",
+            root.display()
+        )));
+    }
+    Ok(())
+}
+
+fn effective_uid() -> u32 {
+    // SAFETY: geteuid(2) cannot fail.
+    unsafe { libc::geteuid() }
+}
+
+/// The domain's node counter in shared memory, if it exists:
+/// `/dev/shm/iox2_PREFIX_<40 hex>_node.<version>.global_mgmt`.
+pub fn counter_file(prefix: &str) -> Option<PathBuf> {
+    let start = format!("iox2_{prefix}_");
+    let entries = std::fs::read_dir(SHM_DIR).ok()?;
+    entries.flatten().map(|e| e.path()).find(|path| {
+        path.file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_prefix(&start))
+            .is_some_and(is_counter_file_rest)
+    })
+}
+
+/// `<40 hex>_node.<a>_<b>_<c>.global_mgmt`: what follows the prefix in the counter's name
+/// (checked exactly, so that prefix `a` never takes prefix `a_b`'s file).
+fn is_counter_file_rest(rest: &str) -> bool {
+    let Some((hash, tail)) = rest.split_once('_') else {
+        return false;
+    };
+    hash.len() == 40
+        && hash.bytes().all(|b| b.is_ascii_hexdigit())
+        && tail
+            .strip_prefix("node.")
+            .and_then(|t| t.strip_suffix(".global_mgmt"))
+            .and_then(version_of)
+            .is_some()
+}
+
+/// `0_10_0` → iceoryx2's version word as its segments store it.
+fn version_of(text: &str) -> Option<u64> {
+    let mut parts = text.split('_').map(|p| p.parse::<u16>().ok());
+    let (major, minor, patch) = (parts.next()??, parts.next()??, parts.next()??);
+    if parts.next().is_some() {
+        return None;
+    }
+    Some((u64::from(major) << 32) | (u64::from(minor) << 16) | u64::from(patch))
+}
+
+/// Refuses a counter file another user made; makes ours private.
+fn check_own_file(file: &StdPath) -> Result<(), IpcError> {
+    let Ok(meta) = std::fs::symlink_metadata(file) else {
+        return Ok(()); // gone meanwhile
+    };
+    if meta.uid() != effective_uid() {
+        return Err(IpcError::Files {
+            path: file.to_owned(),
+            problem: format!(
+                "it belongs to uid {}, not to this user (uid {}): another user can read and change this prefix's shared memory; remove it as its owner or root, or choose another --prefix",
+                meta.uid(),
+                effective_uid()
+            ),
+        });
+    }
+    make_private(file, &meta)
+}
+
+fn make_private(file: &StdPath, meta: &std::fs::Metadata) -> Result<(), IpcError> {
+    if meta.permissions().mode() & 0o077 != 0 {
+        std::fs::set_permissions(file, std::fs::Permissions::from_mode(0o600)).map_err(|e| {
+            IpcError::Files {
+                path: file.to_owned(),
+                problem: format!("cannot make it private (0600): {e}"),
+            }
+        })?;
+    }
+    Ok(())
+}
+
+/// After the node exists: iceoryx2 has just made the counter world-writable (0666) if it
+/// created it; make it this user's alone.
+pub fn secure_after_create(prefix: &str) -> Result<(), IpcError> {
+    match counter_file(prefix) {
+        Some(file) => check_own_file(&file),
+        None => Ok(()),
+    }
+}
+
+/// What is wrong with the counter file, if anything: its header is not the version word of
+/// the iceoryx2 its name says (overwritten, or never finished).
+pub fn counter_damage(file: &StdPath) -> Option<String> {
+    let expected = file
+        .file_name()
+        .and_then(|n| n.to_str())
+        .and_then(|n| n.strip_suffix(".global_mgmt"))
+        .and_then(|n| n.rsplit_once("_node.").map(|(_, v)| v))
+        .and_then(version_of)?;
+    let bytes = match std::fs::read(file) {
+        Ok(b) => b,
+        Err(e) => return Some(format!("it cannot be read: {e}")),
+    };
+    let Some(head) = bytes.get(..8) else {
+        return Some(format!("it is {} bytes long, too short", bytes.len()));
+    };
+    let mut word = [0u8; 8];
+    word.copy_from_slice(head);
+    let found = u64::from_ne_bytes(word);
+    (found != expected).then(|| {
+        format!("its header is {found:#018x} where iceoryx2 writes {expected:#018x} (overwritten, or made by another iceoryx2 version)")
+    })
+}
+
+/// The nodes of the domain (alive and dead), as iceoryx2 lists them.
+pub fn list_nodes(prefix: &str, config: &Config) -> Result<Vec<NodeEntry>, IpcError> {
+    let mut nodes = Vec::new();
+    let name_start = format!("{prefix}-");
+    Node::<ipc::Service>::list(config, |state| {
+        let (view_id, details, alive) = match &state {
+            NodeState::Alive(v) => (*v.id(), v.details().clone(), true),
+            NodeState::Dead(v) => (*v.id(), v.details().clone(), false),
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => {
+                return CallbackProgression::Continue
+            }
+        };
+        let name = details
+            .as_ref()
+            .map(|d| d.name().as_str().to_owned())
+            .unwrap_or_default();
+        let pid = details
+            .as_ref()
+            .map(|d| d.process_id().value())
+            .or_else(|| view_id.pid::<ipc::Service>().ok().map(|p| p.value()))
+            .unwrap_or(0);
+        let created = view_id
+            .creation_time::<ipc::Service>()
+            .map(|t| u128::from(t.seconds()) * 1_000_000_000 + u128::from(t.nanoseconds()))
+            .unwrap_or(0);
+        nodes.push(NodeEntry {
+            name: name.strip_prefix(&name_start).unwrap_or(&name).to_owned(),
+            pid: u32::try_from(pid).unwrap_or(0),
+            alive,
+            order: (created, view_id.value()),
+        });
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::Node {
+        name: format!("{prefix} (listing its nodes)"),
+        source: boxed(e),
+    })?;
+    Ok(nodes)
+}
+
+/// Removes the resources of every dead node of the domain (processes killed without a chance
+/// to clean up); returns the nodes left.
+fn remove_dead_nodes(prefix: &str, config: &Config) -> Result<Vec<NodeEntry>, IpcError> {
+    let mut removed = Vec::new();
+    let name_start = format!("{prefix}-");
+    let listed = Node::<ipc::Service>::list(config, |state| {
+        if let NodeState::Dead(view) = state {
+            let label = view
+                .details()
+                .as_ref()
+                .map(|d| {
+                    let name = d.name().as_str();
+                    format!(
+                        "{} (pid {})",
+                        name.strip_prefix(&name_start).unwrap_or(name),
+                        d.process_id().value()
+                    )
+                })
+                .unwrap_or_else(|| "a node".to_owned());
+            match view.try_remove_stale_resources() {
+                Ok(()) => removed.push(label),
+                Err(e) => tracing::warn!("cannot remove the dead node {label}: {e:?}"),
+            }
+        }
+        CallbackProgression::Continue
+    });
+    if let Err(e) = listed {
+        tracing::warn!("cannot list the nodes of prefix {prefix:?}: {e:?}");
+    }
+    if !removed.is_empty() {
+        tracing::info!(
+            prefix,
+            "removed what killed processes left behind: {}",
+            removed.join(", ")
+        );
+    }
+    list_nodes(prefix, config)
+}
+
+/// Whether this node may keep its place: refuses it (naming the process in the way) when
+/// `claim` says another process owns the prefix or the name.
+pub fn check_claim(
+    prefix: &str,
+    config: &Config,
+    my_id: u128,
+    name: &str,
+    claim: Claim,
+) -> Result<(), IpcError> {
+    if claim == Claim::Nothing {
+        return Ok(());
+    }
+    let nodes = list_nodes(prefix, config)?;
+    let Some(mine) = nodes.iter().find(|n| n.order.1 == my_id) else {
+        return Ok(()); // our own node is not listed: nothing to compare with
+    };
+    let in_the_way = nodes.iter().filter(|n| n.alive && n.order < mine.order).find(|n| match claim {
+        Claim::Sole => n.name == name,
+        Claim::Pipeline => n.is_pipeline_process(),
+        Claim::Nothing => false,
+    });
+    match in_the_way {
+        Some(other) => Err(IpcError::InUse {
+            prefix: prefix.to_owned(),
+            holder: other.name.clone(),
+            pid: other.pid,
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Node creation failed: if the domain's counter file is damaged, remove it when no process of
+/// the prefix is alive (the caller retries) and say so; otherwise explain which file is wrong.
+pub fn diagnose_creation_failure(prefix: &str, config: &Config) -> Result<bool, IpcError> {
+    let Some(file) = counter_file(prefix) else {
+        return Ok(false);
+    };
+    let Some(damage) = counter_damage(&file) else {
+        return Ok(false);
+    };
+    let alive: Vec<String> = list_nodes(prefix, config)
+        .unwrap_or_default()
+        .into_iter()
+        .filter(|n| n.alive)
+        .map(|n| format!("{} (pid {})", n.name, n.pid))
+        .collect();
+    if !alive.is_empty() {
+        return Err(IpcError::Files {
+            path: file,
+            problem: format!(
+                "{damage}; it cannot be replaced while {} use(s) the prefix: stop them, then start again",
+                alive.join(", ")
+            ),
+        });
+    }
+    std::fs::remove_file(&file).map_err(|e| IpcError::Files {
+        path: file.clone(),
+        problem: format!("{damage}; removing it failed: {e}"),
+    })?;
+    tracing::warn!(
+        file = %file.display(),
+        "iceoryx2's node counter of prefix {prefix:?} was damaged ({damage}); no process used it, so it was removed and is made again"
+    );
+    Ok(true)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_counter_file_of_a_prefix_is_told_from_a_longer_prefix_s() {
+        let hash = "9204dd183d1c4d8e1ff592a30766ffa6765aa8b5";
+        assert!(is_counter_file_rest(&format!(
+            "{hash}_node.0_10_0.global_mgmt"
+        )));
+        // prefix "a" must not take the file of prefix "a_b"
+        assert!(!is_counter_file_rest(&format!(
+            "b_{hash}_node.0_10_0.global_mgmt"
+        )));
+        assert!(!is_counter_file_rest(&format!("{hash}_node.0_10_0.dynamic")));
+    }
+
+    #[test]
+    fn the_version_word_is_the_one_iceoryx2_stores() {
+        assert_eq!(version_of("0_10_0"), Some(10 << 16));
+        assert_eq!(version_of("1_2_3"), Some((1 << 32) | (2 << 16) | 3));
+        assert_eq!(version_of("1_2"), None);
+        assert_eq!(version_of("1_2_3_4"), None);
+    }
+
+    #[test]
+    fn a_counter_file_filled_with_ff_is_found_damaged_and_a_good_one_is_not() {
+        let dir = tempfile_dir();
+        let name = "iox2_x_9204dd183d1c4d8e1ff592a30766ffa6765aa8b5_node.0_10_0.global_mgmt";
+        let path = dir.join(name);
+        let mut good = (10u64 << 16).to_ne_bytes().to_vec();
+        good.extend([0u8; 8]);
+        std::fs::write(&path, &good).unwrap();
+        assert_eq!(counter_damage(&path), None);
+        std::fs::write(&path, [0xFFu8; 16]).unwrap();
+        assert!(counter_damage(&path).unwrap().contains("0xffffffffffffffff"));
+        std::fs::write(&path, [0u8; 3]).unwrap();
+        assert!(counter_damage(&path).unwrap().contains("too short"));
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    fn tempfile_dir() -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("attitude-domain-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn only_services_and_supervisors_are_pipeline_processes() {
+        for name in ["imu-reader", "fuser", "logger", "run", "launch"] {
+            assert!(is_pipeline_name(name), "{name}");
+        }
+        for name in ["status", "testpub", ""] {
+            assert!(!is_pipeline_name(name), "{name}");
+        }
+    }
+}
