@@ -7,8 +7,9 @@
 //! supervisor, systemd, by hand), as long as it is given the same prefix and iceoryx2 root.
 //!
 //! A process is `up` while its node lives and it reports, `stale` while its node lives but no
-//! report came for [`STALE_AFTER`] (stopped by SIGSTOP, say, or hung), `stopped` once it sent
-//! its final report and left, and `down` when its node is dead (killed) or missing.
+//! report came for [`STALE_AFTER`] (stopped by SIGSTOP, say, or hung; seen only by a watch that
+//! long), `stopped` once it sent its final report and left, and `down` when its node is dead
+//! (killed) or missing.
 
 use anyhow::{Context, Result};
 use serde::Serialize;
@@ -116,6 +117,8 @@ struct Watcher {
     /// Pids of pipeline processes seen alive, by name: to report one as down once its node
     /// has been removed.
     seen: BTreeMap<String, u32>,
+    /// When watching began.
+    started: Instant,
 }
 
 impl Watcher {
@@ -130,6 +133,7 @@ impl Watcher {
             health: None,
             reports: BTreeMap::new(),
             seen: BTreeMap::new(),
+            started: Instant::now(),
         })
     }
 
@@ -196,9 +200,11 @@ impl Watcher {
             .or_else(|| self.seen.get(name).copied());
         let reports = pid.and_then(|pid| self.reports.get(&(name.to_owned(), pid)));
         let age = reports.map(|r| r.received.elapsed());
+        // Silence means something only once it has been watched for long enough.
+        let silent = age.unwrap_or_else(|| self.started.elapsed()) > STALE_AFTER;
         let state = match (alive, reports) {
             (Some(_), Some(r)) if r.last.final_report != 0 => State::Stopped,
-            (Some(_), Some(_)) if age.is_some_and(|a| a <= STALE_AFTER) => State::Up,
+            (Some(_), _) if !silent => State::Up,
             (Some(_), _) => State::Stale,
             (None, Some(r)) if r.last.final_report != 0 && dead.is_none() => State::Stopped,
             (None, _) => State::Down,

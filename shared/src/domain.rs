@@ -23,7 +23,7 @@ use crate::ipc::IpcError;
 use crate::messages::ProcessRole;
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
-use std::os::unix::fs::{MetadataExt, PermissionsExt};
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
 use std::path::{Path as StdPath, PathBuf};
 
 /// Environment variable naming iceoryx2's root path when the configuration does not.
