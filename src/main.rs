@@ -316,6 +316,17 @@ fn exit_code(e: &anyhow::Error) -> u8 {
         if let Some(logger) = cause.downcast_ref::<logger::Error>() {
             return logger.exit_code();
         }
+        // Their variants are `transparent`: the error inside is not in the chain of sources.
+        match cause.downcast_ref::<fuser::service::Error>() {
+            Some(fuser::service::Error::Ipc(_)) => return shared::exit::IPC,
+            Some(fuser::service::Error::Config(_)) => return shared::exit::USAGE,
+            _ => {}
+        }
+        if let Some(imu_reader::service::Error::Ipc(_)) =
+            cause.downcast_ref::<imu_reader::service::Error>()
+        {
+            return shared::exit::IPC;
+        }
         if cause.is::<shared::config::ConfigError>()
             || cause.is::<fuser::filter::FilterError>()
             || cause.is::<imu_reader::synthetic::GeneratorError>()

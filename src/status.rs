@@ -28,7 +28,11 @@ pub const STALE_AFTER: Duration = Duration::from_secs(3);
 const JSON_LISTEN_PERIODS: f64 = 2.2;
 
 /// The services every pipeline has, shown even when missing.
-const SERVICES: [ProcessRole; 3] = [ProcessRole::ImuReader, ProcessRole::Fuser, ProcessRole::Logger];
+const SERVICES: [ProcessRole; 3] = [
+    ProcessRole::ImuReader,
+    ProcessRole::Fuser,
+    ProcessRole::Logger,
+];
 
 /// State of one process.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -365,9 +369,7 @@ pub fn run(common: &CommonConfig, request: Request) -> Result<()> {
 /// The view as a table.
 pub fn render(status: &PipelineStatus) -> String {
     let dash = || "-".to_owned();
-    let opt = |v: Option<f64>, decimals: usize| {
-        v.map_or_else(dash, |v| format!("{v:.decimals$}"))
-    };
+    let opt = |v: Option<f64>, decimals: usize| v.map_or_else(dash, |v| format!("{v:.decimals$}"));
     let mut s = format!(
         "pipeline {:?}\n{:<11} {:<8} {:>7} {:>9} {:>6} {:>9} {:>9} {:>9} {:>6} {:>8} {:>6}  {}\n",
         status.prefix,

@@ -60,14 +60,25 @@ fn of_two_runs_started_at_once_on_one_prefix_one_is_refused_and_the_other_record
     );
     // AND the winner's recording has every sample once, none of the loser's.
     assert_clean(&sb, won, 1500);
-    assert!(!sb.path(lost_file).exists(), "the refused run opened its output");
+    assert!(
+        !sb.path(lost_file).exists(),
+        "the refused run opened its output"
+    );
 }
 
 #[test]
 fn a_second_run_on_a_prefix_in_use_is_refused_and_the_first_records_cleanly() {
     let sb = Sandbox::new("secondrun");
     let first = sb
-        .command(&["run", "--rate", "500", "--duration", "4", "-o", "first.mcap"])
+        .command(&[
+            "run",
+            "--rate",
+            "500",
+            "--duration",
+            "4",
+            "-o",
+            "first.mcap",
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -78,7 +89,15 @@ fn a_second_run_on_a_prefix_in_use_is_refused_and_the_first_records_cleanly() {
         row(s, "imu-reader")["state"] == "up"
     });
     let second = sb.run(
-        &["run", "--rate", "500", "--duration", "2", "-o", "second.mcap"],
+        &[
+            "run",
+            "--rate",
+            "500",
+            "--duration",
+            "2",
+            "-o",
+            "second.mcap",
+        ],
         STOP,
     );
     // THEN it is refused with exit 3, naming the first `run` and its pid.
@@ -121,7 +140,15 @@ fn a_second_fuser_on_a_prefix_is_refused_naming_the_first() {
 fn after_a_whole_pipeline_is_killed_a_new_run_on_its_prefix_works_and_records_cleanly() {
     // GIVEN a pipeline under `run`, every process of it killed with SIGKILL mid-run.
     let sb = Sandbox::new("killall");
-    let mut run = sb.spawn(&["run", "--rate", "500", "--duration", "30", "-o", "dead.mcap"]);
+    let mut run = sb.spawn(&[
+        "run",
+        "--rate",
+        "500",
+        "--duration",
+        "30",
+        "-o",
+        "dead.mcap",
+    ]);
     let status = wait_for_status(&sb, Duration::from_secs(20), |s| {
         ["imu-reader", "fuser", "logger"]
             .iter()
@@ -156,7 +183,11 @@ fn after_a_whole_pipeline_is_killed_a_new_run_on_its_prefix_works_and_records_cl
         assert_eq!(row(&status, n)["state"], "down", "{status:#}");
     }
     // AND a new run on the prefix works and records cleanly.
-    let (_, _rec) = sb.run_recording(&["run", "--rate", "500", "--duration", "2"], "new.mcap", STOP);
+    let (_, _rec) = sb.run_recording(
+        &["run", "--rate", "500", "--duration", "2"],
+        "new.mcap",
+        STOP,
+    );
     assert_clean(&sb, "new.mcap", 1000);
 }
 
@@ -262,7 +293,10 @@ fn a_root_directory_others_can_enter_is_refused_naming_it() {
     std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o755)).unwrap();
     std::fs::write(
         sb.path("c.toml"),
-        format!("[pipeline]\niceoryx2_root = {:?}\n", root.display().to_string()),
+        format!(
+            "[pipeline]\niceoryx2_root = {:?}\n",
+            root.display().to_string()
+        ),
     )
     .unwrap();
     let out = sb.run(&["run", "--config", "c.toml", "--duration", "0.5"], STOP);
@@ -276,7 +310,11 @@ fn a_root_directory_others_can_enter_is_refused_naming_it() {
     std::fs::write(sb.path("r.toml"), "[pipeline]\niceoryx2_root = \"iox\"\n").unwrap();
     let out = sb.run(&["run", "--config", "r.toml", "--duration", "0.5"], STOP);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(stderr(&out).contains("pipeline.iceoryx2_root"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("pipeline.iceoryx2_root"),
+        "{}",
+        stderr(&out)
+    );
 }
 
 #[test]
@@ -289,7 +327,11 @@ fn a_node_counter_filled_with_ff_is_replaced_at_the_next_start_when_no_one_uses_
     let len = std::fs::metadata(&file).unwrap().len() as usize;
     std::fs::write(&file, vec![0xFFu8; len]).unwrap();
     // WHEN a pipeline starts on it again,
-    let (out, rec) = sb.run_recording(&["run", "--rate", "500", "--duration", "1"], "two.mcap", STOP);
+    let (out, rec) = sb.run_recording(
+        &["run", "--rate", "500", "--duration", "1"],
+        "two.mcap",
+        STOP,
+    );
     // THEN it runs, and says which file it replaced.
     assert!(
         stderr(&out).contains(&file.display().to_string()),
@@ -322,7 +364,11 @@ fn a_node_counter_filled_with_ff_while_the_prefix_is_in_use_gives_an_error_namin
     // Once the prefix is free, the next start recovers.
     signal(&fuser, SIGTERM);
     assert!(wait_status(&mut fuser, STOP).success());
-    let (_, rec) = sb.run_recording(&["run", "--rate", "500", "--duration", "0.5"], "ok.mcap", STOP);
+    let (_, rec) = sb.run_recording(
+        &["run", "--rate", "500", "--duration", "0.5"],
+        "ok.mcap",
+        STOP,
+    );
     assert_eq!(rec.samples.len(), 250);
 }
 

@@ -69,9 +69,13 @@ impl NodeEntry {
 }
 
 fn is_pipeline_name(name: &str) -> bool {
-    [ProcessRole::ImuReader, ProcessRole::Fuser, ProcessRole::Logger]
-        .iter()
-        .any(|r| r.name() == name)
+    [
+        ProcessRole::ImuReader,
+        ProcessRole::Fuser,
+        ProcessRole::Logger,
+    ]
+    .iter()
+    .any(|r| r.name() == name)
         || SUPERVISOR_NAMES.contains(&name)
 }
 
@@ -358,11 +362,16 @@ pub fn check_claim(
     let Some(mine) = nodes.iter().find(|n| n.order.1 == my_id) else {
         return Ok(()); // our own node is not listed: nothing to compare with
     };
-    let in_the_way = nodes.iter().filter(|n| n.alive && n.order < mine.order).find(|n| match claim {
-        Claim::Sole => n.name == name,
-        Claim::Pipeline => n.is_pipeline_process(),
-        Claim::Nothing => false,
-    });
+    // Name a supervisor rather than one of its children, and the oldest of several.
+    let in_the_way = nodes
+        .iter()
+        .filter(|n| n.alive && n.order < mine.order)
+        .filter(|n| match claim {
+            Claim::Sole => n.name == name,
+            Claim::Pipeline => n.is_pipeline_process(),
+            Claim::Nothing => false,
+        })
+        .min_by_key(|n| (!SUPERVISOR_NAMES.contains(&n.name.as_str()), n.order));
     match in_the_way {
         Some(other) => Err(IpcError::InUse {
             prefix: prefix.to_owned(),
@@ -422,7 +431,9 @@ mod tests {
         assert!(!is_counter_file_rest(&format!(
             "b_{hash}_node.0_10_0.global_mgmt"
         )));
-        assert!(!is_counter_file_rest(&format!("{hash}_node.0_10_0.dynamic")));
+        assert!(!is_counter_file_rest(&format!(
+            "{hash}_node.0_10_0.dynamic"
+        )));
     }
 
     #[test]
@@ -443,7 +454,9 @@ mod tests {
         std::fs::write(&path, &good).unwrap();
         assert_eq!(counter_damage(&path), None);
         std::fs::write(&path, [0xFFu8; 16]).unwrap();
-        assert!(counter_damage(&path).unwrap().contains("0xffffffffffffffff"));
+        assert!(counter_damage(&path)
+            .unwrap()
+            .contains("0xffffffffffffffff"));
         std::fs::write(&path, [0u8; 3]).unwrap();
         assert!(counter_damage(&path).unwrap().contains("too short"));
         let _ = std::fs::remove_dir_all(dir);

@@ -16,8 +16,8 @@ pub mod messages;
 pub mod realtime;
 pub mod seq;
 pub mod time;
-pub mod usage;
 pub mod units;
+pub mod usage;
 
 pub use config::{CommonConfig, FlowMode};
 pub use messages::{

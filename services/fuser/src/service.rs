@@ -317,9 +317,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             }
         }
         if id.has_event_from(&on_tick) {
-            let h = runner
-                .borrow_mut()
-                .report(false, samples_in.take_deepest());
+            let h = runner.borrow_mut().report(false, samples_in.take_deepest());
             if let Err(e) = health_out
                 .publish(h)
                 .and_then(|_| session_out.update_connections())
@@ -336,9 +334,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     // Whatever ended the loop (a signal, mostly), what is already queued still gets fused.
     drain(&mut failure);
     session_out.update_connections()?;
-    let final_health = runner
-        .borrow_mut()
-        .report(true, samples_in.take_deepest());
+    let final_health = runner.borrow_mut().report(true, samples_in.take_deepest());
     health_out.publish(final_health)?;
     if let Some(e) = failure {
         return Err(e.into());

@@ -465,7 +465,10 @@ impl Logger {
     }
 
     fn report_health(&mut self, final_report: bool, inboxes: &Inboxes) -> Result<(), Error> {
-        let depth = inboxes.imu.take_deepest().max(inboxes.attitude.take_deepest());
+        let depth = inboxes
+            .imu
+            .take_deepest()
+            .max(inboxes.attitude.take_deepest());
         let h = self.health(final_report, depth);
         self.rec.write_health(&h, realtime_ns())?;
         self.last_health_ns = h.t_host_ns;
