@@ -204,8 +204,10 @@ impl Watcher {
             .or_else(|| self.seen.get(name).copied());
         let reports = pid.and_then(|pid| self.reports.get(&(name.to_owned(), pid)));
         let age = reports.map(|r| r.received.elapsed());
-        // Silence means something only once it has been watched for long enough.
-        let silent = age.unwrap_or_else(|| self.started.elapsed()) > STALE_AFTER;
+        // Silence means something only from a process that reports (a supervisor does not),
+        // and once it has been watched for long enough.
+        let reporter = SERVICES.iter().any(|r| r.name() == name);
+        let silent = reporter && age.unwrap_or_else(|| self.started.elapsed()) > STALE_AFTER;
         let state = match (alive, reports) {
             (Some(_), Some(r)) if r.last.final_report != 0 => State::Stopped,
             (Some(_), _) if !silent => State::Up,

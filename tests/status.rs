@@ -145,3 +145,25 @@ fn status_of_a_prefix_with_nothing_running_shows_every_service_down_and_creates_
     );
     assert_success(&out);
 }
+
+#[test]
+fn a_process_stopped_with_sigstop_shows_stale_and_up_again_once_continued() {
+    // GIVEN a fuser that reports every second.
+    let sb = Sandbox::new("stale");
+    let mut fuser = sb.spawn(&["fuser"]);
+    wait_for_status(&sb, Duration::from_secs(20), |s| {
+        row(s, "fuser")["state"] == "up"
+    });
+    // WHEN it is stopped, its node lives but it reports nothing: a watch of 3.3 s says stale.
+    signal(&fuser, libc::SIGSTOP);
+    let status = status_json(&sb, &["--interval", "1.5"]);
+    assert_eq!(row(&status, "fuser")["state"], "stale", "{status:#}");
+    // AND once continued it is up again (and still running: SIGCONT stops nothing).
+    signal(&fuser, libc::SIGCONT);
+    wait_for_status(&sb, Duration::from_secs(20), |s| {
+        row(s, "fuser")["state"] == "up"
+            && row(s, "fuser")["last_report_age_s"].as_f64() < Some(1.5)
+    });
+    signal(&fuser, SIGTERM);
+    assert!(wait_status(&mut fuser, STOP).success());
+}

@@ -12,9 +12,11 @@
 //!   refuse every node of the prefix. When no process of the prefix is alive it is removed and
 //!   made again (the counter only orders node creation); otherwise the error names the file.
 //! - **Ownership.** A service is alone on its prefix: a second fuser (say) is refused with the
-//!   pid of the first. A supervisor (`run`) needs the whole prefix: it is refused while any
-//!   process of a pipeline is alive on it. Of two started at the same moment the later one (in
-//!   iceoryx2's creation time) gives way, so exactly one wins.
+//!   pid of the first. A supervisor (`run`) needs the whole prefix: it is refused while another
+//!   supervisor or any service is alive on it. Each claim is an exclusive `flock` on a file of
+//!   this user's (`attitude_PREFIX.pipeline.lock`, `attitude_PREFIX.service-fuser.lock`, in the
+//!   configured root or `/dev/shm`), so of two started at the same moment exactly one wins, and
+//!   the kernel releases it when its process dies, however it dies.
 //! - **Dead nodes** of processes that were killed are removed at every start, with iceoryx2's
 //!   own detection (`Node::list`, `NodeState::Dead`, `try_remove_stale_resources`).
 
@@ -346,40 +348,107 @@ fn remove_dead_nodes(prefix: &str, config: &Config) -> Result<Vec<NodeEntry>, Ip
     list_nodes(prefix, config)
 }
 
-/// Whether this node may keep its place: refuses it (naming the process in the way) when
-/// `claim` says another process owns the prefix or the name.
-pub fn check_claim(
-    prefix: &str,
+/// A claim on the prefix, held for as long as it lives (the process's lifetime): an exclusive
+/// `flock` on a file of this user's, which the kernel releases when the process ends, however
+/// it ends.
+#[derive(Debug)]
+pub struct ClaimGuard {
+    _file: std::fs::File,
+}
+
+/// The lock file of `what` (`pipeline`, `service-fuser`, …): beside iceoryx2's files in a
+/// configured root, else in `/dev/shm` beside its shared memory.
+fn lock_path(common: &CommonConfig, what: &str) -> PathBuf {
+    let dir = root_override(common).unwrap_or_else(|| PathBuf::from(SHM_DIR));
+    dir.join(format!("attitude_{}.{what}.lock", common.prefix))
+}
+
+/// Takes `claim` for the node `name`, refusing (with the process in the way) when another
+/// process holds it. Two processes that try at the same moment cannot both get it.
+pub fn claim(
+    common: &CommonConfig,
     config: &Config,
-    my_id: u128,
     name: &str,
     claim: Claim,
-) -> Result<(), IpcError> {
-    if claim == Claim::Nothing {
-        return Ok(());
-    }
-    let nodes = list_nodes(prefix, config)?;
-    let Some(mine) = nodes.iter().find(|n| n.order.1 == my_id) else {
-        return Ok(()); // our own node is not listed: nothing to compare with
+) -> Result<Option<ClaimGuard>, IpcError> {
+    let (what, holder) = match claim {
+        Claim::Nothing => return Ok(None),
+        Claim::Sole => (format!("service-{name}"), name),
+        Claim::Pipeline => ("pipeline".to_owned(), name),
     };
-    // Name a supervisor rather than one of its children, and the oldest of several.
-    let in_the_way = nodes
-        .iter()
-        .filter(|n| n.alive && n.order < mine.order)
-        .filter(|n| match claim {
-            Claim::Sole => n.name == name,
-            Claim::Pipeline => n.is_pipeline_process(),
-            Claim::Nothing => false,
-        })
-        .min_by_key(|n| (!SUPERVISOR_NAMES.contains(&n.name.as_str()), n.order));
-    match in_the_way {
-        Some(other) => Err(IpcError::InUse {
-            prefix: prefix.to_owned(),
-            holder: other.name.clone(),
-            pid: other.pid,
-        }),
-        None => Ok(()),
+    let guard = lock(common, &lock_path(common, &what), holder)?;
+    if claim == Claim::Pipeline {
+        // A service started by hand (or left over by a killed supervisor) also owns the prefix.
+        let me = std::process::id();
+        let in_the_way = list_nodes(&common.prefix, config)?
+            .into_iter()
+            .filter(|n| n.alive && n.pid != me && n.is_pipeline_process())
+            .min_by_key(|n| (!SUPERVISOR_NAMES.contains(&n.name.as_str()), n.order));
+        if let Some(other) = in_the_way {
+            return Err(IpcError::InUse {
+                prefix: common.prefix.clone(),
+                holder: other.name,
+                pid: other.pid,
+            });
+        }
     }
+    Ok(Some(guard))
+}
+
+fn lock(common: &CommonConfig, path: &StdPath, holder: &str) -> Result<ClaimGuard, IpcError> {
+    use std::io::{Read, Seek, Write};
+    use std::os::fd::AsRawFd;
+    use std::os::unix::fs::OpenOptionsExt;
+    let fail = |problem: String| IpcError::Files {
+        path: path.to_owned(),
+        problem,
+    };
+    let mut file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .mode(0o600)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(path)
+        .map_err(|e| fail(format!("cannot open the prefix's lock file: {e}")))?;
+    let meta = file.metadata().map_err(|e| fail(e.to_string()))?;
+    if meta.uid() != effective_uid() || !meta.is_file() {
+        return Err(fail(format!(
+            "it belongs to uid {}, not to this user (uid {}): another user has taken this prefix's name; remove it as its owner or root, or choose another --prefix",
+            meta.uid(),
+            effective_uid()
+        )));
+    }
+    // SAFETY: flock(2) on a descriptor we own.
+    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        let err = std::io::Error::last_os_error();
+        if err.raw_os_error() != Some(libc::EWOULDBLOCK) {
+            return Err(fail(format!("cannot lock it: {err}")));
+        }
+        // The holder writes its pid right after it locks: give it a moment.
+        let mut pid = 0;
+        for _ in 0..50 {
+            let mut text = String::new();
+            let _ = file.rewind();
+            let _ = file.read_to_string(&mut text);
+            if let Ok(p) = text.trim().parse() {
+                pid = p;
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+        return Err(IpcError::InUse {
+            prefix: common.prefix.clone(),
+            holder: holder.to_owned(),
+            pid,
+        });
+    }
+    file.set_len(0)
+        .and_then(|()| file.rewind())
+        .and_then(|()| write!(file, "{}", std::process::id()))
+        .map_err(|e| fail(format!("cannot write this process's pid into it: {e}")))?;
+    Ok(ClaimGuard { _file: file })
 }
 
 /// Node creation failed: if the domain's counter file is damaged, remove it when no process of
@@ -466,6 +535,33 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("attitude-domain-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         dir
+    }
+
+    #[test]
+    fn a_claim_held_is_refused_to_the_next_with_the_holder_s_pid_and_free_once_dropped() {
+        let common = CommonConfig {
+            prefix: format!("claimtest{}", std::process::id()),
+            ..CommonConfig::default()
+        };
+        let config = config(&common).unwrap();
+        let first = claim(&common, &config, "fuser", Claim::Sole).unwrap();
+        assert!(first.is_some());
+        match claim(&common, &config, "fuser", Claim::Sole) {
+            Err(IpcError::InUse { holder, pid, .. }) => {
+                assert_eq!((holder.as_str(), pid), ("fuser", std::process::id()));
+            }
+            other => panic!("a second fuser was not refused: {other:?}"),
+        }
+        // Another name is another claim.
+        assert!(claim(&common, &config, "logger", Claim::Sole).is_ok());
+        drop(first);
+        assert!(claim(&common, &config, "fuser", Claim::Sole).is_ok());
+        let path = lock_path(&common, "service-fuser");
+        let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600);
+        for what in ["service-fuser", "service-logger"] {
+            let _ = std::fs::remove_file(lock_path(&common, what));
+        }
     }
 
     #[test]

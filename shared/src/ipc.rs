@@ -224,6 +224,8 @@ pub struct Pipeline {
     node: Node<ipc::Service>,
     prefix: String,
     flow: FlowMode,
+    /// This process's claim on the prefix, released when it ends.
+    _claim: Option<domain::ClaimGuard>,
 }
 
 impl Pipeline {
@@ -258,8 +260,8 @@ impl Pipeline {
         })?;
         let config = domain::config(common)?;
         domain::prepare(common, &config)?;
+        let claim = domain::claim(common, &config, node_name, claim)?;
         let node = make_node(node_name, &config, common)?;
-        domain::check_claim(&common.prefix, &config, node.id().value(), node_name, claim)?;
         // iceoryx2 installs its SIGINT/SIGTERM handler on the first termination check, not when
         // the node is made. Until then SIGTERM kills the process, and one killed while creating
         // a service leaves it "hanging in creation" for every later process of this prefix
@@ -271,6 +273,7 @@ impl Pipeline {
             node,
             prefix: common.prefix.clone(),
             flow: common.flow,
+            _claim: claim,
         })
     }
 
@@ -291,6 +294,7 @@ impl Pipeline {
             node,
             prefix: common.prefix.clone(),
             flow: common.flow,
+            _claim: None,
         })
     }
 
