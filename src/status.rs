@@ -48,6 +48,19 @@ pub enum State {
     Down,
 }
 
+/// What iceoryx2 lists for a process's node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NodeSeen {
+    /// A node whose process lives.
+    Alive,
+    /// A node whose process died without removing it (killed): the next start on the prefix
+    /// removes it.
+    Dead,
+    /// No node.
+    None,
+}
+
 /// One row of the view.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ProcessStatus {
@@ -55,6 +68,8 @@ pub struct ProcessStatus {
     pub name: String,
     /// Up, stale, stopped or down.
     pub state: State,
+    /// Its iceoryx2 node: alive, dead (left by a killed process) or none.
+    pub node: NodeSeen,
     /// OS process id, when known.
     pub pid: Option<u32>,
     /// Seconds since its last report.
@@ -215,9 +230,15 @@ impl Watcher {
             (None, Some(r)) if r.last.final_report != 0 && dead.is_none() => State::Stopped,
             (None, _) => State::Down,
         };
+        let node = match (alive, dead) {
+            (Some(_), _) => NodeSeen::Alive,
+            (None, Some(_)) => NodeSeen::Dead,
+            (None, None) => NodeSeen::None,
+        };
         let mut row = ProcessStatus {
             name: name.to_owned(),
             state,
+            node,
             pid,
             last_report_age_s: age.map(|a| round(a.as_secs_f64(), 1)),
             rate_hz: None,
@@ -430,6 +451,7 @@ mod tests {
         ProcessStatus {
             name: name.to_owned(),
             state: State::Up,
+            node: NodeSeen::Alive,
             pid: Some(1),
             last_report_age_s: None,
             rate_hz: None,

@@ -177,18 +177,24 @@ fn after_a_whole_pipeline_is_killed_a_new_run_on_its_prefix_works_and_records_cl
             std::thread::sleep(Duration::from_millis(20));
         }
     }
-    // THEN status shows them down,
+    // THEN status shows them down, their nodes left dead,
     let status = status_json(&sb, &["--interval", "0.1"]);
     for n in ["imu-reader", "fuser", "logger"] {
         assert_eq!(row(&status, n)["state"], "down", "{status:#}");
+        assert_eq!(row(&status, n)["node"], "dead", "{status:#}");
     }
-    // AND a new run on the prefix works and records cleanly.
+    // AND a new run on the prefix works and records cleanly,
     let (_, _rec) = sb.run_recording(
         &["run", "--rate", "500", "--duration", "2"],
         "new.mcap",
         STOP,
     );
     assert_clean(&sb, "new.mcap", 1000);
+    // AND the dead nodes are gone (removed by iceoryx2's dead-node clean-up at the start).
+    let status = status_json(&sb, &["--interval", "0.1"]);
+    for n in ["imu-reader", "fuser", "logger"] {
+        assert_eq!(row(&status, n)["node"], "none", "{status:#}");
+    }
 }
 
 /// The node counter of `prefix` in /dev/shm.
@@ -197,7 +203,13 @@ fn counter_file(prefix: &str) -> PathBuf {
 }
 
 fn mode(path: &std::path::Path) -> u32 {
-    std::fs::metadata(path).unwrap().permissions().mode() & 0o777
+    mode_if_there(path).unwrap_or_else(|| panic!("{} is gone", path.display()))
+}
+
+fn mode_if_there(path: &std::path::Path) -> Option<u32> {
+    std::fs::symlink_metadata(path)
+        .ok()
+        .map(|m| m.permissions().mode() & 0o777)
 }
 
 #[test]
@@ -237,12 +249,23 @@ fn a_pipeline_s_iceoryx2_files_are_its_user_s_alone_with_a_private_root_from_the
     };
     let start = std::time::Instant::now();
     while row(&status_cmd(), "fuser")["state"] != "up" {
-        assert!(start.elapsed() < STOP, "the pipeline did not come up");
+        if start.elapsed() > STOP {
+            let mut why = String::new();
+            for child in [reader, fuser, logger] {
+                let _ = signal(&child, SIGKILL);
+                let out = child.wait_with_output().unwrap();
+                why.push_str(&format!("{:?}: {}\n", out.status, stderr(&out)));
+            }
+            panic!("the pipeline did not come up:\n{why}");
+        }
     }
     // THEN the root is 0700, nothing under it is open to others,
     assert_eq!(mode(&root), 0o700);
     for entry in walk(&root) {
-        let m = mode(&entry);
+        // iceoryx2 makes and removes files as it goes: one may be gone already.
+        let Some(m) = mode_if_there(&entry) else {
+            continue;
+        };
         assert_eq!(m & 0o007, 0, "{} is {m:04o}", entry.display());
         assert_eq!(m & 0o022, 0, "{} is {m:04o}", entry.display());
     }
@@ -260,7 +283,9 @@ fn a_pipeline_s_iceoryx2_files_are_its_user_s_alone_with_a_private_root_from_the
         .collect();
     assert!(shm.len() > 3, "{shm:?}");
     for p in &shm {
-        assert_eq!(mode(p) & 0o077, 0, "{} is {:04o}", p.display(), mode(p));
+        if let Some(m) = mode_if_there(p) {
+            assert_eq!(m & 0o077, 0, "{} is {m:04o}", p.display());
+        }
     }
     // AND a pipeline without that root does not see this one.
     assert_eq!(
@@ -275,7 +300,10 @@ fn a_pipeline_s_iceoryx2_files_are_its_user_s_alone_with_a_private_root_from_the
 
 fn walk(dir: &std::path::Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
-    for entry in std::fs::read_dir(dir).unwrap().flatten() {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return out; // removed meanwhile
+    };
+    for entry in entries.flatten() {
         let path = entry.path();
         if path.is_dir() {
             out.extend(walk(&path));
