@@ -252,7 +252,7 @@ fn a_pipeline_s_iceoryx2_files_are_its_user_s_alone_with_a_private_root_from_the
         if start.elapsed() > STOP {
             let mut why = String::new();
             for child in [reader, fuser, logger] {
-                let _ = signal(&child, SIGKILL);
+                signal(&child, SIGKILL);
                 let out = child.wait_with_output().unwrap();
                 why.push_str(&format!("{:?}: {}\n", out.status, stderr(&out)));
             }
