@@ -226,6 +226,20 @@ fn a_pipeline_s_iceoryx2_files_are_its_user_s_alone_with_a_private_root_from_the
             .spawn()
             .expect("spawn")
     };
+    // (status finds the pipeline through the same environment; started first, it makes the
+    // root as private as the services do),
+    let status_cmd = || {
+        let out = sb
+            .command(&["status", "--json", "--interval", "0.5"])
+            .env(shared::domain::ROOT_ENV, &root)
+            .output()
+            .unwrap();
+        assert_success(&out);
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    assert_eq!(row(&status_cmd(), "fuser")["state"], "down");
+    assert_eq!(mode(&root), 0o700);
+    // WHEN the pipeline runs,
     let mut logger = spawn(&["logger", "--output", "p.mcap"]);
     let mut fuser = spawn(&["fuser", "--wait-for-subscribers", "1"]);
     let mut reader = spawn(&[
@@ -237,16 +251,6 @@ fn a_pipeline_s_iceoryx2_files_are_its_user_s_alone_with_a_private_root_from_the
         "--wait-for-subscribers",
         "2",
     ]);
-    // WHEN the pipeline runs (status finds it through the same environment),
-    let status_cmd = || {
-        let out = sb
-            .command(&["status", "--json", "--interval", "0.5"])
-            .env(shared::domain::ROOT_ENV, &root)
-            .output()
-            .unwrap();
-        assert_success(&out);
-        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
-    };
     let start = std::time::Instant::now();
     while row(&status_cmd(), "fuser")["state"] != "up" {
         if start.elapsed() > STOP {

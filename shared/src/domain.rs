@@ -114,13 +114,20 @@ pub fn config(common: &CommonConfig) -> Result<Config, IpcError> {
 /// domain's counter file, dead nodes of killed processes. Returns the nodes of the domain
 /// as they were after the clean-up.
 pub fn prepare(common: &CommonConfig, config: &Config) -> Result<Vec<NodeEntry>, IpcError> {
-    if let Some(root) = root_override(common) {
-        check_private_root(&root)?;
-    }
+    check_root(common)?;
     if let Some(file) = counter_file(&common.prefix) {
         check_own_file(&file)?;
     }
     remove_dead_nodes(&common.prefix, config)
+}
+
+/// The configured root, if any, checked (and made 0700 when missing): every process that
+/// makes a node calls it first, or iceoryx2 would make the directory with its own mode.
+pub fn check_root(common: &CommonConfig) -> Result<(), IpcError> {
+    match root_override(common) {
+        Some(root) => check_private_root(&root),
+        None => Ok(()),
+    }
 }
 
 /// Creates the root directory 0700 when missing; refuses one that is not this user's or that

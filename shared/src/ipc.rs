@@ -285,6 +285,7 @@ impl Pipeline {
             name: common.prefix.clone(),
             source: boxed(e),
         })?;
+        domain::check_root(common)?;
         let mut config = domain::config(common)?;
         config.global.node.cleanup_dead_nodes_on_creation = false;
         config.global.node.cleanup_dead_nodes_on_destruction = false;
