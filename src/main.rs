@@ -77,7 +77,7 @@ enum Command {
     /// (and the same iceoryx2 root), however it was started: `run`, systemd or by hand. A
     /// process is `up` while it reports, `stale` when its node lives but it has not reported
     /// for 3 s (stopped, hung), `stopped` after a clean exit, `down` when it was killed or is
-    /// not there. It only watches: it starts, changes and removes nothing.
+    /// not there. It only watches: it creates no service, claims nothing, removes nothing.
     Status {
         /// Print the state once as JSON and exit, after listening for reports 2.2 × --interval
         /// (two reports of each process, for its rate, with the default 1 s).
