@@ -9,6 +9,7 @@ pub mod config;
 pub mod import_xbus;
 pub mod offline;
 pub mod run;
+pub mod status;
 pub mod summary;
 pub mod supervisor;
 pub mod units;

@@ -142,8 +142,10 @@ pub fn launch(mut cfg: FileConfig) -> Result<Outcome> {
 /// Starts the services of `cfg` and supervises them until the session ends.
 fn supervise(cfg: &FileConfig, give_up_ends: bool) -> Result<Outcome> {
     let toml = toml::to_string(cfg).context("cannot serialise the configuration")?;
-    // This process's own node: to receive SIGINT/SIGTERM the iceoryx2 way.
-    let guard = Pipeline::open_named("run", &cfg.pipeline)?;
+    // This process's own node: to receive SIGINT/SIGTERM the iceoryx2 way, and to own the
+    // prefix (refused while another pipeline's process runs on it).
+    let name = if give_up_ends { "run" } else { "launch" };
+    let guard = Pipeline::open_supervisor(name, &cfg.pipeline)?;
     let mut supervisor =
         Supervisor::new(toml, cfg.supervisor, pipeline_services(&cfg.logger.output))?;
     supervisor.start()?;

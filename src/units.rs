@@ -115,7 +115,7 @@ pub fn render(opts: &UnitOptions) -> Vec<(String, String)> {
         let _ = writeln!(u, "UMask=0077");
         let _ = writeln!(
             u,
-            "Environment=ATTITUDE_RUNTIME_DIR=/run/{}",
+            "Environment=ATTITUDE_IOX2_ROOT=/run/{}",
             opts.runtime_directory
         );
         let _ = writeln!(u, "KillSignal=SIGTERM");

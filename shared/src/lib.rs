@@ -6,6 +6,7 @@
 //! beside the checkout.
 
 pub mod config;
+pub mod domain;
 pub mod exit;
 pub mod frames;
 pub mod ipc;
@@ -16,6 +17,7 @@ pub mod realtime;
 pub mod seq;
 pub mod time;
 pub mod units;
+pub mod usage;
 
 pub use config::{CommonConfig, FlowMode};
 pub use messages::{
