@@ -34,6 +34,10 @@ pub struct FileConfig {
     pub fuser: fuser::service::Config,
     /// The logger.
     pub logger: logger::service::Config,
+    /// The bridge to Foxglove and Zenoh: kept as written and handed to `attitude-bridge`, which
+    /// checks it (its keys: `bridge/src/config.rs`). Present = `run` starts the bridge.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bridge: Option<toml::Table>,
 }
 
 impl FileConfig {

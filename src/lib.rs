@@ -5,6 +5,7 @@
 //! `src/main.rs` only parses the command line, calls in here and turns errors into exit codes;
 //! benchmarks and tests call the same functions, so what they measure is what the commands do.
 
+pub mod bridge;
 pub mod config;
 pub mod import_xbus;
 pub mod offline;

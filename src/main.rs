@@ -65,6 +65,10 @@ enum Command {
         wait_for_subscribers: Option<usize>,
     },
     /// Run the logger service alone: record every topic to MCAP until SIGINT/SIGTERM.
+    #[command(
+        after_help = "A remote vehicle over Zenoh: attitude logger --source zenoh --vehicle NAME -o flight.mcap \
+                      [--connect tcp/HOST:7447] (runs attitude-bridge; see attitude-bridge logger --help)"
+    )]
     Logger {
         #[command(flatten)]
         logger: logger::service::Args,
@@ -209,6 +213,16 @@ enum Command {
         #[command(flatten)]
         noise: offline::synth::NoiseArgs,
     },
+    /// Run the bridge service: the pipeline's topics live to Foxglove (WebSocket) and over Zenoh.
+    ///
+    /// The `attitude-bridge` binary beside this one does the work (`attitude bridge --help`
+    /// shows its options); `run` starts it when the configuration has a `[bridge]` section.
+    #[command(disable_help_flag = true)]
+    Bridge {
+        /// The bridge's options.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<std::ffi::OsString>,
+    },
     /// Make a recording (.mcap) from another format.
     Import {
         #[command(subcommand)]
@@ -251,6 +265,13 @@ enum ImportFormat {
 }
 
 fn main() -> ExitCode {
+    let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
+    if let Some(forward) = attitude::bridge::forwarded_args(&args) {
+        // Only returns when the bridge could not be started.
+        let e = attitude::bridge::exec(&forward);
+        eprintln!("error: {e:#}");
+        return ExitCode::from(shared::exit::FAILURE);
+    }
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => {
@@ -355,6 +376,10 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
         Command::Logger { logger } => {
             logger.apply(&mut cfg.logger);
             logger::service::run(&cfg.pipeline, &cfg.logger).context("logger failed")?;
+        }
+        Command::Bridge { mut args } => {
+            args.insert(0, "bridge".into());
+            return Err(attitude::bridge::exec(&args));
         }
         Command::Import {
             format: ImportFormat::Xbus { file, output },

@@ -51,6 +51,10 @@ impl Service {
     fn spawn(name: &'static str, config: &Path, extra: &[&str]) -> Result<Self> {
         let exe =
             std::env::current_exe().context("cannot find this executable to start the services")?;
+        Self::spawn_exe(exe, name, config, extra)
+    }
+
+    fn spawn_exe(exe: PathBuf, name: &'static str, config: &Path, extra: &[&str]) -> Result<Self> {
         let child = Command::new(exe)
             .arg(name)
             .arg("--config")
@@ -91,8 +95,10 @@ impl Service {
 pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> {
     validate_before_start(&cfg)?;
     check_replay_input(&cfg)?;
-    cfg.fuser.wait_for_subscribers = 1;
-    cfg.reader.wait_for_subscribers = 2;
+    // With a bridge, its subscriptions are awaited too, so it sends from the first sample.
+    let bridge = usize::from(cfg.bridge.is_some());
+    cfg.fuser.wait_for_subscribers = 1 + bridge;
+    cfg.reader.wait_for_subscribers = 2 + bridge;
     // A device runs until stopped when alone; the pipeline run ends after 10 s unless told.
     cfg.reader
         .mti
@@ -100,6 +106,12 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
         .get_or_insert(DEFAULT_MTI_DURATION_S);
     let output = cfg.logger.output.clone();
     let config_path = write_effective_config(&cfg)?;
+    if cfg.bridge.is_some() {
+        if let Err(e) = check_bridge_config(&config_path) {
+            let _ = std::fs::remove_file(&config_path);
+            return Err(e);
+        }
+    }
     let result = run_services(&config_path, &cfg, &output);
     let _ = std::fs::remove_file(&config_path);
     let failures = result?;
@@ -149,6 +161,31 @@ fn validate_before_start(cfg: &FileConfig) -> Result<()> {
     Ok(())
 }
 
+/// `attitude-bridge check`: a bad `[bridge]` value is refused before any process starts.
+fn check_bridge_config(config: &Path) -> Result<()> {
+    let exe = crate::bridge::executable()?;
+    let out = Command::new(&exe)
+        .arg("check")
+        .arg("--config")
+        .arg(config)
+        .stdin(Stdio::null())
+        .output()
+        .with_context(|| format!("cannot run {}", exe.display()))?;
+    if out.status.success() {
+        return Ok(());
+    }
+    let message = String::from_utf8_lossy(&out.stderr);
+    let message = message.trim().trim_start_matches("error: ");
+    if out.status.code() == Some(i32::from(shared::exit::USAGE)) {
+        return Err(shared::config::ConfigError::Parse {
+            path: config.to_owned(),
+            message: format!("[bridge]: {message}"),
+        }
+        .into());
+    }
+    bail!("{} check failed: {message}", exe.display())
+}
+
 fn write_effective_config(cfg: &FileConfig) -> Result<PathBuf> {
     let text = toml::to_string(cfg).context("cannot serialise the configuration")?;
     let path = std::env::temp_dir().join(format!(
@@ -174,10 +211,24 @@ fn run_services(config: &Path, cfg: &FileConfig, output: &Path) -> Result<Vec<St
             return Err(e);
         }
     };
+    let mut bridge = match cfg.bridge.is_some().then(|| {
+        crate::bridge::executable()
+            .and_then(|exe| Service::spawn_exe(exe, "bridge", config, &[]))
+    }) {
+        None => None,
+        Some(Ok(b)) => Some(b),
+        Some(Err(e)) => {
+            for s in [&mut fuser, &mut logger] {
+                s.terminate();
+                let _ = s.wait(STOP_TIMEOUT);
+            }
+            return Err(e);
+        }
+    };
     let mut reader = match Service::spawn("imu-reader", config, &[]) {
         Ok(r) => r,
         Err(e) => {
-            for s in [&mut fuser, &mut logger] {
+            for s in [Some(&mut fuser), Some(&mut logger), bridge.as_mut()].into_iter().flatten() {
                 s.terminate();
                 let _ = s.wait(STOP_TIMEOUT);
             }
@@ -202,7 +253,7 @@ fn run_services(config: &Path, cfg: &FileConfig, output: &Path) -> Result<Vec<St
             }
             break;
         }
-        for s in [&mut fuser, &mut logger] {
+        for s in [Some(&mut fuser), Some(&mut logger), bridge.as_mut()].into_iter().flatten() {
             if let Some(status) = s.child.try_wait()? {
                 failures.push(format!("{} exited early with {status}", s.name));
             }
@@ -215,7 +266,11 @@ fn run_services(config: &Path, cfg: &FileConfig, output: &Path) -> Result<Vec<St
             break;
         }
     }
-    for s in [&mut reader, &mut fuser, &mut logger] {
+    // The bridge last: it sends what the fuser published at the end.
+    for s in [Some(&mut reader), Some(&mut fuser), Some(&mut logger), bridge.as_mut()]
+        .into_iter()
+        .flatten()
+    {
         s.terminate();
         let status = s.wait(STOP_TIMEOUT)?;
         if !status.success() && !failures.iter().any(|f| f.starts_with(s.name)) {
