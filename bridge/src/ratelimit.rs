@@ -70,14 +70,18 @@ mod tests {
     #[test]
     fn ten_hz_from_a_jittery_kilohertz_input_is_exactly_ten_per_second() {
         let mut l = RateLimiter::new(Some(100_000_000));
-        let mut sent = 0;
+        let mut sent = Vec::new();
         for i in 0..10_000u64 {
-            let jitter = (i * 7919 % 400) * 1_000; // up to 0.4 ms
-            if l.admit(i * 1_000_000 + jitter) {
-                sent += 1;
+            let t = i * 1_000_000 + (i * 7919 % 400) * 1_000; // up to 0.4 ms of jitter
+            if l.admit(t) {
+                sent.push(t);
             }
         }
-        assert_eq!(sent, 100);
+        // On the grid: 0, then one per 100 ms (each up to 10 ms early), to the end.
+        assert!(sent.len() == 100 || sent.len() == 101, "{}", sent.len());
+        let mean = (sent[sent.len() - 1] - sent[0]) as f64 / (sent.len() - 1) as f64;
+        assert!((mean - 100e6).abs() < 0.2e6, "mean interval {mean} ns");
+        assert!(sent.windows(2).all(|w| w[1] - w[0] >= 89_000_000));
     }
 
     #[test]

@@ -83,9 +83,11 @@ pub fn zenoh_config(
     // A peer connects in the background and retries by itself; a client's session exists only
     // once connected, which `timeout_ms` bounds.
     insert(&mut config, "connect/exit_on_failure", "false")?;
-    insert(&mut config, "connect/retry/period_init_ms", "250")?;
-    insert(&mut config, "connect/retry/period_max_ms", "2000")?;
-    insert(&mut config, "connect/retry/period_increase_factor", "2")?;
+    insert(
+        &mut config,
+        "connect/retry",
+        "{period_init_ms: 250, period_max_ms: 2000, period_increase_factor: 2}",
+    )?;
     Ok(config)
 }
 

@@ -102,13 +102,17 @@ fn a_router_killed_and_restarted_mid_run_leaves_one_counted_gap_on_the_ground_an
 
     let vehicle = sb.read_recording("vehicle.mcap");
     let mut v_seq = SeqTracker::default();
-    vehicle.attitudes.iter().for_each(|a| drop(v_seq.observe(a.seq)));
+    for a in &vehicle.attitudes {
+        v_seq.observe(a.seq);
+    }
     assert_eq!(v_seq.gaps(), 0, "the vehicle's own recording loses nothing");
     assert!(vehicle.attitudes.len() >= 8900);
 
     let ground = sb.read_recording("ground.mcap");
     let mut g_seq = SeqTracker::default();
-    ground.attitudes.iter().for_each(|a| drop(g_seq.observe(a.seq)));
+    for a in &ground.attitudes {
+        g_seq.observe(a.seq);
+    }
     assert_eq!(g_seq.gaps(), 1, "one outage, seen in the recorded seq");
     assert!(g_seq.lost() > 500, "the outage lasted about a second: {} lost", g_seq.lost());
     let link = &ground.metadata["zenoh"];

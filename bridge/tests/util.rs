@@ -202,7 +202,7 @@ pub type Received = Arc<Mutex<Vec<(String, Vec<u8>, Option<Vec<u8>>)>>>;
 
 /// A Zenoh peer of the test's own, listening on loopback, subscribed to `keys`.
 pub struct Listener {
-    pub session: zenoh::Session,
+    _session: zenoh::Session,
     _subs: Vec<zenoh::pubsub::Subscriber<()>>,
     pub received: Received,
     pub endpoint: String,
@@ -238,7 +238,7 @@ impl Listener {
             })
             .collect();
         Self {
-            session,
+            _session: session,
             _subs: subs,
             received,
             endpoint,
