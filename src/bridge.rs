@@ -43,7 +43,8 @@ pub fn forwarded_args(args: &[OsString]) -> Option<Vec<OsString>> {
     let mut i = 0;
     while i < after.len() {
         let a = &after[i];
-        if a == OsStr::new("--source") && after.get(i + 1).is_some_and(|v| v == OsStr::new("zenoh")) {
+        if a == OsStr::new("--source") && after.get(i + 1).is_some_and(|v| v == OsStr::new("zenoh"))
+        {
             zenoh_source = true;
             i += 2;
             continue;
@@ -56,9 +57,9 @@ pub fn forwarded_args(args: &[OsString]) -> Option<Vec<OsString>> {
         rest.push(a.clone());
         i += 1;
     }
-    let remote = after
-        .iter()
-        .any(|a| a == OsStr::new("--remote") || a.to_str().is_some_and(|s| s.starts_with("--remote=")));
+    let remote = after.iter().any(|a| {
+        a == OsStr::new("--remote") || a.to_str().is_some_and(|s| s.starts_with("--remote="))
+    });
     let ours = match command {
         "bridge" => true,
         "logger" => zenoh_source,
@@ -96,7 +97,10 @@ mod tests {
 
     #[test]
     fn a_zenoh_logger_goes_to_the_bridge_without_its_source_option() {
-        let out = forwarded_args(&args("attitude -c f.toml logger --source zenoh --vehicle q -o g.mcap")).unwrap();
+        let out = forwarded_args(&args(
+            "attitude -c f.toml logger --source zenoh --vehicle q -o g.mcap",
+        ))
+        .unwrap();
         assert_eq!(out, args("logger -c f.toml --vehicle q -o g.mcap"));
         let out = forwarded_args(&args("attitude logger --vehicle q --source=zenoh")).unwrap();
         assert_eq!(out, args("logger --vehicle q"));

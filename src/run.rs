@@ -212,8 +212,7 @@ fn run_services(config: &Path, cfg: &FileConfig, output: &Path) -> Result<Vec<St
         }
     };
     let mut bridge = match cfg.bridge.is_some().then(|| {
-        crate::bridge::executable()
-            .and_then(|exe| Service::spawn_exe(exe, "bridge", config, &[]))
+        crate::bridge::executable().and_then(|exe| Service::spawn_exe(exe, "bridge", config, &[]))
     }) {
         None => None,
         Some(Ok(b)) => Some(b),
@@ -228,7 +227,10 @@ fn run_services(config: &Path, cfg: &FileConfig, output: &Path) -> Result<Vec<St
     let mut reader = match Service::spawn("imu-reader", config, &[]) {
         Ok(r) => r,
         Err(e) => {
-            for s in [Some(&mut fuser), Some(&mut logger), bridge.as_mut()].into_iter().flatten() {
+            for s in [Some(&mut fuser), Some(&mut logger), bridge.as_mut()]
+                .into_iter()
+                .flatten()
+            {
                 s.terminate();
                 let _ = s.wait(STOP_TIMEOUT);
             }
@@ -253,7 +255,10 @@ fn run_services(config: &Path, cfg: &FileConfig, output: &Path) -> Result<Vec<St
             }
             break;
         }
-        for s in [Some(&mut fuser), Some(&mut logger), bridge.as_mut()].into_iter().flatten() {
+        for s in [Some(&mut fuser), Some(&mut logger), bridge.as_mut()]
+            .into_iter()
+            .flatten()
+        {
             if let Some(status) = s.child.try_wait()? {
                 failures.push(format!("{} exited early with {status}", s.name));
             }
@@ -267,9 +272,14 @@ fn run_services(config: &Path, cfg: &FileConfig, output: &Path) -> Result<Vec<St
         }
     }
     // The bridge last: it sends what the fuser published at the end.
-    for s in [Some(&mut reader), Some(&mut fuser), Some(&mut logger), bridge.as_mut()]
-        .into_iter()
-        .flatten()
+    for s in [
+        Some(&mut reader),
+        Some(&mut fuser),
+        Some(&mut logger),
+        bridge.as_mut(),
+    ]
+    .into_iter()
+    .flatten()
     {
         s.terminate();
         let status = s.wait(STOP_TIMEOUT)?;

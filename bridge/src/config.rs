@@ -61,12 +61,15 @@ impl BridgeFile {
     pub fn parse(text: &str) -> Result<Self, String> {
         let mut table: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
         let pipeline = match table.remove("pipeline") {
-            Some(v) => v.try_into().map_err(|e: toml::de::Error| format!("[pipeline]: {e}"))?,
+            Some(v) => v
+                .try_into()
+                .map_err(|e: toml::de::Error| format!("[pipeline]: {e}"))?,
             None => CommonConfig::default(),
         };
         let (bridge, has_bridge_section) = match table.remove("bridge") {
             Some(v) => (
-                v.try_into().map_err(|e: toml::de::Error| format!("[bridge]: {e}"))?,
+                v.try_into()
+                    .map_err(|e: toml::de::Error| format!("[bridge]: {e}"))?,
                 true,
             ),
             None => (BridgeConfig::default(), false),
@@ -362,7 +365,11 @@ impl std::str::FromStr for Rate {
         if s.eq_ignore_ascii_case("full") {
             return Ok(Rate::Full);
         }
-        let number = s.trim().trim_end_matches("Hz").trim_end_matches("hz").trim();
+        let number = s
+            .trim()
+            .trim_end_matches("Hz")
+            .trim_end_matches("hz")
+            .trim();
         number
             .parse::<f64>()
             .map(Rate::Hz)
@@ -403,7 +410,8 @@ mod tests {
 
     #[test]
     fn a_file_without_a_bridge_section_gives_the_defaults_and_says_so() {
-        let f = BridgeFile::parse("[pipeline]\nprefix = \"q\"\n[logger]\noutput = \"x.mcap\"").unwrap();
+        let f =
+            BridgeFile::parse("[pipeline]\nprefix = \"q\"\n[logger]\noutput = \"x.mcap\"").unwrap();
         assert!(!f.has_bridge_section);
         assert_eq!(f.bridge, BridgeConfig::default());
         assert_eq!(f.bridge.vehicle_name(&f.pipeline), "q");
@@ -417,10 +425,15 @@ mod tests {
 
     #[test]
     fn rates_read_as_numbers_or_full_and_nothing_else() {
-        let f = BridgeFile::parse("[bridge.zenoh.rates]\nattitude = 100\nimu = \"full\"\ndiagnostics = 0.5")
-            .unwrap();
+        let f = BridgeFile::parse(
+            "[bridge.zenoh.rates]\nattitude = 100\nimu = \"full\"\ndiagnostics = 0.5",
+        )
+        .unwrap();
         let r = f.bridge.zenoh.rates;
-        assert_eq!((r.attitude, r.imu, r.diagnostics), (Rate::Hz(100.0), Rate::Full, Rate::Hz(0.5)));
+        assert_eq!(
+            (r.attitude, r.imu, r.diagnostics),
+            (Rate::Hz(100.0), Rate::Full, Rate::Hz(0.5))
+        );
         assert!(BridgeFile::parse("[bridge.zenoh.rates]\nimu = \"fast\"").is_err());
         assert_eq!("full".parse::<Rate>(), Ok(Rate::Full));
         assert_eq!("50 Hz".parse::<Rate>(), Ok(Rate::Hz(50.0)));
@@ -431,9 +444,18 @@ mod tests {
         let bad = [
             ("[bridge]\nvehicle = \"a/b\"", "bridge.vehicle"),
             ("[bridge]\nqueue_size = 1", "bridge.queue_size"),
-            ("[bridge.foxglove]\nlisten = \"8765\"", "bridge.foxglove.listen"),
-            ("[bridge.zenoh]\nconnect = [\"127.0.0.1:7447\"]", "bridge.zenoh.connect"),
-            ("[bridge.zenoh.rates]\nattitude = 0", "bridge.zenoh.rates.attitude"),
+            (
+                "[bridge.foxglove]\nlisten = \"8765\"",
+                "bridge.foxglove.listen",
+            ),
+            (
+                "[bridge.zenoh]\nconnect = [\"127.0.0.1:7447\"]",
+                "bridge.zenoh.connect",
+            ),
+            (
+                "[bridge.zenoh.rates]\nattitude = 0",
+                "bridge.zenoh.rates.attitude",
+            ),
         ];
         for (text, key) in bad {
             let err = BridgeFile::parse(text).unwrap().validate().unwrap_err();

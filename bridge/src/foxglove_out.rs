@@ -22,7 +22,9 @@ pub struct FoxgloveOut {
 
 impl std::fmt::Debug for FoxgloveOut {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("FoxgloveOut").field("port", &self.port).finish_non_exhaustive()
+        f.debug_struct("FoxgloveOut")
+            .field("port", &self.port)
+            .finish_non_exhaustive()
     }
 }
 

@@ -180,7 +180,11 @@ fn open_link(
     let status_key = keys::status_key(&opts.vehicle);
     let session_key = keys::session_key(&opts.vehicle);
     let query = |key: &str| -> Option<String> {
-        let replies = session.get(key).timeout(Duration::from_secs(1)).wait().ok()?;
+        let replies = session
+            .get(key)
+            .timeout(Duration::from_secs(1))
+            .wait()
+            .ok()?;
         let reply = replies.recv().ok()?;
         let sample = reply.result().ok()?;
         String::from_utf8(sample.payload().to_bytes().into_owned()).ok()
@@ -193,7 +197,8 @@ fn open_link(
             break;
         }
         if status.is_none() {
-            status = query(&status_key).and_then(|t| serde_json::from_str::<VehicleStatus>(&t).ok());
+            status =
+                query(&status_key).and_then(|t| serde_json::from_str::<VehicleStatus>(&t).ok());
         }
         if status.is_some() && sessions.is_none() {
             sessions = query(&session_key)
@@ -223,7 +228,10 @@ fn open_link(
     Ok(())
 }
 
-fn session_metadata(opts: &GroundOptions, status: Option<&VehicleStatus>) -> BTreeMap<String, String> {
+fn session_metadata(
+    opts: &GroundOptions,
+    status: Option<&VehicleStatus>,
+) -> BTreeMap<String, String> {
     let mode = opts.mode.or(opts.zenoh.mode).unwrap_or(ZenohMode::Client);
     let now = realtime_ns();
     let mut m: BTreeMap<String, String> = [
@@ -253,7 +261,10 @@ fn session_metadata(opts: &GroundOptions, status: Option<&VehicleStatus>) -> BTr
             m.insert("bridge_version".into(), s.bridge_version.clone());
         }
         None => {
-            m.insert("rates".into(), "unknown: the vehicle's bridge did not answer".into());
+            m.insert(
+                "rates".into(),
+                "unknown: the vehicle's bridge did not answer".into(),
+            );
         }
     }
     m
@@ -328,7 +339,12 @@ pub fn run(opts: &GroundOptions) -> Result<GroundReport, Error> {
     let learnt = Arc::new(Mutex::new(Learnt::default()));
     let link: Arc<OnceLock<Link>> = Arc::new(OnceLock::new());
     {
-        let (opts, queue, learnt, link) = (opts.clone(), Arc::clone(&queue), Arc::clone(&learnt), Arc::clone(&link));
+        let (opts, queue, learnt, link) = (
+            opts.clone(),
+            Arc::clone(&queue),
+            Arc::clone(&learnt),
+            Arc::clone(&link),
+        );
         std::thread::Builder::new()
             .name("zenoh-open".into())
             .spawn(move || {
@@ -355,14 +371,19 @@ pub fn run(opts: &GroundOptions) -> Result<GroundReport, Error> {
             || opts
                 .duration
                 .is_some_and(|d| monotonic_ns().saturating_sub(started) >= d.as_nanos() as u64);
-        let batch = queue.pop_all(if stop { Duration::ZERO } else { Duration::from_millis(100) });
+        let batch = queue.pop_all(if stop {
+            Duration::ZERO
+        } else {
+            Duration::from_millis(100)
+        });
         for m in batch.iter().flatten() {
             w.write(m)?;
         }
         {
             let l = learnt.lock().unwrap_or_else(|p| p.into_inner());
             if !session_written && l.status.is_some() {
-                w.rec.write_metadata("session", session_metadata(opts, l.status.as_ref()))?;
+                w.rec
+                    .write_metadata("session", session_metadata(opts, l.status.as_ref()))?;
                 last_status.clone_from(&l.status);
                 session_written = true;
             }
@@ -386,18 +407,27 @@ pub fn run(opts: &GroundOptions) -> Result<GroundReport, Error> {
         }
     }
     if !session_written {
-        w.rec.write_metadata("session", session_metadata(opts, None))?;
+        w.rec
+            .write_metadata("session", session_metadata(opts, None))?;
     }
     let report = GroundReport {
         output: opts.output.clone(),
         attitude: w.counts.get(&Group::Attitude).copied().unwrap_or_default(),
         imu: w.counts.get(&Group::Imu).copied().unwrap_or_default(),
-        diagnostics: w.counts.get(&Group::Diagnostics).copied().unwrap_or_default(),
+        diagnostics: w
+            .counts
+            .get(&Group::Diagnostics)
+            .copied()
+            .unwrap_or_default(),
         dropped: queue.dropped(),
         vehicle: last_status,
     };
     let mut link_record = BTreeMap::new();
-    for (name, c) in [("attitude", report.attitude), ("imu", report.imu), ("diagnostics", report.diagnostics)] {
+    for (name, c) in [
+        ("attitude", report.attitude),
+        ("imu", report.imu),
+        ("diagnostics", report.diagnostics),
+    ] {
         link_record.insert(format!("{name}_received"), c.received.to_string());
         link_record.insert(format!("{name}_link_gaps"), c.link_gaps.to_string());
         link_record.insert(format!("{name}_link_lost"), c.link_lost.to_string());
@@ -413,8 +443,15 @@ pub fn run(opts: &GroundOptions) -> Result<GroundReport, Error> {
 
 /// The ground logger's closing lines.
 pub fn render(r: &GroundReport, vehicle: &str) -> String {
-    let mut out = format!("recording    {}  (vehicle {vehicle}, received over Zenoh)\n", r.output.display());
-    for (name, c) in [("attitude", r.attitude), ("imu", r.imu), ("diagnostics", r.diagnostics)] {
+    let mut out = format!(
+        "recording    {}  (vehicle {vehicle}, received over Zenoh)\n",
+        r.output.display()
+    );
+    for (name, c) in [
+        ("attitude", r.attitude),
+        ("imu", r.imu),
+        ("diagnostics", r.diagnostics),
+    ] {
         out.push_str(&format!(
             "{name:<12} received {}  link gaps {} ({} lost)\n",
             c.received, c.link_gaps, c.link_lost
@@ -424,6 +461,9 @@ pub fn render(r: &GroundReport, vehicle: &str) -> String {
         let rates: Vec<String> = s.rates.iter().map(|(k, v)| format!("{k} {v}")).collect();
         out.push_str(&format!("rate limits  {}\n", rates.join(", ")));
     }
-    out.push_str(&format!("dropped      {} at the ground (disk behind)\n", r.dropped));
+    out.push_str(&format!(
+        "dropped      {} at the ground (disk behind)\n",
+        r.dropped
+    ));
     out
 }

@@ -21,7 +21,10 @@ pub const ROOT: &str = "attitude";
 
 /// Key of one recording channel of `vehicle`.
 pub fn topic_key(vehicle: &str, channel: Channel) -> String {
-    format!("{ROOT}/{vehicle}/{}", channel.topic().trim_start_matches('/'))
+    format!(
+        "{ROOT}/{vehicle}/{}",
+        channel.topic().trim_start_matches('/')
+    )
 }
 
 /// The queryable that answers with the vehicle's status (JSON, see [`crate::status`]).
@@ -64,7 +67,10 @@ mod tests {
 
     #[test]
     fn a_link_sequence_number_survives_its_attachment() {
-        assert_eq!(link_seq_of(&link_seq_attachment(123_456_789)), Some(123_456_789));
+        assert_eq!(
+            link_seq_of(&link_seq_attachment(123_456_789)),
+            Some(123_456_789)
+        );
         assert_eq!(link_seq_of(b"short"), None);
     }
 }

@@ -318,8 +318,16 @@ fn init_logging(verbose: bool) {
         "debug".to_owned()
     } else {
         let quiet = [
-            "zenoh", "zenoh_transport", "zenoh_link_tcp", "zenoh_link_commons", "zenoh_config",
-            "zenoh_util", "zenoh_runtime", "zenoh_task", "zenoh_plugin_trait", "foxglove",
+            "zenoh",
+            "zenoh_transport",
+            "zenoh_link_tcp",
+            "zenoh_link_commons",
+            "zenoh_config",
+            "zenoh_util",
+            "zenoh_runtime",
+            "zenoh_task",
+            "zenoh_plugin_trait",
+            "foxglove",
         ];
         let mut d = "info".to_owned();
         for q in quiet {

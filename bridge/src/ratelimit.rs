@@ -87,7 +87,13 @@ mod tests {
     #[test]
     fn reports_about_once_a_period_all_pass_a_limit_of_that_period() {
         let mut l = RateLimiter::new(Some(1_000_000_000));
-        let times = [0u64, 999_000_000, 2_001_000_000, 2_998_000_000, 4_000_000_000];
+        let times = [
+            0u64,
+            999_000_000,
+            2_001_000_000,
+            2_998_000_000,
+            4_000_000_000,
+        ];
         assert!(times.iter().all(|&t| l.admit(t)));
     }
 

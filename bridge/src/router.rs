@@ -22,7 +22,11 @@ pub fn run(cfg: &ZenohConfig, listen: &[String]) -> Result<(), LinkError> {
     let session = zenoh_link::open(config)?;
     eprintln!(
         "attitude-bridge router: routing on {} (Ctrl-C to stop)",
-        if c.listen.is_empty() { "Zenoh's default endpoint".to_owned() } else { c.listen.join(", ") }
+        if c.listen.is_empty() {
+            "Zenoh's default endpoint".to_owned()
+        } else {
+            c.listen.join(", ")
+        }
     );
     while !crate::signals::stop_requested() {
         std::thread::sleep(Duration::from_millis(50));

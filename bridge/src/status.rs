@@ -203,7 +203,11 @@ pub fn render(s: &VehicleStatus) -> String {
     let _ = writeln!(
         out,
         "link         zenoh {}  reconnects {}  sent {}  dropped at the bridge {}  limits: {}",
-        if s.zenoh_connected { "connected" } else { "not connected" },
+        if s.zenoh_connected {
+            "connected"
+        } else {
+            "not connected"
+        },
         s.zenoh_reconnects,
         s.zenoh_sent,
         s.dropped,
@@ -239,7 +243,9 @@ pub fn render(s: &VehicleStatus) -> String {
             "{:<12} {:>7} {:>10} {:>10} {:>6} {:>8} {:>12} {:>12} {:>12} {:>5.1}s{}",
             p.name,
             p.pid,
-            p.rate_hz.map(|r| format!("{r:.1} Hz")).unwrap_or_else(|| "-".into()),
+            p.rate_hz
+                .map(|r| format!("{r:.1} Hz"))
+                .unwrap_or_else(|| "-".into()),
             get("samples_out"),
             get("gaps"),
             get("lost_samples"),
@@ -270,7 +276,11 @@ pub fn render_list(all: &[VehicleStatus]) -> String {
             s.attitude.rate_hz,
             s.attitude.gaps,
             s.dropped,
-            if s.zenoh_connected { "connected" } else { "not connected" }
+            if s.zenoh_connected {
+                "connected"
+            } else {
+                "not connected"
+            }
         );
     }
     out
@@ -305,7 +315,8 @@ mod tests {
             ..VehicleStatus::default()
         };
         s.rates.insert("attitude".into(), "50 Hz".into());
-        let back: VehicleStatus = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
+        let back: VehicleStatus =
+            serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
         assert_eq!(back, s);
     }
 }

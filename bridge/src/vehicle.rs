@@ -147,7 +147,9 @@ fn open_zenoh(
             .congestion_control(CongestionControl::Drop)
             .priority(priority)
             .wait()
-            .map_err(declare_err(format!("cannot declare the Zenoh publisher {key}")))?;
+            .map_err(declare_err(format!(
+                "cannot declare the Zenoh publisher {key}"
+            )))?;
         publishers.insert(channel, publisher);
     }
     let status_key = keys::status_key(vehicle);
@@ -156,10 +158,14 @@ fn open_zenoh(
     let status = session
         .declare_queryable(status_key.clone())
         .callback(move |query| {
-            let _ = query.reply(reply_key.clone(), for_status.status_json()).wait();
+            let _ = query
+                .reply(reply_key.clone(), for_status.status_json())
+                .wait();
         })
         .wait()
-        .map_err(declare_err(format!("cannot declare the Zenoh queryable {status_key}")))?;
+        .map_err(declare_err(format!(
+            "cannot declare the Zenoh queryable {status_key}"
+        )))?;
     let session_key = keys::session_key(vehicle);
     let for_sessions = Arc::clone(shared);
     let reply_key = session_key.clone();
@@ -171,7 +177,9 @@ fn open_zenoh(
             let _ = query.reply(reply_key.clone(), json).wait();
         })
         .wait()
-        .map_err(declare_err(format!("cannot declare the Zenoh queryable {session_key}")))?;
+        .map_err(declare_err(format!(
+            "cannot declare the Zenoh queryable {session_key}"
+        )))?;
     Ok(ZenohOut {
         session,
         publishers,
@@ -213,7 +221,13 @@ impl Sender {
     }
 
     fn encode_failed(&self, what: &str, e: &cdr::CdrError) {
-        if self.shared.counters.encode_errors.fetch_add(1, Ordering::Relaxed) == 0 {
+        if self
+            .shared
+            .counters
+            .encode_errors
+            .fetch_add(1, Ordering::Relaxed)
+            == 0
+        {
             warn!("cannot encode {what}: {e} (counting further failures silently)");
         }
     }
@@ -225,8 +239,15 @@ impl Sender {
     }
 
     fn send_attitude(&mut self, a: &Attitude) {
-        const CHANNELS: [Channel; 3] = [Channel::Attitude, Channel::AttitudePose, Channel::AttitudeDetail];
-        let zenoh = self.zenoh.get().filter(|_| self.attitude_limit.admit(a.t_device_ns));
+        const CHANNELS: [Channel; 3] = [
+            Channel::Attitude,
+            Channel::AttitudePose,
+            Channel::AttitudeDetail,
+        ];
+        let zenoh = self
+            .zenoh
+            .get()
+            .filter(|_| self.attitude_limit.admit(a.t_device_ns));
         if zenoh.is_none() && !self.fox_wants(&CHANNELS) {
             return;
         }
@@ -250,8 +271,16 @@ impl Sender {
     }
 
     fn send_imu(&mut self, s: &ImuSample) {
-        const CHANNELS: [Channel; 4] = [Channel::ImuData, Channel::ImuSample, Channel::ImuReference, Channel::ImuMag];
-        let zenoh = self.zenoh.get().filter(|_| self.imu_limit.admit(s.t_device_ns));
+        const CHANNELS: [Channel; 4] = [
+            Channel::ImuData,
+            Channel::ImuSample,
+            Channel::ImuReference,
+            Channel::ImuMag,
+        ];
+        let zenoh = self
+            .zenoh
+            .get()
+            .filter(|_| self.imu_limit.admit(s.t_device_ns));
         if zenoh.is_none() && !self.fox_wants(&CHANNELS) {
             return;
         }
@@ -324,7 +353,9 @@ impl Sender {
         let c = &self.shared.counters;
         let was = c.zenoh_connected.swap(connected, Ordering::Relaxed);
         if connected && !was {
-            if c.zenoh_reconnects.load(Ordering::Relaxed) > 0 || c.zenoh_sent.load(Ordering::Relaxed) > 0 {
+            if c.zenoh_reconnects.load(Ordering::Relaxed) > 0
+                || c.zenoh_sent.load(Ordering::Relaxed) > 0
+            {
                 info!("Zenoh link is back");
             } else {
                 info!("Zenoh connected");
@@ -375,7 +406,10 @@ pub fn run(common: &CommonConfig, cfg: &BridgeConfig) -> Result<BridgeReport, Er
     let host = hostname();
     let foxglove = if cfg.foxglove.enabled {
         let f = FoxgloveOut::start(&cfg.foxglove, &vehicle)?;
-        info!(port = f.port(), "Foxglove WebSocket server listening on {}", cfg.foxglove.listen);
+        info!(
+            port = f.port(),
+            "Foxglove WebSocket server listening on {}", cfg.foxglove.listen
+        );
         Some(f)
     } else {
         None
@@ -411,7 +445,12 @@ pub fn run(common: &CommonConfig, cfg: &BridgeConfig) -> Result<BridgeReport, Er
 
     let zenoh: Arc<OnceLock<ZenohOut>> = Arc::new(OnceLock::new());
     if cfg.zenoh.enabled {
-        let (cfg, vehicle, shared, slot) = (cfg.clone(), vehicle.clone(), Arc::clone(&shared), Arc::clone(&zenoh));
+        let (cfg, vehicle, shared, slot) = (
+            cfg.clone(),
+            vehicle.clone(),
+            Arc::clone(&shared),
+            Arc::clone(&zenoh),
+        );
         std::thread::Builder::new()
             .name("zenoh-open".into())
             .spawn(move || match open_zenoh(&cfg, &vehicle, &shared) {
@@ -419,7 +458,9 @@ pub fn run(common: &CommonConfig, cfg: &BridgeConfig) -> Result<BridgeReport, Er
                     info!(vehicle, "publishing on Zenoh under attitude/{vehicle}/…");
                     let _ = slot.set(z);
                 }
-                Err(e) => tracing::error!("Zenoh is not available, the bridge goes on without it: {e}"),
+                Err(e) => {
+                    tracing::error!("Zenoh is not available, the bridge goes on without it: {e}")
+                }
             })
             .map_err(|e| Error::Other(format!("cannot start the Zenoh thread: {e}")))?;
     }
@@ -547,7 +588,8 @@ impl IpcSide<'_> {
         h.lost_samples = self.attitude_seq.lost();
         h.overruns = self.shared.queue.dropped();
         h.reconnects = c.zenoh_reconnects.load(Ordering::Relaxed);
-        h.rejected = c.encode_errors.load(Ordering::Relaxed) + c.zenoh_errors.load(Ordering::Relaxed);
+        h.rejected =
+            c.encode_errors.load(Ordering::Relaxed) + c.zenoh_errors.load(Ordering::Relaxed);
         h.latency_p50_ns = lat.p50_ns;
         h.latency_p99_ns = lat.p99_ns;
         h.latency_max_ns = lat.max_ns;

@@ -118,7 +118,10 @@ mod tests {
         };
         let c = zenoh_config(&cfg, None, ConnectWait::Forever).unwrap();
         assert_eq!(c.get_json("mode").unwrap(), "\"client\"");
-        assert!(c.get_json("connect/endpoints").unwrap().contains("tcp/127.0.0.1:7447"));
+        assert!(c
+            .get_json("connect/endpoints")
+            .unwrap()
+            .contains("tcp/127.0.0.1:7447"));
         assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
     }
 
@@ -135,7 +138,10 @@ mod tests {
     #[test]
     fn the_readmes_tls_and_access_control_example_is_a_valid_zenoh_configuration() {
         let readme = include_str!("../../README.md");
-        let start = readme.find("```json5\n").expect("a json5 block in the README") + 8;
+        let start = readme
+            .find("```json5\n")
+            .expect("a json5 block in the README")
+            + 8;
         let len = readme[start..].find("```").expect("its end");
         let config = Config::from_json5(&readme[start..start + len]).expect("valid");
         assert_eq!(config.get_json("access_control/enabled").unwrap(), "true");
@@ -152,6 +158,9 @@ mod tests {
             ..ZenohConfig::default()
         };
         let err = zenoh_config(&cfg, None, ConnectWait::Forever).unwrap_err();
-        assert!(err.to_string().contains("/nonexistent/zenoh.json5"), "{err}");
+        assert!(
+            err.to_string().contains("/nonexistent/zenoh.json5"),
+            "{err}"
+        );
     }
 }

@@ -21,7 +21,9 @@ struct Seen {
 fn foxglove_client(port: u16, topic: &str, give_up: Duration) -> Seen {
     let start = Instant::now();
     let mut ws = loop {
-        let mut request = format!("ws://127.0.0.1:{port}").into_client_request().unwrap();
+        let mut request = format!("ws://127.0.0.1:{port}")
+            .into_client_request()
+            .unwrap();
         request
             .headers_mut()
             .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
@@ -49,7 +51,8 @@ fn foxglove_client(port: u16, topic: &str, give_up: Duration) -> Seen {
                             "op": "subscribe",
                             "subscriptions": [{ "id": SUBSCRIPTION, "channelId": c["id"] }]
                         });
-                        ws.send(Message::text(subscribe.to_string())).expect("subscribe");
+                        ws.send(Message::text(subscribe.to_string()))
+                            .expect("subscribe");
                         seen.channel = Some(c);
                     }
                 }
@@ -94,7 +97,8 @@ fn a_foxglove_client_subscribed_to_attitude_gets_the_recordings_values() {
     );
 
     let rec = sb.read_recording("vehicle.mcap");
-    let by_time: BTreeMap<u64, [f64; 4]> = rec.attitudes.iter().map(|a| (a.t_device_ns, a.q)).collect();
+    let by_time: BTreeMap<u64, [f64; 4]> =
+        rec.attitudes.iter().map(|a| (a.t_device_ns, a.q)).collect();
     assert!(
         seen.payloads.len() * 2 > rec.attitudes.len(),
         "{} of {} attitudes reached the client",
@@ -103,7 +107,16 @@ fn a_foxglove_client_subscribed_to_attitude_gets_the_recordings_values() {
     );
     for p in &seen.payloads {
         let m = cdr::decode_quaternion_stamped(p).expect("a QuaternionStamped");
-        let q = [m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z];
-        assert_eq!(by_time.get(&m.header.stamp.to_ns()), Some(&q), "the recorded attitude");
+        let q = [
+            m.quaternion.w,
+            m.quaternion.x,
+            m.quaternion.y,
+            m.quaternion.z,
+        ];
+        assert_eq!(
+            by_time.get(&m.header.stamp.to_ns()),
+            Some(&q),
+            "the recorded attitude"
+        );
     }
 }

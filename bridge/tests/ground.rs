@@ -24,15 +24,31 @@ fn start_router(sb: &Sandbox, endpoint: &str) -> Child {
 
 /// A ground logger of `vehicle`, through `attitude logger --source zenoh` (which hands over to
 /// `attitude-bridge logger`), once subscribed.
-fn start_ground_logger(sb: &Sandbox, vehicle: &str, router: &str, output: &str) -> (Child, mpsc::Receiver<String>) {
+fn start_ground_logger(
+    sb: &Sandbox,
+    vehicle: &str,
+    router: &str,
+    output: &str,
+) -> (Child, mpsc::Receiver<String>) {
     let mut child = sb.spawn_attitude(&[
-        "logger", "--source", "zenoh", "--vehicle", vehicle, "--connect", router, "-o", output,
+        "logger",
+        "--source",
+        "zenoh",
+        "--vehicle",
+        vehicle,
+        "--connect",
+        router,
+        "-o",
+        output,
     ]);
     let stderr = child.stderr.take().expect("stderr");
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         use std::io::BufRead;
-        for line in std::io::BufReader::new(stderr).lines().map_while(Result::ok) {
+        for line in std::io::BufReader::new(stderr)
+            .lines()
+            .map_while(Result::ok)
+        {
             eprintln!("[ground {output_name}] {line}", output_name = "logger");
             if tx.send(line).is_err() {
                 break;
@@ -52,8 +68,14 @@ fn two_vehicles_are_recorded_on_the_ground_at_once_each_complete_in_its_own_file
     let (gb, lb) = start_ground_logger(&sb, "bravo", &router, "ground-bravo.mcap");
     drain(la);
     drain(lb);
-    sb.write("alpha.toml", &vehicle_config(&format!("{}a", sb.prefix), "alpha", &router));
-    sb.write("bravo.toml", &vehicle_config(&format!("{}b", sb.prefix), "bravo", &router));
+    sb.write(
+        "alpha.toml",
+        &vehicle_config(&format!("{}a", sb.prefix), "alpha", &router),
+    );
+    sb.write(
+        "bravo.toml",
+        &vehicle_config(&format!("{}b", sb.prefix), "bravo", &router),
+    );
     let a = sb.spawn_attitude(&run_args("alpha.toml", "3", "alpha.mcap"));
     let b = sb.spawn_attitude(&run_args("bravo.toml", "3", "bravo.mcap"));
     assert_success(&wait_output(a, WATCHDOG));
@@ -67,21 +89,33 @@ fn two_vehicles_are_recorded_on_the_ground_at_once_each_complete_in_its_own_file
         let vehicle = sb.read_recording(&format!("{v}.mcap"));
         let ground = sb.read_recording(&format!("ground-{v}.mcap"));
         assert!(ground.complete, "{v}: the ground file is closed properly");
-        assert!(vehicle.attitudes.len() >= 2900, "{v}: {}", vehicle.attitudes.len());
-        assert_eq!(ground.attitudes, vehicle.attitudes, "{v}: every attitude, and only its own");
+        assert!(
+            vehicle.attitudes.len() >= 2900,
+            "{v}: {}",
+            vehicle.attitudes.len()
+        );
+        assert_eq!(
+            ground.attitudes, vehicle.attitudes,
+            "{v}: every attitude, and only its own"
+        );
         assert_eq!(ground.samples, vehicle.samples, "{v}: every sample");
         let session = &ground.metadata["session"];
         assert_eq!(session["received_over"], "zenoh");
         assert_eq!(session["vehicle"], v);
         assert_eq!(session["rate_attitude"], "full");
         // How the vehicle's pipeline was set up travels with it.
-        assert!(ground.metadata.contains_key("fuser"), "{v}: {:?}", ground.metadata.keys());
+        assert!(
+            ground.metadata.contains_key("fuser"),
+            "{v}: {:?}",
+            ground.metadata.keys()
+        );
         assert_eq!(ground.metadata["zenoh"]["attitude_link_gaps"], "0");
     }
 }
 
 #[test]
-fn a_router_killed_and_restarted_mid_run_leaves_one_counted_gap_on_the_ground_and_none_on_the_vehicle() {
+fn a_router_killed_and_restarted_mid_run_leaves_one_counted_gap_on_the_ground_and_none_on_the_vehicle(
+) {
     let sb = Sandbox::new("routerrestart");
     let router = format!("tcp/127.0.0.1:{}", free_port());
     let router_proc = start_router(&sb, &router);
@@ -114,14 +148,27 @@ fn a_router_killed_and_restarted_mid_run_leaves_one_counted_gap_on_the_ground_an
         g_seq.observe(a.seq);
     }
     assert_eq!(g_seq.gaps(), 1, "one outage, seen in the recorded seq");
-    assert!(g_seq.lost() > 500, "the outage lasted about a second: {} lost", g_seq.lost());
+    assert!(
+        g_seq.lost() > 500,
+        "the outage lasted about a second: {} lost",
+        g_seq.lost()
+    );
     let link = &ground.metadata["zenoh"];
-    assert_eq!(link["attitude_link_gaps"], "1", "and counted from the link's seq: {link:?}");
+    assert_eq!(
+        link["attitude_link_gaps"], "1",
+        "and counted from the link's seq: {link:?}"
+    );
     assert_eq!(link["attitude_link_lost"], g_seq.lost().to_string());
     // It continued to the end.
-    assert_eq!(ground.attitudes.last().map(|a| a.seq), vehicle.attitudes.last().map(|a| a.seq));
+    assert_eq!(
+        ground.attitudes.last().map(|a| a.seq),
+        vehicle.attitudes.last().map(|a| a.seq)
+    );
     // What arrived is what the vehicle recorded.
     let recorded: std::collections::BTreeMap<u64, shared::Attitude> =
         vehicle.attitudes.iter().map(|a| (a.seq, *a)).collect();
-    assert!(ground.attitudes.iter().all(|a| recorded.get(&a.seq) == Some(a)));
+    assert!(ground
+        .attitudes
+        .iter()
+        .all(|a| recorded.get(&a.seq) == Some(a)));
 }

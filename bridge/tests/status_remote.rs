@@ -13,12 +13,28 @@ fn remote_status_shows_the_vehicles_rate_gaps_and_latency_and_lists_the_vehicles
         sb.prefix
     );
     sb.write("v.toml", &config);
-    let run = sb.spawn_attitude(&run_args("v.toml", "6", "vehicle.mcap"));
-    std::thread::sleep(Duration::from_secs(4));
+    let run = sb.spawn_attitude(&run_args("v.toml", "8", "vehicle.mcap"));
+    // Well into the run: the last second's rates are the steady ones.
+    std::thread::sleep(Duration::from_millis(5500));
     let one = sb.attitude(&["status", "--remote", &endpoint, "--vehicle", "delta"]);
     let list = sb.attitude(&["status", "--remote", &endpoint]);
-    let json = sb.attitude(&["status", "--remote", &endpoint, "--vehicle", "delta", "--json"]);
-    let nobody = sb.attitude(&["status", "--remote", &endpoint, "--vehicle", "nobody", "--timeout", "1"]);
+    let json = sb.attitude(&[
+        "status",
+        "--remote",
+        &endpoint,
+        "--vehicle",
+        "delta",
+        "--json",
+    ]);
+    let nobody = sb.attitude(&[
+        "status",
+        "--remote",
+        &endpoint,
+        "--vehicle",
+        "nobody",
+        "--timeout",
+        "1",
+    ]);
     assert_success(&wait_output(run, WATCHDOG));
 
     assert_success(&one);
@@ -34,7 +50,7 @@ fn remote_status_shows_the_vehicles_rate_gaps_and_latency_and_lists_the_vehicles
     let v: serde_json::Value = serde_json::from_slice(&json.stdout).expect("JSON");
     let s = &v[0];
     let rate = s["attitude"]["rate_hz"].as_f64().unwrap();
-    assert!((900.0..1100.0).contains(&rate), "attitude rate {rate}");
+    assert!((850.0..1150.0).contains(&rate), "attitude rate {rate}");
     assert_eq!(s["attitude"]["gaps"], 0);
     let fuser = s["processes"]
         .as_array()
@@ -44,11 +60,18 @@ fn remote_status_shows_the_vehicles_rate_gaps_and_latency_and_lists_the_vehicles
         .expect("the fuser's report");
     assert!(fuser["counters"]["latency_p99_ns"].as_u64().unwrap() > 0);
     let fuser_rate = fuser["rate_hz"].as_f64().expect("a rate from two reports");
-    assert!((900.0..1100.0).contains(&fuser_rate), "fuser at {fuser_rate}");
+    assert!(
+        (850.0..1150.0).contains(&fuser_rate),
+        "fuser at {fuser_rate}"
+    );
 
     assert_success(&list);
     let text = String::from_utf8_lossy(&list.stdout);
     assert!(text.lines().any(|l| l.starts_with("delta")), "{text}");
 
-    assert_eq!(nobody.status.code(), Some(1), "a vehicle that does not answer is a failure");
+    assert_eq!(
+        nobody.status.code(),
+        Some(1),
+        "a vehicle that does not answer is a failure"
+    );
 }

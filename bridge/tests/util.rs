@@ -39,7 +39,11 @@ pub struct Sandbox {
 impl Sandbox {
     pub fn new(test: &str) -> Self {
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let short: String = test.chars().filter(|c| c.is_ascii_alphanumeric()).take(12).collect();
+        let short: String = test
+            .chars()
+            .filter(|c| c.is_ascii_alphanumeric())
+            .take(12)
+            .collect();
         Self {
             dir: tempfile::Builder::new()
                 .prefix(&format!("bridge-{short}-"))
@@ -193,7 +197,15 @@ pub fn free_port() -> u16 {
 /// `config` (its `[pipeline]` and `[bridge]`).
 pub fn run_args<'a>(config: &'a str, seconds: &'a str, output: &'a str) -> Vec<&'a str> {
     vec![
-        "run", "--config", config, "--rate", "1000", "--duration", seconds, "-o", output,
+        "run",
+        "--config",
+        config,
+        "--rate",
+        "1000",
+        "--duration",
+        seconds,
+        "-o",
+        output,
     ]
 }
 
@@ -216,7 +228,9 @@ impl Listener {
         config
             .insert_json5("listen/endpoints", &format!("[\"{endpoint}\"]"))
             .unwrap();
-        config.insert_json5("scouting/multicast/enabled", "false").unwrap();
+        config
+            .insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
         let session = zenoh::open(config).wait().expect("open a Zenoh session");
         let received: Received = Arc::default();
         let subs = keys

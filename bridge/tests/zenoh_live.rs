@@ -29,7 +29,11 @@ fn a_zenoh_subscriber_receives_every_attitude_of_the_recording_in_full_mode() {
     let config = format!(
         "[pipeline]\nprefix = \"{}\"\n{}",
         sb.prefix,
-        bridge_section(vehicle, &listener.endpoint, "attitude = \"full\"\nimu = \"full\"")
+        bridge_section(
+            vehicle,
+            &listener.endpoint,
+            "attitude = \"full\"\nimu = \"full\""
+        )
     );
     sb.write("bridge.toml", &config);
     let out = sb.attitude(&run_args("bridge.toml", "3", "vehicle.mcap"));
@@ -38,21 +42,37 @@ fn a_zenoh_subscriber_receives_every_attitude_of_the_recording_in_full_mode() {
     std::thread::sleep(Duration::from_millis(500));
 
     let rec = sb.read_recording("vehicle.mcap");
-    assert!(rec.attitudes.len() >= 2900, "{} attitudes recorded", rec.attitudes.len());
+    assert!(
+        rec.attitudes.len() >= 2900,
+        "{} attitudes recorded",
+        rec.attitudes.len()
+    );
     let details: Vec<Attitude> = listener
         .payloads(&detail_key)
         .iter()
         .map(|p| cdr::decode_attitude_detail(p).expect("an AttitudeDetail"))
         .collect();
-    assert_eq!(details.len(), rec.attitudes.len(), "every attitude over Zenoh");
-    assert_eq!(details, rec.attitudes, "the same attitudes, bit for bit, in order");
+    assert_eq!(
+        details.len(),
+        rec.attitudes.len(),
+        "every attitude over Zenoh"
+    );
+    assert_eq!(
+        details, rec.attitudes,
+        "the same attitudes, bit for bit, in order"
+    );
 
     let quats = listener.payloads(&quat_key);
     assert_eq!(quats.len(), rec.attitudes.len());
     for (bytes, a) in quats.iter().zip(&rec.attitudes) {
         let q = cdr::decode_quaternion_stamped(bytes).expect("a QuaternionStamped");
         assert_eq!(
-            [q.quaternion.w, q.quaternion.x, q.quaternion.y, q.quaternion.z],
+            [
+                q.quaternion.w,
+                q.quaternion.x,
+                q.quaternion.y,
+                q.quaternion.z
+            ],
             a.q
         );
         assert_eq!(q.header.stamp.to_ns(), a.t_device_ns);
@@ -92,7 +112,11 @@ fn a_rate_limited_bridge_sends_the_configured_rates_of_the_recordings_values() {
         .map(|p| cdr::decode_attitude_detail(p).expect("an AttitudeDetail"))
         .collect();
     for a in &details {
-        assert_eq!(recorded.get(&a.seq), Some(a), "a sent attitude is the recorded one");
+        assert_eq!(
+            recorded.get(&a.seq),
+            Some(a),
+            "a sent attitude is the recorded one"
+        );
     }
     let rate = |times: &[u64]| {
         let span_s = (times[times.len() - 1] - times[0]) as f64 * 1e-9;
@@ -101,7 +125,10 @@ fn a_rate_limited_bridge_sends_the_configured_rates_of_the_recordings_values() {
     let att_times: Vec<u64> = details.iter().map(|a| a.t_device_ns).collect();
     assert!(att_times.len() > 150, "{} attitudes", att_times.len());
     let att_rate = rate(&att_times);
-    assert!((att_rate - 50.0).abs() <= 1.0, "attitude at {att_rate} Hz, not 50 ± 2%");
+    assert!(
+        (att_rate - 50.0).abs() <= 1.0,
+        "attitude at {att_rate} Hz, not 50 ± 2%"
+    );
     // From the first attitude to the last: the whole recording was covered.
     assert_eq!(details[0].seq, rec.attitudes[0].seq);
     let last_recorded = rec.attitudes[rec.attitudes.len() - 1].t_device_ns;
@@ -118,7 +145,10 @@ fn a_rate_limited_bridge_sends_the_configured_rates_of_the_recordings_values() {
         assert_eq!(recorded_samples.get(&s.seq), Some(s));
     }
     let imu_rate = rate(&samples.iter().map(|s| s.t_device_ns).collect::<Vec<_>>());
-    assert!((imu_rate - 10.0).abs() <= 0.2, "IMU at {imu_rate} Hz, not 10 ± 2%");
+    assert!(
+        (imu_rate - 10.0).abs() <= 0.2,
+        "IMU at {imu_rate} Hz, not 10 ± 2%"
+    );
 
     // Diagnostics: at most one report a second per process (the last ones always go).
     let health: Vec<shared::Health> = listener
@@ -130,7 +160,10 @@ fn a_rate_limited_bridge_sends_the_configured_rates_of_the_recordings_values() {
     for h in &health {
         per_process.entry((h.role, h.pid)).or_default().push(h);
     }
-    assert!(per_process.len() >= 3, "reader, fuser, logger (and bridge) report: {per_process:?}");
+    assert!(
+        per_process.len() >= 3,
+        "reader, fuser, logger (and bridge) report: {per_process:?}"
+    );
     for reports in per_process.values() {
         for pair in reports.windows(2) {
             if pair[1].final_report == 0 {
