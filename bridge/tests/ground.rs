@@ -110,6 +110,9 @@ fn two_vehicles_are_recorded_on_the_ground_at_once_each_complete_in_its_own_file
             ground.metadata.keys()
         );
         assert_eq!(ground.metadata["zenoh"]["attitude_link_gaps"], "0");
+        // The offline tools take it as they take the vehicle's own.
+        let eval = sb.attitude(&["eval", &format!("ground-{v}.mcap"), "--json"]);
+        assert_success(&eval);
     }
 }
 

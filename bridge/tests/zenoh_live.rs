@@ -173,3 +173,23 @@ fn a_rate_limited_bridge_sends_the_configured_rates_of_the_recordings_values() {
         }
     }
 }
+
+#[test]
+fn run_refuses_a_bad_bridge_value_with_exit_2_before_any_process_starts() {
+    let sb = Sandbox::new("badbridge");
+    let config = format!(
+        "[pipeline]\nprefix = \"{}\"\n[bridge.zenoh.rates]\nattitude = \"fast\"\n",
+        sb.prefix
+    );
+    sb.write("bad.toml", &config);
+    let out = sb.attitude(&run_args("bad.toml", "1", "never.mcap"));
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("fast"), "{stderr}");
+    assert!(!sb.path("never.mcap").exists(), "no process started");
+}
