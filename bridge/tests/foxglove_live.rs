@@ -57,13 +57,11 @@ fn foxglove_client(port: u16, topic: &str, give_up: Duration) -> Seen {
                     }
                 }
             }
-            Message::Binary(b) => {
-                // opcode 1 = message data: u32 subscription id, u64 log time, payload.
-                if b.len() > 13 && b[0] == 1 {
-                    let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
-                    assert_eq!(sub, SUBSCRIPTION);
-                    seen.payloads.push(b[13..].to_vec());
-                }
+            // opcode 1 = message data: u32 subscription id, u64 log time, payload.
+            Message::Binary(b) if b.len() > 13 && b[0] == 1 => {
+                let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
+                assert_eq!(sub, SUBSCRIPTION);
+                seen.payloads.push(b[13..].to_vec());
             }
             Message::Close(_) => break,
             _ => {}

@@ -49,7 +49,7 @@ fn start_ground_logger(
             .lines()
             .map_while(Result::ok)
         {
-            eprintln!("[ground {output_name}] {line}", output_name = "logger");
+            eprintln!("[ground logger] {line}");
             if tx.send(line).is_err() {
                 break;
             }
