@@ -10,8 +10,12 @@
 //! ```
 //! use attitude_bridge::ratelimit::RateLimiter;
 //! let mut limit = RateLimiter::new(Some(20_000_000)); // 50 Hz
-//! let sent = (0..1000u64).filter(|i| limit.admit(i * 1_000_000)).count(); // 1 s at 1 kHz
-//! assert_eq!(sent, 50);
+//! let sent: Vec<u64> = (0..10_000u64) // 10 s at 1 kHz
+//!     .map(|i| i * 1_000_000)
+//!     .filter(|&t| limit.admit(t))
+//!     .collect();
+//! let rate = (sent.len() - 1) as f64 / ((sent[sent.len() - 1] - sent[0]) as f64 * 1e-9);
+//! assert!((rate - 50.0).abs() < 0.1, "{rate}");
 //! ```
 
 /// One topic group's limiter.
