@@ -36,6 +36,10 @@ pub struct FileConfig {
     pub logger: logger::service::Config,
     /// How `launch` and `run` restart services that die.
     pub supervisor: crate::supervisor::RestartPolicy,
+    /// The bridge to Foxglove and Zenoh: kept as written and handed to `attitude-bridge`, which
+    /// checks it (its keys: `bridge/src/config.rs`). Present = `run` starts the bridge.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bridge: Option<toml::Table>,
 }
 
 /// The documented configuration `attitude config default` prints: every key at its default,

@@ -20,6 +20,7 @@ use anyhow::{bail, Context, Result};
 use imu_reader::source::SourceKind;
 use shared::ipc::Pipeline;
 use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
 /// How long `run` reads an MTi when neither the file nor `--duration` says, s.
 const DEFAULT_MTI_DURATION_S: f64 = 10.0;
 
@@ -47,11 +48,12 @@ pub fn continuation_path(output: &Path, n: u32) -> PathBuf {
     recording::split::continuation_path(output, "restart", n)
 }
 
-/// The three services in start order, with what each needs on a restart: the reader and the
-/// fuser start at once (no waiting for subscribers that are already there, or for a logger that
-/// may be the one that died), and a restarted logger writes a new file.
-pub fn pipeline_services(output: &Path) -> Vec<ServiceSpec> {
-    let output = output.to_owned();
+/// The services in start order (logger, the bridge when configured, fuser, reader), with what
+/// each needs on a restart: the reader and the fuser start at once (no waiting for subscribers
+/// that are already there, or for a logger that may be the one that died), and a restarted
+/// logger writes a new file.
+pub fn pipeline_services(cfg: &FileConfig) -> Vec<ServiceSpec> {
+    let output = cfg.logger.output.clone();
     let on_restart = |flag: &'static str| -> ArgsFor {
         Box::new(move |start| {
             if start == 0 {
@@ -61,21 +63,25 @@ pub fn pipeline_services(output: &Path) -> Vec<ServiceSpec> {
             }
         })
     };
-    vec![
-        ServiceSpec {
-            name: "logger",
-            args: Box::new(move |start| {
-                if start == 0 {
-                    Vec::new()
-                } else {
-                    vec![
-                        "--output".into(),
-                        continuation_path(&output, start).into_os_string(),
-                    ]
-                }
-            }),
-            ends_session: false,
-        },
+    let mut services = vec![ServiceSpec {
+        name: "logger",
+        args: Box::new(move |start| {
+            if start == 0 {
+                Vec::new()
+            } else {
+                vec![
+                    "--output".into(),
+                    continuation_path(&output, start).into_os_string(),
+                ]
+            }
+        }),
+        ends_session: false,
+    }];
+    if cfg.bridge.is_some() {
+        // `attitude bridge` hands over to the attitude-bridge binary (same stdin, same pid).
+        services.push(ServiceSpec::new("bridge", false));
+    }
+    services.extend([
         ServiceSpec {
             name: "fuser",
             args: on_restart("--wait-for-subscribers"),
@@ -86,14 +92,17 @@ pub fn pipeline_services(output: &Path) -> Vec<ServiceSpec> {
             args: on_restart("--wait-for-subscribers"),
             ends_session: true,
         },
-    ]
+    ]);
+    services
 }
 
 /// Runs the pipeline; returns the summary of the recording.
 pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> {
     check_before_start(&cfg)?;
-    cfg.fuser.wait_for_subscribers = 1;
-    cfg.reader.wait_for_subscribers = 2;
+    // With a bridge, its subscriptions are awaited too, so it sends from the first sample.
+    let bridge = usize::from(cfg.bridge.is_some());
+    cfg.fuser.wait_for_subscribers = 1 + bridge;
+    cfg.reader.wait_for_subscribers = 2 + bridge;
     // A device runs until stopped when alone; the pipeline run ends after 10 s unless told.
     cfg.reader
         .mti
@@ -126,8 +135,9 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
 pub fn launch(mut cfg: FileConfig) -> Result<Outcome> {
     check_before_start(&cfg)?;
     // The first start loses no sample; restarts (see `pipeline_services`) never wait.
-    cfg.fuser.wait_for_subscribers = 1;
-    cfg.reader.wait_for_subscribers = 2;
+    let bridge = usize::from(cfg.bridge.is_some());
+    cfg.fuser.wait_for_subscribers = 1 + bridge;
+    cfg.reader.wait_for_subscribers = 2 + bridge;
     let outcome = supervise(&cfg, false)?;
     for line in outcome.incidents() {
         tracing::warn!("{line}");
@@ -146,8 +156,10 @@ fn supervise(cfg: &FileConfig, give_up_ends: bool) -> Result<Outcome> {
     // prefix (refused while another pipeline's process runs on it).
     let name = if give_up_ends { "run" } else { "launch" };
     let guard = Pipeline::open_supervisor(name, &cfg.pipeline)?;
-    let mut supervisor =
-        Supervisor::new(toml, cfg.supervisor, pipeline_services(&cfg.logger.output))?;
+    if cfg.bridge.is_some() {
+        check_bridge_config(cfg)?;
+    }
+    let mut supervisor = Supervisor::new(toml, cfg.supervisor, pipeline_services(cfg))?;
     supervisor.start()?;
     tracing::info!(
         prefix = cfg.pipeline.prefix,
@@ -312,4 +324,39 @@ fn check_waits(cfg: &FileConfig) -> Result<(), shared::config::ConfigError> {
         }
     }
     Ok(())
+}
+
+/// `attitude-bridge check`: a bad `[bridge]` value is refused before any process starts.
+fn check_bridge_config(cfg: &FileConfig) -> Result<()> {
+    use std::io::Write;
+    let exe = crate::bridge::executable()?;
+    let toml = toml::to_string(cfg).context("cannot serialise the configuration")?;
+    let mut child = Command::new(&exe)
+        .args(["check", "--config", "-"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .with_context(|| format!("cannot run {}", exe.display()))?;
+    if let Some(mut stdin) = child.stdin.take() {
+        stdin
+            .write_all(toml.as_bytes())
+            .with_context(|| format!("cannot give {} the configuration", exe.display()))?;
+    }
+    let out = child
+        .wait_with_output()
+        .with_context(|| format!("cannot run {}", exe.display()))?;
+    if out.status.success() {
+        return Ok(());
+    }
+    let message = String::from_utf8_lossy(&out.stderr);
+    let message = message.trim().trim_start_matches("error: ");
+    if out.status.code() == Some(i32::from(shared::exit::USAGE)) {
+        return Err(shared::config::ConfigError::Parse {
+            path: PathBuf::from("[bridge]"),
+            message: format!("[bridge]: {message}"),
+        }
+        .into());
+    }
+    bail!("{} check failed: {message}", exe.display())
 }
