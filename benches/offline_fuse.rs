@@ -140,8 +140,8 @@ fn main() {
     // The phases: the phased form's own functions, then the reader's variants around them.
     let runs = (0..RUNS)
         .map(|_| {
-            let (d, rec) = time(|| fuse::read_input(&mcap_in).expect("read"));
-            assert_eq!(rec.samples.len(), n);
+            let (d, (_, read)) = time(|| fuse::read_input(&mcap_in).expect("read"));
+            assert_eq!(read.len(), n);
             d
         })
         .collect();
@@ -154,7 +154,7 @@ fn main() {
         .map(|_| time(|| fuse::fuse_samples(&filter_cfg, &samples).expect("fuse")).0)
         .collect();
     report("  fuse::fuse_samples (paper filter)", n, runs);
-    let input = fuse::read_input(&mcap_in).expect("read");
+    let (input, _) = fuse::read_input(&mcap_in).expect("read");
     let out = dir_path.join("phase.mcap");
     let runs = (0..RUNS)
         .map(|_| {

@@ -87,6 +87,10 @@ enum Command {
         /// the reference the default is measured and tested against).
         #[arg(long)]
         phased: bool,
+        /// Accept an input with damaged chunks: use what could be read (each damaged part is
+        /// still reported on stderr). Without it a damaged input fails with exit code 1.
+        #[arg(long)]
+        allow_damaged: bool,
         #[command(flatten)]
         filter: fuser::service::Args,
     },
@@ -99,6 +103,10 @@ enum Command {
     Verify {
         /// The recording (.mcap).
         file: PathBuf,
+        /// Accept an input with damaged chunks: use what could be read (each damaged part is
+        /// still reported on stderr). Without it a damaged input fails with exit code 1.
+        #[arg(long)]
+        allow_damaged: bool,
         #[command(flatten)]
         filter: fuser::service::Args,
     },
@@ -120,6 +128,10 @@ enum Command {
         /// Window length of the errors over time, s.
         #[arg(long, value_name = "S", default_value_t = 10.0, value_parser = offline::eval::parse_window)]
         window: f64,
+        /// Accept an input with damaged chunks: use what could be read (each damaged part is
+        /// still reported on stderr). Without it a damaged input fails with exit code 1.
+        #[arg(long)]
+        allow_damaged: bool,
     },
     /// Plot one angle over time (accelerometer only, gyro only, filter, reference) and the
     /// errors over time, as a PNG: the paper's Figure 1/2 view.
@@ -132,6 +144,10 @@ enum Command {
         /// The angle to plot.
         #[arg(long, value_enum, default_value = "roll")]
         angle: offline::plot::Angle,
+        /// Accept an input with damaged chunks: use what could be read (each damaged part is
+        /// still reported on stderr). Without it a damaged input fails with exit code 1.
+        #[arg(long)]
+        allow_damaged: bool,
     },
     /// Noise parameters of the IMU from a recording at rest, by Allan deviation, and the
     /// filter settings that follow.
@@ -209,19 +225,40 @@ enum Command {
         #[command(flatten)]
         noise: offline::synth::NoiseArgs,
     },
+    /// The summary `attitude run` prints, of any recording: samples, gaps, latency, accuracy.
+    ///
+    /// Streamed in bounded memory, so a recording of hours takes no more memory than one of
+    /// seconds (latency percentiles from a log histogram, within 0.8 %).
+    Summary {
+        /// The recording (.mcap), or the configured output of a split one.
+        file: PathBuf,
+        /// Print JSON (for scripts) instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Accept a recording with damaged chunks (each damaged part is still reported on
+        /// stderr).
+        #[arg(long)]
+        allow_damaged: bool,
+    },
     /// Make a recording (.mcap) from another format.
     Import {
         #[command(subcommand)]
         format: ImportFormat,
     },
     /// Write a recording's samples, and its estimates where recorded, as CSV (one row per
-    /// sample; the file can be fused or imported again).
+    /// sample; the file can be fused or imported again), or as an MCAP recording with every
+    /// channel at full rate (the `ros` profile: /imu/data as sensor_msgs/Imu, /attitude,
+    /// /attitude/pose, /imu/reference, …) from a compact one.
     Export {
         /// The recording (.mcap).
         file: PathBuf,
-        /// CSV file to write.
+        /// File to write: .csv, or .mcap for every channel at full rate.
         #[arg(short, long, value_name = "FILE")]
         output: PathBuf,
+        /// Accept an input with damaged chunks: use what could be read (each damaged part is
+        /// still reported on stderr). Without it a damaged input fails with exit code 1.
+        #[arg(long)]
+        allow_damaged: bool,
     },
 }
 
@@ -363,6 +400,7 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
             input,
             output,
             phased,
+            allow_damaged,
             filter,
         } => {
             let mode = if phased {
@@ -375,23 +413,44 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
                 &output,
                 &offline::FilterChoice::new(filter, &cfg, given.config),
                 mode,
+                allow_damaged,
             )?
         }
-        Command::Verify { file, filter } => offline::verify::run(
+        Command::Verify {
+            file,
+            allow_damaged,
+            filter,
+        } => offline::verify::run(
             &file,
             &offline::FilterChoice::new(filter, &cfg, given.config),
+            allow_damaged,
         )?,
         Command::Eval {
             file,
             against,
             json,
             window,
-        } => offline::eval::run(&file, against.as_deref(), json, window)?,
+            allow_damaged,
+        } => offline::eval::run(&file, against.as_deref(), json, window, allow_damaged)?,
         Command::Plot {
             file,
             output,
             angle,
-        } => offline::plot::run(&file, &output, angle)?,
+            allow_damaged,
+        } => offline::plot::run(&file, &output, angle, allow_damaged)?,
+        Command::Summary {
+            file,
+            json,
+            allow_damaged,
+        } => {
+            let (summary, rec) = attitude::summary::summarize_file(&file)?;
+            offline::report_input(&rec, allow_damaged)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&summary)?);
+            } else {
+                print!("{}", attitude::summary::render(&summary));
+            }
+        }
         Command::Tune { file, plot, json } => offline::tune::run(&file, plot.as_deref(), json)?,
         Command::Bench {
             filters,
@@ -402,7 +461,11 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
         Command::Import {
             format: ImportFormat::Csv { file, output },
         } => offline::convert::import_csv(&file, &output)?,
-        Command::Export { file, output } => offline::convert::export(&file, &output)?,
+        Command::Export {
+            file,
+            output,
+            allow_damaged,
+        } => offline::convert::export(&file, &output, allow_damaged)?,
         Command::Synth {
             set,
             profile,

@@ -10,7 +10,7 @@
 //! Ctrl-C reaches only this process, which then stops them in that order.
 
 use crate::config::FileConfig;
-use crate::summary::{render, summarize_recording, Summary};
+use crate::summary::{render, summarize_file, Summary};
 use anyhow::{bail, Context, Result};
 use shared::ipc::Pipeline;
 use std::os::unix::process::CommandExt;
@@ -104,9 +104,12 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
     let _ = std::fs::remove_file(&config_path);
     let failures = result?;
 
-    let recording = recording::split::read_recording_or_parts(&output)
+    // Streamed: the summary's memory does not grow with the recording.
+    let (summary, recording) = summarize_file(&output)
         .with_context(|| format!("cannot read back the recording {}", output.display()))?;
-    let summary = summarize_recording(&recording);
+    for d in &recording.damage {
+        eprintln!("error: {d}");
+    }
     print!("{}", render(&summary));
     if let Some(path) = summary_json {
         let json = serde_json::to_string_pretty(&summary)?;
@@ -128,7 +131,8 @@ fn check_replay_input(cfg: &FileConfig) -> Result<()> {
     };
     let input = std::fs::canonicalize(input)
         .with_context(|| format!("cannot replay {}", input.display()))?;
-    if std::fs::canonicalize(&cfg.logger.output).is_ok_and(|out| out == input) {
+    // By inode: a hard link to the input is the input too.
+    if crate::offline::output::same_file(&cfg.logger.output, &input) {
         bail!(
             "the replay input {} is also the recording's output: choose another --output",
             input.display()

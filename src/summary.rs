@@ -1,15 +1,18 @@
 //! The summary `attitude run` prints: computed from the recording itself, so it states what was
-//! really recorded, not what the processes believe they sent.
+//! really recorded, not what the processes believe they sent. Streamed: the recording is read
+//! chunk by chunk and every figure is a running sum, a counter or a fixed-size histogram, so
+//! the memory does not grow with the length of the recording.
 
 use fuser::baselines::{accelerometer_rpy, GyroIntegrator};
-use fuser::eval::{AttitudeErrors, ErrorSeries};
-use recording::reader::Recording;
+use fuser::eval::{AttitudeErrors, RunningErrors};
+use recording::reader::{Batch, Recording};
+use recording::stream::{Join, Joined};
 use serde::Serialize;
-use shared::latency::summarize;
 use shared::seq::SeqTracker;
-use shared::{Attitude, ImuSample, ProcessRole, SampleFlags};
-use std::collections::HashMap;
+use shared::{Attitude, AttitudeStatus, Health, ImuSample, ProcessRole, SampleFlags};
 use std::fmt::Write as _;
+
+pub use recording::stream::MatchBy;
 
 /// Gap accounting of one recorded stream.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
@@ -23,11 +26,7 @@ pub struct StreamGaps {
 }
 
 impl StreamGaps {
-    fn of(seqs: impl Iterator<Item = u64>) -> Self {
-        let mut t = SeqTracker::default();
-        seqs.for_each(|s| {
-            t.observe(s);
-        });
+    fn of(t: &SeqTracker) -> Self {
         Self {
             recorded: t.received(),
             gaps: t.gaps(),
@@ -47,6 +46,73 @@ pub struct Latency {
     pub max_us: f64,
 }
 
+/// Latencies in a fixed-size log histogram: 128 buckets per power of two, so a percentile is
+/// the lower edge of the bucket the nearest rank falls in, at most 0.8 % below the exact
+/// nearest-rank value (exact below 128 ns); the maximum is exact. 7424 counters, 58 KiB.
+#[derive(Debug, Clone)]
+pub struct LatencyHistogram {
+    counts: Vec<u64>,
+    total: u64,
+    max: u64,
+}
+
+impl Default for LatencyHistogram {
+    fn default() -> Self {
+        Self {
+            counts: vec![0; 128 + 57 * 128],
+            total: 0,
+            max: 0,
+        }
+    }
+}
+
+impl LatencyHistogram {
+    fn index(v: u64) -> usize {
+        if v < 128 {
+            return v as usize;
+        }
+        let e = 63 - v.leading_zeros() as usize; // ≥ 7
+        let m = ((v >> (e - 7)) & 127) as usize;
+        128 + (e - 7) * 128 + m
+    }
+
+    fn lower_edge(index: usize) -> u64 {
+        if index < 128 {
+            return index as u64;
+        }
+        let (e, m) = ((index - 128) / 128 + 7, (index - 128) % 128);
+        (128 + m as u64) << (e - 7)
+    }
+
+    /// Adds one latency, ns.
+    pub fn push(&mut self, ns: u64) {
+        self.counts[Self::index(ns)] += 1;
+        self.total += 1;
+        self.max = self.max.max(ns);
+    }
+
+    /// Nearest-rank percentile `p` (0–100), ns, within the bound above; 0 when empty.
+    pub fn percentile(&self, p: f64) -> u64 {
+        if self.total == 0 {
+            return 0;
+        }
+        let rank = ((p / 100.0) * self.total as f64).ceil().max(1.0) as u64;
+        let mut seen = 0;
+        for (i, &n) in self.counts.iter().enumerate() {
+            seen += n;
+            if seen >= rank {
+                return Self::lower_edge(i).min(self.max);
+            }
+        }
+        self.max
+    }
+
+    /// The largest latency, ns.
+    pub fn max(&self) -> u64 {
+        self.max
+    }
+}
+
 /// Errors of the filter and of the two single-sensor solutions against the reference.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct Accuracy {
@@ -58,28 +124,6 @@ pub struct Accuracy {
     pub gyro_only: AttitudeErrors,
 }
 
-/// How an estimate is paired with the sample that holds its reference.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MatchBy {
-    /// The same `seq` (estimate and samples from one recording).
-    Seq,
-    /// The same device time `t_device_ns` (samples from another file).
-    DeviceTime,
-}
-
-/// Per-sample errors of the filter and of the two single-sensor solutions.
-#[derive(Debug, Clone, Default)]
-pub struct AccuracySeries {
-    /// The estimate's errors, for every estimate whose sample has a reference.
-    pub filter: ErrorSeries,
-    /// The accelerometer alone.
-    pub accelerometer_only: ErrorSeries,
-    /// The gyro alone, integrated over every sample from level.
-    pub gyro_only: ErrorSeries,
-    /// Estimates without a matching sample with a reference.
-    pub unmatched: usize,
-}
-
 /// Whether a sample carries a reference orientation that can be scored against: flagged, finite
 /// and of (nearly) unit norm. An all-zero or NaN quaternion is no truth, whatever the flag says.
 fn has_usable_reference(s: &ImuSample) -> bool {
@@ -87,51 +131,93 @@ fn has_usable_reference(s: &ImuSample) -> bool {
     s.has(SampleFlags::REFERENCE) && n2.is_finite() && (0.81..=1.21).contains(&n2)
 }
 
-impl AccuracySeries {
-    /// Errors against the reference orientation of `samples` (`None` when no sample has one).
-    pub fn compute(samples: &[ImuSample], attitudes: &[Attitude], by: MatchBy) -> Option<Self> {
-        if !samples.iter().any(has_usable_reference) {
-            return None;
+/// The errors of the filter and of the two single-sensor solutions, accumulated as the samples
+/// (each with its estimate, if it has one) stream by, in constant memory.
+#[derive(Debug, Clone, Default)]
+pub struct AccuracyRun {
+    /// The estimate's errors, for every estimate whose sample has a reference.
+    pub filter: RunningErrors,
+    /// The accelerometer alone.
+    pub accelerometer_only: RunningErrors,
+    /// The gyro alone, integrated over every sample from level.
+    pub gyro_only: RunningErrors,
+    /// Estimates without a matching sample with a reference.
+    pub unmatched: usize,
+    /// Samples with a usable reference.
+    pub references: u64,
+    integrator: GyroIntegrator,
+    /// Estimates seen, and those flagged HEADING_OBSERVED.
+    estimates: u64,
+    heading_observed: u64,
+}
+
+impl AccuracyRun {
+    /// An empty run; with `window_s`, the filter's errors are also kept per window.
+    pub fn new(window_s: Option<f64>) -> Self {
+        Self {
+            filter: window_s.map_or_else(RunningErrors::new, RunningErrors::with_windows),
+            ..Self::default()
         }
-        let key = |seq: u64, t: u64| match by {
-            MatchBy::Seq => seq,
-            MatchBy::DeviceTime => t,
-        };
-        let index: HashMap<u64, usize> = samples
-            .iter()
-            .enumerate()
-            .map(|(i, s)| (key(s.seq, s.t_device_ns), i))
-            .collect();
-        let mut out = Self::default();
-        for a in attitudes {
-            match index.get(&key(a.seq, a.t_device_ns)).map(|&i| &samples[i]) {
-                Some(s) if has_usable_reference(s) => {
-                    out.filter.push_rpy(a.t_device_ns, a.rpy_rad, s.reference_q)
-                }
-                _ => out.unmatched += 1,
-            }
-        }
-        let mut integrator = GyroIntegrator::default();
-        for s in samples {
-            let g = integrator.step(s);
-            if has_usable_reference(s) {
-                out.gyro_only.push_rpy(s.t_device_ns, g, s.reference_q);
-                if let Some(rpy) = accelerometer_rpy(s) {
-                    out.accelerometer_only
-                        .push_rpy(s.t_device_ns, rpy, s.reference_q);
-                }
-            }
-        }
-        Some(out)
     }
 
-    /// The statistics.
-    pub fn stats(&self) -> Accuracy {
-        Accuracy {
+    /// One item of the join of the reference samples with the estimates.
+    pub fn push(&mut self, item: &Joined) {
+        match item {
+            Joined::Pair(s, a) => self.sample(s, Some(a)),
+            Joined::Sample(s) => self.sample(s, None),
+            Joined::Attitude(a) => {
+                self.estimate(a);
+                self.unmatched += 1;
+            }
+        }
+    }
+
+    fn estimate(&mut self, a: &Attitude) {
+        self.estimates += 1;
+        if a.status & AttitudeStatus::HEADING_OBSERVED != 0 {
+            self.heading_observed += 1;
+        }
+    }
+
+    fn sample(&mut self, s: &ImuSample, estimate: Option<&Attitude>) {
+        let usable = has_usable_reference(s);
+        if let Some(a) = estimate {
+            self.estimate(a);
+            if usable {
+                self.filter.push_rpy(a.t_device_ns, a.rpy_rad, s.reference_q);
+            } else {
+                self.unmatched += 1;
+            }
+        }
+        let g = self.integrator.step(s);
+        if usable {
+            self.references += 1;
+            self.gyro_only.push_rpy(s.t_device_ns, g, s.reference_q);
+            if let Some(rpy) = accelerometer_rpy(s) {
+                self.accelerometer_only
+                    .push_rpy(s.t_device_ns, rpy, s.reference_q);
+            }
+        }
+    }
+
+    /// Estimates seen.
+    pub fn estimates(&self) -> u64 {
+        self.estimates
+    }
+
+    /// Whether the filter has a heading reference (at least half of its estimates flagged
+    /// HEADING_OBSERVED, as [`fuser::filter::heading_observed`] decides).
+    pub fn heading_observed(&self) -> bool {
+        self.estimates > 0 && self.heading_observed * 2 >= self.estimates
+    }
+
+    /// The statistics; `None` when no sample had a usable reference.
+    pub fn stats(&self) -> Option<Accuracy> {
+        (self.references > 0).then(|| Accuracy {
             filter: self.filter.stats(),
             accelerometer_only: self.accelerometer_only.stats(),
             gyro_only: self.gyro_only.stats(),
-        }
+        })
     }
 }
 
@@ -163,46 +249,110 @@ pub struct Summary {
     pub complete: bool,
 }
 
-/// Computes the summary of a recording.
-pub fn summarize_recording(rec: &Recording) -> Summary {
-    let final_of = |role: ProcessRole| {
-        rec.health
-            .iter()
-            .rev()
-            .find(|h| h.role == role as u32 && h.final_report == 1)
-    };
-    let reader = final_of(ProcessRole::ImuReader);
-    let fuser = final_of(ProcessRole::Fuser);
+/// The summary of a recording, built as its batches stream by.
+#[derive(Debug)]
+pub struct SummaryBuilder {
+    join: Join,
+    accuracy: AccuracyRun,
+    imu: SeqTracker,
+    attitude: SeqTracker,
+    latency: LatencyHistogram,
+    final_reader: Option<Health>,
+    final_fuser: Option<Health>,
+}
 
-    let mut latencies: Vec<u64> = rec
-        .attitudes
-        .iter()
-        .map(|a| a.t_host_publish_ns.saturating_sub(a.t_host_read_ns))
-        .collect();
-    let l = summarize(&mut latencies);
-    let us = |ns: u64| ns as f64 / 1000.0;
-
-    let accuracy =
-        AccuracySeries::compute(&rec.samples, &rec.attitudes, MatchBy::Seq).map(|a| a.stats());
-    let yaw_observed = fuser::filter::heading_observed(&rec.attitudes);
-
-    Summary {
-        output: rec.path.display().to_string(),
-        samples_read: reader.map(|h| h.samples_out),
-        samples_fused: fuser.map(|h| h.samples_out),
-        fuser_input_gaps: fuser.map(|h| h.gaps),
-        fuser_rejected: fuser.map(|h| h.rejected),
-        imu_logged: StreamGaps::of(rec.samples.iter().map(|s| s.seq)),
-        attitude_logged: StreamGaps::of(rec.attitudes.iter().map(|a| a.seq)),
-        latency: Latency {
-            p50_us: us(l.p50_ns),
-            p99_us: us(l.p99_ns),
-            max_us: us(l.max_ns),
-        },
-        accuracy,
-        yaw_observed,
-        complete: rec.complete,
+impl Default for SummaryBuilder {
+    fn default() -> Self {
+        Self {
+            join: Join::new(MatchBy::Seq),
+            accuracy: AccuracyRun::new(None),
+            imu: SeqTracker::default(),
+            attitude: SeqTracker::default(),
+            latency: LatencyHistogram::default(),
+            final_reader: None,
+            final_fuser: None,
+        }
     }
+}
+
+impl SummaryBuilder {
+    /// Takes one batch of the recording (in file order).
+    pub fn push(&mut self, batch: Batch) {
+        for s in &batch.samples {
+            self.imu.observe(s.seq);
+        }
+        for a in &batch.attitudes {
+            self.attitude.observe(a.seq);
+            self.latency
+                .push(a.t_host_publish_ns.saturating_sub(a.t_host_read_ns));
+        }
+        for h in &batch.health {
+            if h.final_report == 1 {
+                if h.role == ProcessRole::ImuReader as u32 {
+                    self.final_reader = Some(*h);
+                } else if h.role == ProcessRole::Fuser as u32 {
+                    self.final_fuser = Some(*h);
+                }
+            }
+        }
+        let accuracy = &mut self.accuracy;
+        self.join
+            .push(batch.samples, batch.attitudes, &mut |j| accuracy.push(&j));
+    }
+
+    /// The summary, once every batch was pushed; `rec` describes the file.
+    pub fn finish(mut self, rec: &Recording) -> Summary {
+        let accuracy = &mut self.accuracy;
+        self.join.finish(&mut |j| accuracy.push(&j));
+        let us = |ns: u64| ns as f64 / 1000.0;
+        let (reader, fuser) = (self.final_reader, self.final_fuser);
+        Summary {
+            output: rec.path.display().to_string(),
+            samples_read: reader.map(|h| h.samples_out),
+            samples_fused: fuser.map(|h| h.samples_out),
+            fuser_input_gaps: fuser.map(|h| h.gaps),
+            fuser_rejected: fuser.map(|h| h.rejected),
+            imu_logged: StreamGaps::of(&self.imu),
+            attitude_logged: StreamGaps::of(&self.attitude),
+            latency: Latency {
+                p50_us: us(self.latency.percentile(50.0)),
+                p99_us: us(self.latency.percentile(99.0)),
+                max_us: us(self.latency.max()),
+            },
+            accuracy: self.accuracy.stats(),
+            yaw_observed: self.accuracy.heading_observed(),
+            complete: rec.complete,
+        }
+    }
+}
+
+/// Computes the summary of a recording read whole (its samples, attitudes and health).
+pub fn summarize_recording(rec: &Recording) -> Summary {
+    let mut b = SummaryBuilder::default();
+    b.push(Batch {
+        samples: rec.samples.clone(),
+        attitudes: rec.attitudes.clone(),
+        health: rec.health.clone(),
+    });
+    b.finish(rec)
+}
+
+/// Streams the recording (or its parts) at `path` into a summary, in bounded memory; also
+/// returns what describes the file (its damage, say).
+pub fn summarize_file(
+    path: &std::path::Path,
+) -> Result<(Summary, Recording), recording::ReadError> {
+    let mut b = SummaryBuilder::default();
+    let rec = recording::split::visit_recording_or_parts(
+        path,
+        recording::ReadOptions::default(),
+        &mut |batch| {
+            b.push(batch);
+            std::ops::ControlFlow::Continue(())
+        },
+    )?;
+    let summary = b.finish(&rec);
+    Ok((summary, rec))
 }
 
 /// The summary for people.
@@ -312,6 +462,14 @@ mod tests {
         }
     }
 
+    fn run(samples: &[ImuSample], attitudes: &[Attitude]) -> AccuracyRun {
+        let mut join = Join::new(MatchBy::Seq);
+        let mut acc = AccuracyRun::new(None);
+        join.push(samples.to_vec(), attitudes.to_vec(), &mut |j| acc.push(&j));
+        join.finish(&mut |j| acc.push(&j));
+        acc
+    }
+
     #[test]
     fn an_all_zero_or_nan_reference_is_no_truth_to_score_against() {
         let attitudes: Vec<Attitude> = (0..4)
@@ -321,15 +479,36 @@ mod tests {
             })
             .collect();
         let zero = [sample(0, [0.0; 4]), sample(1, [f64::NAN, 0.0, 0.0, 0.0])];
-        assert!(AccuracySeries::compute(&zero, &attitudes, MatchBy::Seq).is_none());
+        assert!(run(&zero, &attitudes).stats().is_none());
         let mixed = [
             sample(0, [0.0; 4]),
             sample(1, [1.0, 0.0, 0.0, 0.0]),
             sample(2, [f64::NAN; 4]),
             sample(3, [1.0, 0.0, 0.0, 0.0]),
         ];
-        let series = AccuracySeries::compute(&mixed, &attitudes, MatchBy::Seq).unwrap();
-        assert_eq!(series.filter.len(), 2);
-        assert_eq!(series.unmatched, 2);
+        let acc = run(&mixed, &attitudes);
+        assert_eq!(acc.filter.len(), 2);
+        assert_eq!(acc.unmatched, 2);
+    }
+
+    #[test]
+    fn latency_percentiles_from_the_histogram_are_within_a_percent_of_the_exact_ones() {
+        let mut h = LatencyHistogram::default();
+        let mut exact: Vec<u64> = (0..100_000u64)
+            .map(|i| 20_000 + (i * 7919) % 300_000 + (i % 97) * 1000)
+            .collect();
+        for &v in &exact {
+            h.push(v);
+        }
+        let s = shared::latency::summarize(&mut exact);
+        for (p, want) in [(50.0, s.p50_ns), (99.0, s.p99_ns)] {
+            let got = h.percentile(p);
+            assert!(got <= want && got as f64 >= want as f64 * 0.992, "{p}: {got} {want}");
+        }
+        assert_eq!(h.max(), s.max_ns);
+        assert_eq!(LatencyHistogram::default().percentile(50.0), 0);
+        let mut small = LatencyHistogram::default();
+        small.push(5);
+        assert_eq!(small.percentile(99.0), 5);
     }
 }

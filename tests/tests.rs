@@ -1,6 +1,8 @@
 //! Integration tests: each starts the real `attitude` binary as processes, with its own
 //! iceoryx2 prefix and temporary directory, and reads the real MCAP files back.
 
+mod compact;
+mod damage;
 mod mti;
 mod offline;
 mod pipeline;

@@ -397,6 +397,16 @@ fn covariance(valid: bool) -> [f64; 9] {
 
 /// Encodes one sample into every channel it belongs on.
 pub fn encode_imu(s: &ImuSample) -> Result<ImuMessages, CdrError> {
+    Ok(ImuMessages {
+        imu: encode_imu_data(s)?,
+        reference: encode_imu_reference(s)?,
+        mag: encode_imu_mag(s)?,
+        sample: encode_imu_sample(s)?,
+    })
+}
+
+/// The `sensor_msgs/msg/Imu` of `/imu/data`.
+pub fn encode_imu_data(s: &ImuSample) -> Result<Vec<u8>, CdrError> {
     let imu = ImuMsg {
         header: Header::new(s.t_device_ns, IMU_FRAME),
         orientation: Quaternion::from_wxyz([1.0, 0.0, 0.0, 0.0]),
@@ -406,35 +416,41 @@ pub fn encode_imu(s: &ImuSample) -> Result<ImuMessages, CdrError> {
         linear_acceleration: Vector3::from_array(s.acc_mps2),
         linear_acceleration_covariance: covariance(s.has(SampleFlags::ACC)),
     };
-    let reference = if s.has(SampleFlags::REFERENCE) {
-        let msg = QuaternionStampedMsg {
-            header: Header::new(s.t_device_ns, WORLD_FRAME),
-            quaternion: Quaternion::from_wxyz(s.reference_q),
-        };
-        Some(encode("geometry_msgs/msg/QuaternionStamped", &msg)?)
-    } else {
-        None
+    encode("sensor_msgs/msg/Imu", &imu)
+}
+
+/// The `geometry_msgs/msg/QuaternionStamped` of `/imu/reference`, when the REFERENCE flag is set.
+pub fn encode_imu_reference(s: &ImuSample) -> Result<Option<Vec<u8>>, CdrError> {
+    if !s.has(SampleFlags::REFERENCE) {
+        return Ok(None);
+    }
+    let msg = QuaternionStampedMsg {
+        header: Header::new(s.t_device_ns, WORLD_FRAME),
+        quaternion: Quaternion::from_wxyz(s.reference_q),
     };
-    let mag = if s.has(SampleFlags::MAG) {
-        let msg = MagneticFieldMsg {
-            header: Header::new(s.t_device_ns, IMU_FRAME),
-            magnetic_field: Vector3::from_array(s.mag_au),
-            magnetic_field_covariance: [0.0; 9],
-        };
-        Some(encode("sensor_msgs/msg/MagneticField", &msg)?)
-    } else {
-        None
+    encode("geometry_msgs/msg/QuaternionStamped", &msg).map(Some)
+}
+
+/// The `sensor_msgs/msg/MagneticField` of `/imu/mag`, when the MAG flag is set.
+pub fn encode_imu_mag(s: &ImuSample) -> Result<Option<Vec<u8>>, CdrError> {
+    if !s.has(SampleFlags::MAG) {
+        return Ok(None);
+    }
+    let msg = MagneticFieldMsg {
+        header: Header::new(s.t_device_ns, IMU_FRAME),
+        magnetic_field: Vector3::from_array(s.mag_au),
+        magnetic_field_covariance: [0.0; 9],
     };
+    encode("sensor_msgs/msg/MagneticField", &msg).map(Some)
+}
+
+/// The `attitude_msgs/msg/ImuSample` of `/imu/sample`.
+pub fn encode_imu_sample(s: &ImuSample) -> Result<Vec<u8>, CdrError> {
     let sample = ImuSampleMsg {
         header: Header::new(s.t_device_ns, IMU_FRAME),
         sample: *s,
     };
-    Ok(ImuMessages {
-        imu: encode("sensor_msgs/msg/Imu", &imu)?,
-        reference,
-        mag,
-        sample: encode("attitude_msgs/msg/ImuSample", &sample)?,
-    })
+    encode("attitude_msgs/msg/ImuSample", &sample)
 }
 
 /// Decodes an `attitude_msgs/msg/ImuSample` back into the exact sample.
@@ -526,18 +542,36 @@ pub struct AttitudeMessages {
 
 /// Encodes one attitude into its three channels.
 pub fn encode_attitude(a: &Attitude) -> Result<AttitudeMessages, CdrError> {
-    let q = Quaternion::from_wxyz(a.q);
+    Ok(AttitudeMessages {
+        quaternion: encode_attitude_quaternion(a)?,
+        pose: encode_attitude_pose(a)?,
+        detail: encode_attitude_detail(a)?,
+    })
+}
+
+/// The `geometry_msgs/msg/QuaternionStamped` of `/attitude`.
+pub fn encode_attitude_quaternion(a: &Attitude) -> Result<Vec<u8>, CdrError> {
     let quaternion = QuaternionStampedMsg {
         header: Header::new(a.t_device_ns, WORLD_FRAME),
-        quaternion: q,
+        quaternion: Quaternion::from_wxyz(a.q),
     };
+    encode("geometry_msgs/msg/QuaternionStamped", &quaternion)
+}
+
+/// The `geometry_msgs/msg/PoseStamped` of `/attitude/pose`.
+pub fn encode_attitude_pose(a: &Attitude) -> Result<Vec<u8>, CdrError> {
     let pose = PoseStampedMsg {
         header: Header::new(a.t_device_ns, WORLD_FRAME),
         pose: Pose {
             position: Vector3::from_array([0.0; 3]),
-            orientation: q,
+            orientation: Quaternion::from_wxyz(a.q),
         },
     };
+    encode("geometry_msgs/msg/PoseStamped", &pose)
+}
+
+/// The `attitude_msgs/msg/AttitudeDetail` of `/attitude/detail`.
+pub fn encode_attitude_detail(a: &Attitude) -> Result<Vec<u8>, CdrError> {
     let detail = AttitudeDetailMsg {
         header: Header::new(a.t_device_ns, WORLD_FRAME),
         seq: a.seq,
@@ -556,11 +590,7 @@ pub fn encode_attitude(a: &Attitude) -> Result<AttitudeMessages, CdrError> {
         t_host_publish_ns: a.t_host_publish_ns,
         vibration_mps2: a.vibration_mps2,
     };
-    Ok(AttitudeMessages {
-        quaternion: encode("geometry_msgs/msg/QuaternionStamped", &quaternion)?,
-        pose: encode("geometry_msgs/msg/PoseStamped", &pose)?,
-        detail: encode("attitude_msgs/msg/AttitudeDetail", &detail)?,
-    })
+    encode("attitude_msgs/msg/AttitudeDetail", &detail)
 }
 
 /// Decodes an `attitude_msgs/msg/AttitudeDetail` back into the exact attitude.

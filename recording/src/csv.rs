@@ -43,6 +43,7 @@ use shared::{Attitude, ImuSample, SampleFlags};
 use std::collections::HashMap;
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Write};
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 /// What can go wrong reading or writing CSV.
@@ -125,6 +126,37 @@ pub fn read_csv(path: &Path) -> Result<CsvData, CsvError> {
 
 /// Reads CSV from `input`; `path` only names it in errors.
 pub fn read_csv_from<R: Read>(input: R, path: &Path) -> Result<CsvData, CsvError> {
+    let mut data = CsvData::default();
+    visit_csv_from(input, path, usize::MAX, &mut |samples, attitudes| {
+        data.samples.extend(samples);
+        data.attitudes.extend(attitudes);
+        ControlFlow::Continue(())
+    })?;
+    Ok(data)
+}
+
+/// Reads `path` as [`read_csv`] does, but streamed: the samples and attitudes of every `rows`
+/// rows go to `sink`, in order, so the memory does not grow with the file; `Break` stops.
+/// Returns the rows read.
+pub fn visit_csv(path: &Path, rows: usize, sink: CsvSink<'_>) -> Result<u64, CsvError> {
+    let file = File::open(path).map_err(|source| CsvError::Io {
+        op: "open",
+        path: path.to_owned(),
+        source,
+    })?;
+    visit_csv_from(BufReader::with_capacity(1 << 20, file), path, rows, sink)
+}
+
+/// Where [`visit_csv`] hands its rows: samples and attitudes of a batch of rows.
+pub type CsvSink<'a> = &'a mut dyn FnMut(Vec<ImuSample>, Vec<Attitude>) -> ControlFlow<()>;
+
+/// As [`visit_csv`], from `input`; `path` only names it in errors.
+pub fn visit_csv_from<R: Read>(
+    input: R,
+    path: &Path,
+    rows: usize,
+    sink: CsvSink<'_>,
+) -> Result<u64, CsvError> {
     let format = |source| CsvError::Format {
         path: path.to_owned(),
         source,
@@ -144,6 +176,7 @@ pub fn read_csv_from<R: Read>(input: R, path: &Path) -> Result<CsvData, CsvError
     let mut data = CsvData::default();
     let mut record = csv::StringRecord::new();
     let mut index: u64 = 0;
+    let mut in_batch = 0usize;
     while reader.read_record(&mut record).map_err(format)? {
         let line = record.position().map_or(index + 2, |p| p.line());
         let row = Row {
@@ -153,6 +186,14 @@ pub fn read_csv_from<R: Read>(input: R, path: &Path) -> Result<CsvData, CsvError
         };
         columns.parse(&row, index, &mut data)?;
         index += 1;
+        in_batch += 1;
+        if in_batch >= rows {
+            in_batch = 0;
+            let batch = std::mem::take(&mut data);
+            if sink(batch.samples, batch.attitudes).is_break() {
+                return Ok(index);
+            }
+        }
     }
     if index == 0 {
         return Err(CsvError::Empty {
@@ -160,7 +201,10 @@ pub fn read_csv_from<R: Read>(input: R, path: &Path) -> Result<CsvData, CsvError
             what: "the file has a header but no data rows",
         });
     }
-    Ok(data)
+    if !(data.samples.is_empty() && data.attitudes.is_empty()) {
+        let _ = sink(data.samples, data.attitudes);
+    }
+    Ok(index)
 }
 
 /// Column indexes of one header.
@@ -560,70 +604,140 @@ pub fn write_samples_csv(
     samples: &[ImuSample],
     estimate: &dyn Fn(&ImuSample) -> Option<Attitude>,
 ) -> Result<(), CsvError> {
-    let any = |flag| samples.iter().any(|s| s.has(flag));
-    let (mag, reference) = (any(SampleFlags::MAG), any(SampleFlags::REFERENCE));
-    let (temperature, status) = (any(SampleFlags::TEMPERATURE), any(SampleFlags::STATUS));
-    let with_estimate = samples.iter().any(|s| estimate(s).is_some());
-    let mut header: Vec<&str> = vec!["seq", "t_ns", "t_s", "t_host_ns"];
-    header.extend(GYR);
-    header.extend(ACC);
-    if mag {
-        header.extend(MAG);
-    }
-    if reference {
-        header.extend(Q);
-    }
-    if temperature {
-        header.push("temperature_c");
-    }
-    if status {
-        header.push("status_word");
-    }
-    if with_estimate {
-        header.extend(EST_Q);
-        header.extend(EST_RPY_DEG);
-        header.extend(EST_BIAS);
-        header.push("est_status");
-    }
-    let mut w = create_with_header(path, &header)?;
-    let mut row = RowWriter {
-        w: &mut w,
-        path,
-        float: ryu::Buffer::new(),
-        int: itoa::Buffer::new(),
-    };
+    let mut columns = SampleColumns::default();
     for s in samples {
+        columns.include(s);
+    }
+    columns.estimate = samples.iter().any(|s| estimate(s).is_some());
+    let mut w = SamplesCsvWriter::create(path, columns)?;
+    for s in samples {
+        w.write(s, estimate(s).as_ref())?;
+    }
+    w.finish()
+}
+
+/// Which optional columns a sample file has.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SampleColumns {
+    /// `mag_x mag_y mag_z`.
+    pub mag: bool,
+    /// `q_w … q_z` (the reference).
+    pub reference: bool,
+    /// `temperature_c`.
+    pub temperature: bool,
+    /// `status_word`.
+    pub status: bool,
+    /// The `est_…` columns.
+    pub estimate: bool,
+}
+
+impl SampleColumns {
+    /// Adds the columns sample `s` needs.
+    pub fn include(&mut self, s: &ImuSample) {
+        self.mag |= s.has(SampleFlags::MAG);
+        self.reference |= s.has(SampleFlags::REFERENCE);
+        self.temperature |= s.has(SampleFlags::TEMPERATURE);
+        self.status |= s.has(SampleFlags::STATUS);
+    }
+}
+
+/// Writes a sample file as [`write_samples_csv`] does, a row at a time, with the columns
+/// decided up front (so a long recording is exported in bounded memory).
+pub struct SamplesCsvWriter {
+    w: CsvWriter,
+    path: PathBuf,
+    columns: SampleColumns,
+    float: ryu::Buffer,
+    int: itoa::Buffer,
+}
+
+impl std::fmt::Debug for SamplesCsvWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SamplesCsvWriter")
+            .field("path", &self.path)
+            .finish_non_exhaustive()
+    }
+}
+
+impl SamplesCsvWriter {
+    /// Creates (or truncates) `path` and writes the header row of `columns`.
+    pub fn create(path: &Path, columns: SampleColumns) -> Result<Self, CsvError> {
+        let mut header: Vec<&str> = vec!["seq", "t_ns", "t_s", "t_host_ns"];
+        header.extend(GYR);
+        header.extend(ACC);
+        if columns.mag {
+            header.extend(MAG);
+        }
+        if columns.reference {
+            header.extend(Q);
+        }
+        if columns.temperature {
+            header.push("temperature_c");
+        }
+        if columns.status {
+            header.push("status_word");
+        }
+        if columns.estimate {
+            header.extend(EST_Q);
+            header.extend(EST_RPY_DEG);
+            header.extend(EST_BIAS);
+            header.push("est_status");
+        }
+        Ok(Self {
+            w: create_with_header(path, &header)?,
+            path: path.to_owned(),
+            columns,
+            float: ryu::Buffer::new(),
+            int: itoa::Buffer::new(),
+        })
+    }
+
+    /// Writes the row of sample `s`, with its estimate (when the file has estimate columns).
+    pub fn write(&mut self, s: &ImuSample, estimate: Option<&Attitude>) -> Result<(), CsvError> {
+        let c = self.columns;
+        let mut row = RowWriter {
+            w: &mut self.w,
+            path: &self.path,
+            float: std::mem::take(&mut self.float),
+            int: std::mem::take(&mut self.int),
+        };
         row.uint(s.seq)?;
         row.uint(s.t_device_ns)?;
         row.float(s.t_device_ns as f64 * 1e-9)?;
         row.uint(s.t_host_ns)?;
         row.floats(&s.gyro_radps)?;
         row.floats(&s.acc_mps2)?;
-        if mag {
+        if c.mag {
             row.floats_or_nan(s.has(SampleFlags::MAG), &s.mag_au)?;
         }
-        if reference {
+        if c.reference {
             row.floats_or_nan(s.has(SampleFlags::REFERENCE), &s.reference_q)?;
         }
-        if temperature {
+        if c.temperature {
             row.floats_or_nan(s.has(SampleFlags::TEMPERATURE), &[s.temperature_c])?;
         }
-        if status {
+        if c.status {
             if s.has(SampleFlags::STATUS) {
                 row.uint(s.status_word.into())?;
             } else {
                 row.empty(1)?;
             }
         }
-        if with_estimate {
-            match estimate(s) {
-                Some(a) => row.estimate(&a)?,
+        if c.estimate {
+            match estimate {
+                Some(a) => row.estimate(a)?,
                 None => row.empty(11)?,
             }
         }
         row.end()?;
+        (self.float, self.int) = (row.float, row.int);
+        Ok(())
     }
-    finish(w, path)
+
+    /// Writes what is buffered and closes the file.
+    pub fn finish(self) -> Result<(), CsvError> {
+        finish(self.w, &self.path)
+    }
 }
 
 /// Writes estimates only: `seq t_ns t_s q_w q_x q_y q_z roll_deg pitch_deg yaw_deg

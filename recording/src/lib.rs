@@ -19,7 +19,7 @@
 //!
 //! Modules: [`schemas`] (schema texts), [`cdr`] (encoding and decoding), [`writer`] (the
 //! [`Recorder`]), [`reader`] ([`read_recording`]), [`csv`] (samples and attitudes as CSV),
-//! [`split`] (recordings in parts), [`offline_writer`] (the faster writer of
+//! [`split`] (recordings in parts), [`stream`] (iterating in bounded memory), [`offline_writer`] (the faster writer of
 //! [`write_session`], for offline tools).
 
 pub mod cdr;
@@ -29,10 +29,14 @@ pub mod reader;
 pub mod schemas;
 mod session;
 pub mod split;
+pub mod stream;
 pub mod writer;
 
 pub use reader::{
-    read_metadata, read_recording, read_recording_streamed, read_recording_with, ReadError,
-    ReadOptions, Recording,
+    read_metadata, read_recording, read_recording_streamed, read_recording_visit,
+    read_recording_with, Batch, Damage, ReadError, ReadOptions, Recording,
 };
-pub use writer::{write_session, Channel, Recorder, RecorderOptions, RecorderStats, WriteError};
+pub use writer::{
+    write_session, Channel, ChannelPlan, Profile, Recorder, RecorderOptions, RecorderStats,
+    WriteError,
+};

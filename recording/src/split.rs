@@ -3,7 +3,9 @@
 //! runs on across parts, and nothing is lost at a boundary (the logger switches files between
 //! two drains of its queues).
 
-use crate::reader::{read_recording_with, ReadError, ReadOptions, Recording};
+use crate::reader::{
+    read_recording_visit, read_recording_with, BatchSink, ReadError, ReadOptions, Recording,
+};
 use std::path::{Path, PathBuf};
 
 /// The path of part `index` of a recording whose configured output is `output`.
@@ -59,7 +61,57 @@ pub fn read_recording_or_parts_with(
     Ok(all)
 }
 
+/// As [`read_recording_or_parts_with`], streamed (see [`read_recording_visit`]): the messages
+/// of every part go to `sink` in order, and the returned [`Recording`] joins what describes
+/// the parts. When `sink` returns `Break` no later part is read.
+pub fn visit_recording_or_parts(
+    output: &Path,
+    options: ReadOptions,
+    sink: BatchSink<'_>,
+) -> Result<Recording, ReadError> {
+    let parts = existing_parts(output);
+    if output.exists() || parts.is_empty() {
+        return read_recording_visit(output, options, sink);
+    }
+    let mut joined: Option<Recording> = None;
+    let mut stopped = false;
+    for path in &parts {
+        let part = read_recording_visit(path, options, &mut |batch| {
+            let flow = sink(batch);
+            stopped |= flow.is_break();
+            flow
+        })?;
+        match &mut joined {
+            None => joined = Some(part),
+            Some(all) => append(all, part),
+        }
+        if stopped {
+            break;
+        }
+    }
+    let mut all = joined.ok_or_else(|| ReadError::NotMcap {
+        path: output.to_owned(),
+        reason: "no part of it exists".to_owned(),
+    })?;
+    all.path = output.to_owned();
+    Ok(all)
+}
+
+/// The metadata of a recording that may be split (of its first part; see
+/// [`crate::read_metadata`]).
+pub fn read_metadata_or_parts(
+    output: &Path,
+) -> Result<std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>, ReadError>
+{
+    let parts = existing_parts(output);
+    match parts.first() {
+        Some(first) if !output.exists() => crate::read_metadata(first),
+        _ => crate::read_metadata(output),
+    }
+}
+
 fn append(all: &mut Recording, part: Recording) {
+    all.damage.extend(part.damage.iter().cloned());
     all.samples.extend(part.samples);
     all.attitudes.extend(part.attitudes);
     all.health.extend(part.health);

@@ -90,7 +90,9 @@ impl Channel {
         }
     }
 
-    /// The MCAP channel id both writers give it: its place in [`Channel::ALL`], from 1.
+    /// The MCAP channel id both writers give it in a recording of every channel
+    /// ([`ChannelPlan::everything`]): its place in [`Channel::ALL`], from 1. (A plan of fewer
+    /// channels numbers its channels from 1 in the same order.)
     pub fn id(self) -> u16 {
         self as u16 + 1
     }
@@ -119,9 +121,174 @@ impl Channel {
     }
 }
 
+/// A named choice of channels (`[logger] profile`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Profile {
+    /// What `verify`, `replay`, `export` and Foxglove need, once: `/imu/sample` and
+    /// `/attitude/detail` (every field, bit exact, at full rate: Foxglove plots any of them),
+    /// `/attitude/pose` at 50 Hz for Foxglove's 3D panel, and `/diagnostics`. The default.
+    #[default]
+    Compact,
+    /// Every channel at full rate, the standard ROS messages too (`/imu/data` as
+    /// `sensor_msgs/msg/Imu`, `/attitude`, `/attitude/pose`, `/imu/reference`, `/imu/mag`): for
+    /// tools that want standard messages at full rate. About three times the size.
+    Ros,
+}
+
+impl Profile {
+    /// The profile's name as the configuration spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Profile::Compact => "compact",
+            Profile::Ros => "ros",
+        }
+    }
+
+    /// The profile called `name`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "compact" => Some(Profile::Compact),
+            "ros" => Some(Profile::Ros),
+            _ => None,
+        }
+    }
+
+    /// Its channel plan.
+    pub fn plan(self) -> ChannelPlan {
+        match self {
+            Profile::Compact => ChannelPlan {
+                channels: vec![
+                    Channel::ImuSample,
+                    Channel::AttitudePose,
+                    Channel::AttitudeDetail,
+                    Channel::Diagnostics,
+                ],
+                pose_interval_ns: COMPACT_POSE_INTERVAL_NS,
+            },
+            Profile::Ros => ChannelPlan::everything(),
+        }
+    }
+}
+
+/// The pose rate of the compact profile: 50 Hz, plenty for a 3D view.
+pub const COMPACT_POSE_INTERVAL_NS: u64 = 20_000_000;
+
+/// Which channels a recording carries, and how often the pose.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ChannelPlan {
+    /// The channels written, in [`Channel::ALL`] order.
+    pub channels: Vec<Channel>,
+    /// Least device time between two `/attitude/pose` messages, ns; 0: every attitude.
+    pub pose_interval_ns: u64,
+}
+
+impl Default for ChannelPlan {
+    fn default() -> Self {
+        Profile::default().plan()
+    }
+}
+
+impl ChannelPlan {
+    /// Every channel at full rate (the recordings written before profiles existed).
+    pub fn everything() -> Self {
+        Self {
+            channels: Channel::ALL.to_vec(),
+            pose_interval_ns: 0,
+        }
+    }
+
+    /// The channels of `topics` (each a topic of [`Channel::ALL`]), at full rate; the name
+    /// of the first unknown topic otherwise.
+    pub fn of_topics<S: AsRef<str>>(topics: &[S]) -> Result<Self, String> {
+        let mut channels = Vec::new();
+        for t in topics {
+            let c = Channel::from_topic(t.as_ref()).ok_or_else(|| t.as_ref().to_owned())?;
+            if !channels.contains(&c) {
+                channels.push(c);
+            }
+        }
+        channels.sort();
+        Ok(Self {
+            channels,
+            pose_interval_ns: 0,
+        })
+    }
+
+    /// Whether `channel` is written.
+    pub fn has(&self, channel: Channel) -> bool {
+        self.channels.contains(&channel)
+    }
+
+    /// The topics, comma-separated (for the session metadata).
+    pub fn topics(&self) -> String {
+        self.channels
+            .iter()
+            .map(|c| c.topic())
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+
+    /// The session metadata entries saying what this plan records.
+    pub fn metadata(&self) -> BTreeMap<String, String> {
+        let mut m = BTreeMap::new();
+        m.insert("topics".to_owned(), self.topics());
+        let rate = if self.pose_interval_ns == 0 {
+            "every attitude".to_owned()
+        } else {
+            format!("{}", 1e9 / self.pose_interval_ns as f64)
+        };
+        if self.has(Channel::AttitudePose) {
+            m.insert("pose_rate_hz".to_owned(), rate);
+        }
+        m
+    }
+}
+
+/// A [`ChannelPlan`] in use: which channels, and when the last pose was written.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct PlanState {
+    mask: u16,
+    pose_interval_ns: u64,
+    last_pose_ns: Option<u64>,
+}
+
+impl PlanState {
+    pub(crate) fn new(plan: &ChannelPlan) -> Self {
+        Self {
+            mask: plan.channels.iter().fold(0, |m, c| m | 1 << (*c as u16)),
+            pose_interval_ns: plan.pose_interval_ns,
+            last_pose_ns: None,
+        }
+    }
+
+    #[inline]
+    pub(crate) fn has(&self, channel: Channel) -> bool {
+        self.mask & (1 << (channel as u16)) != 0
+    }
+
+    /// Whether the pose of the attitude at device time `t_ns` is written (and, if so, notes it).
+    fn pose_due(&mut self, t_ns: u64) -> bool {
+        if !self.has(Channel::AttitudePose) {
+            return false;
+        }
+        let due = match self.last_pose_ns {
+            None => true,
+            // Device time going back (a new session) restarts the rate limit.
+            Some(last) => t_ns < last || t_ns - last >= self.pose_interval_ns,
+        };
+        if due {
+            self.last_pose_ns = Some(t_ns);
+        }
+        due
+    }
+}
+
 /// How the recorder writes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RecorderOptions {
+    /// Which channels, and the pose rate. Default: [`Profile::Compact`].
+    pub plan: ChannelPlan,
     /// Close the open chunk once it spans this much log time, ns. Default 1 s.
     pub chunk_duration_ns: u64,
     /// Close the open chunk once its messages hold this many uncompressed bytes. Default 1 MiB.
@@ -146,6 +313,7 @@ impl Default for RecorderOptions {
             overwrite: true,
             sync_each_chunk: true,
             hardware_id: String::new(),
+            plan: ChannelPlan::default(),
         }
     }
 }
@@ -250,6 +418,7 @@ pub struct Recorder {
     chunk_bytes: u64,
     last_health: BTreeMap<(u32, u32), Health>,
     stats: RecorderStats,
+    plan: PlanState,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -278,33 +447,67 @@ pub(crate) trait MessageSink {
     fn close_chunk_if_due(&mut self, now_ns: u64) -> Result<bool, WriteError>;
     /// The error for a message of `topic` that does not encode.
     fn encode_error(&self, topic: &'static str, source: CdrError) -> WriteError;
+    /// The channel plan in use.
+    fn plan_state(&mut self) -> &mut PlanState;
 
-    /// One sample on `/imu/data`, `/imu/sample` and, as its flags say, `/imu/reference` and
-    /// `/imu/mag`.
+    /// One sample on the channels of the plan among `/imu/data`, `/imu/sample` and, as its
+    /// flags say, `/imu/reference` and `/imu/mag` (only those are encoded).
     fn put_imu(&mut self, s: &ImuSample, log_time_ns: u64) -> Result<(), WriteError> {
-        let msgs = cdr::encode_imu(s).map_err(|e| self.encode_error("/imu/sample", e))?;
         let seq = s.seq as u32;
         let t = s.t_device_ns;
-        self.put(Channel::ImuData, seq, log_time_ns, t, &msgs.imu)?;
-        self.put(Channel::ImuSample, seq, log_time_ns, t, &msgs.sample)?;
-        if let Some(r) = &msgs.reference {
-            self.put(Channel::ImuReference, seq, log_time_ns, t, r)?;
+        let plan = self.plan_state().clone();
+        let enc = |r: Result<Vec<u8>, CdrError>, sink: &Self, topic| {
+            r.map_err(|e| sink.encode_error(topic, e))
+        };
+        if plan.has(Channel::ImuData) {
+            let m = enc(cdr::encode_imu_data(s), self, "/imu/data")?;
+            self.put(Channel::ImuData, seq, log_time_ns, t, &m)?;
         }
-        if let Some(m) = &msgs.mag {
-            self.put(Channel::ImuMag, seq, log_time_ns, t, m)?;
+        if plan.has(Channel::ImuSample) {
+            let m = enc(cdr::encode_imu_sample(s), self, "/imu/sample")?;
+            self.put(Channel::ImuSample, seq, log_time_ns, t, &m)?;
+        }
+        if plan.has(Channel::ImuReference) {
+            let r = cdr::encode_imu_reference(s).map_err(|e| self.encode_error("/imu/reference", e))?;
+            if let Some(r) = &r {
+                self.put(Channel::ImuReference, seq, log_time_ns, t, r)?;
+            }
+        }
+        if plan.has(Channel::ImuMag) {
+            let m = cdr::encode_imu_mag(s).map_err(|e| self.encode_error("/imu/mag", e))?;
+            if let Some(m) = &m {
+                self.put(Channel::ImuMag, seq, log_time_ns, t, m)?;
+            }
         }
         self.close_chunk_if_due(log_time_ns)?;
         Ok(())
     }
 
-    /// One attitude on `/attitude`, `/attitude/pose` and `/attitude/detail`.
+    /// One attitude on the channels of the plan among `/attitude`, `/attitude/pose` (at its
+    /// rate) and `/attitude/detail`.
     fn put_attitude(&mut self, a: &Attitude, log_time_ns: u64) -> Result<(), WriteError> {
-        let msgs = cdr::encode_attitude(a).map_err(|e| self.encode_error("/attitude/detail", e))?;
         let seq = a.seq as u32;
         let t = a.t_device_ns;
-        self.put(Channel::Attitude, seq, log_time_ns, t, &msgs.quaternion)?;
-        self.put(Channel::AttitudePose, seq, log_time_ns, t, &msgs.pose)?;
-        self.put(Channel::AttitudeDetail, seq, log_time_ns, t, &msgs.detail)?;
+        let (quaternion, detail) = {
+            let plan = self.plan_state();
+            (plan.has(Channel::Attitude), plan.has(Channel::AttitudeDetail))
+        };
+        let pose = self.plan_state().pose_due(t);
+        let enc = |r: Result<Vec<u8>, CdrError>, sink: &Self, topic| {
+            r.map_err(|e| sink.encode_error(topic, e))
+        };
+        if quaternion {
+            let m = enc(cdr::encode_attitude_quaternion(a), self, "/attitude")?;
+            self.put(Channel::Attitude, seq, log_time_ns, t, &m)?;
+        }
+        if pose {
+            let m = enc(cdr::encode_attitude_pose(a), self, "/attitude/pose")?;
+            self.put(Channel::AttitudePose, seq, log_time_ns, t, &m)?;
+        }
+        if detail {
+            let m = enc(cdr::encode_attitude_detail(a), self, "/attitude/detail")?;
+            self.put(Channel::AttitudeDetail, seq, log_time_ns, t, &m)?;
+        }
         self.close_chunk_if_due(log_time_ns)?;
         Ok(())
     }
@@ -404,7 +607,7 @@ impl Recorder {
             .create(BufWriter::with_capacity(256 * 1024, file))
             .map_err(mcap_err("create"))?;
         let mut channels = BTreeMap::new();
-        for channel in Channel::ALL {
+        for channel in options.plan.channels.iter().copied() {
             let schema = channel.schema();
             let schema_id = writer
                 .add_schema(schema.name(), SCHEMA_ENCODING, schema.text().as_bytes())
@@ -429,6 +632,7 @@ impl Recorder {
             chunk_start_ns: None,
             chunk_bytes: 0,
             last_health: BTreeMap::new(),
+            plan: PlanState::new(&options.plan),
             // Schemas and channels went into a first chunk of their own.
             stats: RecorderStats {
                 chunks: 1,
@@ -486,6 +690,9 @@ impl Recorder {
     /// Writes one health report on `/diagnostics` (WARN when its process's gaps or checksum
     /// errors grew since its previous report).
     pub fn write_health(&mut self, h: &Health, log_time_ns: u64) -> Result<(), WriteError> {
+        if !self.plan.has(Channel::Diagnostics) {
+            return Ok(());
+        }
         let key = (h.role, h.pid);
         let bytes = cdr::encode_health(h, self.last_health.get(&key), &self.options.hardware_id)
             .map_err(self.encode_err("/diagnostics"))?;
@@ -643,6 +850,10 @@ impl MessageSink for Recorder {
 
     fn encode_error(&self, topic: &'static str, source: CdrError) -> WriteError {
         self.encode_err(topic)(source)
+    }
+
+    fn plan_state(&mut self) -> &mut PlanState {
+        &mut self.plan
     }
 }
 

@@ -294,3 +294,44 @@ fn python_mcap_ros2_reads_the_offline_writer_output_as_the_mcap_crate_writer_out
         3000 * 5 + 1500 + 1000
     );
 }
+
+#[test]
+fn python_mcap_ros2_decodes_every_channel_of_a_default_compact_recording() {
+    let Some(python) =
+        reader_or_skip("python_mcap_ros2_decodes_every_channel_of_a_default_compact_recording")
+    else {
+        return;
+    };
+    // GIVEN a recording with the default (compact) channels, 1200 samples 2.5 ms apart
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("compact.mcap");
+    let w = write_synthetic(&path, 1200, 2_500_000, &compact_options(), true);
+
+    // WHEN Python decodes every message with the schemas stored in the file
+    let py = python_summary(python, &path);
+
+    // THEN it decodes every message of the four channels, and no other channel is there
+    let counts: std::collections::BTreeMap<String, u64> =
+        serde_json::from_value(py["counts"].clone()).unwrap();
+    assert_eq!(counts["/diagnostics"], w.counts["/diagnostics"]);
+    assert_eq!(
+        py["statistics_message_count"].as_u64().unwrap(),
+        counts.values().sum::<u64>(),
+        "every message of every channel decoded"
+    );
+    let topics: Vec<&str> = counts.keys().map(String::as_str).collect();
+    assert_eq!(
+        topics,
+        ["/attitude/detail", "/attitude/pose", "/diagnostics", "/imu/sample"]
+    );
+    // AND the full-fidelity channels are at full rate, the pose at 50 Hz (every 20 ms of
+    // device time: 3 s of samples give 150 poses)
+    assert_eq!(counts["/imu/sample"], 1200);
+    assert_eq!(counts["/attitude/detail"], 1200);
+    assert_eq!(counts["/attitude/pose"], 150);
+    let a0 = &w.attitudes[0];
+    let pose = &py["first"]["/attitude/pose"]["msg"];
+    assert_eq!(f(&pose["pose"]["orientation"]["w"]), a0.q[0]);
+    let d = &py["last"]["/attitude/detail"]["msg"];
+    assert_eq!(f(&d["yaw_rad"]), w.attitudes.last().unwrap().rpy_rad[2]);
+}

@@ -1,14 +1,25 @@
-//! `attitude import csv FILE -o session.mcap` and `attitude export FILE.mcap -o FILE.csv`.
+//! `attitude import csv FILE -o session.mcap` and `attitude export FILE.mcap -o FILE.csv|.mcap`.
 //!
 //! An import makes a recording of the CSV's samples (and of its `est_…` estimates, if any); an
 //! export writes one row per sample with the input columns and, where an attitude was recorded
-//! for it, the estimate columns, so the CSV can be fused or imported again.
+//! for it, the estimate columns, so the CSV can be fused or imported again. An export to
+//! `.mcap` writes every channel at full rate (the `ros` profile: `/imu/data` as
+//! `sensor_msgs/msg/Imu`, `/attitude`, `/attitude/pose`, …) from a compact recording.
+//!
+//! Both stream in bounded memory. A CSV export reads the recording twice: once for the columns
+//! its header needs (which optional fields any sample has), once for the rows.
 
 use super::fuse::{offline_options, refuse_overwriting_input};
-use super::{load, truncation_note, Format};
+use super::output::Pending;
+use super::{input_metadata, report_input, stream_input, Format};
 use anyhow::{bail, Context, Result};
-use shared::Attitude;
-use std::collections::{BTreeMap, HashMap};
+use recording::csv::{SampleColumns, SamplesCsvWriter};
+use recording::offline_writer::OfflineWriter;
+use recording::stream::{Join, Joined, MatchBy};
+use recording::{ChannelPlan, ReadOptions};
+use shared::{Attitude, ImuSample};
+use std::collections::BTreeMap;
+use std::ops::ControlFlow;
 use std::path::Path;
 
 /// Runs `attitude import csv`.
@@ -20,13 +31,6 @@ pub fn import_csv(input: &Path, output: &Path) -> Result<()> {
         );
     }
     refuse_overwriting_input(input, output)?;
-    let data = recording::csv::read_csv(input)?;
-    if data.samples.is_empty() {
-        bail!(
-            "{} has no IMU samples (no gyr_*/acc_* columns): nothing to import",
-            input.display()
-        );
-    }
     let session: BTreeMap<String, String> = [
         ("tool", "attitude import csv".to_owned()),
         ("version", env!("CARGO_PKG_VERSION").to_owned()),
@@ -35,49 +39,197 @@ pub fn import_csv(input: &Path, output: &Path) -> Result<()> {
     .into_iter()
     .map(|(k, v)| (k.to_owned(), v))
     .collect();
-    recording::write_session(
-        output,
-        &offline_options(),
-        &[("session", session)],
-        &data.samples,
-        &data.attitudes,
-    )
-    .with_context(|| format!("cannot write {}", output.display()))?;
+    let pending = Pending::new(output);
+    let mut w = OfflineWriter::create(pending.path(), &offline_options())
+        .with_context(|| format!("cannot write {}", output.display()))?;
+    w.write_metadata("session", &session)?;
+    let (mut samples, mut estimates) = (0u64, 0u64);
+    let mut failed = None;
+    recording::csv::visit_csv(input, 4096, &mut |batch, attitudes| {
+        samples += batch.len() as u64;
+        estimates += attitudes.len() as u64;
+        match write_in_file_order(&mut w, &batch, &attitudes) {
+            Ok(()) => ControlFlow::Continue(()),
+            Err(e) => {
+                failed = Some(e);
+                ControlFlow::Break(())
+            }
+        }
+    })?;
+    if let Some(e) = failed {
+        return Err(e).with_context(|| format!("cannot write {}", output.display()));
+    }
+    if samples == 0 {
+        bail!(
+            "{} has no IMU samples (no gyr_*/acc_* columns): nothing to import",
+            input.display()
+        );
+    }
+    w.finish()
+        .with_context(|| format!("cannot write {}", output.display()))?;
+    pending.commit()?;
     println!(
-        "imported {} samples and {} estimates from {} → {}",
-        data.samples.len(),
-        data.attitudes.len(),
+        "imported {samples} samples and {estimates} estimates from {} → {}",
         input.display(),
         output.display()
     );
     Ok(())
 }
 
-/// Runs `attitude export`.
-pub fn export(input: &Path, output: &Path) -> Result<()> {
-    if Format::of(output)? != Format::Csv {
+/// Writes each sample followed by the attitudes of its `seq`, then any attitudes left over,
+/// logged at their device times (as `recording::write_session` orders a session).
+fn write_in_file_order(
+    w: &mut OfflineWriter,
+    samples: &[ImuSample],
+    attitudes: &[Attitude],
+) -> Result<(), recording::WriteError> {
+    let mut next = attitudes.iter().peekable();
+    for s in samples {
+        w.write_imu(s, s.t_device_ns)?;
+        while let Some(a) = next.next_if(|a| a.seq == s.seq) {
+            w.write_attitude(a, a.t_device_ns)?;
+        }
+    }
+    next.try_for_each(|a| w.write_attitude(a, a.t_device_ns))
+}
+
+/// Runs `attitude export`; `allow_damaged` accepts an input with damaged chunks.
+pub fn export(input: &Path, output: &Path, allow_damaged: bool) -> Result<()> {
+    let format = Format::of(output)?;
+    if Format::of(input)? != Format::Mcap {
         bail!(
-            "the output of an export must be a .csv file, not {}",
-            output.display()
+            "the input of an export must be an .mcap recording, not {}",
+            input.display()
         );
     }
     refuse_overwriting_input(input, output)?;
-    let rec = load(input)?;
-    if let Some(note) = truncation_note(&rec) {
-        eprintln!("note: {note}");
+    match format {
+        Format::Csv => export_csv(input, output, allow_damaged),
+        Format::Mcap => export_mcap(input, output, allow_damaged),
     }
-    if rec.samples.is_empty() {
+}
+
+/// The first pass of a CSV export: the columns the samples need, and whether there are
+/// estimates; fails on a damaged input (unless allowed) before anything is written.
+fn columns_of(input: &Path, allow_damaged: bool) -> Result<SampleColumns> {
+    let mut columns = SampleColumns::default();
+    let mut samples = 0u64;
+    let rec = stream_input(input, ReadOptions { attitudes: false }, &mut |b| {
+        samples += b.samples.len() as u64;
+        b.samples.iter().for_each(|s| columns.include(s));
+        ControlFlow::Continue(())
+    })?;
+    report_input(&rec, allow_damaged)?;
+    if samples == 0 {
         bail!("{} has no IMU samples to export", input.display());
     }
-    let by_seq: HashMap<u64, Attitude> = rec.attitudes.iter().map(|a| (a.seq, *a)).collect();
-    recording::csv::write_samples_csv(output, &rec.samples, &|s| by_seq.get(&s.seq).copied())?;
+    columns.estimate = rec
+        .counts
+        .get(recording::Channel::AttitudeDetail.topic())
+        .is_some_and(|&n| n > 0);
+    Ok(columns)
+}
+
+fn export_csv(input: &Path, output: &Path, allow_damaged: bool) -> Result<()> {
+    let columns = columns_of(input, allow_damaged)?;
+    let pending = Pending::new(output);
+    let mut w = SamplesCsvWriter::create(pending.path(), columns)?;
+    let (mut rows, mut with_estimate) = (0u64, 0u64);
+    let mut failed = None;
+    let mut write = |j: Joined, w: &mut SamplesCsvWriter| {
+        let result = match j {
+            Joined::Pair(s, a) => {
+                with_estimate += 1;
+                w.write(&s, Some(&a))
+            }
+            Joined::Sample(s) => w.write(&s, None),
+            // An estimate without its sample has no row.
+            Joined::Attitude(_) => return,
+        };
+        rows += 1;
+        if let Err(e) = result {
+            failed.get_or_insert(e);
+        }
+    };
+    let mut join = Join::new(MatchBy::Seq);
+    stream_input(input, ReadOptions::default(), &mut |b| {
+        join.push(b.samples, b.attitudes, &mut |j| write(j, &mut w));
+        ControlFlow::Continue(())
+    })?;
+    join.finish(&mut |j| write(j, &mut w));
+    if let Some(e) = failed {
+        return Err(e.into());
+    }
+    w.finish()?;
+    pending.commit()?;
     println!(
-        "exported {} samples ({} with an estimate) from {} → {}",
-        rec.samples.len(),
-        rec.samples
-            .iter()
-            .filter(|s| by_seq.contains_key(&s.seq))
-            .count(),
+        "exported {rows} samples ({with_estimate} with an estimate) from {} → {}",
+        input.display(),
+        output.display()
+    );
+    Ok(())
+}
+
+/// An export to MCAP: every channel at full rate, the input's metadata, a `session` record
+/// saying so.
+fn export_mcap(input: &Path, output: &Path, allow_damaged: bool) -> Result<()> {
+    let metadata = input_metadata(input)?;
+    let plan = ChannelPlan::everything();
+    let options = recording::RecorderOptions {
+        plan: plan.clone(),
+        ..offline_options()
+    };
+    let pending = Pending::new(output);
+    let mut w = OfflineWriter::create(pending.path(), &options)
+        .with_context(|| format!("cannot write {}", output.display()))?;
+    for (name, values) in metadata.iter().filter(|(n, _)| n.as_str() != "session") {
+        w.write_metadata(name, values)?;
+    }
+    let (mut samples, mut attitudes) = (0u64, 0u64);
+    let mut failed = None;
+    let mut write = |j: Joined, w: &mut OfflineWriter| {
+        let result = match j {
+            Joined::Pair(s, a) => {
+                samples += 1;
+                attitudes += 1;
+                w.write_imu(&s, s.t_device_ns)
+                    .and_then(|()| w.write_attitude(&a, a.t_device_ns))
+            }
+            Joined::Sample(s) => {
+                samples += 1;
+                w.write_imu(&s, s.t_device_ns)
+            }
+            Joined::Attitude(a) => {
+                attitudes += 1;
+                w.write_attitude(&a, a.t_device_ns)
+            }
+        };
+        if let Err(e) = result {
+            failed.get_or_insert(e);
+        }
+    };
+    let mut join = Join::new(MatchBy::Seq);
+    let rec = stream_input(input, ReadOptions::default(), &mut |b| {
+        join.push(b.samples, b.attitudes, &mut |j| write(j, &mut w));
+        ControlFlow::Continue(())
+    })?;
+    join.finish(&mut |j| write(j, &mut w));
+    report_input(&rec, allow_damaged)?;
+    if let Some(e) = failed {
+        return Err(e).with_context(|| format!("cannot write {}", output.display()));
+    }
+    let mut session: BTreeMap<String, String> = metadata.get("session").cloned().unwrap_or_default();
+    session.insert("tool".to_owned(), "attitude export".to_owned());
+    session.insert("export_input".to_owned(), input.display().to_string());
+    session.insert("profile".to_owned(), recording::Profile::Ros.name().to_owned());
+    session.extend(plan.metadata());
+    w.write_metadata("session", &session)?;
+    w.finish()
+        .with_context(|| format!("cannot write {}", output.display()))?;
+    pending.commit()?;
+    println!(
+        "exported {samples} samples and {attitudes} attitudes on every channel at full rate \
+         (ros profile) from {} → {}",
         input.display(),
         output.display()
     );

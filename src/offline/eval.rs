@@ -4,12 +4,14 @@
 //! and maximum, over the whole file and per window of time, next to the accelerometer-only and
 //! gyro-only solutions.
 
-use super::load;
-use crate::summary::{render_accuracy, Accuracy, AccuracySeries, MatchBy};
+use super::{input_metadata, report_input, stream_input, InputStream};
+use crate::summary::{render_accuracy, Accuracy, AccuracyRun, MatchBy};
 use anyhow::{bail, Result};
 use fuser::eval::WindowErrors;
-use recording::Recording;
+use recording::stream::Join;
+use recording::ReadOptions;
 use serde::Serialize;
+use std::ops::ControlFlow;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -49,9 +51,15 @@ pub fn parse_window(text: &str) -> Result<f64, String> {
     }
 }
 
-/// Runs `attitude eval`.
-pub fn run(file: &Path, against: Option<&Path>, json: bool, window_s: f64) -> Result<()> {
-    let e = evaluate(file, against, window_s)?;
+/// Runs `attitude eval`; `allow_damaged` accepts inputs with damaged chunks.
+pub fn run(
+    file: &Path,
+    against: Option<&Path>,
+    json: bool,
+    window_s: f64,
+    allow_damaged: bool,
+) -> Result<()> {
+    let e = evaluate(file, against, window_s, allow_damaged)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&e)?);
     } else {
@@ -60,16 +68,63 @@ pub fn run(file: &Path, against: Option<&Path>, json: bool, window_s: f64) -> Re
     Ok(())
 }
 
-/// Computes the evaluation.
-pub fn evaluate(file: &Path, against: Option<&Path>, window_s: f64) -> Result<Evaluation> {
+/// Computes the evaluation, streaming the file(s) in bounded memory.
+pub fn evaluate(
+    file: &Path,
+    against: Option<&Path>,
+    window_s: f64,
+    allow_damaged: bool,
+) -> Result<Evaluation> {
     if !(window_s.is_finite() && window_s > 0.0) {
         bail!("--window must be a positive number of seconds, not {window_s}");
     }
-    let est = load(file)?;
-    if let Some(note) = super::truncation_note(&est) {
-        eprintln!("note: {note}");
-    }
-    if est.attitudes.is_empty() {
+    let metadata = input_metadata(file)?;
+    let mut run = AccuracyRun::new(Some(window_s));
+    let (by, ref_path) = match against {
+        None => {
+            let mut join = Join::new(MatchBy::Seq);
+            let rec = stream_input(file, ReadOptions::default(), &mut |b| {
+                join.push(b.samples, b.attitudes, &mut |j| run.push(&j));
+                ControlFlow::Continue(())
+            })?;
+            join.finish(&mut |j| run.push(&j));
+            report_input(&rec, allow_damaged)?;
+            (MatchBy::Seq, file)
+        }
+        Some(reference) => {
+            // Both files side by side: the estimates of one, the samples of the other, paired
+            // by device time as they stream by.
+            let mut est = InputStream::open(file, ReadOptions::default());
+            let mut refs = InputStream::open(reference, ReadOptions { attitudes: false });
+            let mut join = Join::new(MatchBy::DeviceTime);
+            let (mut est_done, mut ref_done) = (false, false);
+            while !(est_done && ref_done) {
+                let (samples_waiting, attitudes_waiting) = join.waiting();
+                if !ref_done && (est_done || samples_waiting <= attitudes_waiting) {
+                    match refs.next() {
+                        Some(b) => join.push(b.samples, Vec::new(), &mut |j| run.push(&j)),
+                        None => ref_done = true,
+                    }
+                } else {
+                    match est.next() {
+                        Some(b) => join.push(Vec::new(), b.attitudes, &mut |j| run.push(&j)),
+                        None => est_done = true,
+                    }
+                }
+            }
+            join.finish(&mut |j| run.push(&j));
+            let est_rec = est.finish()?;
+            let ref_rec = refs.finish()?;
+            report_input(&est_rec, allow_damaged)?;
+            report_input(&ref_rec, allow_damaged)?;
+            (MatchBy::DeviceTime, reference)
+        }
+    };
+    let by_name = match by {
+        MatchBy::Seq => "seq",
+        MatchBy::DeviceTime => "device time",
+    };
+    if run.estimates() == 0 {
         bail!(
             "{} has no recorded attitudes (no estimate to evaluate): fuse it first, e.g. \
              `attitude fuse {} -o fused.mcap`",
@@ -77,18 +132,10 @@ pub fn evaluate(file: &Path, against: Option<&Path>, window_s: f64) -> Result<Ev
             file.display()
         );
     }
-    let reference: Recording;
-    let (ref_rec, by) = match against {
-        Some(path) => {
-            reference = load(path)?;
-            (&reference, MatchBy::DeviceTime)
-        }
-        None => (&est, MatchBy::Seq),
-    };
-    let Some(series) = AccuracySeries::compute(&ref_rec.samples, &est.attitudes, by) else {
+    let Some(accuracy) = run.stats() else {
         bail!(
             "{} has no reference orientation (no sample with q_w … q_z / a reference){}",
-            ref_rec.path.display(),
+            ref_path.display(),
             if against.is_none() {
                 ": give one with --against FILE2"
             } else {
@@ -96,24 +143,18 @@ pub fn evaluate(file: &Path, against: Option<&Path>, window_s: f64) -> Result<Ev
             }
         );
     };
-    if series.filter.is_empty() {
+    if run.filter.is_empty() {
         bail!(
-            "no estimate of {} matches a reference sample of {} by {}",
+            "0 of {} estimates of {} could be compared: none matches a sample of {} with a \
+             usable reference orientation by {by_name}, so there is no error to report",
+            run.estimates(),
             file.display(),
-            ref_rec.path.display(),
-            match by {
-                MatchBy::Seq => "seq",
-                MatchBy::DeviceTime => "device time",
-            }
+            ref_path.display(),
         );
     }
-    let filter = est
-        .metadata
-        .get("fuser")
-        .and_then(|m| m.get("filter"))
-        .cloned();
+    let filter = metadata.get("fuser").and_then(|m| m.get("filter")).cloned();
     let name = filter.as_deref().unwrap_or("of unknown name");
-    let (yaw_meaningful, yaw_note) = if fuser::filter::heading_observed(&est.attitudes) {
+    let (yaw_meaningful, yaw_note) = if run.heading_observed() {
         (true, format!("filter {name} has a heading reference"))
     } else {
         (
@@ -126,19 +167,19 @@ pub fn evaluate(file: &Path, against: Option<&Path>, window_s: f64) -> Result<Ev
     };
     Ok(Evaluation {
         estimate_file: file.display().to_string(),
-        reference_file: ref_rec.path.display().to_string(),
+        reference_file: ref_path.display().to_string(),
         matched_by: match by {
             MatchBy::Seq => "seq",
             MatchBy::DeviceTime => "device_time",
         },
-        estimates: est.attitudes.len(),
-        compared: series.filter.len(),
+        estimates: run.estimates() as usize,
+        compared: run.filter.len(),
         filter,
         yaw_meaningful,
         yaw_note,
-        accuracy: series.stats(),
+        accuracy,
         window_s,
-        over_time: series.filter.windows(window_s),
+        over_time: run.filter.windows(),
     })
 }
 

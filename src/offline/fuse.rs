@@ -1,29 +1,24 @@
 //! `attitude fuse INPUT -o OUTPUT`: the live fuser's filter over a file, without IPC, as fast as
 //! the machine goes. MCAP or CSV in and out, by extension; an MCAP output is a complete
 //! recording (samples, reference, attitudes, and metadata saying how it was made) that `verify`
-//! and `eval` accept.
+//! and `eval` accept. Streamed in bounded memory: read, filter and write overlap, and only the
+//! batches in flight are held.
 
-use super::{describe, filter_config, load, load_with, pipeline, truncation_note, FilterChoice};
-use super::{ConfigSource, Format};
-use anyhow::{bail, Context, Result};
+use super::output::Pending;
+use super::{describe, filter_config, input_metadata, pipeline, report_input, FilterChoice};
+use super::{stream_input, ConfigSource, Format};
+use anyhow::{Context, Result};
 use fuser::filter::FilterConfig;
-use recording::{RecorderOptions, Recording};
+use recording::csv::EstimateCsvWriter;
+use recording::offline_writer::OfflineWriter;
+use recording::{Batch, RecorderOptions, Recording};
+use shared::{Attitude, ImuSample};
 use std::collections::BTreeMap;
+use std::ops::ControlFlow;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-/// Refuses to write over the input (a typo that would destroy the recording).
-pub fn refuse_overwriting_input(input: &Path, output: &Path) -> Result<()> {
-    if let (Ok(a), Ok(b)) = (input.canonicalize(), output.canonicalize()) {
-        if a == b {
-            bail!(
-                "the output {} is the input: choose another file name",
-                output.display()
-            );
-        }
-    }
-    Ok(())
-}
+pub use super::output::refuse_overwriting_input;
 
 /// How `attitude fuse` runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -32,22 +27,29 @@ pub enum Mode {
     #[default]
     Streamed,
     /// Read everything, then filter, then write: the simple form, kept as the reference the
-    /// streamed one is tested and measured against.
+    /// streamed one is tested and measured against (its memory grows with the input).
     Phased,
 }
 
-/// Runs `attitude fuse`.
-pub fn run(input: &Path, output: &Path, overrides: &FilterChoice, mode: Mode) -> Result<()> {
+/// Runs `attitude fuse`; `allow_damaged` accepts an input with damaged chunks.
+pub fn run(
+    input: &Path,
+    output: &Path,
+    overrides: &FilterChoice,
+    mode: Mode,
+    allow_damaged: bool,
+) -> Result<()> {
     let out_format = Format::of(output)?;
+    Format::of(input)?;
     refuse_overwriting_input(input, output)?;
     let start = Instant::now();
     let done = match mode {
-        Mode::Streamed => run_streamed(input, output, out_format, overrides)?,
+        Mode::Streamed => run_streamed(input, output, out_format, overrides, allow_damaged)?,
         Mode::Phased => None,
     };
     let done = match done {
         Some(done) => done,
-        None => run_phased(input, output, out_format, overrides)?,
+        None => run_phased(input, output, out_format, overrides, allow_damaged)?,
     };
     let total_s = start.elapsed().as_secs_f64();
     let fused_s = done.filter_time.as_secs_f64();
@@ -93,36 +95,89 @@ fn build(cfg: &FilterConfig) -> Result<Box<dyn fuser::filter::Filter>> {
         .map_err(|e| anyhow::anyhow!("invalid filter configuration: {e}"))
 }
 
+/// Where the estimates go: an estimate CSV, or a complete MCAP recording.
+enum Output {
+    Csv(EstimateCsvWriter),
+    Mcap(OfflineWriter),
+}
+
+impl Output {
+    /// Creates `path` (the pending file) for `format`; an MCAP one starts with the metadata
+    /// known before the read (the filter, the input's reader).
+    fn create(
+        path: &Path,
+        format: Format,
+        input_metadata: &BTreeMap<String, BTreeMap<String, String>>,
+        cfg: &FilterConfig,
+    ) -> Result<Self> {
+        Ok(match format {
+            Format::Csv => Output::Csv(EstimateCsvWriter::create(path)?),
+            Format::Mcap => {
+                let mut w = OfflineWriter::create(path, &offline_options())
+                    .with_context(|| format!("cannot write {}", path.display()))?;
+                for (name, values) in head_metadata(input_metadata, cfg, "attitude fuse") {
+                    w.write_metadata(name, &values)?;
+                }
+                Output::Mcap(w)
+            }
+        })
+    }
+
+    /// Writes a batch of samples and their estimates (one each, in order).
+    fn write(&mut self, samples: &[ImuSample], estimates: &[Attitude]) -> Result<()> {
+        match self {
+            Output::Csv(w) => w.write(estimates)?,
+            Output::Mcap(w) => {
+                for (s, a) in samples.iter().zip(estimates) {
+                    w.write_imu(s, s.t_device_ns)?;
+                    w.write_attitude(a, a.t_device_ns)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Finishes the file; an MCAP one ends with the `session` record, which says whether the
+    /// input was complete (known only now).
+    fn finish(self, session: BTreeMap<String, String>) -> Result<()> {
+        match self {
+            Output::Csv(w) => w.finish()?,
+            Output::Mcap(mut w) => {
+                w.write_metadata("session", &session)?;
+                w.finish()?;
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Read everything, filter, write.
 fn run_phased(
     input: &Path,
     output: &Path,
     out_format: Format,
     overrides: &FilterChoice,
+    allow_damaged: bool,
 ) -> Result<Done> {
-    let rec = read_input(input)?;
-    if let Some(note) = truncation_note(&rec) {
-        eprintln!("note: {note}");
-    }
-    if rec.samples.is_empty() {
+    let (rec, samples) = read_input(input)?;
+    report_input(&rec, allow_damaged)?;
+    if samples.is_empty() {
         return Err(no_samples(input));
     }
     let (cfg, source) = filter_config(&rec, overrides)?;
     let start = Instant::now();
-    let (attitudes, counters) = fuse_samples(&cfg, &rec.samples)?;
+    let (attitudes, counters) = fuse_samples(&cfg, &samples)?;
     let filter_time = start.elapsed();
-    match out_format {
-        Format::Mcap => write_mcap(
-            output,
-            &rec,
-            &rec.samples,
-            &attitudes,
-            &cfg,
-            &source,
-            overrides,
-        )?,
-        Format::Csv => recording::csv::write_attitudes_csv(output, &attitudes)?,
-    }
+    let pending = Pending::new(output);
+    let mut out = Output::create(pending.path(), out_format, &rec.metadata, &cfg)?;
+    out.write(&samples, &attitudes)?;
+    out.finish(session_metadata(
+        &rec,
+        &source,
+        overrides,
+        "attitude fuse",
+    ))?;
+    pending.commit()?;
     Ok(Done {
         estimates: attitudes.len(),
         cfg,
@@ -132,10 +187,22 @@ fn run_phased(
     })
 }
 
-/// The phased form's read: the input's samples and metadata. The recorded attitudes are
-/// recomputed, not read (only counted).
-pub fn read_input(input: &Path) -> Result<Recording> {
-    load_with(input, recording::ReadOptions { attitudes: false })
+/// The phased form's read: the input's samples and what describes it. The recorded attitudes
+/// are recomputed, not read (only counted).
+pub fn read_input(input: &Path) -> Result<(Recording, Vec<ImuSample>)> {
+    let mut samples = Vec::new();
+    let mut rec = stream_input(
+        input,
+        recording::ReadOptions { attitudes: false },
+        &mut |b: Batch| {
+            samples.extend(b.samples);
+            ControlFlow::Continue(())
+        },
+    )?;
+    if rec.metadata.is_empty() {
+        rec.metadata = input_metadata(input)?;
+    }
+    Ok((rec, samples))
 }
 
 /// The phased form's filtering: `cfg`'s filter over every sample, one estimate each, and the
@@ -157,95 +224,48 @@ fn run_streamed(
     output: &Path,
     out_format: Format,
     overrides: &FilterChoice,
+    allow_damaged: bool,
 ) -> Result<Option<Done>> {
-    let in_format = Format::of(input)?;
     // The filter must be known before the first sample: an MCAP input's metadata is found
-    // first without decompressing anything; a CSV input is read whole (its parsing is the
-    // slow part, and its rows come after a header that decides their meaning).
-    let (head, csv_samples) = match in_format {
-        Format::Mcap => {
-            let metadata = recording::read_metadata(input)?;
-            let head = Recording {
-                path: input.to_owned(),
-                metadata,
-                ..Recording::default()
-            };
-            (head, None)
-        }
-        Format::Csv => {
-            let mut rec = load(input)?;
-            if rec.samples.is_empty() {
-                return Err(no_samples(input));
-            }
-            let samples = std::mem::take(&mut rec.samples);
-            (rec, Some(samples))
-        }
+    // first without decompressing anything.
+    let head = Recording {
+        path: input.to_owned(),
+        metadata: input_metadata(input)?,
+        ..Recording::default()
     };
     let (cfg, source) = filter_config(&head, overrides)?;
     let mut filter = build(&cfg)?;
-    let sink = match out_format {
-        Format::Csv => pipeline::Sink::Csv {
-            partial: pipeline::partial_path(output),
-            final_path: output.to_owned(),
+    let pending = Pending::new(output);
+    let mut out = Output::create(pending.path(), out_format, &head.metadata, &cfg)?;
+    let (rec, outcome) = pipeline::run(
+        filter.as_mut(),
+        |tx| {
+            stream_input(
+                input,
+                recording::ReadOptions { attitudes: false },
+                &mut pipeline::forward(&tx),
+            )
         },
-        Format::Mcap => pipeline::Sink::Memory,
-    };
-    let (rec, outcome) = match csv_samples {
-        None => pipeline::run(
-            filter.as_mut(),
-            |tx| {
-                let options = recording::ReadOptions { attitudes: false };
-                Ok(recording::read_recording_streamed(
-                    input,
-                    options,
-                    &mut pipeline::forward(&tx),
-                )?)
-            },
-            &sink,
-        )?,
-        Some(samples) => {
-            let (_, outcome) = pipeline::run(
-                filter.as_mut(),
-                |tx| {
-                    pipeline::send_in_batches(&samples, &tx);
-                    Ok(())
-                },
-                &sink,
-            )?;
-            (head, outcome)
-        }
-    };
-    let discard = |sink: &pipeline::Sink| {
-        if let pipeline::Sink::Csv { partial, .. } = sink {
-            let _ = std::fs::remove_file(partial);
-        }
-    };
+        |samples, estimates| out.write(&samples, &estimates),
+    )?;
+    let mut rec = rec;
+    if rec.metadata.is_empty() {
+        rec.metadata = head.metadata.clone();
+    }
     // (An error rebuilding it is the phased form's to report.)
     let same_filter = filter_config(&rec, overrides).is_ok_and(|(c, _)| c == cfg);
     if !same_filter {
-        discard(&sink);
+        drop(out);
+        drop(pending);
         tracing::info!("the recording's configuration is not where expected: reading it whole");
         return Ok(None);
     }
-    if let Some(note) = truncation_note(&rec) {
-        eprintln!("note: {note}");
-    }
+    report_input(&rec, allow_damaged)?;
     if outcome.estimates == 0 {
-        discard(&sink);
         return Err(no_samples(input));
     }
-    if out_format == Format::Mcap {
-        write_mcap(
-            output,
-            &rec,
-            &outcome.samples,
-            &outcome.attitudes,
-            &cfg,
-            &source,
-            overrides,
-        )?;
-    }
-    pipeline::commit(&sink)?;
+    out.finish(session_metadata(&rec, &source, overrides, "attitude fuse"))?;
+    pending.commit()?;
     Ok(Some(Done {
         estimates: outcome.estimates,
         cfg,
@@ -255,21 +275,20 @@ fn run_streamed(
     }))
 }
 
-/// Writes the complete MCAP output: metadata saying how it was made, samples, estimates.
+/// Writes the complete MCAP output of `samples` and their `attitudes` as `attitude fuse` does
+/// (the phased form's writing, for the benchmark).
 pub fn write_mcap(
     output: &Path,
     rec: &Recording,
-    samples: &[shared::ImuSample],
-    attitudes: &[shared::Attitude],
+    samples: &[ImuSample],
+    attitudes: &[Attitude],
     cfg: &FilterConfig,
     source: &ConfigSource,
     overrides: &FilterChoice,
 ) -> Result<()> {
-    let metadata = output_metadata(rec, cfg, source, overrides, "attitude fuse");
-    let metadata: Vec<(&str, _)> = metadata.iter().map(|(k, v)| (*k, v.clone())).collect();
-    recording::write_session(output, &offline_options(), &metadata, samples, attitudes)
-        .with_context(|| format!("cannot write {}", output.display()))?;
-    Ok(())
+    let mut out = Output::create(output, Format::Mcap, &rec.metadata, cfg)?;
+    out.write(samples, attitudes)?;
+    out.finish(session_metadata(rec, source, overrides, "attitude fuse"))
 }
 
 /// Where the filter configuration came from, for people.
@@ -286,7 +305,8 @@ pub fn origin(source: &ConfigSource, overrides: &FilterChoice) -> &'static str {
     }
 }
 
-/// Recorder options for files written offline: no `fsync` per chunk (nothing is live to lose).
+/// Recorder options for files written offline: no `fsync` per chunk (nothing is live to lose),
+/// the default (compact) channels.
 pub fn offline_options() -> RecorderOptions {
     RecorderOptions {
         sync_each_chunk: false,
@@ -295,36 +315,47 @@ pub fn offline_options() -> RecorderOptions {
     }
 }
 
-/// The metadata of a recording written by an offline tool: a `session` record naming the tool
-/// and the input, the input's `imu-reader` record, and a `fuser` record with the filter and
-/// every parameter exactly as the live fuser writes it (so `verify` rebuilds the same filter).
-pub fn output_metadata(
-    rec: &Recording,
+/// The metadata an offline tool's recording starts with: the input's `imu-reader` record and
+/// (with a filter) a `fuser` record with the filter and every parameter exactly as the live
+/// fuser writes it (so `verify` rebuilds the same filter).
+pub fn head_metadata(
+    input: &BTreeMap<String, BTreeMap<String, String>>,
     cfg: &FilterConfig,
+    tool: &str,
+) -> Vec<(&'static str, BTreeMap<String, String>)> {
+    let mut out = Vec::new();
+    if let Some(reader) = input.get("imu-reader") {
+        out.push(("imu-reader", reader.clone()));
+    }
+    let fuser_json = serde_json::Value::Object(fuser::filter::session_object(cfg)).to_string();
+    let mut fuser_values = recording::writer::session_values(&fuser_json);
+    fuser_values.insert("mode".to_owned(), format!("offline ({tool})"));
+    out.push(("fuser", fuser_values));
+    out
+}
+
+/// The `session` record of a recording written by an offline tool, written last: the tool,
+/// the input and whether it was complete, where the filter came from, the channels.
+pub fn session_metadata(
+    rec: &Recording,
     source: &ConfigSource,
     overrides: &FilterChoice,
     tool: &str,
-) -> Vec<(&'static str, BTreeMap<String, String>)> {
+) -> BTreeMap<String, String> {
     let mut session: BTreeMap<String, String> = [
         ("tool", tool.to_owned()),
         ("version", env!("CARGO_PKG_VERSION").to_owned()),
         ("input", rec.path.display().to_string()),
         ("input_complete", rec.complete.to_string()),
         ("filter_configuration", origin(source, overrides).to_owned()),
+        ("profile", recording::Profile::default().name().to_owned()),
     ]
     .into_iter()
     .map(|(k, v)| (k.to_owned(), v))
     .collect();
+    session.extend(offline_options().plan.metadata());
     if let Some(note) = &rec.note {
         session.insert("input_note".to_owned(), note.clone());
     }
-    let fuser_json = serde_json::Value::Object(fuser::filter::session_object(cfg)).to_string();
-    let mut fuser_values = recording::writer::session_values(&fuser_json);
-    fuser_values.insert("mode".to_owned(), format!("offline ({tool})"));
-    let mut out = vec![("session", session)];
-    if let Some(reader) = rec.metadata.get("imu-reader") {
-        out.push(("imu-reader", reader.clone()));
-    }
-    out.push(("fuser", fuser_values));
-    out
+    session
 }

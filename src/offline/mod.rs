@@ -2,15 +2,20 @@
 //! `export`; `bench`, which runs the filters on a motion made in memory; and `synth`, which
 //! writes synthetic data sets.
 //!
-//! Everything here works on a [`Recording`]: an MCAP file read back by the logger's linear,
-//! truncation-safe reader, or a CSV file (see `recording::csv`) turned into one. The filter code is
-//! the live fuser's, called without IPC.
+//! Everything here streams: an MCAP file is read chunk by chunk by the logger's linear,
+//! truncation-safe reader ([`recording::stream`]), a CSV file row by row, and what a tool keeps
+//! per sample is a running sum, a bounded window or a decimated series, so the memory does not
+//! grow with the length of the recording. Every damaged part of an input is printed on stderr
+//! with its byte offset and what was lost, and fails the command unless `--allow-damaged`
+//! ([`check_damage`]); outputs are written under a hidden name and moved into place only once
+//! whole ([`output::Pending`]). The filter code is the live fuser's, called without IPC.
 
 pub mod allan_plot;
 pub mod bench;
 pub mod convert;
 pub mod eval;
 pub mod fuse;
+pub mod output;
 pub mod pipeline;
 pub mod plot;
 pub mod synth;
@@ -176,4 +181,128 @@ pub fn truncation_note(rec: &Recording) -> Option<String> {
         rec.path.display(),
         rec.note.as_deref().unwrap_or("no detail")
     ))
+}
+
+/// Prints every damaged part of `rec` on stderr (with its byte offset and what was lost) and,
+/// unless `allow` (`--allow-damaged`), fails: a damaged input must never pass as good.
+pub fn check_damage(rec: &Recording, allow: bool) -> Result<()> {
+    if rec.damage.is_empty() {
+        return Ok(());
+    }
+    let level = if allow { "warning" } else { "error" };
+    for d in &rec.damage {
+        eprintln!("{level}: {d}");
+    }
+    if !allow {
+        bail!(
+            "{} is damaged ({} damaged part(s), listed above; what they held is lost): \
+             give --allow-damaged to accept what could be read",
+            rec.path.display(),
+            rec.damage.len()
+        );
+    }
+    Ok(())
+}
+
+/// The notes about an input for people, on stderr: cut off (not closed) and damage; fails on
+/// damage unless `allow`.
+pub fn report_input(rec: &Recording, allow: bool) -> Result<()> {
+    if let Some(note) = truncation_note(rec) {
+        eprintln!("note: {note}");
+    }
+    check_damage(rec, allow)
+}
+
+/// The metadata of an MCAP input, or nothing for a CSV one.
+pub fn input_metadata(
+    path: &Path,
+) -> Result<std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>> {
+    Ok(match Format::of(path)? {
+        Format::Mcap => recording::split::read_metadata_or_parts(path)?,
+        Format::Csv => Default::default(),
+    })
+}
+
+/// The samples and attitudes of an MCAP or CSV file, streamed to `sink` in batches of about
+/// one chunk (a CSV file: 4096 rows), in file order. Returns what describes the file (for a
+/// CSV file: complete, with its size).
+pub fn stream_input(
+    path: &Path,
+    options: recording::ReadOptions,
+    sink: &mut dyn FnMut(recording::Batch) -> std::ops::ControlFlow<()>,
+) -> Result<Recording> {
+    match Format::of(path)? {
+        Format::Mcap => Ok(recording::split::visit_recording_or_parts(
+            path, options, sink,
+        )?),
+        Format::Csv => {
+            recording::csv::visit_csv(path, 4096, &mut |samples, attitudes| {
+                sink(recording::Batch {
+                    samples,
+                    attitudes,
+                    health: Vec::new(),
+                })
+            })?;
+            let bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+            Ok(Recording {
+                path: path.to_owned(),
+                complete: true,
+                recovered_bytes: bytes,
+                total_bytes: bytes,
+                ..Recording::default()
+            })
+        }
+    }
+}
+
+/// The batches of an MCAP or CSV file ([`stream_input`]), read on a thread of its own: an
+/// iterator, for a tool that walks two files side by side. [`InputStream::finish`] gives what
+/// describes the file.
+pub struct InputStream {
+    rx: Option<std::sync::mpsc::Receiver<recording::Batch>>,
+    handle: Option<std::thread::JoinHandle<Result<Recording>>>,
+}
+
+impl InputStream {
+    /// Starts reading `path`.
+    pub fn open(path: &Path, options: recording::ReadOptions) -> Self {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<recording::Batch>(4);
+        let path = path.to_owned();
+        let handle = std::thread::spawn(move || {
+            stream_input(&path, options, &mut |b| match tx.send(b) {
+                Ok(()) => std::ops::ControlFlow::Continue(()),
+                Err(_) => std::ops::ControlFlow::Break(()),
+            })
+        });
+        Self {
+            rx: Some(rx),
+            handle: Some(handle),
+        }
+    }
+
+    /// Ends the read (early, if the batches were not all taken) and returns its outcome.
+    pub fn finish(mut self) -> Result<Recording> {
+        self.rx = None;
+        match self.handle.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(result)) => result,
+            _ => bail!("the reading thread failed"),
+        }
+    }
+}
+
+impl Iterator for InputStream {
+    type Item = recording::Batch;
+
+    fn next(&mut self) -> Option<recording::Batch> {
+        self.rx.as_ref()?.recv().ok()
+    }
+}
+
+impl Drop for InputStream {
+    fn drop(&mut self) {
+        self.rx = None;
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
 }

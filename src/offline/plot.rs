@@ -2,25 +2,26 @@
 //! one angle over time for the accelerometer-only solution, the gyro-only solution, the filter
 //! and the reference; bottom: each solution's error over time.
 //!
+//! Streamed in constant memory: each line is decimated by min/max per pixel column as the
+//! samples go by, so a 10 M-sample flight plots in seconds and every spike still shows.
+//!
 //! Drawn with `plotters` into a bitmap and encoded as PNG in pure Rust; the font (DejaVu Sans,
 //! `assets/fonts/`) is compiled in, so no system font library is needed.
 
-use super::{filter_config, load, truncation_note};
+use super::{filter_config, report_input};
 use anyhow::{anyhow, bail, Context, Result};
 use fuser::baselines::{accelerometer_rpy, GyroIntegrator};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
+use recording::stream::{Join, Joined, MatchBy};
 use shared::frames::{rpy_from_quat, wrap_pi};
-use shared::{Attitude, SampleFlags};
-use std::collections::HashMap;
+use shared::{Attitude, AttitudeStatus, ImuSample, SampleFlags};
 use std::path::Path;
 
 /// The font every label is drawn with.
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 /// The family every label is drawn in (after [`register_font`]).
 pub(super) const FONT_FAMILY: &str = "sans-serif";
-/// At most this many points per line: more do not show at this width and slow the drawing.
-const MAX_POINTS: usize = 4000;
 const WIDTH: u32 = 1400;
 const HEIGHT: u32 = 900;
 
@@ -55,8 +56,210 @@ struct Line {
     points: Vec<(f64, f64)>,
 }
 
-/// Runs `attitude plot`.
-pub fn run(file: &Path, output: &Path, angle: Angle) -> Result<()> {
+/// Buckets of a decimated line: two per pixel column of the plot or more.
+const BUCKETS: usize = 2 * WIDTH as usize;
+
+/// One line decimated by min/max per bucket of time, in constant memory: every point falls in
+/// a bucket of `width_s` seconds, which keeps its lowest and its highest point; when a point
+/// falls past the last bucket the width doubles and pairs of buckets merge. At the end at
+/// least half of the [`BUCKETS`] are in use, so a bucket is at most one pixel column wide and
+/// every spike still shows.
+#[derive(Debug, Clone)]
+struct MinMax {
+    width_s: f64,
+    /// Per bucket: the lowest and the highest point, (t s, value).
+    buckets: Vec<Option<((f64, f64), (f64, f64))>>,
+    count: u64,
+}
+
+impl MinMax {
+    fn new() -> Self {
+        Self {
+            width_s: 1e-4,
+            buckets: vec![None; BUCKETS],
+            count: 0,
+        }
+    }
+
+    fn push(&mut self, t: f64, v: f64) {
+        if !(t.is_finite() && v.is_finite()) {
+            return;
+        }
+        self.count += 1;
+        let mut index = (t.max(0.0) / self.width_s) as usize;
+        while index >= BUCKETS {
+            self.merge();
+            index = (t.max(0.0) / self.width_s) as usize;
+        }
+        let p = (t, v);
+        let b = &mut self.buckets[index];
+        *b = Some(match *b {
+            None => (p, p),
+            Some((lo, hi)) => (
+                if v < lo.1 { p } else { lo },
+                if v > hi.1 { p } else { hi },
+            ),
+        });
+    }
+
+    /// Doubles the width: bucket i takes buckets 2i and 2i+1.
+    fn merge(&mut self) {
+        let join = |a: Option<((f64, f64), (f64, f64))>, b: Option<((f64, f64), (f64, f64))>| {
+            match (a, b) {
+                (Some((alo, ahi)), Some((blo, bhi))) => Some((
+                    if blo.1 < alo.1 { blo } else { alo },
+                    if bhi.1 > ahi.1 { bhi } else { ahi },
+                )),
+                (a, None) => a,
+                (None, b) => b,
+            }
+        };
+        let merged: Vec<_> = (0..BUCKETS)
+            .map(|i| {
+                if 2 * i + 1 < BUCKETS {
+                    join(self.buckets[2 * i], self.buckets[2 * i + 1])
+                } else {
+                    None
+                }
+            })
+            .collect();
+        self.buckets = merged;
+        self.width_s *= 2.0;
+    }
+
+    /// The points to draw: each bucket's lowest and highest, in time order.
+    fn points(&self) -> Vec<(f64, f64)> {
+        let mut out = Vec::with_capacity(2 * BUCKETS);
+        for (lo, hi) in self.buckets.iter().flatten() {
+            if lo == hi {
+                out.push(*lo);
+            } else if lo.0 <= hi.0 {
+                out.extend([*lo, *hi]);
+            } else {
+                out.extend([*hi, *lo]);
+            }
+        }
+        out
+    }
+}
+
+/// The lines of both panels, built as the samples stream by.
+struct Collected {
+    reference: MinMax,
+    acc: MinMax,
+    gyro: MinMax,
+    filter: MinMax,
+    acc_err: MinMax,
+    gyro_err: MinMax,
+    filter_err: MinMax,
+    integrator: GyroIntegrator,
+    t0: Option<u64>,
+    samples: u64,
+    estimates: u64,
+    heading_observed: u64,
+}
+
+impl Collected {
+    fn new() -> Self {
+        Self {
+            reference: MinMax::new(),
+            acc: MinMax::new(),
+            gyro: MinMax::new(),
+            filter: MinMax::new(),
+            acc_err: MinMax::new(),
+            gyro_err: MinMax::new(),
+            filter_err: MinMax::new(),
+            integrator: GyroIntegrator::default(),
+            t0: None,
+            samples: 0,
+            estimates: 0,
+            heading_observed: 0,
+        }
+    }
+
+    /// One sample, with its estimate when it has one.
+    fn sample(&mut self, s: &ImuSample, estimate: Option<&Attitude>, angle: Angle) {
+        let k = angle.index();
+        let deg = |rad: f64| rad.to_degrees();
+        let t0 = *self.t0.get_or_insert(s.t_device_ns);
+        let t = s.t_device_ns.saturating_sub(t0) as f64 * 1e-9;
+        self.samples += 1;
+        let truth = s
+            .has(SampleFlags::REFERENCE)
+            .then(|| rpy_from_quat(s.reference_q)[k]);
+        let g = self.integrator.step(s)[k];
+        self.gyro.push(t, deg(g));
+        let a = accelerometer_rpy(s)
+            .filter(|_| angle != Angle::Yaw)
+            .map(|r| r[k]);
+        if let Some(a) = a {
+            self.acc.push(t, deg(a));
+        }
+        let f = estimate.map(|e| {
+            self.estimates += 1;
+            if e.status & AttitudeStatus::HEADING_OBSERVED != 0 {
+                self.heading_observed += 1;
+            }
+            e.rpy_rad[k]
+        });
+        if let Some(f) = f {
+            self.filter.push(t, deg(f));
+        }
+        if let Some(truth) = truth {
+            self.reference.push(t, deg(truth));
+            self.gyro_err.push(t, deg(wrap_pi(g - truth)));
+            if let Some(a) = a {
+                self.acc_err.push(t, deg(wrap_pi(a - truth)));
+            }
+            if let Some(f) = f {
+                self.filter_err.push(t, deg(wrap_pi(f - truth)));
+            }
+        }
+    }
+}
+
+/// Streams `file` into the lines: with `filter`, its estimate of every sample; without, the
+/// recorded estimates, paired with their samples by `seq`.
+fn collect(
+    file: &Path,
+    mut filter: Option<Box<dyn fuser::filter::Filter>>,
+    angle: Angle,
+    allow_damaged: bool,
+) -> Result<Collected> {
+    let mut c = Collected::new();
+    let mut join = Join::new(MatchBy::Seq);
+    let options = recording::ReadOptions {
+        attitudes: filter.is_none(),
+    };
+    let rec = super::stream_input(file, options, &mut |b| {
+        match filter.as_mut() {
+            Some(f) => {
+                for s in &b.samples {
+                    let e = f.step(s);
+                    c.sample(s, Some(&e), angle);
+                }
+            }
+            None => join.push(b.samples, b.attitudes, &mut |j| match j {
+                Joined::Pair(s, a) => c.sample(&s, Some(&a), angle),
+                Joined::Sample(s) => c.sample(&s, None, angle),
+                Joined::Attitude(_) => {}
+            }),
+        }
+        std::ops::ControlFlow::Continue(())
+    })?;
+    join.finish(&mut |j| match j {
+        Joined::Pair(s, a) => c.sample(&s, Some(&a), angle),
+        Joined::Sample(s) => c.sample(&s, None, angle),
+        Joined::Attitude(_) => {}
+    });
+    if filter.is_none() {
+        report_input(&rec, allow_damaged)?;
+    }
+    Ok(c)
+}
+
+/// Runs `attitude plot`; `allow_damaged` accepts an input with damaged chunks.
+pub fn run(file: &Path, output: &Path, angle: Angle, allow_damaged: bool) -> Result<()> {
     if !output
         .extension()
         .and_then(|e| e.to_str())
@@ -67,77 +270,41 @@ pub fn run(file: &Path, output: &Path, angle: Angle) -> Result<()> {
             output.display()
         );
     }
-    let rec = load(file)?;
-    if let Some(note) = truncation_note(&rec) {
-        eprintln!("note: {note}");
-    }
-    if rec.samples.is_empty() {
+    super::output::refuse_overwriting_input(file, output)?;
+    let mut c = collect(file, None, angle, allow_damaged)?;
+    if c.samples == 0 {
         bail!("{} has no IMU samples to plot", file.display());
     }
-    // The estimate: as recorded, or computed now with the recorded (or default) filter.
-    let attitudes: Vec<Attitude> = if rec.attitudes.is_empty() {
-        let (cfg, _) = filter_config(&rec, &super::FilterChoice::default())?;
+    // No recorded estimate: a second pass with the recorded (or default) filter.
+    let recorded = c.estimates > 0;
+    if !recorded {
+        let head = recording::Recording {
+            path: file.to_owned(),
+            metadata: super::input_metadata(file)?,
+            ..recording::Recording::default()
+        };
+        let (cfg, _) = filter_config(&head, &super::FilterChoice::default())?;
         eprintln!(
             "note: {} holds no estimate: plotting the {} filter run now",
             file.display(),
             cfg.filter.name()
         );
-        let mut f = cfg
+        let f = cfg
             .build()
             .map_err(|e| anyhow!("invalid filter configuration: {e}"))?;
-        fuser::fuse_offline(f.as_mut(), &rec.samples)
-    } else {
-        rec.attitudes.clone()
-    };
-    let by_seq: HashMap<u64, &Attitude> = attitudes.iter().map(|a| (a.seq, a)).collect();
-    let t0 = rec.samples[0].t_device_ns;
-    let t_s = |t: u64| t.saturating_sub(t0) as f64 * 1e-9;
-    let k = angle.index();
-    let deg = |rad: f64| rad.to_degrees();
-
-    let (mut reference, mut acc, mut gyro, mut filter) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let (mut acc_err, mut gyro_err, mut filter_err) = (Vec::new(), Vec::new(), Vec::new());
-    let mut integrator = GyroIntegrator::default();
-    for s in &rec.samples {
-        let t = t_s(s.t_device_ns);
-        let truth = s
-            .has(SampleFlags::REFERENCE)
-            .then(|| rpy_from_quat(s.reference_q)[k]);
-        let g = integrator.step(s)[k];
-        gyro.push((t, deg(g)));
-        let a = accelerometer_rpy(s)
-            .filter(|_| angle != Angle::Yaw)
-            .map(|r| r[k]);
-        if let Some(a) = a {
-            acc.push((t, deg(a)));
-        }
-        let f = by_seq.get(&s.seq).map(|e| e.rpy_rad[k]);
-        if let Some(f) = f {
-            filter.push((t, deg(f)));
-        }
-        if let Some(truth) = truth {
-            reference.push((t, deg(truth)));
-            gyro_err.push((t, deg(wrap_pi(g - truth))));
-            if let Some(a) = a {
-                acc_err.push((t, deg(wrap_pi(a - truth))));
-            }
-            if let Some(f) = f {
-                filter_err.push((t, deg(wrap_pi(f - truth))));
-            }
-        }
+        c = collect(file, Some(f), angle, allow_damaged)?;
     }
-    let lines = |acc, gyro, filter, reference: Option<Vec<(f64, f64)>>| {
+    let lines = |acc: &MinMax, gyro: &MinMax, filter: &MinMax, reference: Option<&MinMax>| {
         let mut v = vec![
             Line {
                 name: "accelerometer only",
                 color: RGBColor(150, 150, 150),
-                points: acc,
+                points: acc.points(),
             },
             Line {
                 name: "gyro only",
                 color: RGBColor(31, 119, 180),
-                points: gyro,
+                points: gyro.points(),
             },
         ];
         // The reference under the filter, so that the filter shows where they coincide.
@@ -145,35 +312,36 @@ pub fn run(file: &Path, output: &Path, angle: Angle) -> Result<()> {
             v.push(Line {
                 name: "reference",
                 color: BLACK,
-                points: r,
+                points: r.points(),
             });
         }
         v.push(Line {
             name: "filter",
             color: RGBColor(214, 39, 40),
-            points: filter,
+            points: filter.points(),
         });
         v.retain(|l| !l.points.is_empty());
         v
     };
-    let top = lines(acc, gyro, filter, Some(reference));
-    let bottom = lines(acc_err, gyro_err, filter_err, None);
+    let top = lines(&c.acc, &c.gyro, &c.filter, Some(&c.reference));
+    let bottom = lines(&c.acc_err, &c.gyro_err, &c.filter_err, None);
 
     register_font()?;
+    let pending = super::output::Pending::keeping_extension(output);
     {
         // The bitmap backend encodes the PNG (pure Rust) when the drawing is presented.
-        let root = BitMapBackend::new(output, (WIDTH, HEIGHT)).into_drawing_area();
+        let root = BitMapBackend::new(pending.path(), (WIDTH, HEIGHT)).into_drawing_area();
         root.fill(&WHITE).map_err(draw_err)?;
         let (upper, lower) = root.split_vertically(HEIGHT * 58 / 100);
-        let heading_observed = fuser::filter::heading_observed(&attitudes);
+        let heading_observed = c.estimates > 0 && c.heading_observed * 2 >= c.estimates;
         let title = format!(
             "{}: {} over time ({}){}",
             file.file_name().map_or("".into(), |n| n.to_string_lossy()),
             angle.name(),
-            if rec.attitudes.is_empty() {
-                "filter run offline"
-            } else {
+            if recorded {
                 "recorded estimate"
+            } else {
+                "filter run offline"
             },
             if angle == Angle::Yaw && !heading_observed {
                 "; no heading reference: the filter's yaw is integrated gyro"
@@ -202,10 +370,11 @@ pub fn run(file: &Path, output: &Path, angle: Angle) -> Result<()> {
             .map_err(draw_err)
             .with_context(|| format!("cannot write {}", output.display()))?;
     }
+    pending.commit()?;
     println!(
-        "plotted {} of {} samples ({} over time, {}) → {}",
+        "plotted {} of {} samples ({} over time, {}; min/max per pixel column) → {}",
         angle.name(),
-        rec.samples.len(),
+        c.samples,
         top.iter().map(|l| l.name).collect::<Vec<_>>().join(", "),
         if bottom.is_empty() {
             "no reference"
@@ -225,12 +394,6 @@ pub(super) fn register_font() -> Result<()> {
 
 pub(super) fn draw_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("cannot draw the plot: {e:?}")
-}
-
-/// Every `len / MAX_POINTS`-th point.
-fn thin(points: &[(f64, f64)]) -> impl Iterator<Item = (f64, f64)> + '_ {
-    let step = points.len().div_ceil(MAX_POINTS).max(1);
-    points.iter().copied().step_by(step)
 }
 
 fn panel<DB: DrawingBackend>(
@@ -273,7 +436,7 @@ fn panel<DB: DrawingBackend>(
         let color = line.color;
         chart
             .draw_series(LineSeries::new(
-                thin(&line.points).filter(|(_, y)| y.is_finite()),
+                line.points.iter().copied().filter(|(_, y)| y.is_finite()),
                 color.stroke_width(if line.name == "reference" { 2 } else { 1 }),
             ))
             .map_err(draw_err)?

@@ -342,7 +342,6 @@ fn write_file(path: &Path, cfg: &SyntheticConfig) -> Result<(u64, bool)> {
         Format::Mcap => {
             let reader_meta: BTreeMap<String, String> =
                 describe_synthetic(&generator, cfg).into_iter().collect();
-            let samples: Vec<_> = generator.by_ref().collect();
             let session: BTreeMap<String, String> = [
                 ("tool", "attitude synth".to_owned()),
                 ("version", env!("CARGO_PKG_VERSION").to_owned()),
@@ -350,15 +349,24 @@ fn write_file(path: &Path, cfg: &SyntheticConfig) -> Result<(u64, bool)> {
             .into_iter()
             .map(|(k, v)| (k.to_owned(), v))
             .collect();
-            recording::write_session(
-                path,
-                &offline_options(),
-                &[("session", session), ("imu-reader", reader_meta)],
-                &samples,
-                &[],
-            )
-            .with_context(|| format!("cannot write {}", path.display()))?;
-            Ok((samples.len() as u64, mag))
+            // Streamed: one sample at a time into the writer, so any length fits in memory.
+            let write = || -> Result<u64, recording::WriteError> {
+                let mut w = recording::offline_writer::OfflineWriter::create(
+                    path,
+                    &offline_options(),
+                )?;
+                w.write_metadata("session", &session)?;
+                w.write_metadata("imu-reader", &reader_meta)?;
+                let mut n = 0;
+                for s in generator.by_ref() {
+                    w.write_imu(&s, s.t_device_ns)?;
+                    n += 1;
+                }
+                w.finish()?;
+                Ok(n)
+            };
+            let n = write().with_context(|| format!("cannot write {}", path.display()))?;
+            Ok((n, mag))
         }
     }
 }

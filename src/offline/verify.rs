@@ -4,92 +4,115 @@
 //!
 //! The samples the fuser saw are those whose `seq` has a recorded attitude, in the attitudes'
 //! order: a fuser that started late or lost samples in live flow saw only those, so feeding it
-//! every recorded sample would not reproduce it.
+//! every recorded sample would not reproduce it. Streamed: samples and attitudes are paired as
+//! they are read ([`recording::stream::Join`]), so the memory does not grow with the file.
 
-use super::{describe, filter_config, load, truncation_note, FilterChoice};
+use super::{describe, filter_config, input_metadata, report_input, FilterChoice};
 use anyhow::{bail, Result};
 use fuser::compare::first_difference;
-use std::collections::HashMap;
+use recording::stream::{Join, Joined, MatchBy};
+use recording::Recording;
+use std::ops::ControlFlow;
 use std::path::Path;
 
-/// Runs `attitude verify`; an `Err` when the attitude is not reproduced (exit code 1).
-pub fn run(path: &Path, overrides: &FilterChoice) -> Result<()> {
-    let rec = load(path)?;
-    let truncated = truncation_note(&rec);
-    if rec.attitudes.is_empty() {
-        bail!(
-            "{} has no recorded attitudes to verify{}",
-            path.display(),
-            truncated.map(|n| format!(" ({n})")).unwrap_or_default()
-        );
-    }
-    if !rec.metadata.contains_key("fuser") && overrides.is_empty() {
+/// What the comparison found.
+#[derive(Debug, Default)]
+struct Comparison {
+    attitudes: usize,
+    compared: usize,
+    /// The first mismatch: seq, field, recorded, recomputed.
+    mismatch: Option<(u64, String, String, String)>,
+    /// The first attitude whose sample is not in the recording.
+    unmatched_from: Option<u64>,
+}
+
+/// Runs `attitude verify`; an `Err` when the attitude is not reproduced (exit code 1), or when
+/// the recording is damaged (unless `allow_damaged`).
+pub fn run(path: &Path, overrides: &FilterChoice, allow_damaged: bool) -> Result<()> {
+    let head = Recording {
+        path: path.to_owned(),
+        metadata: input_metadata(path)?,
+        ..Recording::default()
+    };
+    if !head.metadata.contains_key("fuser") && overrides.is_empty() {
         bail!(
             "{} has no fuser metadata saying which filter made it: give --filter and its \
              parameters",
             path.display()
         );
     }
-    let (cfg, source) = filter_config(&rec, overrides)?;
+    let (cfg, source) = filter_config(&head, overrides)?;
+    let mut filter = cfg
+        .build()
+        .map_err(|e| anyhow::anyhow!("invalid filter configuration: {e}"))?;
+
+    let mut c = Comparison::default();
+    let mut join = Join::new(MatchBy::Seq);
+    let mut step = |j: Joined, c: &mut Comparison| {
+        if c.mismatch.is_some() || c.unmatched_from.is_some() {
+            return;
+        }
+        match j {
+            Joined::Pair(s, recorded) => {
+                let recomputed = filter.step(&s);
+                match first_difference(&recorded, &recomputed) {
+                    Some(d) => {
+                        c.mismatch = Some((recorded.seq, d.field.to_string(), d.left, d.right))
+                    }
+                    None => c.compared += 1,
+                }
+            }
+            // A sample the fuser did not see.
+            Joined::Sample(_) => {}
+            // The sample of an attitude is missing: the filter's history breaks there.
+            Joined::Attitude(a) => c.unmatched_from = Some(a.seq),
+        }
+    };
+    let rec = super::stream_input(path, recording::ReadOptions::default(), &mut |b| {
+        c.attitudes += b.attitudes.len();
+        join.push(b.samples, b.attitudes, &mut |j| step(j, &mut c));
+        // Past a mismatch only the attitudes are still counted.
+        ControlFlow::Continue(())
+    })?;
+    join.finish(&mut |j| step(j, &mut c));
+    let truncated = super::truncation_note(&rec);
+    report_input(&rec, allow_damaged)?;
+    if c.attitudes == 0 {
+        bail!(
+            "{} has no recorded attitudes to verify{}",
+            path.display(),
+            truncated.map(|n| format!(" ({n})")).unwrap_or_default()
+        );
+    }
     println!(
         "filter       {} [{}]",
         describe(&cfg),
         super::fuse::origin(&source, overrides)
     );
-    let mut filter = cfg
-        .build()
-        .map_err(|e| anyhow::anyhow!("invalid filter configuration: {e}"))?;
-
-    let by_seq: HashMap<u64, usize> = rec
-        .samples
-        .iter()
-        .enumerate()
-        .map(|(i, s)| (s.seq, i))
-        .collect();
-    let mut compared = 0usize;
-    let mut mismatch = None;
-    let mut unmatched_from: Option<u64> = None;
-    for recorded in &rec.attitudes {
-        let Some(&i) = by_seq.get(&recorded.seq) else {
-            unmatched_from = Some(recorded.seq);
-            break;
-        };
-        let recomputed = filter.step(&rec.samples[i]);
-        if let Some(d) = first_difference(recorded, &recomputed) {
-            mismatch = Some((recorded.seq, d));
-            break;
-        }
-        compared += 1;
-    }
     if let Some(n) = &truncated {
         println!("truncated    {n}");
     }
-    let left_over = rec.attitudes.len() - compared;
-    if let Some((seq, d)) = mismatch {
+    let compared = c.compared;
+    let left_over = c.attitudes - compared;
+    if let Some((seq, field, left, right)) = c.mismatch {
         println!(
             "compared     {} of {} recorded attitudes: {compared} reproduced, then a mismatch",
             compared + 1,
-            rec.attitudes.len()
+            c.attitudes
         );
         bail!(
-            "NOT reproduced: first mismatch at seq {seq}, field {}: recorded {}, recomputed {}",
-            d.field,
-            d.left,
-            d.right
+            "NOT reproduced: first mismatch at seq {seq}, field {field}: recorded {left}, \
+             recomputed {right}"
         );
     }
-    if let Some(seq) = unmatched_from {
-        // The sample of an attitude is missing: the filter's history breaks there.
+    if let Some(seq) = c.unmatched_from {
         let why = if rec.complete {
             "the recording lacks its sample"
         } else {
             "its sample was lost with the end of the file"
         };
         if rec.complete {
-            println!(
-                "compared     {compared} of {} recorded attitudes",
-                rec.attitudes.len()
-            );
+            println!("compared     {compared} of {} recorded attitudes", c.attitudes);
             bail!(
                 "cannot verify past seq {seq}: {why}, so the {left_over} attitudes from there on \
                  cannot be recomputed"
@@ -98,13 +121,13 @@ pub fn run(path: &Path, overrides: &FilterChoice) -> Result<()> {
         println!(
             "compared     {compared} of {} recorded attitudes; the last {left_over} not \
              (from seq {seq}: {why})",
-            rec.attitudes.len()
+            c.attitudes
         );
     } else {
-        println!(
-            "compared     {compared} of {} recorded attitudes",
-            rec.attitudes.len()
-        );
+        println!("compared     {compared} of {} recorded attitudes", c.attitudes);
+    }
+    if compared == 0 {
+        bail!("no recorded attitude could be compared: nothing was verified");
     }
     println!(
         "reproduced   bit for bit: all {compared} compared attitudes (every field but the host times)"

@@ -82,6 +82,9 @@ pub struct OfflineWriter {
     metadata_indexes: Vec<u8>,
     /// Messages per channel, by [`Channel::ALL`] position.
     message_counts: [u64; Channel::ALL.len()],
+    /// MCAP channel id per channel, by [`Channel::ALL`] position (0: not in the plan).
+    ids: [u16; Channel::ALL.len()],
+    plan: crate::writer::PlanState,
     /// Earliest and latest log time of all messages.
     bounds: Option<(u64, u64)>,
     stats: RecorderStats,
@@ -125,6 +128,8 @@ impl OfflineWriter {
             chunk_indexes: Vec::new(),
             metadata_indexes: Vec::new(),
             message_counts: [0; Channel::ALL.len()],
+            ids: [0; Channel::ALL.len()],
+            plan: crate::writer::PlanState::new(&options.plan),
             bounds: None,
             stats: RecorderStats::default(),
         };
@@ -144,11 +149,14 @@ impl OfflineWriter {
         &self.path
     }
 
-    /// Schemas (each once, numbered from 1 in order of first use) and channels (numbered by
-    /// [`Channel::id`]), interleaved as the `mcap` crate's writer puts them in the first chunk.
+    /// Schemas (each once, numbered from 1 in order of first use) and the plan's channels
+    /// (numbered from 1 in order, as the `mcap` crate's writer numbers them), interleaved as
+    /// that writer puts them in the first chunk.
     fn register_channels(&mut self) -> Result<(), WriteError> {
         let mut schemas: Vec<Schema> = Vec::new();
-        for channel in Channel::ALL {
+        for (index, channel) in self.options.plan.channels.clone().into_iter().enumerate() {
+            let channel_id = index as u16 + 1;
+            self.ids[channel as usize] = channel_id;
             let schema = channel.schema();
             let schema_id = match schemas.iter().position(|s| *s == schema) {
                 Some(i) => i + 1,
@@ -171,7 +179,7 @@ impl OfflineWriter {
             };
             let at = self.channel_records.len();
             record(&mut self.channel_records, op::CHANNEL, |out| {
-                put_u16(out, channel.id());
+                put_u16(out, channel_id);
                 put_u16(out, schema_id as u16);
                 put_bytes(out, channel.topic().as_bytes())?;
                 put_bytes(out, MESSAGE_ENCODING.as_bytes())?;
@@ -399,7 +407,7 @@ impl OfflineWriter {
         record(&mut statistics, op::STATISTICS, |out| {
             put_u64(out, self.message_counts.iter().sum());
             put_u16(out, self.schema_count);
-            put_u32(out, Channel::ALL.len() as u32);
+            put_u32(out, self.options.plan.channels.len() as u32);
             put_u32(out, 0); // attachments
             put_u32(out, self.stats.metadata_records as u32);
             put_u32(out, self.stats.chunks as u32);
@@ -409,7 +417,7 @@ impl OfflineWriter {
                 .into_iter()
                 .zip(self.message_counts)
                 .filter(|&(_, n)| n > 0)
-                .map(|(c, n)| (c.id(), n))
+                .map(|(c, n)| (self.ids[c as usize], n))
                 .collect();
             put_u16_u64_map(out, counts.into_iter())
         })
@@ -440,9 +448,12 @@ impl MessageSink for OfflineWriter {
                 path: self.path.clone(),
             });
         }
-        let head =
-            records::message_head(channel.id(), sequence, log_time, publish_time, data.len());
-        self.open.push_message(channel.id(), log_time, &head, data);
+        let id = self.ids[channel as usize];
+        if id == 0 {
+            return Ok(());
+        }
+        let head = records::message_head(id, sequence, log_time, publish_time, data.len());
+        self.open.push_message(id, log_time, &head, data);
         self.message_counts[channel as usize] += 1;
         self.chunk_start_ns.get_or_insert(log_time);
         self.bounds = Some(match self.bounds {
@@ -469,6 +480,10 @@ impl MessageSink for OfflineWriter {
 
     fn encode_error(&self, topic: &'static str, source: crate::cdr::CdrError) -> WriteError {
         self.encode_err(topic)(source)
+    }
+
+    fn plan_state(&mut self) -> &mut crate::writer::PlanState {
+        &mut self.plan
     }
 }
 

@@ -3,7 +3,7 @@
 
 use super::decode::{ChunkResult, Decoder, Decoders, Item, Message};
 use super::length_prefix::parse_record_checked;
-use super::{ReadError, ReadOptions, Recording, SampleSink};
+use super::{Batch, BatchSink, Damage, ReadError, ReadOptions, Recording};
 use crate::cdr::CdrError;
 use crate::schemas::MESSAGE_ENCODING;
 use crate::writer::Channel;
@@ -29,16 +29,26 @@ pub(super) struct State<'s> {
     /// What was lost and why, for people (joined into [`Recording::note`] at the end).
     pub(super) notes: Vec<String>,
     options: ReadOptions,
-    /// With a sink, the samples go there (after each chunk) instead of into the recording.
-    sink: Option<SampleSink<'s>>,
+    /// With a sink, the messages go there (after each chunk) instead of into the recording.
+    sink: Option<BatchSink<'s>>,
     /// The sink asked to stop.
     pub(super) stop: bool,
     /// Samples handed to the sink so far.
     pub(super) streamed: usize,
+    /// Health reports handed to the sink so far.
+    pub(super) streamed_health: usize,
+    /// Offsets of the chunks read (decoded or damaged), in file order.
+    chunks_seen: Vec<u64>,
+    /// The summary's chunk index: offset, length, first and last log time of every chunk.
+    chunk_index: Vec<(u64, u64, u64, u64)>,
+    /// The summary's statistics: messages per channel id, and the record's offset.
+    statistics: Option<(u64, BTreeMap<u16, u64>)>,
+    /// Offset of the top-level record being applied.
+    record_offset: u64,
 }
 
 impl<'s> State<'s> {
-    pub(super) fn new(rec: Recording, options: ReadOptions, sink: Option<SampleSink<'s>>) -> Self {
+    pub(super) fn new(rec: Recording, options: ReadOptions, sink: Option<BatchSink<'s>>) -> Self {
         Self {
             rec,
             schemas: BTreeMap::new(),
@@ -48,20 +58,87 @@ impl<'s> State<'s> {
             sink,
             stop: false,
             streamed: 0,
+            streamed_health: 0,
+            chunks_seen: Vec::new(),
+            chunk_index: Vec::new(),
+            statistics: None,
+            record_offset: 0,
         }
     }
 
-    /// Hands the samples gathered so far to the sink, if there is one.
+    /// Hands the messages gathered so far to the sink, if there is one.
     pub(super) fn drain_samples(&mut self) {
         if let Some(sink) = self.sink.as_mut() {
-            if !self.rec.samples.is_empty() {
-                let batch = std::mem::take(&mut self.rec.samples);
-                self.streamed += batch.len();
+            let batch = Batch {
+                samples: std::mem::take(&mut self.rec.samples),
+                attitudes: std::mem::take(&mut self.rec.attitudes),
+                health: std::mem::take(&mut self.rec.health),
+            };
+            if !batch.is_empty() {
+                self.streamed += batch.samples.len();
+                self.streamed_health += batch.health.len();
                 if sink(batch).is_break() {
                     self.stop = true;
                 }
             }
         }
+    }
+
+    /// Checks what was read against the summary of a closed file: a chunk its chunk index
+    /// lists that was never read (a damaged record header made the read skip it), and, when
+    /// nothing else explains it, fewer messages on a channel than its statistics count.
+    pub(super) fn check_against_summary(&mut self) {
+        let seen: std::collections::HashSet<u64> = self.chunks_seen.iter().copied().collect();
+        let missed: Vec<_> = self
+            .chunk_index
+            .iter()
+            .filter(|(offset, ..)| !seen.contains(offset))
+            .copied()
+            .collect();
+        for (offset, length, start, end) in missed {
+            self.rec.damaged_chunks += 1;
+            self.damaged(
+                offset,
+                format!(
+                    "the chunk the summary lists here was not read (its record header is \
+                     damaged); {length} bytes with the messages logged from {start} to {end} ns \
+                     ({:.3} s) lost",
+                    end.saturating_sub(start) as f64 * 1e-9
+                ),
+            );
+        }
+        if !self.rec.damage.is_empty() {
+            return;
+        }
+        let Some((offset, counts)) = self.statistics.take() else {
+            return;
+        };
+        for (id, n) in counts {
+            let (topic, read) = match self.channels.get(&id) {
+                Some(info) => (info.topic.clone(), info.count),
+                None => (format!("channel {id}"), 0),
+            };
+            if read < n {
+                self.damaged(
+                    offset,
+                    format!(
+                        "the summary counts {n} messages on {topic}, but only {read} could be \
+                         read: {} lost to damage the read did not see",
+                        n - read
+                    ),
+                );
+            }
+        }
+    }
+
+    /// Notes a damaged or skipped part of the file at `offset`.
+    pub(super) fn damaged(&mut self, offset: u64, what: String) {
+        self.notes.push(format!("at byte {offset}: {what}"));
+        self.rec.damage.push(Damage {
+            path: self.rec.path.clone(),
+            offset,
+            what,
+        });
     }
 
     /// Folds the message counts per channel into [`Recording::counts`] by topic.
@@ -79,12 +156,14 @@ impl<'s> State<'s> {
         offset: u64,
         known: &RwLock<Decoders>,
     ) -> Result<(), ReadError> {
+        self.record_offset = offset;
         match parse_record_checked(opcode, data) {
             Ok(record) => self.process_record(record, known),
             Err(e) => {
-                self.notes.push(format!(
-                    "a record (opcode 0x{opcode:02x}) at byte {offset} is malformed and was skipped: {e}"
-                ));
+                self.damaged(
+                    offset,
+                    format!("a record (opcode 0x{opcode:02x}) is malformed and was skipped: {e}"),
+                );
                 Ok(())
             }
         }
@@ -96,6 +175,7 @@ impl<'s> State<'s> {
         result: ChunkResult,
         known: &RwLock<Decoders>,
     ) -> Result<Vec<u8>, ReadError> {
+        self.chunks_seen.push(result.offset);
         self.rec.samples.reserve(result.items.len());
         for item in result.items {
             match item {
@@ -106,9 +186,13 @@ impl<'s> State<'s> {
                     Ok(record) => self.process_record(record, known)?,
                     Err(e) => {
                         self.rec.damaged_chunks += 1;
-                        self.notes.push(format!(
-                            "a chunk holds a malformed record (rest of chunk skipped): {e}"
-                        ));
+                        self.damaged(
+                            result.offset,
+                            format!(
+                                "the chunk holds a malformed record (rest of chunk skipped{}): {e}",
+                                result.lost
+                            ),
+                        );
                         return Ok(result.spare);
                     }
                 },
@@ -117,7 +201,7 @@ impl<'s> State<'s> {
         match result.damage {
             Some(note) => {
                 self.rec.damaged_chunks += 1;
-                self.notes.push(note);
+                self.damaged(result.offset, format!("{note}{}", result.lost));
             }
             None => self.rec.chunks += 1,
         }
@@ -223,6 +307,15 @@ impl<'s> State<'s> {
             Record::Message { header, data } => self.apply_message(header.channel_id, &data)?,
             Record::Metadata(m) => {
                 self.rec.metadata.insert(m.name, m.metadata);
+            }
+            Record::ChunkIndex(c) => self.chunk_index.push((
+                c.chunk_start_offset,
+                c.chunk_length,
+                c.message_start_time,
+                c.message_end_time,
+            )),
+            Record::Statistics(s) => {
+                self.statistics = Some((self.record_offset, s.channel_message_counts));
             }
             _ => {}
         }

@@ -87,6 +87,11 @@ pub(super) struct ChunkResult {
     pub(super) damage: Option<String>,
     /// The job's buffer, handed back for the next chunk (no fresh allocation per chunk).
     pub(super) spare: Vec<u8>,
+    /// Where the chunk starts in the file, bytes.
+    pub(super) offset: u64,
+    /// With damage: what the chunk held, for people (its size and log times), as a clause
+    /// starting with "; ".
+    pub(super) lost: String,
 }
 
 /// One record of a chunk.
@@ -167,7 +172,10 @@ pub(super) fn decode_chunk_fast(
 /// bounds every length by [`MAX_CHUNK_BYTES`], and decodes the messages of the channels in
 /// `known` (the channels defined before this chunk).
 pub(super) fn decode_chunk(bytes: &[u8], offset: u64, known: &Decoders) -> ChunkResult {
-    let mut out = ChunkResult::default();
+    let mut out = ChunkResult {
+        offset,
+        ..ChunkResult::default()
+    };
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
             .with_skip_start_magic(true)
@@ -204,19 +212,36 @@ pub(super) fn decode_chunk(bytes: &[u8], offset: u64, known: &Decoders) -> Chunk
                     Ok(_) => {}
                     Err(e) => {
                         out.damage = Some(format!(
-                            "the chunk at byte {offset} holds a malformed record (rest of chunk skipped): {e}"
+                            "the chunk holds a malformed record (rest of chunk skipped): {e}"
                         ));
                         return out;
                     }
                 }
             }
             Err(e) => {
-                out.damage = Some(format!(
-                    "the chunk at byte {offset} is damaged and was skipped: {e}"
-                ));
+                out.damage = Some(format!("the chunk is damaged and was skipped: {e}"));
                 return out;
             }
         }
     }
     out
+}
+
+/// What a chunk record (opcode, length, body) held, from its header, for the note of a damaged
+/// one: "; N bytes, messages logged from a to b ns (c s) lost".
+pub(super) fn chunk_contents(bytes: &[u8]) -> String {
+    let u64_at = |at: usize| {
+        bytes
+            .get(at..at + 8)
+            .and_then(|b| b.try_into().ok())
+            .map(u64::from_le_bytes)
+    };
+    match (u64_at(9), u64_at(17)) {
+        (Some(start), Some(end)) if end >= start => format!(
+            "; {} bytes with the messages logged from {start} to {end} ns ({:.3} s) lost",
+            bytes.len(),
+            (end - start) as f64 * 1e-9
+        ),
+        _ => format!("; {} bytes lost", bytes.len()),
+    }
 }

@@ -29,9 +29,34 @@ pub(super) fn conclude(st: &mut State, file: &mut File, walk: Walk) {
             st.rec.complete = true;
             st.rec.recovered_bytes = offset + mcap::MAGIC.len() as u64;
         }
-        None => st.notes.push("the file ends without a footer".to_owned()),
+        None => {
+            if ends_with_magic(file, total_bytes) {
+                st.damaged(
+                    offset,
+                    format!(
+                        "the records end at byte {offset} without a footer although the file \
+                         was closed (its end magic is there): a damaged record length; what \
+                         the {} bytes after it held is lost",
+                        total_bytes.saturating_sub(offset)
+                    ),
+                );
+            }
+            st.notes.push("the file ends without a footer".to_owned())
+        }
         Some(e) => {
             let what = describe_tail(file, offset, total_bytes);
+            if ends_with_magic(file, total_bytes) {
+                // A closed file (its end magic is there) that cannot be read to its end: not a
+                // logger cut off, but damage, and everything from here on is lost.
+                st.damaged(
+                    offset,
+                    format!(
+                        "reading stopped ({what}): {e}; the file was closed, so this is damage, \
+                         and everything after byte {offset} ({} bytes) is lost",
+                        total_bytes.saturating_sub(offset)
+                    ),
+                );
+            }
             match e {
                 McapError::UnexpectedEof if offset == total_bytes => st.notes.push(
                     "the file ends after a complete record but without summary and footer: \
@@ -59,6 +84,9 @@ pub(super) fn conclude(st: &mut State, file: &mut File, walk: Walk) {
             total_bytes - st.rec.recovered_bytes
         ));
     }
+    if st.rec.complete {
+        st.check_against_summary();
+    }
     st.count_by_topic();
     if !st.notes.is_empty() {
         let mut note = st.notes.join("; ");
@@ -75,7 +103,7 @@ pub(super) fn conclude(st: &mut State, file: &mut File, walk: Walk) {
                     .get(Channel::AttitudeDetail.topic())
                     .copied()
                     .unwrap_or(0),
-                st.rec.health.len()
+                st.rec.health.len() + st.streamed_health
             ));
         }
         st.rec.note = Some(note);
@@ -133,4 +161,17 @@ fn describe_tail(file: &mut File, offset: u64, total: u64) -> String {
         ));
     }
     s
+}
+
+/// Whether the last bytes of the file are the MCAP magic (the writer's last write on close).
+fn ends_with_magic(file: &mut File, total: u64) -> bool {
+    let n = mcap::MAGIC.len() as u64;
+    if total < 2 * n {
+        return false;
+    }
+    let mut tail = [0u8; 8];
+    file.seek(SeekFrom::Start(total - n))
+        .and_then(|_| file.read_exact(&mut tail))
+        .is_ok()
+        && tail == *mcap::MAGIC
 }

@@ -139,7 +139,57 @@ pub struct Recording {
     pub library: String,
     /// What was lost and why, for people; `None` for a complete, undamaged file.
     pub note: Option<String>,
+    /// Every damaged or skipped part of the file, with its byte offset and what was lost: a
+    /// chunk whose CRC or compression fails, a malformed record, a read that stopped before
+    /// the end of a file that was closed (its end magic is there). A file merely cut off (a
+    /// killed logger) has no entry here: that is in [`Recording::complete`] and the note.
+    pub damage: Vec<Damage>,
 }
+
+/// One damaged or skipped part of a recording.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Damage {
+    /// The file.
+    pub path: PathBuf,
+    /// Where the damaged record starts, bytes from the start of the file.
+    pub offset: u64,
+    /// What is wrong and what was lost, for people.
+    pub what: String,
+}
+
+impl std::fmt::Display for Damage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{}: damaged at byte {}: {}",
+            self.path.display(),
+            self.offset,
+            self.what
+        )
+    }
+}
+
+/// The messages of about one chunk, each kind in file order, as a streamed read hands them.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Batch {
+    /// Samples of `/imu/sample`.
+    pub samples: Vec<ImuSample>,
+    /// Attitudes of `/attitude/detail` (none when [`ReadOptions::attitudes`] is off).
+    pub attitudes: Vec<Attitude>,
+    /// Health reports of `/diagnostics`.
+    pub health: Vec<Health>,
+}
+
+impl Batch {
+    /// Whether it holds no message.
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty() && self.attitudes.is_empty() && self.health.is_empty()
+    }
+}
+
+/// Where a visiting read hands its messages: a batch per chunk, in file order; `Break` stops
+/// the read.
+pub type BatchSink<'a> = &'a mut dyn FnMut(Batch) -> ControlFlow<()>;
 
 /// Where a streamed read hands its samples: batches in file order; `Break` stops the read.
 pub type SampleSink<'a> = &'a mut dyn FnMut(Vec<ImuSample>) -> ControlFlow<()>;
@@ -181,7 +231,23 @@ pub fn read_recording_streamed(
     options: ReadOptions,
     sink: SampleSink<'_>,
 ) -> Result<Recording, ReadError> {
-    read(path, options, Some(sink))
+    let (mut attitudes, mut health) = (Vec::new(), Vec::new());
+    let mut rec = read(
+        path,
+        options,
+        Some(&mut |batch: Batch| {
+            attitudes.extend(batch.attitudes);
+            health.extend(batch.health);
+            if batch.samples.is_empty() {
+                ControlFlow::Continue(())
+            } else {
+                sink(batch.samples)
+            }
+        }),
+    )?;
+    rec.attitudes = attitudes;
+    rec.health = health;
+    Ok(rec)
 }
 
 fn io_error(path: &Path) -> impl Fn(std::io::Error) -> ReadError + '_ {
@@ -191,10 +257,23 @@ fn io_error(path: &Path) -> impl Fn(std::io::Error) -> ReadError + '_ {
     }
 }
 
+/// The streaming read every tool builds on: every message of the file goes to `sink`, a
+/// [`Batch`] per chunk, in file order, as the file is read, so memory stays bounded however
+/// long the recording. The returned [`Recording`] holds no samples, attitudes or health
+/// reports, only what describes the file (metadata, counts, completeness, damage). When
+/// `sink` returns `Break` the read stops there.
+pub fn read_recording_visit(
+    path: &Path,
+    options: ReadOptions,
+    sink: BatchSink<'_>,
+) -> Result<Recording, ReadError> {
+    read(path, options, Some(sink))
+}
+
 fn read(
     path: &Path,
     options: ReadOptions,
-    sink: Option<SampleSink<'_>>,
+    sink: Option<BatchSink<'_>>,
 ) -> Result<Recording, ReadError> {
     let mut file = File::open(path).map_err(io_error(path))?;
     let total_bytes = file.metadata().map_err(io_error(path))?.len();

@@ -4,7 +4,7 @@
 
 use super::apply::State;
 use super::chunk::ChunkDecompressor;
-use super::decode::{decode_chunk, decode_chunk_fast, ChunkResult, Decoders};
+use super::decode::{chunk_contents, decode_chunk, decode_chunk_fast, ChunkResult, Decoders};
 use super::ReadError;
 use mcap::records::op;
 use std::collections::{BTreeMap, VecDeque};
@@ -75,6 +75,9 @@ fn decode_chunks(
         let snapshot = known.read().map(|k| k.clone()).unwrap_or_default();
         let mut result = decode_chunk_fast(&mut decompressor, &job.bytes, &snapshot)
             .unwrap_or_else(|| decode_chunk(&job.bytes, job.offset, &snapshot));
+        result.offset = job.offset;
+        // (Also for a chunk the fast path took: a malformed record inside one is found later.)
+        result.lost = chunk_contents(&job.bytes);
         result.spare = job.bytes;
         if done.send((job.index, result)).is_err() {
             return;

@@ -212,7 +212,18 @@ pub fn attitude_bits(a: &Attitude) -> Vec<u64> {
 }
 
 /// Options for tests: no fsync (tmpfs, speed).
+/// Every channel at full rate (the `ros` profile), so the tests see every encoder.
 pub fn test_options() -> RecorderOptions {
+    RecorderOptions {
+        sync_each_chunk: false,
+        hardware_id: "testhost".to_owned(),
+        plan: recording::ChannelPlan::everything(),
+        ..RecorderOptions::default()
+    }
+}
+
+/// The default channels (the `compact` profile), without fsync.
+pub fn compact_options() -> RecorderOptions {
     RecorderOptions {
         sync_each_chunk: false,
         hardware_id: "testhost".to_owned(),

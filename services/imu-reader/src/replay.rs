@@ -87,6 +87,9 @@ pub struct ReplayConfig {
     pub end_s: Option<f64>,
     /// Show a progress bar when stderr is a terminal. Default true.
     pub progress: bool,
+    /// Replay a recording with damaged chunks (what could be read; each damaged part is still
+    /// reported on stderr). Default false: a damaged recording is refused.
+    pub allow_damaged: bool,
 }
 
 impl Default for ReplayConfig {
@@ -97,6 +100,7 @@ impl Default for ReplayConfig {
             start_s: None,
             end_s: None,
             progress: true,
+            allow_damaged: false,
         }
     }
 }
@@ -116,6 +120,17 @@ pub enum ReplayError {
         path: PathBuf,
         /// Why (boxed: it is large, and errors travel by value).
         source: Box<ReadError>,
+    },
+    /// The recording has damaged chunks (each was reported on stderr).
+    #[error(
+        "cannot replay {path}: it is damaged ({count} damaged part(s), reported above; what they \
+         held is lost): give --allow-damaged to replay what could be read"
+    )]
+    Damaged {
+        /// The file.
+        path: PathBuf,
+        /// Damaged parts.
+        count: usize,
     },
     /// The window is empty or inverted.
     #[error("replay window start {start_s} s .. end {end_s} s is empty: the end must come after the start")]
@@ -168,6 +183,16 @@ impl ReplaySource {
             path: path.clone(),
             source: Box::new(source),
         })?;
+        let level = if cfg.allow_damaged { "warning" } else { "error" };
+        for d in &recording.damage {
+            eprintln!("{level}: {d}");
+        }
+        if !recording.damage.is_empty() && !cfg.allow_damaged {
+            return Err(ReplayError::Damaged {
+                path,
+                count: recording.damage.len(),
+            });
+        }
         let recovery_note = recording.note.clone().filter(|_| !recording.complete);
         if let Some(note) = &recovery_note {
             tracing::warn!(

@@ -100,6 +100,11 @@ pub struct Args {
     /// Replay up to this far into the recording (device time), e.g. 60s.
     #[arg(long, value_name = "TIME", value_parser = parse_duration, help_heading = "Replay")]
     pub end: Option<Duration>,
+    /// Replay a recording with damaged chunks: what could be read (each damaged part is still
+    /// reported on stderr) [config: reader.replay.allow_damaged]; without it a damaged
+    /// recording is refused.
+    #[arg(long, help_heading = "Replay")]
+    pub allow_damaged: bool,
     /// Synthetic motion and noise profile.
     #[arg(long, value_enum, help_heading = "Synthetic IMU")]
     pub profile: Option<Profile>,
@@ -133,6 +138,9 @@ impl Args {
         }
         if let Some(t) = self.end {
             cfg.replay.end_s = Some(t.as_secs_f64());
+        }
+        if self.allow_damaged {
+            cfg.replay.allow_damaged = true;
         }
         let synthetic = &mut cfg.synthetic;
         if let Some(p) = self.profile {

@@ -21,7 +21,9 @@
 //! here); latency = `Attitude::t_host_publish_ns` → written to the file (host monotonic).
 
 use recording::split;
-use recording::writer::{Recorder, RecorderOptions, RecorderStats, WriteError};
+use recording::writer::{
+    ChannelPlan, Profile, Recorder, RecorderOptions, RecorderStats, WriteError,
+};
 use serde::{Deserialize, Serialize};
 use shared::config::ConfigError;
 use shared::ipc::{self, waitset, Inbox, IpcError, Outbox, Pipeline, Topic};
@@ -68,6 +70,16 @@ pub struct Config {
     pub split_size_bytes: Option<u64>,
     /// Start a new file once the current one spans this much log time, s. Default: none.
     pub split_duration_s: Option<f64>,
+    /// Which channels: `"compact"` (default: `/imu/sample` and `/attitude/detail`, every field
+    /// bit exact at full rate, `/attitude/pose` at 50 Hz, `/diagnostics`) or `"ros"` (every
+    /// channel at full rate, the standard ROS messages too). Recorded in the `session` metadata.
+    pub profile: Profile,
+    /// Exactly these topics instead of the profile's, at full rate (e.g. `["/imu/sample",
+    /// "/attitude/detail", "/imu/data"]`). Default: none (the profile decides).
+    pub topics: Option<Vec<String>>,
+    /// Rate of `/attitude/pose` (when recorded), Hz; 0 = every attitude. Default: 50 for
+    /// `compact`, every attitude for `ros` and for explicit `topics`. Range 0–100000.
+    pub pose_rate_hz: Option<f64>,
 }
 
 impl Default for Config {
@@ -81,6 +93,9 @@ impl Default for Config {
             sync_each_chunk: true,
             split_size_bytes: None,
             split_duration_s: None,
+            profile: Profile::default(),
+            topics: None,
+            pose_rate_hz: None,
         }
     }
 }
@@ -128,6 +143,23 @@ impl Config {
                 });
             }
         }
+        if let Some(topics) = &self.topics {
+            ChannelPlan::of_topics(topics).map_err(|topic| ConfigError::OutOfRange {
+                key: "logger.topics",
+                value: topic,
+                expected: "topics of /imu/data, /imu/sample, /imu/reference, /imu/mag, /attitude, \
+                           /attitude/pose, /attitude/detail, /diagnostics",
+            })?;
+        }
+        if let Some(r) = self.pose_rate_hz {
+            if !(r.is_finite() && (0.0..=100_000.0).contains(&r)) {
+                return Err(ConfigError::OutOfRange {
+                    key: "logger.pose_rate_hz",
+                    value: r.to_string(),
+                    expected: "0 (every attitude) to 100000 Hz",
+                });
+            }
+        }
         if self.output.as_os_str().is_empty() {
             return Err(ConfigError::OutOfRange {
                 key: "logger.output",
@@ -161,7 +193,21 @@ impl Config {
             overwrite: self.overwrite,
             sync_each_chunk: self.sync_each_chunk,
             hardware_id: hardware_id.to_owned(),
+            plan: self.plan(),
         }
+    }
+
+    /// The channels these settings record (call [`Config::validate`] first: an unknown topic
+    /// is left out here).
+    pub fn plan(&self) -> ChannelPlan {
+        let mut plan = match &self.topics {
+            Some(topics) => ChannelPlan::of_topics(topics).unwrap_or_else(|_| self.profile.plan()),
+            None => self.profile.plan(),
+        };
+        if let Some(r) = self.pose_rate_hz {
+            plan.pose_interval_ns = if r > 0.0 { (1e9 / r) as u64 } else { 0 };
+        }
+        plan
     }
 }
 
@@ -202,6 +248,19 @@ pub struct Args {
     /// Start a new file once one spans this long, e.g. 10min.
     #[arg(long, value_name = "TIME", value_parser = parse_duration, help_heading = "Recording")]
     pub split_duration: Option<Duration>,
+    /// Record every channel at full rate, the standard ROS messages too (`/imu/data` as
+    /// sensor_msgs/Imu, `/attitude`, …): the `ros` profile [config: logger.profile; default
+    /// compact: /imu/sample, /attitude/detail, /attitude/pose at 50 Hz, /diagnostics].
+    #[arg(long, help_heading = "Recording")]
+    pub ros: bool,
+    /// Record exactly these topics, comma-separated, e.g. /imu/sample,/attitude/detail,/imu/data
+    /// [config: logger.topics].
+    #[arg(long, value_name = "TOPICS", value_delimiter = ',', help_heading = "Recording")]
+    pub topics: Option<Vec<String>>,
+    /// Rate of /attitude/pose, Hz, 0 = every attitude [config: logger.pose_rate_hz; default 50
+    /// with the compact profile].
+    #[arg(long, value_name = "HZ", help_heading = "Recording")]
+    pub pose_rate: Option<f64>,
 }
 
 impl Args {
@@ -233,6 +292,15 @@ impl Args {
         }
         if let Some(d) = self.split_duration {
             cfg.split_duration_s = Some(d.as_secs_f64());
+        }
+        if self.ros {
+            cfg.profile = Profile::Ros;
+        }
+        if let Some(t) = &self.topics {
+            cfg.topics = Some(t.clone());
+        }
+        if let Some(r) = self.pose_rate {
+            cfg.pose_rate_hz = Some(r);
         }
     }
 }
@@ -781,9 +849,18 @@ pub fn session_metadata(
             "compression",
             format!("zstd level {}", cfg.compression_level),
         ),
+        (
+            "profile",
+            if cfg.topics.is_some() {
+                "topics".to_owned()
+            } else {
+                cfg.profile.name().to_owned()
+            },
+        ),
     ]
     .into_iter()
     .map(|(k, v)| (k.to_owned(), v))
+    .chain(cfg.plan().metadata())
     .collect()
 }
 
