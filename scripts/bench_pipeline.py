@@ -62,6 +62,7 @@ def run_once(a, filt):
         cmd += ["--config", a.config] if a.config else []
         cmd += ["--filter", filt] if filt else []
         cmd += ["--profile", a.profile] if a.profile else []
+        cmd += a.arg
         p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(2.0)  # start-up done
         first = {c: proc_stats(c) for c in children(p.pid)}
@@ -72,6 +73,7 @@ def run_once(a, filt):
         roles = {c: role(c) for c in first}
         p.wait()
         s = json.load(open(js))
+        size = os.path.getsize(out)
     procs = {}
     for c, ((ticks0, ns0), _) in first.items():
         if c in last:
@@ -81,13 +83,15 @@ def run_once(a, filt):
                                "rss_mib": hwm / 1024}
     return {"filter": filt or "default", "latency": s["latency"],
             "imu_gaps": s["imu_logged"]["gaps"], "attitude_gaps": s["attitude_logged"]["gaps"],
-            "logged": s["imu_logged"]["recorded"], "procs": procs}
+            "logged": s["imu_logged"]["recorded"], "procs": procs,
+            "bytes_per_sample": size / max(1, s["imu_logged"]["recorded"])}
 
 def report(a, r):
     l = r["latency"]
     print(f"rate {a.rate:g} Hz, {a.duration:g} s, filter {r['filter']}: latency p50 "
           f"{l['p50_us']:.1f} us, p99 {l['p99_us']:.1f} us, max {l['max_us']:.1f} us; "
-          f"imu gaps {r['imu_gaps']}, attitude gaps {r['attitude_gaps']}, logged {r['logged']}")
+          f"imu gaps {r['imu_gaps']}, attitude gaps {r['attitude_gaps']}, logged {r['logged']}, "
+          f"{r['bytes_per_sample']:.1f} B/sample")
     for name, p in r["procs"].items():
         print(f"  {name:<11} CPU {p['cpu_pct']:5.2f} % of a core "
               f"(tick-sampled {p['cpu_tick_pct']:5.2f} %), peak RSS {p['rss_mib']:.1f} MiB")
@@ -102,6 +106,8 @@ def main():
                     help="filter to run (repeat to alternate several); default: the binary's")
     ap.add_argument("--profile", help="synthetic profile passed to attitude run")
     ap.add_argument("--runs", type=int, default=1, help="rounds; medians printed when > 1")
+    ap.add_argument("--arg", action="append", default=[],
+                    help="an extra argument for attitude run, e.g. --arg=--ros (repeat)")
     ap.add_argument("--json", help="also write every run's figures to this file")
     a = ap.parse_args()
     filters = a.filter or [None]

@@ -9,10 +9,10 @@ import argparse, json, os, statistics, subprocess, tempfile, time
 from mcap.reader import make_reader  # pip install mcap
 
 def stream_seconds(path):
-    """Log time from the first to the last /imu/data message: the replay's streaming phase."""
+    """Log time from the first to the last /imu/sample message: the replay's streaming phase."""
     with open(path, "rb") as f:
         first = last = None
-        for _schema, _channel, msg in make_reader(f).iter_messages(topics=["/imu/data"]):
+        for _schema, _channel, msg in make_reader(f).iter_messages(topics=["/imu/sample"]):
             first = msg.log_time if first is None else first
             last = msg.log_time
     return (last - first) * 1e-9

@@ -116,6 +116,13 @@ fn write_batch(rec: &mut Recorder, batch: &Batch) -> Result<(), WriteError> {
     let mut first = 0;
     for group in &batch.groups {
         for m in &batch.messages[first..group.end] {
+            // What the plan leaves out, as `put_imu` and `put_attitude` leave it out.
+            let plan = rec.plan_state();
+            if !plan.has(m.channel)
+                || (m.channel == Channel::AttitudePose && !plan.pose_due(m.publish_time))
+            {
+                continue;
+            }
             let data = &batch.bytes[m.start..m.end];
             rec.put(
                 m.channel,

@@ -174,6 +174,6 @@ mod tests {
         assert!(all.complete);
         let seqs: Vec<_> = all.samples.iter().map(|s| s.seq).collect();
         assert_eq!(seqs, [0, 1, 2, 3, 4]);
-        assert_eq!(all.counts["/imu/data"], 5);
+        assert_eq!(all.counts["/imu/sample"], 5);
     }
 }

@@ -268,7 +268,7 @@ impl PlanState {
     }
 
     /// Whether the pose of the attitude at device time `t_ns` is written (and, if so, notes it).
-    fn pose_due(&mut self, t_ns: u64) -> bool {
+    pub(crate) fn pose_due(&mut self, t_ns: u64) -> bool {
         if !self.has(Channel::AttitudePose) {
             return false;
         }
@@ -1048,6 +1048,7 @@ mod tests {
             &path,
             &RecorderOptions {
                 chunk_size_bytes: 4096,
+                plan: ChannelPlan::everything(),
                 ..opts()
             },
         )

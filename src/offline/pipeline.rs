@@ -9,7 +9,7 @@
 //! sample after another, so the output has the bytes of the phased command. Nothing is kept
 //! but the batches in flight: the memory does not grow with the file.
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, Result};
 use fuser::filter::Filter;
 use shared::{Attitude, ImuSample};
 use std::ops::ControlFlow;

@@ -350,7 +350,7 @@ fn write_file(path: &Path, cfg: &SyntheticConfig) -> Result<(u64, bool)> {
             .map(|(k, v)| (k.to_owned(), v))
             .collect();
             // Streamed: one sample at a time into the writer, so any length fits in memory.
-            let write = || -> Result<u64, recording::WriteError> {
+            let mut write = || -> Result<u64, recording::WriteError> {
                 let mut w = recording::offline_writer::OfflineWriter::create(
                     path,
                     &offline_options(),

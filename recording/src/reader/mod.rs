@@ -17,7 +17,7 @@
 //! let r = read_recording(&path)?;
 //! assert!(r.complete);
 //! assert_eq!(r.samples[0].seq, 3);
-//! assert_eq!(r.counts["/imu/data"], 1);
+//! assert_eq!(r.counts["/imu/sample"], 1);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
