@@ -16,7 +16,7 @@ fn stdout(out: &Output) -> String {
 /// A recording made by the binary of the main branch before compact recordings: 200 samples
 /// at 1 kHz of `attitude run` (every channel at full rate).
 fn old_fixture() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/before-compact.mcap")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/before-compact.mcap")
 }
 
 #[test]
