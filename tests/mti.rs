@@ -99,8 +99,8 @@ fn run_on_an_emulated_mti_records_every_sample_sent_with_its_exact_values() {
         );
     }
     assert_eq!(rec.attitudes.len(), 300);
-    assert_eq!(rec.counts.get("/imu/mag"), Some(&300));
-    assert_eq!(rec.counts.get("/imu/reference"), Some(&300));
+    // (The default, compact channels: the field and the reference are in /imu/sample.)
+    assert_eq!(rec.counts.get("/imu/sample"), Some(&300));
     let h = final_reader_health(&rec);
     assert_eq!(
         (h.gaps, h.lost_samples, h.checksum_errors, h.reconnects),
@@ -287,7 +287,7 @@ fn import_xbus_turns_a_real_capture_into_a_recording_with_the_golden_values() {
     let h = final_reader_health(&rec);
     assert_eq!((h.frames, h.checksum_errors, h.gaps), (100, 0, 0));
     assert!(rec.metadata["imu-reader"]["mag_unit"].starts_with("a.u."));
-    assert_eq!(rec.counts.get("/imu/data"), Some(&96));
+    assert_eq!(rec.counts.get("/imu/sample"), Some(&96));
 }
 
 #[test]

@@ -35,6 +35,25 @@ pub fn run(path: &Path, overrides: &FilterChoice, allow_damaged: bool) -> Result
         ..Recording::default()
     };
     if !head.metadata.contains_key("fuser") && overrides.is_empty() {
+        // Which is the problem: no estimate at all, or no word of the filter? (A counting
+        // pass, which also finds a file that cannot be read.)
+        let rec = super::stream_input(path, recording::ReadOptions { attitudes: false }, &mut |_| {
+            ControlFlow::Continue(())
+        })?;
+        let attitudes = rec
+            .counts
+            .get(recording::Channel::AttitudeDetail.topic())
+            .copied()
+            .unwrap_or(0);
+        if attitudes == 0 {
+            bail!(
+                "{} has no recorded attitudes to verify{}",
+                path.display(),
+                super::truncation_note(&rec)
+                    .map(|n| format!(" ({n})"))
+                    .unwrap_or_default()
+            );
+        }
         bail!(
             "{} has no fuser metadata saying which filter made it: give --filter and its \
              parameters",
