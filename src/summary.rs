@@ -184,7 +184,8 @@ impl AccuracyRun {
         if let Some(a) = estimate {
             self.estimate(a);
             if usable {
-                self.filter.push_rpy(a.t_device_ns, a.rpy_rad, s.reference_q);
+                self.filter
+                    .push_rpy(a.t_device_ns, a.rpy_rad, s.reference_q);
             } else {
                 self.unmatched += 1;
             }
@@ -503,7 +504,10 @@ mod tests {
         let s = shared::latency::summarize(&mut exact);
         for (p, want) in [(50.0, s.p50_ns), (99.0, s.p99_ns)] {
             let got = h.percentile(p);
-            assert!(got <= want && got as f64 >= want as f64 * 0.992, "{p}: {got} {want}");
+            assert!(
+                got <= want && got as f64 >= want as f64 * 0.992,
+                "{p}: {got} {want}"
+            );
         }
         assert_eq!(h.max(), s.max_ns);
         assert_eq!(LatencyHistogram::default().percentile(50.0), 0);

@@ -81,7 +81,10 @@ fn the_ros_profile_and_explicit_topics_choose_the_channels_and_are_recorded() {
     let sb = Sandbox::new("profiles");
     for (extra, name) in [
         (vec!["--ros"], "ros.mcap"),
-        (vec!["--topics", "/imu/sample,/attitude/detail,/imu/data"], "t.mcap"),
+        (
+            vec!["--topics", "/imu/sample,/attitude/detail,/imu/data"],
+            "t.mcap",
+        ),
     ] {
         let mut args = unpaced_synthetic_run("1");
         args.extend(["--output", name]);
@@ -131,7 +134,11 @@ fn a_recording_made_before_compact_recordings_still_verifies_exports_evaluates_a
     let sb = Sandbox::new("oldformat");
     std::fs::copy(old_fixture(), sb.path("old.mcap")).unwrap();
     let old = sb.read_recording("old.mcap");
-    assert!(old.complete && old.counts["/imu/data"] == 200, "{:?}", old.counts);
+    assert!(
+        old.complete && old.counts["/imu/data"] == 200,
+        "{:?}",
+        old.counts
+    );
     let out = sb.run(&["verify", "old.mcap"], WATCHDOG);
     assert_success(&out);
     assert!(stdout(&out).contains("200 of 200"), "{}", stdout(&out));
@@ -162,7 +169,11 @@ fn a_recording_made_before_compact_recordings_still_verifies_exports_evaluates_a
     assert_eq!(again.samples.len(), 200);
     assert_eq!(again.attitudes.len(), 200);
     for (a, b) in again.attitudes.iter().zip(&old.attitudes) {
-        assert!(fuser::compare::first_difference(a, b).is_none(), "seq {}", a.seq);
+        assert!(
+            fuser::compare::first_difference(a, b).is_none(),
+            "seq {}",
+            a.seq
+        );
     }
 }
 

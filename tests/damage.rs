@@ -84,7 +84,10 @@ fn a_flipped_byte_in_a_chunk_is_reported_with_its_offset_by_every_tool_and_fails
         // THEN it names the damaged chunk by its offset and what was lost, and fails
         assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
         assert!(err.contains(&needle), "{args:?}: {err}");
-        assert!(err.contains("lost") && err.contains("--allow-damaged"), "{args:?}: {err}");
+        assert!(
+            err.contains("lost") && err.contains("--allow-damaged"),
+            "{args:?}: {err}"
+        );
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
     // AND no output, and nothing half-written, was left behind
@@ -130,7 +133,10 @@ fn a_flipped_byte_in_a_chunk_is_reported_with_its_offset_by_every_tool_and_fails
     );
     let err = stderr(&out);
     assert_ne!(out.status.code(), Some(0), "{err}");
-    assert!(err.contains(&needle) && err.contains("--allow-damaged"), "{err}");
+    assert!(
+        err.contains(&needle) && err.contains("--allow-damaged"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -160,7 +166,11 @@ fn no_random_bit_flip_loses_rows_without_a_message() {
         // fewer rows with status 0
         assert!(!err.contains("panicked"), "flip at {at}: {err}");
         if out.status.success() {
-            assert_eq!(rows(&sb.path(&csv)), full, "flip at byte {at}: rows lost silently");
+            assert_eq!(
+                rows(&sb.path(&csv)),
+                full,
+                "flip at byte {at}: rows lost silently"
+            );
             outcomes.0 += 1;
         } else {
             assert!(err.contains("error:"), "flip at {at}: {err}");
@@ -204,8 +214,15 @@ fn an_output_that_is_the_input_by_a_hard_link_is_refused_and_the_input_kept() {
         let err = stderr(&out);
         // THEN it refuses, naming the input, and the input is untouched
         assert_ne!(out.status.code(), Some(0), "{args:?}: {err}");
-        assert!(err.contains("is the input") || err.contains("is also"), "{args:?}: {err}");
-        assert_eq!(std::fs::read(sb.path("in.mcap")).unwrap(), before, "{args:?}");
+        assert!(
+            err.contains("is the input") || err.contains("is also"),
+            "{args:?}: {err}"
+        );
+        assert_eq!(
+            std::fs::read(sb.path("in.mcap")).unwrap(),
+            before,
+            "{args:?}"
+        );
     }
 }
 
@@ -216,7 +233,10 @@ fn eval_with_no_estimate_matching_a_reference_says_so_instead_of_printing_zero_e
     fused_recording(&sb, "est.mcap", "1");
     let mut csv = String::from("t_ns,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,q_w,q_x,q_y,q_z\n");
     for k in 0..500u64 {
-        csv.push_str(&format!("{},0,0,0,0,0,9.81,1,0,0,0\n", k * 1_000_000 + 500_000));
+        csv.push_str(&format!(
+            "{},0,0,0,0,0,9.81,1,0,0,0\n",
+            k * 1_000_000 + 500_000
+        ));
     }
     std::fs::write(sb.path("ref.csv"), csv).unwrap();
     // WHEN it is evaluated against it

@@ -45,7 +45,10 @@ fn run_at_1khz_records_every_sample_with_its_attitude_bit_for_bit() {
     // (The default, compact channels: each sample and attitude once, the pose at 50 Hz.)
     assert_eq!(rec.counts.get("/imu/sample"), Some(&3000));
     assert_eq!(rec.counts.get("/attitude/detail"), Some(&3000));
-    assert!(rec.counts.get("/attitude/pose").is_some_and(|&n| (149..=151).contains(&n)));
+    assert!(rec
+        .counts
+        .get("/attitude/pose")
+        .is_some_and(|&n| (149..=151).contains(&n)));
     assert_eq!(rec.counts.get("/imu/data"), None);
     // AND the attitude stream is bit for bit what the same filter computes offline.
     let again = offline(&rec.samples);

@@ -55,11 +55,11 @@ impl BatchStream {
         let (tx, rx) = sync_channel::<Batch>(QUEUE_BATCHES);
         let owned = path.to_owned();
         let handle = std::thread::spawn(move || {
-            crate::split::visit_recording_or_parts(&owned, options, &mut |batch| {
-                match tx.send(batch) {
-                    Ok(()) => ControlFlow::Continue(()),
-                    Err(_) => ControlFlow::Break(()),
-                }
+            crate::split::visit_recording_or_parts(&owned, options, &mut |batch| match tx
+                .send(batch)
+            {
+                Ok(()) => ControlFlow::Continue(()),
+                Err(_) => ControlFlow::Break(()),
             })
         });
         Self {

@@ -468,7 +468,8 @@ pub(crate) trait MessageSink {
             self.put(Channel::ImuSample, seq, log_time_ns, t, &m)?;
         }
         if plan.has(Channel::ImuReference) {
-            let r = cdr::encode_imu_reference(s).map_err(|e| self.encode_error("/imu/reference", e))?;
+            let r =
+                cdr::encode_imu_reference(s).map_err(|e| self.encode_error("/imu/reference", e))?;
             if let Some(r) = &r {
                 self.put(Channel::ImuReference, seq, log_time_ns, t, r)?;
             }
@@ -490,7 +491,10 @@ pub(crate) trait MessageSink {
         let t = a.t_device_ns;
         let (quaternion, detail) = {
             let plan = self.plan_state();
-            (plan.has(Channel::Attitude), plan.has(Channel::AttitudeDetail))
+            (
+                plan.has(Channel::Attitude),
+                plan.has(Channel::AttitudeDetail),
+            )
         };
         let pose = self.plan_state().pose_due(t);
         let enc = |r: Result<Vec<u8>, CdrError>, sink: &Self, topic| {

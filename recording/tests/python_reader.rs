@@ -322,7 +322,12 @@ fn python_mcap_ros2_decodes_every_channel_of_a_default_compact_recording() {
     let topics: Vec<&str> = counts.keys().map(String::as_str).collect();
     assert_eq!(
         topics,
-        ["/attitude/detail", "/attitude/pose", "/diagnostics", "/imu/sample"]
+        [
+            "/attitude/detail",
+            "/attitude/pose",
+            "/diagnostics",
+            "/imu/sample"
+        ]
     );
     // AND the full-fidelity channels are at full rate, the pose at 50 Hz (every 20 ms of
     // device time: 3 s of samples give 150 poses)

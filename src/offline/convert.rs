@@ -218,10 +218,14 @@ fn export_mcap(input: &Path, output: &Path, allow_damaged: bool) -> Result<()> {
     if let Some(e) = failed {
         return Err(e).with_context(|| format!("cannot write {}", output.display()));
     }
-    let mut session: BTreeMap<String, String> = metadata.get("session").cloned().unwrap_or_default();
+    let mut session: BTreeMap<String, String> =
+        metadata.get("session").cloned().unwrap_or_default();
     session.insert("tool".to_owned(), "attitude export".to_owned());
     session.insert("export_input".to_owned(), input.display().to_string());
-    session.insert("profile".to_owned(), recording::Profile::Ros.name().to_owned());
+    session.insert(
+        "profile".to_owned(),
+        recording::Profile::Ros.name().to_owned(),
+    );
     session.extend(plan.metadata());
     w.write_metadata("session", &session)?;
     w.finish()

@@ -11,8 +11,8 @@ use fuser::eval::WindowErrors;
 use recording::stream::Join;
 use recording::ReadOptions;
 use serde::Serialize;
-use std::ops::ControlFlow;
 use std::fmt::Write as _;
+use std::ops::ControlFlow;
 use std::path::Path;
 
 /// What `attitude eval` reports (`--json` prints this).

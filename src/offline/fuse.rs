@@ -171,12 +171,7 @@ fn run_phased(
     let pending = Pending::new(output);
     let mut out = Output::create(pending.path(), out_format, &rec.metadata, &cfg)?;
     out.write(&samples, &attitudes)?;
-    out.finish(session_metadata(
-        &rec,
-        &source,
-        overrides,
-        "attitude fuse",
-    ))?;
+    out.finish(session_metadata(&rec, &source, overrides, "attitude fuse"))?;
     pending.commit()?;
     Ok(Done {
         estimates: attitudes.len(),

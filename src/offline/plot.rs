@@ -95,25 +95,22 @@ impl MinMax {
         let b = &mut self.buckets[index];
         *b = Some(match *b {
             None => (p, p),
-            Some((lo, hi)) => (
-                if v < lo.1 { p } else { lo },
-                if v > hi.1 { p } else { hi },
-            ),
+            Some((lo, hi)) => (if v < lo.1 { p } else { lo }, if v > hi.1 { p } else { hi }),
         });
     }
 
     /// Doubles the width: bucket i takes buckets 2i and 2i+1.
     fn merge(&mut self) {
-        let join = |a: Option<((f64, f64), (f64, f64))>, b: Option<((f64, f64), (f64, f64))>| {
-            match (a, b) {
+        let join =
+            |a: Option<((f64, f64), (f64, f64))>, b: Option<((f64, f64), (f64, f64))>| match (a, b)
+            {
                 (Some((alo, ahi)), Some((blo, bhi))) => Some((
                     if blo.1 < alo.1 { blo } else { alo },
                     if bhi.1 > ahi.1 { bhi } else { ahi },
                 )),
                 (a, None) => a,
                 (None, b) => b,
-            }
-        };
+            };
         let merged: Vec<_> = (0..BUCKETS)
             .map(|i| {
                 if 2 * i + 1 < BUCKETS {

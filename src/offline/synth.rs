@@ -351,10 +351,8 @@ fn write_file(path: &Path, cfg: &SyntheticConfig) -> Result<(u64, bool)> {
             .collect();
             // Streamed: one sample at a time into the writer, so any length fits in memory.
             let mut write = || -> Result<u64, recording::WriteError> {
-                let mut w = recording::offline_writer::OfflineWriter::create(
-                    path,
-                    &offline_options(),
-                )?;
+                let mut w =
+                    recording::offline_writer::OfflineWriter::create(path, &offline_options())?;
                 w.write_metadata("session", &session)?;
                 w.write_metadata("imu-reader", &reader_meta)?;
                 let mut n = 0;

@@ -37,9 +37,11 @@ pub fn run(path: &Path, overrides: &FilterChoice, allow_damaged: bool) -> Result
     if !head.metadata.contains_key("fuser") && overrides.is_empty() {
         // Which is the problem: no estimate at all, or no word of the filter? (A counting
         // pass, which also finds a file that cannot be read.)
-        let rec = super::stream_input(path, recording::ReadOptions { attitudes: false }, &mut |_| {
-            ControlFlow::Continue(())
-        })?;
+        let rec = super::stream_input(
+            path,
+            recording::ReadOptions { attitudes: false },
+            &mut |_| ControlFlow::Continue(()),
+        )?;
         let attitudes = rec
             .counts
             .get(recording::Channel::AttitudeDetail.topic())
@@ -131,7 +133,10 @@ pub fn run(path: &Path, overrides: &FilterChoice, allow_damaged: bool) -> Result
             "its sample was lost with the end of the file"
         };
         if rec.complete {
-            println!("compared     {compared} of {} recorded attitudes", c.attitudes);
+            println!(
+                "compared     {compared} of {} recorded attitudes",
+                c.attitudes
+            );
             bail!(
                 "cannot verify past seq {seq}: {why}, so the {left_over} attitudes from there on \
                  cannot be recomputed"
@@ -143,7 +148,10 @@ pub fn run(path: &Path, overrides: &FilterChoice, allow_damaged: bool) -> Result
             c.attitudes
         );
     } else {
-        println!("compared     {compared} of {} recorded attitudes", c.attitudes);
+        println!(
+            "compared     {compared} of {} recorded attitudes",
+            c.attitudes
+        );
     }
     if compared == 0 {
         bail!("no recorded attitude could be compared: nothing was verified");

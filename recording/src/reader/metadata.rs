@@ -26,7 +26,9 @@ pub fn read_metadata(path: &Path) -> Result<BTreeMap<String, BTreeMap<String, St
     let total = file.metadata().map_err(io)?.len();
     let mut magic = [0u8; 8];
     if file.read_exact_at(&mut magic, 0).is_err() || magic != *mcap::MAGIC {
-        let got = usize::try_from(total).unwrap_or(usize::MAX).min(magic.len());
+        let got = usize::try_from(total)
+            .unwrap_or(usize::MAX)
+            .min(magic.len());
         let mut head = [0u8; 8];
         let _ = file.read_exact_at(&mut head[..got], 0);
         let reason = if total == 0 {

@@ -208,7 +208,13 @@ impl RunningStat {
         if self.count % self.block == 0 {
             self.checkpoints.push(self.sum_sq);
             if self.checkpoints.len() >= MAX_CHECKPOINTS {
-                self.checkpoints = self.checkpoints.iter().skip(1).step_by(2).copied().collect();
+                self.checkpoints = self
+                    .checkpoints
+                    .iter()
+                    .skip(1)
+                    .step_by(2)
+                    .copied()
+                    .collect();
                 self.block *= 2;
             }
         }
@@ -411,20 +417,34 @@ mod tests {
             let mut running = RunningErrors::with_windows(0.5);
             for i in 0..n {
                 let t = i as u64 * 1_000_000;
-                let rpy = [0.01 * (i as f64 * 0.37).sin(), 0.002 * i as f64 / n as f64, 0.0];
+                let rpy = [
+                    0.01 * (i as f64 * 0.37).sin(),
+                    0.002 * i as f64 / n as f64,
+                    0.0,
+                ];
                 let q = shared::frames::quat_from_rpy([0.0, 0.0, 0.001]);
                 series.push_rpy(t, rpy, q);
                 running.push_rpy(t, rpy, q);
             }
             let (a, b) = (series.stats(), running.stats());
             let close = |x: f64, y: f64, tol: f64| (x - y).abs() <= tol * x.abs().max(1e-12);
-            for (x, y) in [(a.roll, b.roll), (a.pitch, b.pitch), (a.inclination, b.inclination)] {
+            for (x, y) in [
+                (a.roll, b.roll),
+                (a.pitch, b.pitch),
+                (a.inclination, b.inclination),
+            ] {
                 assert_eq!(x.count, y.count);
                 assert_eq!(x.max_deg, y.max_deg);
                 assert!(close(x.rmse_deg, y.rmse_deg, 1e-9), "{n}: {x:?} {y:?}");
                 let tol = if n <= 2048 { 1e-9 } else { 1e-3 };
-                assert!(close(x.first_half_rmse_deg, y.first_half_rmse_deg, tol), "{n}: {x:?} {y:?}");
-                assert!(close(x.second_half_rmse_deg, y.second_half_rmse_deg, tol), "{n}: {x:?} {y:?}");
+                assert!(
+                    close(x.first_half_rmse_deg, y.first_half_rmse_deg, tol),
+                    "{n}: {x:?} {y:?}"
+                );
+                assert!(
+                    close(x.second_half_rmse_deg, y.second_half_rmse_deg, tol),
+                    "{n}: {x:?} {y:?}"
+                );
             }
             let (wa, wb) = (series.windows(0.5), running.windows());
             assert_eq!(wa.len(), wb.len());

@@ -183,7 +183,11 @@ impl ReplaySource {
             path: path.clone(),
             source: Box::new(source),
         })?;
-        let level = if cfg.allow_damaged { "warning" } else { "error" };
+        let level = if cfg.allow_damaged {
+            "warning"
+        } else {
+            "error"
+        };
         for d in &recording.damage {
             eprintln!("{level}: {d}");
         }

@@ -255,7 +255,12 @@ pub struct Args {
     pub ros: bool,
     /// Record exactly these topics, comma-separated, e.g. /imu/sample,/attitude/detail,/imu/data
     /// [config: logger.topics].
-    #[arg(long, value_name = "TOPICS", value_delimiter = ',', help_heading = "Recording")]
+    #[arg(
+        long,
+        value_name = "TOPICS",
+        value_delimiter = ',',
+        help_heading = "Recording"
+    )]
     pub topics: Option<Vec<String>>,
     /// Rate of /attitude/pose, Hz, 0 = every attitude [config: logger.pose_rate_hz; default 50
     /// with the compact profile].
