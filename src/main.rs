@@ -34,6 +34,9 @@ struct Cli {
     command: Command,
 }
 
+// Parsed once per process: the size of the largest variant (`run`'s three services' options)
+// costs nothing worth a box.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run the whole pipeline (three processes), record it, and print a summary.
@@ -299,6 +302,12 @@ fn main() -> ExitCode {
             };
         }
     };
+    if !matches!(
+        cli.command,
+        Command::ImuReader { .. } | Command::Fuser { .. } | Command::Logger { .. }
+    ) {
+        limit_malloc_arenas();
+    }
     shared::logging::init(cli.verbose);
     let cfg = match cli.common.load() {
         Ok(cfg) => cfg,
@@ -317,6 +326,20 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::from(exit_code(&e))
         }
+    }
+}
+
+/// Caps glibc's malloc at two arenas for the tools. A streaming tool's threads (the reader, its
+/// chunk decoders, the writer) each allocate and free chunk-sized buffers; with glibc's default
+/// of up to eight arenas per core each thread's arena keeps its own high-water mark, and the
+/// peak RSS then grows with how long the file runs (`verify` of 4 M samples: 81 MB, against
+/// 27 MB with two arenas, measured), though nothing the tool keeps does. The services are
+/// left alone: their hot paths allocate nothing.
+fn limit_malloc_arenas() {
+    // SAFETY: mallopt only sets a tunable of the allocator; called before any other thread.
+    #[cfg(target_env = "gnu")]
+    unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, 2);
     }
 }
 

@@ -98,7 +98,7 @@ fn build(cfg: &FilterConfig) -> Result<Box<dyn fuser::filter::Filter>> {
 /// Where the estimates go: an estimate CSV, or a complete MCAP recording.
 enum Output {
     Csv(EstimateCsvWriter),
-    Mcap(OfflineWriter),
+    Mcap(Box<OfflineWriter>),
 }
 
 impl Output {
@@ -118,7 +118,7 @@ impl Output {
                 for (name, values) in head_metadata(input_metadata, cfg, "attitude fuse") {
                     w.write_metadata(name, &values)?;
                 }
-                Output::Mcap(w)
+                Output::Mcap(Box::new(w))
             }
         })
     }

@@ -59,6 +59,11 @@ struct Line {
 /// Buckets of a decimated line: two per pixel column of the plot or more.
 const BUCKETS: usize = 2 * WIDTH as usize;
 
+/// A point of a line: (t s, value).
+type Point = (f64, f64);
+/// The lowest and the highest point of a bucket.
+type Extremes = (Point, Point);
+
 /// One line decimated by min/max per bucket of time, in constant memory: every point falls in
 /// a bucket of `width_s` seconds, which keeps its lowest and its highest point; when a point
 /// falls past the last bucket the width doubles and pairs of buckets merge. At the end at
@@ -67,8 +72,8 @@ const BUCKETS: usize = 2 * WIDTH as usize;
 #[derive(Debug, Clone)]
 struct MinMax {
     width_s: f64,
-    /// Per bucket: the lowest and the highest point, (t s, value).
-    buckets: Vec<Option<((f64, f64), (f64, f64))>>,
+    /// Per bucket: the lowest and the highest point.
+    buckets: Vec<Option<Extremes>>,
     count: u64,
 }
 

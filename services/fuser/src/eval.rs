@@ -205,7 +205,7 @@ impl RunningStat {
         self.sum_sq += e * e;
         self.max_abs = self.max_abs.max(e.abs());
         self.count += 1;
-        if self.count % self.block == 0 {
+        if self.count.is_multiple_of(self.block) {
             self.checkpoints.push(self.sum_sq);
             if self.checkpoints.len() >= MAX_CHECKPOINTS {
                 self.checkpoints = self
