@@ -306,7 +306,7 @@ fn main() -> ExitCode {
         cli.command,
         Command::ImuReader { .. } | Command::Fuser { .. } | Command::Logger { .. }
     ) {
-        limit_malloc_arenas();
+        tune_malloc_for_streaming();
     }
     shared::logging::init(cli.verbose);
     let cfg = match cli.common.load() {
@@ -329,17 +329,19 @@ fn main() -> ExitCode {
     }
 }
 
-/// Caps glibc's malloc at two arenas for the tools. A streaming tool's threads (the reader, its
-/// chunk decoders, the writer) each allocate and free chunk-sized buffers; with glibc's default
-/// of up to eight arenas per core each thread's arena keeps its own high-water mark, and the
-/// peak RSS then grows with how long the file runs (`verify` of 4 M samples: 81 MB, against
-/// 27 MB with two arenas, measured), though nothing the tool keeps does. The services are
-/// left alone: their hot paths allocate nothing.
-fn limit_malloc_arenas() {
-    // SAFETY: mallopt only sets a tunable of the allocator; called before any other thread.
+/// Tunes glibc's malloc for the tools, whose threads (the reader, its chunk decoders, the
+/// writer) allocate and free chunk-sized buffers all the time: at most two arenas (by default
+/// each thread's arena keeps its own high-water mark) and a fixed mmap threshold of 256 KiB
+/// (by default it rises after the first large free, and chunk buffers then fragment the heap).
+/// Without both the peak RSS grew with the length of the file though nothing the tool keeps
+/// does: `verify` of 4 M samples 81 MB against 28 MB, `plot` 34 MB against 26 MB (measured).
+/// The services are left alone: their hot paths allocate nothing.
+fn tune_malloc_for_streaming() {
+    // SAFETY: mallopt only sets tunables of the allocator; called before any other thread.
     #[cfg(target_env = "gnu")]
     unsafe {
         libc::mallopt(libc::M_ARENA_MAX, 2);
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 256 << 10);
     }
 }
 
