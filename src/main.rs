@@ -62,6 +62,9 @@ impl ServiceArgs {
     }
 }
 
+// Parsed once per process: the size of the largest variant (`run`'s three services' options)
+// costs nothing worth a box.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run the whole pipeline (three processes), record it, and print a summary.
@@ -186,6 +189,10 @@ enum Command {
         /// the reference the default is measured and tested against).
         #[arg(long)]
         phased: bool,
+        /// Accept an input with damaged chunks: use what could be read (each damaged part is
+        /// still reported on stderr). Without it a damaged input fails with exit code 1.
+        #[arg(long)]
+        allow_damaged: bool,
         #[command(flatten)]
         filter: fuser::service::Args,
     },
@@ -198,6 +205,10 @@ enum Command {
     Verify {
         /// The recording (.mcap).
         file: PathBuf,
+        /// Accept an input with damaged chunks: use what could be read (each damaged part is
+        /// still reported on stderr). Without it a damaged input fails with exit code 1.
+        #[arg(long)]
+        allow_damaged: bool,
         #[command(flatten)]
         filter: fuser::service::Args,
     },
@@ -219,6 +230,10 @@ enum Command {
         /// Window length of the errors over time, s.
         #[arg(long, value_name = "S", default_value_t = 10.0, value_parser = offline::eval::parse_window)]
         window: f64,
+        /// Accept an input with damaged chunks: use what could be read (each damaged part is
+        /// still reported on stderr). Without it a damaged input fails with exit code 1.
+        #[arg(long)]
+        allow_damaged: bool,
     },
     /// Plot one angle over time (accelerometer only, gyro only, filter, reference) and the
     /// errors over time, as a PNG: the paper's Figure 1/2 view.
@@ -231,6 +246,10 @@ enum Command {
         /// The angle to plot.
         #[arg(long, value_enum, default_value = "roll")]
         angle: offline::plot::Angle,
+        /// Accept an input with damaged chunks: use what could be read (each damaged part is
+        /// still reported on stderr). Without it a damaged input fails with exit code 1.
+        #[arg(long)]
+        allow_damaged: bool,
     },
     /// Noise parameters of the IMU from a recording at rest, by Allan deviation, and the
     /// filter settings that follow.
@@ -329,19 +348,40 @@ enum Command {
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<std::ffi::OsString>,
     },
+    /// The summary `attitude run` prints, of any recording: samples, gaps, latency, accuracy.
+    ///
+    /// Streamed in bounded memory, so a recording of hours takes no more memory than one of
+    /// seconds (latency percentiles from a log histogram, within 0.8 %).
+    Summary {
+        /// The recording (.mcap), or the configured output of a split one.
+        file: PathBuf,
+        /// Print JSON (for scripts) instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Accept a recording with damaged chunks (each damaged part is still reported on
+        /// stderr).
+        #[arg(long)]
+        allow_damaged: bool,
+    },
     /// Make a recording (.mcap) from another format.
     Import {
         #[command(subcommand)]
         format: ImportFormat,
     },
     /// Write a recording's samples, and its estimates where recorded, as CSV (one row per
-    /// sample; the file can be fused or imported again).
+    /// sample; the file can be fused or imported again), or as an MCAP recording with every
+    /// channel at full rate (the `ros` profile: /imu/data as sensor_msgs/Imu, /attitude,
+    /// /attitude/pose, /imu/reference, …) from a compact one.
     Export {
         /// The recording (.mcap).
         file: PathBuf,
-        /// CSV file to write.
+        /// File to write: .csv, or .mcap for every channel at full rate.
         #[arg(short, long, value_name = "FILE")]
         output: PathBuf,
+        /// Accept an input with damaged chunks: use what could be read (each damaged part is
+        /// still reported on stderr). Without it a damaged input fails with exit code 1.
+        #[arg(long)]
+        allow_damaged: bool,
     },
 }
 
@@ -409,6 +449,12 @@ fn main() -> ExitCode {
             };
         }
     };
+    if !matches!(
+        cli.command,
+        Command::ImuReader { .. } | Command::Fuser { .. } | Command::Logger { .. }
+    ) {
+        tune_malloc_for_streaming();
+    }
     shared::logging::init(cli.verbose);
     let cfg = match cli.common.load() {
         Ok(cfg) => cfg,
@@ -445,6 +491,22 @@ fn config_command(action: &ConfigAction, common: &CommonArgs) -> anyhow::Result<
         }
     }
     Ok(())
+}
+
+/// Tunes glibc's malloc for the tools, whose threads (the reader, its chunk decoders, the
+/// writer) allocate and free chunk-sized buffers all the time: at most two arenas (by default
+/// each thread's arena keeps its own high-water mark) and a fixed mmap threshold of 256 KiB
+/// (by default it rises after the first large free, and chunk buffers then fragment the heap).
+/// Without both the peak RSS grew with the length of the file though nothing the tool keeps
+/// does: `verify` of 4 M samples 81 MB against 28 MB, `plot` 34 MB against 26 MB (measured).
+/// The services are left alone: their hot paths allocate nothing.
+fn tune_malloc_for_streaming() {
+    // SAFETY: mallopt only sets tunables of the allocator; called before any other thread.
+    #[cfg(target_env = "gnu")]
+    unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, 2);
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 256 << 10);
+    }
 }
 
 /// The exit code of a failed command (see [`shared::exit`]): from the first error in the
@@ -595,6 +657,7 @@ fn execute(
             input,
             output,
             phased,
+            allow_damaged,
             filter,
         } => {
             let mode = if phased {
@@ -607,23 +670,44 @@ fn execute(
                 &output,
                 &offline::FilterChoice::new(filter, &cfg, given.config),
                 mode,
+                allow_damaged,
             )?
         }
-        Command::Verify { file, filter } => offline::verify::run(
+        Command::Verify {
+            file,
+            allow_damaged,
+            filter,
+        } => offline::verify::run(
             &file,
             &offline::FilterChoice::new(filter, &cfg, given.config),
+            allow_damaged,
         )?,
         Command::Eval {
             file,
             against,
             json,
             window,
-        } => offline::eval::run(&file, against.as_deref(), json, window)?,
+            allow_damaged,
+        } => offline::eval::run(&file, against.as_deref(), json, window, allow_damaged)?,
         Command::Plot {
             file,
             output,
             angle,
-        } => offline::plot::run(&file, &output, angle)?,
+            allow_damaged,
+        } => offline::plot::run(&file, &output, angle, allow_damaged)?,
+        Command::Summary {
+            file,
+            json,
+            allow_damaged,
+        } => {
+            let (summary, rec) = attitude::summary::summarize_file(&file)?;
+            offline::report_input(&rec, allow_damaged)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&summary)?);
+            } else {
+                print!("{}", attitude::summary::render(&summary));
+            }
+        }
         Command::Tune { file, plot, json } => offline::tune::run(&file, plot.as_deref(), json)?,
         Command::Bench {
             filters,
@@ -634,7 +718,11 @@ fn execute(
         Command::Import {
             format: ImportFormat::Csv { file, output },
         } => offline::convert::import_csv(&file, &output)?,
-        Command::Export { file, output } => offline::convert::export(&file, &output)?,
+        Command::Export {
+            file,
+            output,
+            allow_damaged,
+        } => offline::convert::export(&file, &output, allow_damaged)?,
         Command::Synth {
             set,
             profile,

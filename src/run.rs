@@ -14,7 +14,7 @@
 //! pipeline for one service's sake.
 
 use crate::config::FileConfig;
-use crate::summary::{render, summarize_recording, Summary};
+use crate::summary::{render, summarize_file, Summary};
 use crate::supervisor::{ArgsFor, Outcome, ServiceSpec, Supervisor};
 use anyhow::{bail, Context, Result};
 use imu_reader::source::SourceKind;
@@ -113,9 +113,13 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
     // One-shot: a service given up ends the run (there would be nothing to summarise).
     let outcome = supervise(&cfg, true)?;
 
-    let recording = recording::split::read_recording_or_parts(&output)
+    // Streamed: the summary's memory does not grow with the recording.
+    let (summary, recording) = summarize_file(&output)
         .with_context(|| format!("cannot read back the recording {}", output.display()))?;
-    let mut summary = summarize_recording(&recording);
+    for d in &recording.damage {
+        eprintln!("error: {d}");
+    }
+    let mut summary = summary;
     summary.incidents = outcome.incidents();
     summary.continued_in = continuation_files(&output, started);
     print!("{}", render(&summary));
@@ -228,7 +232,8 @@ fn check_replay_input(cfg: &FileConfig) -> Result<()> {
     };
     let input = std::fs::canonicalize(input)
         .with_context(|| format!("cannot replay {}", input.display()))?;
-    if std::fs::canonicalize(&cfg.logger.output).is_ok_and(|out| out == input) {
+    // By inode: a hard link to the input is the input too.
+    if crate::offline::output::same_file(&cfg.logger.output, &input) {
         bail!(
             "the replay input {} is also the recording's output: choose another --output",
             input.display()

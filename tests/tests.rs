@@ -2,7 +2,9 @@
 //! iceoryx2 prefix and temporary directory, and reads the real MCAP files back.
 
 mod absurd_input;
+mod compact;
 mod config;
+mod damage;
 mod mti;
 mod offline;
 mod pipeline;
