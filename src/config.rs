@@ -15,6 +15,9 @@
 //! acc_noise_var = 0.01
 //! [logger]
 //! output = "session.mcap"
+//! [mavlink]
+//! url = "udpout:127.0.0.1:14550"
+//! rate = 50
 //! ```
 
 use serde::{Deserialize, Serialize};
@@ -34,6 +37,8 @@ pub struct FileConfig {
     pub fuser: fuser::service::Config,
     /// The logger.
     pub logger: logger::service::Config,
+    /// The MAVLink output (`attitude mavlink`; `attitude run` starts it when `url` is set).
+    pub mavlink: attitude_mavlink::service::Config,
 }
 
 impl FileConfig {

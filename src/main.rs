@@ -1,5 +1,6 @@
 //! `attitude`: the attitude-estimation pipeline in one binary: `run` starts the whole pipeline;
-//! `imu-reader`, `fuser` and `logger` run one service each (for systemd, or by hand); `fuse`,
+//! `imu-reader`, `fuser`, `logger` and `mavlink` run one service each (for systemd, or by
+//! hand); `fuse`,
 //! `verify`, `eval`, `plot`, `tune`, `import` and `export` work on recordings offline; `bench`
 //! measures the filters' speed; `synth` writes synthetic data sets to files.
 
@@ -44,6 +45,8 @@ enum Command {
         fuser: fuser::service::Args,
         #[command(flatten)]
         logger: logger::service::Args,
+        #[command(flatten)]
+        mavlink: attitude_mavlink::service::Args,
         /// Also write the summary as JSON to this file.
         #[arg(long, value_name = "PATH")]
         summary_json: Option<PathBuf>,
@@ -63,6 +66,20 @@ enum Command {
         /// Wait for this many attitude subscribers before consuming samples.
         #[arg(long, value_name = "N")]
         wait_for_subscribers: Option<usize>,
+    },
+    /// Send the fused attitude as MAVLink until SIGINT/SIGTERM: ATTITUDE_QUATERNION and
+    /// ATTITUDE at --mavlink-rate (default 50 Hz), a HEARTBEAT every second, ODOMETRY if asked.
+    ///
+    /// To a ground station (udpout:127.0.0.1:14550 for QGroundControl on this machine) or a
+    /// flight controller (serial:/dev/ttyAMA0:921600 on its TELEM2). Body FRD, world NED, as
+    /// MAVLink defines them. A message the link cannot take at once is dropped and counted
+    /// (`overruns` on /diagnostics), never waited for.
+    Mavlink {
+        /// Where to send (udpout:HOST:PORT, udpin:HOST:PORT, tcpout:HOST:PORT,
+        /// serial:DEVICE:BAUD); or --mavlink URL, or [mavlink] url in the configuration.
+        url: Option<attitude_mavlink::url::LinkUrl>,
+        #[command(flatten)]
+        mavlink: attitude_mavlink::service::Args,
     },
     /// Run the logger service alone: record every topic to MCAP until SIGINT/SIGTERM.
     Logger {
@@ -290,6 +307,9 @@ fn exit_code(e: &anyhow::Error) -> u8 {
         if let Some(logger) = cause.downcast_ref::<logger::Error>() {
             return logger.exit_code();
         }
+        if let Some(mavlink) = cause.downcast_ref::<attitude_mavlink::service::Error>() {
+            return mavlink.exit_code();
+        }
         if cause.is::<shared::config::ConfigError>()
             || cause.is::<fuser::filter::FilterError>()
             || cause.is::<imu_reader::synthetic::GeneratorError>()
@@ -319,9 +339,11 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
             reader,
             fuser,
             logger,
+            mavlink,
             summary_json,
         } => {
             reader.apply(&mut cfg.reader);
+            mavlink.apply(&mut cfg.mavlink);
             run::match_paper_noise_to_profile(&mut cfg, &fuser);
             fuser.apply(&mut cfg.fuser)?;
             logger.apply(&mut cfg.logger);
@@ -351,6 +373,14 @@ fn execute(command: Command, mut cfg: config::FileConfig, given: Given) -> anyho
                 cfg.fuser.wait_for_subscribers = n;
             }
             fuser::service::run(&cfg.pipeline, &cfg.fuser).context("fuser failed")?;
+        }
+        Command::Mavlink { url, mavlink } => {
+            mavlink.apply(&mut cfg.mavlink);
+            if let Some(url) = url {
+                cfg.mavlink.url = Some(url);
+            }
+            attitude_mavlink::service::run(&cfg.pipeline, &cfg.mavlink)
+                .context("mavlink failed")?;
         }
         Command::Logger { logger } => {
             logger.apply(&mut cfg.logger);

@@ -93,9 +93,19 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
     check_replay_input(&cfg)?;
     cfg.fuser.wait_for_subscribers = 1;
     cfg.reader.wait_for_subscribers = 2;
+    if cfg.mavlink.url.is_some() {
+        // The MAVLink output listens to both the samples and the attitudes: nothing starts
+        // before it does either.
+        cfg.fuser.wait_for_subscribers += 1;
+        cfg.reader.wait_for_subscribers += 1;
+    }
     // A device runs until stopped when alone; the pipeline run ends after 10 s unless told.
     cfg.reader
         .mti
+        .duration_s
+        .get_or_insert(DEFAULT_MTI_DURATION_S);
+    cfg.reader
+        .mavlink
         .duration_s
         .get_or_insert(DEFAULT_MTI_DURATION_S);
     let output = cfg.logger.output.clone();
@@ -174,10 +184,30 @@ fn run_services(config: &Path, cfg: &FileConfig, output: &Path) -> Result<Vec<St
             return Err(e);
         }
     };
+    // The MAVLink output (`--mavlink URL`), one more process beside the three.
+    let mut mavlink = match cfg
+        .mavlink
+        .url
+        .as_ref()
+        .map(|_| Service::spawn("mavlink", config, &[]))
+        .transpose()
+    {
+        Ok(m) => m,
+        Err(e) => {
+            for s in [&mut fuser, &mut logger] {
+                s.terminate();
+                let _ = s.wait(STOP_TIMEOUT);
+            }
+            return Err(e);
+        }
+    };
     let mut reader = match Service::spawn("imu-reader", config, &[]) {
         Ok(r) => r,
         Err(e) => {
-            for s in [&mut fuser, &mut logger] {
+            for s in [Some(&mut fuser), mavlink.as_mut(), Some(&mut logger)]
+                .into_iter()
+                .flatten()
+            {
                 s.terminate();
                 let _ = s.wait(STOP_TIMEOUT);
             }
@@ -202,7 +232,10 @@ fn run_services(config: &Path, cfg: &FileConfig, output: &Path) -> Result<Vec<St
             }
             break;
         }
-        for s in [&mut fuser, &mut logger] {
+        for s in [Some(&mut fuser), mavlink.as_mut(), Some(&mut logger)]
+            .into_iter()
+            .flatten()
+        {
             if let Some(status) = s.child.try_wait()? {
                 failures.push(format!("{} exited early with {status}", s.name));
             }
@@ -215,7 +248,12 @@ fn run_services(config: &Path, cfg: &FileConfig, output: &Path) -> Result<Vec<St
             break;
         }
     }
-    for s in [&mut reader, &mut fuser, &mut logger] {
+    // The MAVLink output after the fuser (it sends what the fuser still publishes) and before
+    // the logger (which records its final health report).
+    for s in [Some(&mut reader), Some(&mut fuser), mavlink.as_mut(), Some(&mut logger)]
+        .into_iter()
+        .flatten()
+    {
         s.terminate();
         let status = s.wait(STOP_TIMEOUT)?;
         if !status.success() && !failures.iter().any(|f| f.starts_with(s.name)) {

@@ -137,6 +137,53 @@ pub fn body_rate_from_euler_rates(rpy: V3, rpy_dot: V3) -> V3 {
     ]
 }
 
+/// MAVLink's frames (and PX4's, ArduPilot's): body FRD (x forward, y right, z down), world NED.
+/// The pipeline's are body FLU and world ENU. These four functions are the only places that know
+/// how the two relate; every MAVLink message is built and read through them.
+///
+/// A body vector (rate, specific force, field) from FLU to FRD: `(x, −y, −z)`, a half turn about
+/// the forward axis. It is its own inverse, so it also maps FRD to FLU.
+pub fn flu_to_frd(v: V3) -> V3 {
+    [v[0], -v[1], -v[2]]
+}
+
+/// A body vector from FRD to FLU (the same half turn as [`flu_to_frd`]).
+pub fn frd_to_flu(v: V3) -> V3 {
+    flu_to_frd(v)
+}
+
+/// The attitude `q` (body FLU → world ENU) as MAVLink's (body FRD → world NED), scalar first.
+///
+/// `q_ned = q_NE ⊗ q ⊗ q_x(π)`: the body's FRD axes turned into FLU (`q_x(π)`), through `q`,
+/// then ENU turned into NED (a half turn about the north-east diagonal,
+/// `q_NE = (0, 1/√2, 1/√2, 0)`). Written out, it is `(w+z, x+y, x−y, w−z)/√2` (sign chosen so
+/// that level and facing east, `w = 1`, gives a positive `w`). The map is its own inverse.
+pub fn quat_flu_enu_to_frd_ned(q: Quat) -> Quat {
+    let [w, x, y, z] = q;
+    let s = std::f64::consts::FRAC_1_SQRT_2;
+    [s * (w + z), s * (x + y), s * (x - y), s * (w - z)]
+}
+
+/// MAVLink's attitude (body FRD → world NED) as the pipeline's (body FLU → world ENU): the
+/// inverse of [`quat_flu_enu_to_frd_ned`], which is the same formula.
+pub fn quat_frd_ned_to_flu_enu(q: Quat) -> Quat {
+    quat_flu_enu_to_frd_ned(q)
+}
+
+/// The variances of the attitude error about the world axes (rad², what every filter's
+/// `covariance_diag[0..3]` holds) as variances of roll, pitch and yaw: the error about the
+/// body's forward and lateral axes and about the world vertical, for an attitude `q` (body FLU →
+/// ENU). A half turn of an axis changes no variance, so these hold in FRD/NED as well.
+pub fn rpy_variances_from_world_error(q: Quat, world_var: V3) -> V3 {
+    let along = |axis: V3| {
+        // The body axis in the world; its squared components weigh the world variances
+        // (the cross-covariances are not known and are taken as zero).
+        let a = rotate(q, axis);
+        a[0] * a[0] * world_var[0] + a[1] * a[1] * world_var[1] + a[2] * a[2] * world_var[2]
+    };
+    [along([1.0, 0.0, 0.0]), along([0.0, 1.0, 0.0]), world_var[2]]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -255,5 +302,73 @@ mod tests {
         assert!((wrap_pi(3.0 * std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);
         assert!((wrap_pi(-0.5) + 0.5).abs() < 1e-15);
         assert!(wrap_pi(-std::f64::consts::PI) > 0.0);
+    }
+
+    /// MAVLink's (roll, pitch, yaw) of a pipeline attitude given by the MTi's angles.
+    fn mavlink_rpy_of(rpy: V3) -> V3 {
+        rpy_from_quat(quat_flu_enu_to_frd_ned(quat_from_rpy(rpy)))
+    }
+
+    #[test]
+    fn nose_up_30_degrees_is_mavlink_pitch_plus_30() {
+        // The pipeline (FLU) calls nose up a negative pitch, as the MTi does.
+        let m = mavlink_rpy_of([0.0, -30.0 * D, 0.0]);
+        assert!(close(&m, &[0.0, 30.0 * D, 90.0 * D], 1e-12), "{m:?}");
+    }
+
+    #[test]
+    fn right_side_down_20_degrees_is_mavlink_roll_plus_20() {
+        let m = mavlink_rpy_of([20.0 * D, 0.0, 90.0 * D]);
+        assert!(close(&m, &[20.0 * D, 0.0, 0.0], 1e-12), "{m:?}");
+    }
+
+    #[test]
+    fn nose_to_the_east_is_mavlink_yaw_plus_90_and_north_is_zero() {
+        // ENU yaw 0 points the nose east; MAVLink's yaw is from north, clockwise seen from above.
+        assert!(close(&mavlink_rpy_of([0.0; 3]), &[0.0, 0.0, 90.0 * D], 1e-12));
+        assert!(close(
+            &mavlink_rpy_of([0.0, 0.0, 90.0 * D]),
+            &[0.0; 3],
+            1e-12
+        ));
+        // Any heading: MAVLink's yaw is 90° minus ours.
+        for yaw in [-179.0, -135.0, -30.0, 45.0, 170.0] {
+            let m = mavlink_rpy_of([0.0, 0.0, yaw * D]);
+            assert!((wrap_pi(m[2] - (90.0 - yaw) * D)).abs() < 1e-12, "{yaw}: {m:?}");
+        }
+    }
+
+    #[test]
+    fn the_mavlink_quaternion_rotates_frd_vectors_into_ned_as_ours_does_flu_into_enu() {
+        let enu_to_ned = |v: V3| [v[1], v[0], -v[2]];
+        for rpy in [[0.3, -0.7, 2.0], [-2.9, 1.2, -0.4], [0.0, 0.0, 0.0]] {
+            let q = quat_from_rpy(rpy);
+            let q_ned = quat_flu_enu_to_frd_ned(q);
+            assert!((norm([q_ned[1], q_ned[2], q_ned[3]]).hypot(q_ned[0]) - 1.0).abs() < 1e-12);
+            for v in [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.2, -0.5, 0.8]] {
+                let via_ours = enu_to_ned(rotate(q, v));
+                let via_mavlink = rotate(q_ned, flu_to_frd(v));
+                assert!(close(&via_ours, &via_mavlink, 1e-12), "{rpy:?} {v:?}");
+            }
+            assert!(close(&quat_frd_ned_to_flu_enu(q_ned), &q, 1e-15));
+        }
+    }
+
+    #[test]
+    fn body_vectors_flip_their_lateral_and_vertical_axes() {
+        // At rest the accelerometer reads +g up in FLU and −g along z (down) in FRD.
+        assert_eq!(flu_to_frd([0.1, 0.2, 9.8]), [0.1, -0.2, -9.8]);
+        assert_eq!(frd_to_flu(flu_to_frd([1.0, -2.0, 3.0])), [1.0, -2.0, 3.0]);
+    }
+
+    #[test]
+    fn roll_and_pitch_variances_follow_the_body_axes_and_yaw_the_vertical() {
+        let var = [1.0, 2.0, 3.0]; // about east, north, up
+        // Facing east, level: roll is about east, pitch about north.
+        let v = rpy_variances_from_world_error([1.0, 0.0, 0.0, 0.0], var);
+        assert!(close(&v, &[1.0, 2.0, 3.0], 1e-12));
+        // Facing north: roll is about north, pitch about west.
+        let v = rpy_variances_from_world_error(quat_from_rpy([0.0, 0.0, 90.0 * D]), var);
+        assert!(close(&v, &[2.0, 1.0, 3.0], 1e-12));
     }
 }

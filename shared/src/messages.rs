@@ -186,6 +186,8 @@ pub enum ProcessRole {
     Fuser = 2,
     /// The logger.
     Logger = 3,
+    /// The MAVLink output (`attitude mavlink`).
+    Mavlink = 4,
 }
 
 impl ProcessRole {
@@ -195,6 +197,7 @@ impl ProcessRole {
             ProcessRole::ImuReader => "imu-reader",
             ProcessRole::Fuser => "fuser",
             ProcessRole::Logger => "logger",
+            ProcessRole::Mavlink => "mavlink",
         }
     }
 
@@ -204,6 +207,7 @@ impl ProcessRole {
             1 => Some(ProcessRole::ImuReader),
             2 => Some(ProcessRole::Fuser),
             3 => Some(ProcessRole::Logger),
+            4 => Some(ProcessRole::Mavlink),
             _ => None,
         }
     }

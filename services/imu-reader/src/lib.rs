@@ -3,9 +3,11 @@
 //! - [`synthetic`]: the paper's simulations and a general motion/noise generator;
 //! - [`mti`]: an Xsens MTi on a serial port (device session, decode, emulator, `import xbus`);
 //! - [`replay`]: a recording's samples, at 1×, N× or full speed;
+//! - [`mavlink`]: a flight controller's IMU over MAVLink (`HIGHRES_IMU`, `SCALED_IMU`, `RAW_IMU`);
 //! - [`source`]: the [`source::Source`] trait the service reads;
 //! - [`service`]: the imu-reader process (seq, host time, pacing, publishing, health).
 
+pub mod mavlink;
 pub mod mti;
 pub mod replay;
 pub mod service;

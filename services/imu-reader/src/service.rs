@@ -1,6 +1,7 @@
 //! The imu-reader process: reads one source, assigns `seq`, stamps host time, paces and
 //! publishes `ImuSample`s, and reports its health about once a second.
 
+use crate::mavlink::{MavlinkConfig, MavlinkSource};
 use crate::mti::{MtiConfig, MtiSource};
 use crate::replay::{ReplayConfig, ReplaySource, Speed};
 use crate::source::{Next, Pacing, Source, SourceError, SourceKind, SyntheticSource};
@@ -37,6 +38,8 @@ pub struct Config {
     pub mti: MtiConfig,
     /// The replay source (`[reader.replay]`).
     pub replay: ReplayConfig,
+    /// The MAVLink source (`[reader.mavlink]`).
+    pub mavlink: MavlinkConfig,
 }
 
 impl Default for Config {
@@ -50,6 +53,7 @@ impl Default for Config {
             synthetic: SyntheticConfig::default(),
             mti: MtiConfig::default(),
             replay: ReplayConfig::default(),
+            mavlink: MavlinkConfig::default(),
         }
     }
 }
@@ -60,7 +64,7 @@ impl Config {
     pub fn paced(&self) -> bool {
         match &self.source {
             SourceKind::Synthetic => self.synthetic.realtime,
-            SourceKind::Mti => true,
+            SourceKind::Mti | SourceKind::Mavlink(_) => true,
             SourceKind::Replay(_) => self.replay.speed != Speed::Max,
         }
     }
@@ -78,8 +82,9 @@ impl Config {
 #[derive(Debug, Clone, Default, clap::Args)]
 #[group(skip)]
 pub struct Args {
-    /// Where samples come from: `synthetic`, `mti` (an Xsens MTi on --port) or
-    /// `replay:FILE.mcap`.
+    /// Where samples come from: `synthetic`, `mti` (an Xsens MTi on --port),
+    /// `replay:FILE.mcap` or `mavlink:URL` (a flight controller's IMU, e.g.
+    /// mavlink:udpin:0.0.0.0:14550 or mavlink:serial:/dev/ttyAMA0:921600).
     #[arg(long, value_name = "SOURCE", help_heading = "Source")]
     pub source: Option<SourceKind>,
     /// MTi serial port, e.g. /dev/ttyUSB0 [config: reader.mti.port].
@@ -107,11 +112,12 @@ pub struct Args {
     #[arg(long, help_heading = "Synthetic IMU")]
     pub seed: Option<u64>,
     /// Sample rate, Hz: the synthetic rate (overrides the profile's: 100 Hz for the paper's,
-    /// 400 for the scenarios; at most 2000) or the MTi output rate to configure (default 100).
+    /// 400 for the scenarios; at most 2000), the MTi output rate to configure (default 100), or
+    /// the IMU rate to ask a MAVLink autopilot for (default: what it streams).
     #[arg(long, value_name = "HZ", help_heading = "Source")]
     pub rate: Option<f64>,
     /// How long the source runs, s (synthetic default 10, a named scenario its own length;
-    /// mti default: until SIGINT/SIGTERM, 10 under `attitude run`).
+    /// mti and mavlink default: until SIGINT/SIGTERM, 10 under `attitude run`).
     #[arg(long, value_name = "SECONDS", help_heading = "Source")]
     pub duration: Option<f64>,
     /// Emit synthetic samples as fast as possible instead of in real time.
@@ -174,6 +180,12 @@ impl Args {
         if let Some(d) = self.duration {
             mti.duration_s = Some(d);
         }
+        if let Some(r) = self.rate {
+            cfg.mavlink.rate_hz = Some(r);
+        }
+        if let Some(d) = self.duration {
+            cfg.mavlink.duration_s = Some(d);
+        }
     }
 }
 
@@ -209,6 +221,9 @@ pub fn open_source(cfg: &Config) -> Result<Box<dyn Source>, Error> {
         )),
         SourceKind::Replay(path) => Ok(Box::new(
             ReplaySource::open(&cfg.replay, path.as_deref()).map_err(SourceError::from)?,
+        )),
+        SourceKind::Mavlink(url) => Ok(Box::new(
+            MavlinkSource::open(&cfg.mavlink, url.as_ref()).map_err(SourceError::from)?,
         )),
     }
 }

@@ -3,6 +3,7 @@
 //! sources apart.
 
 use crate::replay::ReplayError;
+use attitude_mavlink::url::{LinkUrl, UrlError};
 use crate::synthetic::{Generator, GeneratorError, SyntheticConfig};
 use shared::{Health, ImuSample};
 use std::fmt;
@@ -64,15 +65,24 @@ pub enum SourceKind {
     Mti,
     /// `replay:FILE.mcap` (or `replay` with `[reader.replay] path`): a recording's samples.
     Replay(Option<PathBuf>),
+    /// `mavlink:URL` (or `mavlink` with `[reader.mavlink] url`): a flight controller's IMU over
+    /// MAVLink, e.g. `mavlink:udpin:0.0.0.0:14550`.
+    Mavlink(Option<LinkUrl>),
 }
 
 /// The names `--source` accepts, for error messages and `--help`.
-pub const SOURCE_NAMES: &str = "synthetic, mti, replay:FILE.mcap";
+pub const SOURCE_NAMES: &str = "synthetic, mti, replay:FILE.mcap, mavlink:URL";
 
 /// A `--source` value that names no source.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown source {0:?}: expected one of {SOURCE_NAMES}")]
-pub struct UnknownSource(pub String);
+pub enum UnknownSource {
+    /// No source of that name.
+    #[error("unknown source {0:?}: expected one of {SOURCE_NAMES}")]
+    Name(String),
+    /// `mavlink:` with a URL that does not parse.
+    #[error(transparent)]
+    MavlinkUrl(#[from] UrlError),
+}
 
 impl FromStr for SourceKind {
     type Err = UnknownSource;
@@ -82,10 +92,18 @@ impl FromStr for SourceKind {
             "synthetic" => Ok(Self::Synthetic),
             "mti" => Ok(Self::Mti),
             "replay" => Ok(Self::Replay(None)),
-            _ => match s.strip_prefix("replay:") {
-                Some(path) if !path.is_empty() => Ok(Self::Replay(Some(PathBuf::from(path)))),
-                _ => Err(UnknownSource(s.to_owned())),
-            },
+            "mavlink" => Ok(Self::Mavlink(None)),
+            _ => {
+                if let Some(url) = s.strip_prefix("mavlink:") {
+                    return Ok(Self::Mavlink(Some(url.parse()?)));
+                }
+                match s.strip_prefix("replay:") {
+                    Some(path) if !path.is_empty() => {
+                        Ok(Self::Replay(Some(PathBuf::from(path))))
+                    }
+                    _ => Err(UnknownSource::Name(s.to_owned())),
+                }
+            }
         }
     }
 }
@@ -97,6 +115,8 @@ impl fmt::Display for SourceKind {
             Self::Mti => f.write_str("mti"),
             Self::Replay(None) => f.write_str("replay"),
             Self::Replay(Some(path)) => write!(f, "replay:{}", path.display()),
+            Self::Mavlink(None) => f.write_str("mavlink"),
+            Self::Mavlink(Some(url)) => write!(f, "mavlink:{url}"),
         }
     }
 }
@@ -127,6 +147,9 @@ pub enum SourceError {
     /// The recording to replay cannot be used.
     #[error(transparent)]
     Replay(#[from] ReplayError),
+    /// The MAVLink link cannot be used.
+    #[error(transparent)]
+    Mavlink(#[from] crate::mavlink::MavlinkError),
 }
 
 /// One source of samples.
@@ -246,6 +269,9 @@ mod tests {
             SourceKind::Mti,
             SourceKind::Replay(None),
             SourceKind::Replay(Some("a b/c:d.mcap".into())),
+            SourceKind::Mavlink(None),
+            SourceKind::Mavlink(Some("udpin:0.0.0.0:14550".parse().unwrap())),
+            SourceKind::Mavlink(Some("serial:/dev/ttyAMA0:921600".parse().unwrap())),
         ] {
             assert_eq!(kind.to_string().parse::<SourceKind>(), Ok(kind));
         }
@@ -257,5 +283,11 @@ mod tests {
             let err = bad.parse::<SourceKind>().unwrap_err();
             assert!(err.to_string().contains(SOURCE_NAMES), "{err}");
         }
+    }
+
+    #[test]
+    fn a_mavlink_source_with_a_bad_url_says_what_a_url_looks_like() {
+        let err = "mavlink:udpin:0.0.0.0".parse::<SourceKind>().unwrap_err();
+        assert!(err.to_string().contains("udpin:HOST:PORT"), "{err}");
     }
 }

@@ -1,0 +1,376 @@
+//! [`MavlinkSource`]: the `mavlink:URL` [`Source`]: a flight controller's IMU over MAVLink.
+//!
+//! Reads `HIGHRES_IMU` (or `SCALED_IMU`/`RAW_IMU` where that is all the autopilot streams),
+//! converts it to body FLU and SI units, takes device time from the message, and counts a gap
+//! in the autopilot's sequence numbers as lost samples (`attitude_mavlink::inbound`). It sends
+//! a `HEARTBEAT` every second (so that the autopilot knows a companion is there and, on UDP,
+//! where to send), and with `rate_hz` asks the autopilot for that rate
+//! (`MAV_CMD_SET_MESSAGE_INTERVAL`) and reads back the interval it applied
+//! (`MAV_CMD_GET_MESSAGE_INTERVAL` → `MESSAGE_INTERVAL`), once the autopilot has been heard and
+//! the pipeline is ready to take samples.
+
+use crate::source::{Next, Pacing, Source, SourceError};
+use attitude_mavlink::codec::{Decoder, Encoder, Frame};
+use attitude_mavlink::dialect::{MavAutopilot, MavCmd, MavMessage, MavResult, MavType};
+use attitude_mavlink::inbound::{self, ImuMessage, ImuStream};
+use attitude_mavlink::link::{Link, LinkError};
+use attitude_mavlink::outbound::{heartbeat, HeartbeatType};
+use attitude_mavlink::url::LinkUrl;
+use serde::{Deserialize, Serialize};
+use shared::time::monotonic_ns;
+use shared::{Health, ImuSample};
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+/// A read waits at most this long, so that the service looks at signals often enough.
+const READ_SLICE: Duration = Duration::from_millis(50);
+const HEARTBEAT_PERIOD: Duration = Duration::from_secs(1);
+/// Tries of each rate command before giving up on an answer.
+const COMMAND_TRIES: u32 = 3;
+
+/// Which message to ask the autopilot for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RequestMessage {
+    /// `HIGHRES_IMU` (#105), SI units (PX4 streams it; the default).
+    #[default]
+    HighresImu,
+    /// `SCALED_IMU` (#26).
+    ScaledImu,
+    /// `RAW_IMU` (#27).
+    RawImu,
+}
+
+impl RequestMessage {
+    fn message(self) -> ImuMessage {
+        match self {
+            Self::HighresImu => ImuMessage::Highres,
+            Self::ScaledImu => ImuMessage::Scaled,
+            Self::RawImu => ImuMessage::Raw,
+        }
+    }
+}
+
+/// `[reader.mavlink]` in the TOML file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MavlinkConfig {
+    /// The link, when `source = "mavlink"` gives none (`mavlink:URL` does).
+    pub url: Option<LinkUrl>,
+    /// Ask the autopilot for this IMU rate, Hz (`--rate`); none = take what it streams.
+    pub rate_hz: Option<f64>,
+    /// The message to ask for. Default `highres-imu`.
+    pub request: RequestMessage,
+    /// Which IMU (`HIGHRES_IMU.id`, `RAW_IMU.id`; 0 = the first). Default 0.
+    pub imu_id: u8,
+    /// Our system id (heartbeat, commands). Default 1, the vehicle's.
+    pub system_id: u8,
+    /// Our component id. Default 191 (`MAV_COMP_ID_ONBOARD_COMPUTER`).
+    pub component_id: u8,
+    /// How long to read, s, from the first sample request (default: until stopped; `attitude
+    /// run`: 10 s).
+    pub duration_s: Option<f64>,
+    /// How long to wait for the autopilot's answer to a command before asking again, s.
+    pub response_timeout_s: f64,
+}
+
+impl Default for MavlinkConfig {
+    fn default() -> Self {
+        Self {
+            url: None,
+            rate_hz: None,
+            request: RequestMessage::default(),
+            imu_id: 0,
+            system_id: 1,
+            component_id: 191,
+            duration_s: None,
+            response_timeout_s: 1.0,
+        }
+    }
+}
+
+/// Errors of the mavlink source.
+#[derive(Debug, thiserror::Error)]
+pub enum MavlinkError {
+    /// No URL: neither `mavlink:URL` nor `[reader.mavlink] url`.
+    #[error("the mavlink source needs a link: --source mavlink:udpin:0.0.0.0:14550 (or [reader.mavlink] url)")]
+    NoUrl,
+    /// A rate out of range.
+    #[error("reader.mavlink.rate_hz = {0}: expected 1 to 10000 Hz")]
+    BadRate(f64),
+    /// The link could not be opened.
+    #[error(transparent)]
+    Link(#[from] LinkError),
+}
+
+/// Where the rate request stands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Request {
+    /// Nothing to ask, or done.
+    Idle,
+    /// `SET_MESSAGE_INTERVAL` sent `tries` times, next at `next`.
+    Setting { tries: u32, next: Instant },
+    /// `GET_MESSAGE_INTERVAL` sent `tries` times, next at `next`.
+    Getting { tries: u32, next: Instant },
+}
+
+/// A flight controller's IMU as a [`Source`].
+pub struct MavlinkSource {
+    cfg: MavlinkConfig,
+    url: LinkUrl,
+    link: Link,
+    decoder: Decoder,
+    stream: ImuStream,
+    encoder: Encoder,
+    queue: VecDeque<(ImuSample, u64)>,
+    started: bool,
+    end_at: Option<Instant>,
+    next_heartbeat: Instant,
+    /// The autopilot's system and component, once heard.
+    target: Option<(u8, u8)>,
+    request: Request,
+    /// The interval the autopilot said it applies, µs.
+    applied_interval_us: Option<i32>,
+}
+
+impl std::fmt::Debug for MavlinkSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MavlinkSource")
+            .field("url", &self.url.to_string())
+            .field("target", &self.target)
+            .finish_non_exhaustive()
+    }
+}
+
+impl MavlinkSource {
+    /// Opens the link (`url` from `mavlink:URL`, else the configuration's).
+    pub fn open(cfg: &MavlinkConfig, url: Option<&LinkUrl>) -> Result<Self, MavlinkError> {
+        let url = url.or(cfg.url.as_ref()).ok_or(MavlinkError::NoUrl)?.clone();
+        if let Some(hz) = cfg.rate_hz {
+            if !(1.0..=10_000.0).contains(&hz) {
+                return Err(MavlinkError::BadRate(hz));
+            }
+        }
+        let link = Link::open(&url)?;
+        Ok(Self {
+            cfg: cfg.clone(),
+            url,
+            link,
+            decoder: Decoder::default(),
+            stream: ImuStream::new(cfg.imu_id),
+            encoder: Encoder::new(cfg.system_id, cfg.component_id),
+            queue: VecDeque::new(),
+            started: false,
+            end_at: None,
+            next_heartbeat: Instant::now(),
+            target: None,
+            request: Request::Idle,
+            applied_interval_us: None,
+        })
+    }
+
+    /// The interval the autopilot applies to the requested message, µs, once it said.
+    pub fn applied_interval_us(&self) -> Option<i32> {
+        self.applied_interval_us
+    }
+
+    fn send(&mut self, msg: &MavMessage) {
+        let frame = self.encoder.encode(msg);
+        self.link.send(frame);
+    }
+
+    fn start(&mut self) {
+        self.started = true;
+        self.end_at = self
+            .cfg
+            .duration_s
+            .and_then(|d| Instant::now().checked_add(Duration::from_secs_f64(d.max(0.0))));
+        if self.cfg.rate_hz.is_some() {
+            self.request = Request::Setting {
+                tries: 0,
+                next: Instant::now(),
+            };
+        }
+    }
+
+    /// Heartbeat and rate commands, when due.
+    fn housekeeping(&mut self) {
+        let now = Instant::now();
+        if now >= self.next_heartbeat {
+            self.next_heartbeat = now + HEARTBEAT_PERIOD;
+            self.send(&heartbeat(HeartbeatType::OnboardController));
+        }
+        let Some(target) = self.target else {
+            return;
+        };
+        let timeout = Duration::from_secs_f64(self.cfg.response_timeout_s.max(0.01));
+        let message = self.cfg.request.message();
+        match self.request {
+            Request::Setting { tries, next } if now >= next => {
+                if tries >= COMMAND_TRIES {
+                    tracing::warn!(
+                        "the autopilot did not answer MAV_CMD_SET_MESSAGE_INTERVAL for {}",
+                        message.name()
+                    );
+                    self.request = Request::Getting {
+                        tries: 0,
+                        next: now,
+                    };
+                    return;
+                }
+                let hz = self.cfg.rate_hz.unwrap_or(1.0);
+                let interval_us = (1e6 / hz).round() as f32;
+                self.send(&inbound::set_message_interval(target, message, interval_us));
+                self.request = Request::Setting {
+                    tries: tries + 1,
+                    next: now + timeout,
+                };
+            }
+            Request::Getting { tries, next } if now >= next => {
+                if tries >= COMMAND_TRIES {
+                    tracing::warn!("the autopilot did not say which interval it applies");
+                    self.request = Request::Idle;
+                    return;
+                }
+                self.send(&inbound::get_message_interval(target, message));
+                self.request = Request::Getting {
+                    tries: tries + 1,
+                    next: now + timeout,
+                };
+            }
+            _ => {}
+        }
+    }
+
+    fn on_frame(&mut self, frame: &Frame, t_host_ns: u64) {
+        let from = (frame.system_id, frame.component_id);
+        match &frame.message {
+            Some(MavMessage::HEARTBEAT(h))
+                if self.target.is_none()
+                    && h.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID
+                    && !matches!(
+                        h.mavtype,
+                        MavType::MAV_TYPE_GCS | MavType::MAV_TYPE_ONBOARD_CONTROLLER
+                    ) =>
+            {
+                tracing::info!(system = from.0, component = from.1, "autopilot heard");
+                self.target = Some(from);
+            }
+            Some(MavMessage::COMMAND_ACK(ack))
+                if ack.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL =>
+            {
+                if let Request::Setting { .. } = self.request {
+                    if ack.result != MavResult::MAV_RESULT_ACCEPTED {
+                        tracing::warn!(
+                            "the autopilot refused MAV_CMD_SET_MESSAGE_INTERVAL: {:?}",
+                            ack.result
+                        );
+                    }
+                    self.request = Request::Getting {
+                        tries: 0,
+                        next: Instant::now(),
+                    };
+                }
+            }
+            Some(MavMessage::MESSAGE_INTERVAL(m))
+                if u32::from(m.message_id) == self.cfg.request.message().id() =>
+            {
+                self.applied_interval_us = Some(m.interval_us);
+                let name = self.cfg.request.message().name();
+                if m.interval_us > 0 {
+                    tracing::info!(
+                        "the autopilot sends {name} at {:.1} Hz (every {} µs)",
+                        1e6 / f64::from(m.interval_us),
+                        m.interval_us
+                    );
+                } else {
+                    tracing::warn!("the autopilot does not send {name} (interval {})", m.interval_us);
+                }
+                if let Request::Getting { .. } = self.request {
+                    self.request = Request::Idle;
+                }
+            }
+            _ => {}
+        }
+        if let Some((mut sample, lost)) = self.stream.on_frame(frame) {
+            sample.t_host_ns = t_host_ns;
+            self.queue.push_back((sample, lost));
+        }
+        if self.target.is_none() {
+            self.target = self.stream.sender();
+        }
+    }
+
+    /// Reads whatever has arrived, waiting up to `timeout` for the first bytes.
+    fn read(&mut self, timeout: Duration) {
+        if !self.link.wait_readable(timeout) {
+            return;
+        }
+        let mut buf = [0u8; 2048];
+        for _ in 0..256 {
+            let n = self.link.recv(&mut buf);
+            if n == 0 {
+                break;
+            }
+            let t_host_ns = monotonic_ns();
+            self.decoder.push(&buf[..n]);
+            while let Some(frame) = self.decoder.next_frame() {
+                self.on_frame(&frame, t_host_ns);
+            }
+        }
+    }
+}
+
+impl Source for MavlinkSource {
+    fn next_sample(&mut self) -> Result<Next, SourceError> {
+        if !self.started {
+            self.start();
+        }
+        if self.end_at.is_some_and(|end| Instant::now() >= end) {
+            return Ok(Next::End);
+        }
+        if self.queue.is_empty() {
+            self.housekeeping();
+            self.read(READ_SLICE);
+        }
+        Ok(match self.queue.pop_front() {
+            Some((sample, lost_before)) => Next::Sample {
+                sample,
+                lost_before,
+            },
+            None => Next::Pending,
+        })
+    }
+
+    fn pacing(&self) -> Pacing {
+        Pacing::Live
+    }
+
+    fn describe(&self) -> Vec<(String, String)> {
+        let mut out = vec![
+            ("source".to_owned(), "mavlink".to_owned()),
+            ("url".to_owned(), self.url.to_string()),
+            ("imu_id".to_owned(), self.cfg.imu_id.to_string()),
+            (
+                "frames".to_owned(),
+                "MAVLink body FRD converted to FLU; mG, mrad/s to SI; field in gauss".to_owned(),
+            ),
+        ];
+        if let Some(hz) = self.cfg.rate_hz {
+            out.push(("requested_rate_hz".to_owned(), hz.to_string()));
+            out.push((
+                "requested_message".to_owned(),
+                self.cfg.request.message().name().to_owned(),
+            ));
+        }
+        out
+    }
+
+    fn report_health(&self, health: &mut Health) {
+        let d = self.decoder.counters();
+        health.frames = d.frames;
+        health.checksum_errors = d.checksum_errors;
+        health.resyncs = d.resyncs;
+        health.reconnects = self.link.counters().reconnects;
+    }
+}
