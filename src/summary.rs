@@ -47,6 +47,20 @@ pub struct Latency {
     pub max_us: f64,
 }
 
+/// What the MAVLink output did (`--mavlink`), from its health reports in `/diagnostics`.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct MavlinkSummary {
+    /// Attitudes it received.
+    pub attitudes_in: u64,
+    /// `ATTITUDE_QUATERNION`s it sent.
+    pub sent: u64,
+    /// MAVLink frames the link dropped (full buffer, no peer, link down).
+    pub frames_dropped: u64,
+    /// Sample read → `ATTITUDE_QUATERNION` sent: the medians of the per-report percentiles
+    /// (one report a second) and the largest maximum.
+    pub latency: Latency,
+}
+
 /// Errors of the filter and of the two single-sensor solutions against the reference.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct Accuracy {
@@ -154,6 +168,8 @@ pub struct Summary {
     pub attitude_logged: StreamGaps,
     /// Latency of the recorded attitudes.
     pub latency: Latency,
+    /// The MAVLink output, when one ran and reported.
+    pub mavlink: Option<MavlinkSummary>,
     /// Accuracy against the samples' reference orientation (`None` without a reference).
     pub accuracy: Option<Accuracy>,
     /// Whether the recorded filter has a heading reference, so that its yaw error is an
@@ -185,6 +201,24 @@ pub fn summarize_recording(rec: &Recording) -> Summary {
     let accuracy =
         AccuracySeries::compute(&rec.samples, &rec.attitudes, MatchBy::Seq).map(|a| a.stats());
     let yaw_observed = fuser::filter::heading_observed(&rec.attitudes);
+    let mavlink = final_of(ProcessRole::Mavlink).map(|last| {
+        let reports: Vec<_> = rec
+            .health
+            .iter()
+            .filter(|h| h.role == ProcessRole::Mavlink as u32 && h.latency_p50_ns > 0)
+            .collect();
+        let median = |mut v: Vec<u64>| summarize(&mut v).p50_ns;
+        MavlinkSummary {
+            attitudes_in: last.samples_in,
+            sent: last.samples_out,
+            frames_dropped: last.overruns,
+            latency: Latency {
+                p50_us: us(median(reports.iter().map(|h| h.latency_p50_ns).collect())),
+                p99_us: us(median(reports.iter().map(|h| h.latency_p99_ns).collect())),
+                max_us: us(reports.iter().map(|h| h.latency_max_ns).max().unwrap_or(0)),
+            },
+        }
+    });
 
     Summary {
         output: rec.path.display().to_string(),
@@ -199,6 +233,7 @@ pub fn summarize_recording(rec: &Recording) -> Summary {
             p99_us: us(l.p99_ns),
             max_us: us(l.max_ns),
         },
+        mavlink,
         accuracy,
         yaw_observed,
         complete: rec.complete,
@@ -242,6 +277,13 @@ pub fn render(s: &Summary) -> String {
         "latency      read → attitude published: p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs",
         s.latency.p50_us, s.latency.p99_us, s.latency.max_us
     );
+    if let Some(m) = &s.mavlink {
+        let _ = writeln!(
+            out,
+            "mavlink      sent {} of {} attitudes, {} frames dropped; read → sent: p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs",
+            m.sent, m.attitudes_in, m.frames_dropped, m.latency.p50_us, m.latency.p99_us, m.latency.max_us
+        );
+    }
     match &s.accuracy {
         None => {
             let _ = writeln!(

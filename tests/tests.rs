@@ -2,6 +2,7 @@
 //! iceoryx2 prefix and temporary directory, and reads the real MCAP files back.
 
 mod mti;
+mod mavlink;
 mod offline;
 mod pipeline;
 mod replay;

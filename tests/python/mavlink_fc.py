@@ -1,0 +1,114 @@
+#!/usr/bin/env python3
+"""A flight controller for the tests: streams HIGHRES_IMU made from a CSV recording into the
+pipeline's `mavlink:udpin:…` source, and answers its interval commands as PX4 does.
+
+    mavlink_fc.py --to PORT --csv FILE --rate 200 --out SENT.json [--drop N]
+                  [--listen-out OUT.json]
+
+Sends a HEARTBEAT (a PX4 quadrotor, system 1 component 1) every 0.1 s until the reader asks
+for a rate (MAV_CMD_SET_MESSAGE_INTERVAL), acknowledges it, answers
+MAV_CMD_GET_MESSAGE_INTERVAL with MESSAGE_INTERVAL, then sends one HIGHRES_IMU per CSV row at
+`--rate` (FLU/ENU rows converted to FRD), with a HEARTBEAT every second. Row `--drop` is
+encoded (it takes its sequence number) but never sent: a message lost on the way. Writes what
+it sent (the float32 values exactly as packed) and the commands it was given as JSON.
+"""
+import argparse, csv, json, socket, struct, sys, time
+
+from pymavlink.dialects.v20 import common as mavlink
+
+
+def f32(x):
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+class Out:
+    def __init__(self, sock, to):
+        self.sock, self.to = sock, to
+
+    def write(self, buf):
+        self.sock.sendto(buf, self.to)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--to", type=int, required=True)
+    ap.add_argument("--csv", required=True)
+    ap.add_argument("--rate", type=float, default=200.0)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--drop", type=int, default=-1)
+    ap.add_argument("--timeout", type=float, default=60.0)
+    a = ap.parse_args()
+
+    rows = list(csv.DictReader(open(a.csv)))
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.setblocking(False)
+    mav = mavlink.MAVLink(Out(sock, ("127.0.0.1", a.to)), srcSystem=1, srcComponent=1)
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    commands, heard_from = [], set()
+
+    def heartbeat():
+        mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
+                           mavlink.MAV_STATE_ACTIVE)
+
+    def serve():
+        """Answers what the reader sent; True once it asked for a rate."""
+        asked = False
+        while True:
+            try:
+                data = sock.recv(65536)
+            except BlockingIOError:
+                return asked
+            for m in parser.parse_buffer(data) or []:
+                heard_from.add((m.get_srcSystem(), m.get_srcComponent(), m.get_type()))
+                if m.get_type() != "COMMAND_LONG":
+                    continue
+                commands.append(m.to_dict())
+                if m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+                    asked = True
+                    mav.command_ack_send(m.command, mavlink.MAV_RESULT_ACCEPTED)
+                elif m.command == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
+                    mav.command_ack_send(m.command, mavlink.MAV_RESULT_ACCEPTED)
+                    mav.message_interval_send(int(m.param1), int(round(1e6 / a.rate)))
+
+    start = time.monotonic()
+    while not serve():
+        if time.monotonic() - start > a.timeout:
+            sys.exit("the reader never asked for a rate")
+        heartbeat()
+        time.sleep(0.1)
+
+    sent, period = [], 1.0 / a.rate
+    t0 = time.monotonic()
+    next_heartbeat = t0 + 1.0
+    for i, r in enumerate(rows):
+        due = t0 + i * period
+        now = time.monotonic()
+        if due > now:
+            time.sleep(due - now)
+        serve()
+        if time.monotonic() >= next_heartbeat:
+            heartbeat()
+            next_heartbeat += 1.0
+        t_ns = int(r["t_ns"])
+        acc = [f32(float(r["acc_x"])), f32(-float(r["acc_y"])), f32(-float(r["acc_z"]))]
+        gyr = [f32(float(r["gyr_x"])), f32(-float(r["gyr_y"])), f32(-float(r["gyr_z"]))]
+        msg = mavlink.MAVLink_highres_imu_message(
+            t_ns // 1000, *acc, *gyr, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            0b111111, 0)
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        if i == a.drop:
+            continue
+        sock.sendto(buf, ("127.0.0.1", a.to))
+        sent.append({"row": i, "time_usec": t_ns // 1000, "acc": acc, "gyr": gyr})
+    time.sleep(0.5)
+    serve()
+    with open(a.out, "w") as f:
+        json.dump({"sent": sent, "dropped": a.drop, "commands": commands,
+                   "heard_from": sorted(list(x) for x in heard_from)}, f)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
