@@ -307,6 +307,7 @@ pub fn set_message_interval(target: (u8, u8), message: ImuMessage, interval_us: 
 /// `message` (it answers `MESSAGE_INTERVAL`). Deprecated in favour of `MAV_CMD_REQUEST_MESSAGE`,
 /// but the form both PX4 and ArduPilot answer.
 pub fn get_message_interval(target: (u8, u8), message: ImuMessage) -> MavMessage {
+    #[allow(deprecated)]
     command(target, MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL, message, 0.0)
 }
 
