@@ -81,39 +81,39 @@ pub struct Args {
     /// udpin:HOST:PORT, tcpout:HOST:PORT or serial:DEVICE:BAUD (a flight controller's TELEM2)
     /// [config: mavlink.url].
     #[arg(long = "mavlink", value_name = "URL", help_heading = "MAVLink")]
-    pub url: Option<LinkUrl>,
+    pub mavlink_url: Option<LinkUrl>,
     /// Attitude message rate: Hz (by device time) or `full` (every attitude) [config:
     /// mavlink.rate; default 50].
     #[arg(long = "mavlink-rate", value_name = "HZ|full", help_heading = "MAVLink")]
-    pub rate: Option<Rate>,
+    pub mavlink_rate: Option<Rate>,
     /// Also send ODOMETRY (#331) for a flight controller that fuses external attitude
     /// [config: mavlink.odometry].
     #[arg(long = "mavlink-odometry", help_heading = "MAVLink")]
-    pub odometry: bool,
+    pub mavlink_odometry: bool,
     /// System id of our messages [config: mavlink.system_id; default 1].
     #[arg(long = "mavlink-system-id", value_name = "ID", help_heading = "MAVLink")]
-    pub system_id: Option<u8>,
+    pub mavlink_system_id: Option<u8>,
     /// Component id of our messages [config: mavlink.component_id; default 191].
     #[arg(long = "mavlink-component-id", value_name = "ID", help_heading = "MAVLink")]
-    pub component_id: Option<u8>,
+    pub mavlink_component_id: Option<u8>,
 }
 
 impl Args {
     /// Applies the overrides.
     pub fn apply(&self, cfg: &mut Config) {
-        if let Some(url) = &self.url {
+        if let Some(url) = &self.mavlink_url {
             cfg.url = Some(url.clone());
         }
-        if let Some(rate) = self.rate {
+        if let Some(rate) = self.mavlink_rate {
             cfg.rate = rate;
         }
-        if self.odometry {
+        if self.mavlink_odometry {
             cfg.odometry = true;
         }
-        if let Some(id) = self.system_id {
+        if let Some(id) = self.mavlink_system_id {
             cfg.system_id = id;
         }
-        if let Some(id) = self.component_id {
+        if let Some(id) = self.mavlink_component_id {
             cfg.component_id = id;
         }
     }
