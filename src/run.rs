@@ -250,9 +250,14 @@ fn run_services(config: &Path, cfg: &FileConfig, output: &Path) -> Result<Vec<St
     }
     // The MAVLink output after the fuser (it sends what the fuser still publishes) and before
     // the logger (which records its final health report).
-    for s in [Some(&mut reader), Some(&mut fuser), mavlink.as_mut(), Some(&mut logger)]
-        .into_iter()
-        .flatten()
+    for s in [
+        Some(&mut reader),
+        Some(&mut fuser),
+        mavlink.as_mut(),
+        Some(&mut logger),
+    ]
+    .into_iter()
+    .flatten()
     {
         s.terminate();
         let status = s.wait(STOP_TIMEOUT)?;

@@ -40,7 +40,11 @@ fn step(what: &str, command: &mut Command) -> Result<(), String> {
         return Ok(());
     }
     let stderr = String::from_utf8_lossy(&out.stderr);
-    let last = stderr.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+    let last = stderr
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("");
     Err(format!("{what} failed ({}): {}", out.status, last.trim()))
 }
 
@@ -68,7 +72,13 @@ fn set_up_venv() -> Result<PathBuf, String> {
     step(
         "pip install",
         Command::new(&python)
-            .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"])
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                "--disable-pip-version-check",
+            ])
             .args(["--no-input", "--retries", "1", "--timeout", "20", "-r"])
             .arg(&requirements),
     )?;
@@ -209,8 +219,14 @@ fn a_pymavlink_listener_gets_every_attitude_of_a_1_khz_pipeline_sent_in_full() {
         assert!((0.5..1.5).contains(&dt), "heartbeats {dt} s apart");
     }
     let b = beats[0];
-    assert_eq!((b["type"].as_u64(), b["autopilot"].as_u64()), (Some(18), Some(8)));
-    assert_eq!((b["sysid"].as_u64(), b["compid"].as_u64()), (Some(1), Some(191)));
+    assert_eq!(
+        (b["type"].as_u64(), b["autopilot"].as_u64()),
+        (Some(18), Some(8))
+    );
+    assert_eq!(
+        (b["sysid"].as_u64(), b["compid"].as_u64()),
+        (Some(1), Some(191))
+    );
 
     // AND /diagnostics says the same: all sent, none dropped
     let h = mavlink_health(&rec.health);
@@ -238,7 +254,10 @@ fn at_the_default_rate_a_1_khz_pipeline_sends_50_attitudes_a_second() {
     // Every 20th attitude by device time: exactly 50 Hz there …
     assert_eq!(quaternions.len(), rec.attitudes.len() / 20);
     for pair in quaternions.windows(2) {
-        assert_eq!(num(&pair[1]["time_boot_ms"]) - num(&pair[0]["time_boot_ms"]), 20.0);
+        assert_eq!(
+            num(&pair[1]["time_boot_ms"]) - num(&pair[0]["time_boot_ms"]),
+            20.0
+        );
     }
     // … and 50 Hz ± 2 % as they arrive (the median interval, robust to a scheduling hiccup).
     let mut gaps: Vec<f64> = quaternions
@@ -285,7 +304,15 @@ fn fly(
 ) -> (Value, recording::Recording) {
     let port = free_udp_port();
     let source = format!("mavlink:udpin:127.0.0.1:{port}");
-    let mut args = vec!["run", "--source", &source, "--rate", "200", "--duration", "120"];
+    let mut args = vec![
+        "run",
+        "--source",
+        &source,
+        "--rate",
+        "200",
+        "--duration",
+        "120",
+    ];
     args.extend(["-o", "s.mcap"]);
     args.extend(extra);
     let run = sb
@@ -331,7 +358,17 @@ fn pymavlink_posing_as_a_flight_controller_feeds_the_pipeline_its_imu() {
     let sb = Sandbox::new("mavlinkin");
     let csv = sb.path("rec.csv");
     let synth = sb.run(
-        &["synth", "--profile", "paper-sim2", "--rate", "200", "--duration", "3", "-o", "rec.csv"],
+        &[
+            "synth",
+            "--profile",
+            "paper-sim2",
+            "--rate",
+            "200",
+            "--duration",
+            "3",
+            "-o",
+            "rec.csv",
+        ],
         WATCHDOG,
     );
     assert_success(&synth);
@@ -344,8 +381,17 @@ fn pymavlink_posing_as_a_flight_controller_feeds_the_pipeline_its_imu() {
         .find(|c| c["command"] == 511)
         .expect("MAV_CMD_SET_MESSAGE_INTERVAL");
     assert_eq!((num(&set["param1"]), num(&set["param2"])), (105.0, 5000.0));
-    assert_eq!((set["target_system"].as_u64(), set["target_component"].as_u64()), (Some(1), Some(1)));
-    assert!(commands.iter().any(|c| c["command"] == 510), "GET_MESSAGE_INTERVAL");
+    assert_eq!(
+        (
+            set["target_system"].as_u64(),
+            set["target_component"].as_u64()
+        ),
+        (Some(1), Some(1))
+    );
+    assert!(
+        commands.iter().any(|c| c["command"] == 510),
+        "GET_MESSAGE_INTERVAL"
+    );
     assert!(sent["heard_from"]
         .as_array()
         .unwrap()
@@ -393,10 +439,19 @@ fn round_trip(test: &str, acc_flu: [f64; 3]) -> Option<[f64; 3]> {
     let out = sb.path("heard.json");
     let (listener, port) = listen(python, "--udp", &out);
     let url = format!("udpout:127.0.0.1:{port}");
-    let (_, rec) = fly(&sb, python, &csv, -1, &["--mavlink", &url, "--mavlink-rate", "full"]);
+    let (_, rec) = fly(
+        &sb,
+        python,
+        &csv,
+        -1,
+        &["--mavlink", &url, "--mavlink-rate", "full"],
+    );
     let heard = heard(listener, &out);
     assert_eq!(rec.samples.len(), 300);
-    let last = of_type(&heard, "ATTITUDE").last().copied().expect("ATTITUDE");
+    let last = of_type(&heard, "ATTITUDE")
+        .last()
+        .copied()
+        .expect("ATTITUDE");
     Some(["roll", "pitch", "yaw"].map(|a| num(&last[a]).to_degrees()))
 }
 

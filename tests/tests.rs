@@ -1,8 +1,8 @@
 //! Integration tests: each starts the real `attitude` binary as processes, with its own
 //! iceoryx2 prefix and temporary directory, and reads the real MCAP files back.
 
-mod mti;
 mod mavlink;
+mod mti;
 mod offline;
 mod pipeline;
 mod replay;

@@ -325,7 +325,11 @@ mod tests {
     #[test]
     fn nose_to_the_east_is_mavlink_yaw_plus_90_and_north_is_zero() {
         // ENU yaw 0 points the nose east; MAVLink's yaw is from north, clockwise seen from above.
-        assert!(close(&mavlink_rpy_of([0.0; 3]), &[0.0, 0.0, 90.0 * D], 1e-12));
+        assert!(close(
+            &mavlink_rpy_of([0.0; 3]),
+            &[0.0, 0.0, 90.0 * D],
+            1e-12
+        ));
         assert!(close(
             &mavlink_rpy_of([0.0, 0.0, 90.0 * D]),
             &[0.0; 3],
@@ -334,7 +338,10 @@ mod tests {
         // Any heading: MAVLink's yaw is 90° minus ours.
         for yaw in [-179.0, -135.0, -30.0, 45.0, 170.0] {
             let m = mavlink_rpy_of([0.0, 0.0, yaw * D]);
-            assert!((wrap_pi(m[2] - (90.0 - yaw) * D)).abs() < 1e-12, "{yaw}: {m:?}");
+            assert!(
+                (wrap_pi(m[2] - (90.0 - yaw) * D)).abs() < 1e-12,
+                "{yaw}: {m:?}"
+            );
         }
     }
 
@@ -364,7 +371,7 @@ mod tests {
     #[test]
     fn roll_and_pitch_variances_follow_the_body_axes_and_yaw_the_vertical() {
         let var = [1.0, 2.0, 3.0]; // about east, north, up
-        // Facing east, level: roll is about east, pitch about north.
+                                   // Facing east, level: roll is about east, pitch about north.
         let v = rpy_variances_from_world_error([1.0, 0.0, 0.0, 0.0], var);
         assert!(close(&v, &[1.0, 2.0, 3.0], 1e-12));
         // Facing north: roll is about north, pitch about west.

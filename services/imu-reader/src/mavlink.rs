@@ -284,7 +284,10 @@ impl MavlinkSource {
                         m.interval_us
                     );
                 } else {
-                    tracing::warn!("the autopilot does not send {name} (interval {})", m.interval_us);
+                    tracing::warn!(
+                        "the autopilot does not send {name} (interval {})",
+                        m.interval_us
+                    );
                 }
                 if let Request::Getting { .. } = self.request {
                     self.request = Request::Idle;

@@ -3,8 +3,8 @@
 //! sources apart.
 
 use crate::replay::ReplayError;
-use attitude_mavlink::url::{LinkUrl, UrlError};
 use crate::synthetic::{Generator, GeneratorError, SyntheticConfig};
+use attitude_mavlink::url::{LinkUrl, UrlError};
 use shared::{Health, ImuSample};
 use std::fmt;
 use std::path::PathBuf;
@@ -98,9 +98,7 @@ impl FromStr for SourceKind {
                     return Ok(Self::Mavlink(Some(url.parse()?)));
                 }
                 match s.strip_prefix("replay:") {
-                    Some(path) if !path.is_empty() => {
-                        Ok(Self::Replay(Some(PathBuf::from(path))))
-                    }
+                    Some(path) if !path.is_empty() => Ok(Self::Replay(Some(PathBuf::from(path)))),
                     _ => Err(UnknownSource::Name(s.to_owned())),
                 }
             }

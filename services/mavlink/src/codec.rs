@@ -130,10 +130,7 @@ impl Decoder {
     /// The next complete frame, or `None` until more bytes arrive.
     pub fn next_frame(&mut self) -> Option<Frame> {
         loop {
-            let start = self
-                .buf
-                .iter()
-                .position(|&b| b == STX_V1 || b == STX_V2);
+            let start = self.buf.iter().position(|&b| b == STX_V1 || b == STX_V2);
             match start {
                 None => {
                     if !self.buf.is_empty() {
@@ -168,12 +165,7 @@ impl Decoder {
             }
             let (sequence, system_id, component_id, message_id) = if v2 {
                 let b = &self.buf;
-                (
-                    b[4],
-                    b[5],
-                    b[6],
-                    u32::from_le_bytes([b[7], b[8], b[9], 0]),
-                )
+                (b[4], b[5], b[6], u32::from_le_bytes([b[7], b[8], b[9], 0]))
             } else {
                 let b = &self.buf;
                 (b[2], b[3], b[4], u32::from(b[5]))
@@ -186,7 +178,8 @@ impl Decoder {
             let known = MavMessage::default_message_from_id(message_id).is_some();
             let message = if known {
                 let crc = u16::from_le_bytes([self.buf[crc_at], self.buf[crc_at + 1]]);
-                let expected = calculate_crc(&self.buf[1..crc_at], MavMessage::extra_crc(message_id));
+                let expected =
+                    calculate_crc(&self.buf[1..crc_at], MavMessage::extra_crc(message_id));
                 if crc != expected {
                     self.counters.checksum_errors += 1;
                     self.skip(1);
@@ -272,7 +265,10 @@ mod tests {
         let mut dec = Decoder::default();
         dec.push(&frame);
         let f = dec.next_frame().unwrap();
-        assert_eq!((f.message_id, f.sequence, f.message.is_none()), (178, 42, true));
+        assert_eq!(
+            (f.message_id, f.sequence, f.message.is_none()),
+            (178, 42, true)
+        );
         assert_eq!(dec.counters().unknown_messages, 1);
     }
 }

@@ -27,8 +27,8 @@
 
 use crate::codec::Frame;
 use crate::dialect::{
-    HighresImuUpdatedFlags, MavCmd, MavMessage, COMMAND_LONG_DATA, HIGHRES_IMU_DATA,
-    RAW_IMU_DATA, SCALED_IMU_DATA,
+    HighresImuUpdatedFlags, MavCmd, MavMessage, COMMAND_LONG_DATA, HIGHRES_IMU_DATA, RAW_IMU_DATA,
+    SCALED_IMU_DATA,
 };
 use shared::frames::frd_to_flu;
 use shared::{ImuSample, SampleFlags};
@@ -99,7 +99,11 @@ fn v3(x: f32, y: f32, z: f32) -> [f64; 3] {
 }
 
 fn scaled(x: i16, y: i16, z: i16, unit: f64) -> [f64; 3] {
-    [f64::from(x) * unit, f64::from(y) * unit, f64::from(z) * unit]
+    [
+        f64::from(x) * unit,
+        f64::from(y) * unit,
+        f64::from(z) * unit,
+    ]
 }
 
 impl ImuStream {
@@ -245,8 +249,7 @@ fn highres(m: &HIGHRES_IMU_DATA, s: &mut ImuSample) {
         s.mag_au = frd_to_flu(v3(m.xmag, m.ymag, m.zmag));
         s.flags |= SampleFlags::MAG;
     }
-    if m
-        .fields_updated
+    if m.fields_updated
         .contains(HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_TEMPERATURE)
     {
         s.temperature_c = f64::from(m.temperature);
@@ -300,7 +303,12 @@ fn raw_imu(m: &RAW_IMU_DATA, s: &mut ImuSample) {
 /// `COMMAND_LONG` `MAV_CMD_SET_MESSAGE_INTERVAL`: ask `target` to send `message` every
 /// `interval_us` µs.
 pub fn set_message_interval(target: (u8, u8), message: ImuMessage, interval_us: f32) -> MavMessage {
-    command(target, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, message, interval_us)
+    command(
+        target,
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        message,
+        interval_us,
+    )
 }
 
 /// `COMMAND_LONG` `MAV_CMD_GET_MESSAGE_INTERVAL`: ask `target` which interval it applies to
@@ -359,7 +367,10 @@ mod tests {
         let (s, lost) = stream.on_frame(&frame(&mut fc, imu(1_234_567))).unwrap();
         assert_eq!(s.t_device_ns, 1_234_567_000);
         assert_eq!(s.acc_mps2, [1.0, -2.0, 9.0]);
-        assert_eq!(s.gyro_radps, [0.1f32 as f64, -(0.2f32 as f64), -(0.3f32 as f64)]);
+        assert_eq!(
+            s.gyro_radps,
+            [0.1f32 as f64, -(0.2f32 as f64), -(0.3f32 as f64)]
+        );
         assert_eq!(lost, 0);
         assert!(!s.has(SampleFlags::MAG));
     }

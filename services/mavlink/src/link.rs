@@ -116,9 +116,9 @@ fn resolve(url: &LinkUrl, host: &str, port: u16) -> Result<SocketAddr, LinkError
     (host, port)
         .to_socket_addrs()
         .and_then(|mut addrs| {
-            addrs.next().ok_or_else(|| {
-                io::Error::new(io::ErrorKind::NotFound, "the name has no address")
-            })
+            addrs
+                .next()
+                .ok_or_else(|| io::Error::new(io::ErrorKind::NotFound, "the name has no address"))
         })
         .map_err(|source| LinkError::Resolve {
             url: url.to_string(),

@@ -143,7 +143,17 @@ pub fn odometry(att: &Attitude, rates: Rates, reset_counter: u8) -> MavMessage {
 }
 
 /// What the heartbeat says this system is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum HeartbeatType {
     /// `MAV_TYPE_ONBOARD_CONTROLLER` with `MAV_AUTOPILOT_INVALID`: a companion computer beside
@@ -163,7 +173,10 @@ pub fn heartbeat(kind: HeartbeatType) -> MavMessage {
             MavType::MAV_TYPE_ONBOARD_CONTROLLER,
             MavAutopilot::MAV_AUTOPILOT_INVALID,
         ),
-        HeartbeatType::Quadrotor => (MavType::MAV_TYPE_QUADROTOR, MavAutopilot::MAV_AUTOPILOT_GENERIC),
+        HeartbeatType::Quadrotor => (
+            MavType::MAV_TYPE_QUADROTOR,
+            MavAutopilot::MAV_AUTOPILOT_GENERIC,
+        ),
     };
     MavMessage::HEARTBEAT(HEARTBEAT_DATA {
         custom_mode: 0,
@@ -314,11 +327,20 @@ mod tests {
     #[test]
     fn known_attitudes_read_as_mavlink_defines_them() {
         // Nose up 30° (the pipeline's pitch −30°, facing north): MAVLink pitch +30°.
-        assert!(close(euler(attitude(&at([0.0, -30.0, 90.0]), Rates::unknown())), [0.0, 30.0, 0.0]));
+        assert!(close(
+            euler(attitude(&at([0.0, -30.0, 90.0]), Rates::unknown())),
+            [0.0, 30.0, 0.0]
+        ));
         // Right side down 20°, facing north: roll +20°.
-        assert!(close(euler(attitude(&at([20.0, 0.0, 90.0]), Rates::unknown())), [20.0, 0.0, 0.0]));
+        assert!(close(
+            euler(attitude(&at([20.0, 0.0, 90.0]), Rates::unknown())),
+            [20.0, 0.0, 0.0]
+        ));
         // Nose to the east: yaw +90°.
-        assert!(close(euler(attitude(&at([0.0, 0.0, 0.0]), Rates::unknown())), [0.0, 0.0, 90.0]));
+        assert!(close(
+            euler(attitude(&at([0.0, 0.0, 0.0]), Rates::unknown())),
+            [0.0, 0.0, 90.0]
+        ));
     }
 
     #[test]
@@ -343,7 +365,11 @@ mod tests {
         };
         assert!(o.pose_covariance[..15].iter().all(|v| v.is_nan()));
         assert_eq!(
-            [o.pose_covariance[15], o.pose_covariance[18], o.pose_covariance[20]],
+            [
+                o.pose_covariance[15],
+                o.pose_covariance[18],
+                o.pose_covariance[20]
+            ],
             [1e-4, 2e-4, 3e-4]
         );
         assert_eq!((o.pose_covariance[16], o.pose_covariance[19]), (0.0, 0.0));
@@ -383,8 +409,14 @@ mod tests {
         struct T {
             rate: Rate,
         }
-        assert_eq!(toml::from_str::<T>("rate = 20").unwrap().rate, Rate::Hz(20.0));
-        assert_eq!(toml::from_str::<T>("rate = \"full\"").unwrap().rate, Rate::Full);
+        assert_eq!(
+            toml::from_str::<T>("rate = 20").unwrap().rate,
+            Rate::Hz(20.0)
+        );
+        assert_eq!(
+            toml::from_str::<T>("rate = \"full\"").unwrap().rate,
+            Rate::Full
+        );
         assert!(toml::from_str::<T>("rate = -1").is_err());
     }
 }

@@ -84,17 +84,29 @@ pub struct Args {
     pub mavlink_url: Option<LinkUrl>,
     /// Attitude message rate: Hz (by device time) or `full` (every attitude) [config:
     /// mavlink.rate; default 50].
-    #[arg(long = "mavlink-rate", value_name = "HZ|full", help_heading = "MAVLink")]
+    #[arg(
+        long = "mavlink-rate",
+        value_name = "HZ|full",
+        help_heading = "MAVLink"
+    )]
     pub mavlink_rate: Option<Rate>,
     /// Also send ODOMETRY (#331) for a flight controller that fuses external attitude
     /// [config: mavlink.odometry].
     #[arg(long = "mavlink-odometry", help_heading = "MAVLink")]
     pub mavlink_odometry: bool,
     /// System id of our messages [config: mavlink.system_id; default 1].
-    #[arg(long = "mavlink-system-id", value_name = "ID", help_heading = "MAVLink")]
+    #[arg(
+        long = "mavlink-system-id",
+        value_name = "ID",
+        help_heading = "MAVLink"
+    )]
     pub mavlink_system_id: Option<u8>,
     /// Component id of our messages [config: mavlink.component_id; default 191].
-    #[arg(long = "mavlink-component-id", value_name = "ID", help_heading = "MAVLink")]
+    #[arg(
+        long = "mavlink-component-id",
+        value_name = "ID",
+        help_heading = "MAVLink"
+    )]
     pub mavlink_component_id: Option<u8>,
 }
 
@@ -326,7 +338,10 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     let sender = RefCell::new(Sender::new(cfg, link));
     let waitset = ipc::waitset()?;
     let on_attitude = attitudes.attach(&waitset)?.ok_or_else(|| {
-        IpcError::waitset("attach the attitudes", "the attitude subscriber has no listener")
+        IpcError::waitset(
+            "attach the attitudes",
+            "the attitude subscriber has no listener",
+        )
     })?;
     let on_health = waitset
         .attach_interval(Duration::from_secs_f64(cfg.health_period_s.max(0.01)))
@@ -403,7 +418,10 @@ mod tests {
     #[test]
     fn the_documented_defaults_hold() {
         let c = Config::default();
-        assert_eq!((c.rate, c.system_id, c.component_id), (Rate::Hz(50.0), 1, 191));
+        assert_eq!(
+            (c.rate, c.system_id, c.component_id),
+            (Rate::Hz(50.0), 1, 191)
+        );
         assert!(c.attitude && !c.odometry && c.url.is_none());
     }
 

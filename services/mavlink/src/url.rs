@@ -66,9 +66,9 @@ impl LinkUrl {
     /// `HOST:PORT` of a network link, `None` for a serial one.
     pub fn host_port(&self) -> Option<(&str, u16)> {
         match self {
-            Self::UdpOut { host, port } | Self::UdpIn { host, port } | Self::TcpOut { host, port } => {
-                Some((host, *port))
-            }
+            Self::UdpOut { host, port }
+            | Self::UdpIn { host, port }
+            | Self::TcpOut { host, port } => Some((host, *port)),
             Self::Serial { .. } => None,
         }
     }
@@ -85,7 +85,9 @@ fn host_port(url: &str, rest: &str) -> Result<(String, u16), UrlError> {
     if host.is_empty() {
         return Err(bad("no host"));
     }
-    let port = port.parse::<u16>().map_err(|_| bad("the port is not a number from 0 to 65535"))?;
+    let port = port
+        .parse::<u16>()
+        .map_err(|_| bad("the port is not a number from 0 to 65535"))?;
     Ok((host.to_owned(), port))
 }
 
@@ -209,7 +211,10 @@ mod tests {
         ] {
             let err = bad.parse::<LinkUrl>().unwrap_err();
             let text = err.to_string();
-            assert!(text.contains(why) && text.contains(URL_FORMS), "{bad}: {text}");
+            assert!(
+                text.contains(why) && text.contains(URL_FORMS),
+                "{bad}: {text}"
+            );
         }
     }
 }
