@@ -15,6 +15,9 @@
 //! acc_noise_var = 0.01
 //! [logger]
 //! output = "session.mcap"
+//! [mavlink]
+//! url = "udpout:127.0.0.1:14550"
+//! rate = 50
 //! ```
 
 use serde::{Deserialize, Serialize};
@@ -40,6 +43,8 @@ pub struct FileConfig {
     /// checks it (its keys: `bridge/src/config.rs`). Present = `run` starts the bridge.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub bridge: Option<toml::Table>,
+    /// The MAVLink output (`attitude mavlink`; `attitude run` starts it when `url` is set).
+    pub mavlink: attitude_mavlink::service::Config,
 }
 
 /// The documented configuration `attitude config default` prints: every key at its default,
@@ -79,6 +84,17 @@ impl FileConfig {
                     "MTi on {} at {} bit/s, {} Hz, {length}",
                     m.port, m.baud, m.rate_hz
                 )
+            }
+            SourceKind::Mavlink(url) => {
+                let m = &reader.mavlink;
+                let url = url
+                    .as_ref()
+                    .or(m.url.as_ref())
+                    .map_or_else(|| "?".to_owned(), |u| u.to_string());
+                let length = m
+                    .duration_s
+                    .map_or_else(|| "until stopped".to_owned(), |d| format!("for {d} s"));
+                format!("a flight controller over MAVLink at {url}, {length}")
             }
             SourceKind::Replay(_) => format!(
                 "replay of {} at speed {}",

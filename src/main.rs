@@ -1,5 +1,6 @@
 //! `attitude`: the attitude-estimation pipeline in one binary: `run` starts the whole pipeline;
-//! `imu-reader`, `fuser` and `logger` run one service each (for systemd, or by hand); `fuse`,
+//! `imu-reader`, `fuser`, `logger` and `mavlink` run one service each (for systemd, or by
+//! hand); `fuse`,
 //! `verify`, `eval`, `plot`, `tune`, `import` and `export` work on recordings offline; `bench`
 //! measures the filters' speed; `synth` writes synthetic data sets to files; `config` prints
 //! the documented configuration or checks a file.
@@ -44,6 +45,8 @@ struct ServiceArgs {
     fuser: fuser::service::Args,
     #[command(flatten)]
     logger: logger::service::Args,
+    #[command(flatten)]
+    mavlink: attitude_mavlink::service::Args,
 }
 
 impl ServiceArgs {
@@ -53,6 +56,7 @@ impl ServiceArgs {
         run::match_paper_noise_to_profile(cfg, &self.fuser);
         self.fuser.apply(&mut cfg.fuser)?;
         self.logger.apply(&mut cfg.logger);
+        self.mavlink.apply(&mut cfg.mavlink);
         if !given.flow && !cfg.reader.paced() {
             // An unpaced source fills any queue in milliseconds: only back-pressure keeps
             // every sample, and that is what a user replaying at max speed wants.
@@ -143,6 +147,20 @@ enum Command {
         /// Wait for this many attitude subscribers before consuming samples.
         #[arg(long, value_name = "N")]
         wait_for_subscribers: Option<usize>,
+    },
+    /// Send the fused attitude as MAVLink until SIGINT/SIGTERM: ATTITUDE_QUATERNION and
+    /// ATTITUDE at --mavlink-rate (default 50 Hz), a HEARTBEAT every second, ODOMETRY if asked.
+    ///
+    /// To a ground station (udpout:127.0.0.1:14550 for QGroundControl on this machine) or a
+    /// flight controller (serial:/dev/ttyAMA0:921600 on its TELEM2). Body FRD, world NED, as
+    /// MAVLink defines them. A message the link cannot take at once is dropped and counted
+    /// (`overruns` on /diagnostics), never waited for.
+    Mavlink {
+        /// Where to send (udpout:HOST:PORT, udpin:HOST:PORT, tcpout:HOST:PORT,
+        /// serial:DEVICE:BAUD); or --mavlink URL, or [mavlink] url in the configuration.
+        url: Option<attitude_mavlink::url::LinkUrl>,
+        #[command(flatten)]
+        mavlink: attitude_mavlink::service::Args,
     },
     /// Run the logger service alone: record every topic to MCAP until SIGINT/SIGTERM.
     #[command(
@@ -516,6 +534,10 @@ fn exit_code(e: &anyhow::Error) -> u8 {
         if let Some(logger) = cause.downcast_ref::<logger::Error>() {
             return logger.exit_code();
         }
+        if let Some(mavlink) = cause.downcast_ref::<attitude_mavlink::service::Error>() {
+            return mavlink.exit_code();
+        }
+
         if let Some(e) = cause.downcast_ref::<imu_reader::mti::MtiError>() {
             if matches!(e, imu_reader::mti::MtiError::Config { .. }) {
                 return shared::exit::USAGE;
@@ -641,6 +663,14 @@ fn execute(
                 interval: std::time::Duration::from_secs_f64(interval),
             },
         )?,
+        Command::Mavlink { url, mavlink } => {
+            mavlink.apply(&mut cfg.mavlink);
+            if let Some(url) = url {
+                cfg.mavlink.url = Some(url);
+            }
+            attitude_mavlink::service::run(&cfg.pipeline, &cfg.mavlink)
+                .context("mavlink failed")?;
+        }
         Command::Logger { logger } => {
             logger.apply(&mut cfg.logger);
             logger::service::run(&cfg.pipeline, &cfg.logger).context("logger failed")?;

@@ -48,7 +48,14 @@ pub fn continuation_path(output: &Path, n: u32) -> PathBuf {
     recording::split::continuation_path(output, "restart", n)
 }
 
-/// The services in start order (logger, the bridge when configured, fuser, reader), with what
+/// Consumers of both samples and attitudes besides the logger and the fuser: the bridge and
+/// the MAVLink output, when configured.
+fn extra_consumers(cfg: &FileConfig) -> usize {
+    usize::from(cfg.bridge.is_some()) + usize::from(cfg.mavlink.url.is_some())
+}
+
+/// The services in start order (logger, the bridge and the MAVLink output when configured,
+/// fuser, reader), with what
 /// each needs on a restart: the reader and the fuser start at once (no waiting for subscribers
 /// that are already there, or for a logger that may be the one that died), and a restarted
 /// logger writes a new file.
@@ -81,6 +88,9 @@ pub fn pipeline_services(cfg: &FileConfig) -> Vec<ServiceSpec> {
         // `attitude bridge` hands over to the attitude-bridge binary (same stdin, same pid).
         services.push(ServiceSpec::new("bridge", false));
     }
+    if cfg.mavlink.url.is_some() {
+        services.push(ServiceSpec::new("mavlink", false));
+    }
     services.extend([
         ServiceSpec {
             name: "fuser",
@@ -99,13 +109,17 @@ pub fn pipeline_services(cfg: &FileConfig) -> Vec<ServiceSpec> {
 /// Runs the pipeline; returns the summary of the recording.
 pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> {
     check_before_start(&cfg)?;
-    // With a bridge, its subscriptions are awaited too, so it sends from the first sample.
-    let bridge = usize::from(cfg.bridge.is_some());
-    cfg.fuser.wait_for_subscribers = 1 + bridge;
-    cfg.reader.wait_for_subscribers = 2 + bridge;
+    // The bridge and the MAVLink output are awaited too, so they send from the first sample.
+    let extra = extra_consumers(&cfg);
+    cfg.fuser.wait_for_subscribers = 1 + extra;
+    cfg.reader.wait_for_subscribers = 2 + extra;
     // A device runs until stopped when alone; the pipeline run ends after 10 s unless told.
     cfg.reader
         .mti
+        .duration_s
+        .get_or_insert(DEFAULT_MTI_DURATION_S);
+    cfg.reader
+        .mavlink
         .duration_s
         .get_or_insert(DEFAULT_MTI_DURATION_S);
     let output = cfg.logger.output.clone();
@@ -139,9 +153,9 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
 pub fn launch(mut cfg: FileConfig) -> Result<Outcome> {
     check_before_start(&cfg)?;
     // The first start loses no sample; restarts (see `pipeline_services`) never wait.
-    let bridge = usize::from(cfg.bridge.is_some());
-    cfg.fuser.wait_for_subscribers = 1 + bridge;
-    cfg.reader.wait_for_subscribers = 2 + bridge;
+    let extra = extra_consumers(&cfg);
+    cfg.fuser.wait_for_subscribers = 1 + extra;
+    cfg.reader.wait_for_subscribers = 2 + extra;
     let outcome = supervise(&cfg, false)?;
     for line in outcome.incidents() {
         tracing::warn!("{line}");
@@ -281,6 +295,17 @@ fn validate_before_start(cfg: &FileConfig) -> Result<()> {
         }
         SourceKind::Mti => cfg.reader.mti.validate()?,
         SourceKind::Replay(_) => cfg.reader.replay.validate()?,
+        SourceKind::Mavlink(ref url) => {
+            if url.is_none() && cfg.reader.mavlink.url.is_none() {
+                return Err(shared::config::ConfigError::OutOfRange {
+                    key: "reader.mavlink.url",
+                    value: "absent".to_owned(),
+                    expected: "a link to the flight controller: --source mavlink:URL or \
+                               [reader.mavlink] url (udpin:, udpout:, tcpout:, serial:)",
+                }
+                .into());
+            }
+        }
     }
     Ok(())
 }

@@ -113,6 +113,20 @@ impl LatencyHistogram {
     }
 }
 
+/// What the MAVLink output did (`--mavlink`), from its health reports in `/diagnostics`.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct MavlinkSummary {
+    /// Attitudes it received.
+    pub attitudes_in: u64,
+    /// `ATTITUDE_QUATERNION`s it sent.
+    pub sent: u64,
+    /// MAVLink frames the link dropped (full buffer, no peer, link down).
+    pub frames_dropped: u64,
+    /// Sample read → `ATTITUDE_QUATERNION` sent: the medians of the per-report percentiles
+    /// (one report a second) and the largest maximum.
+    pub latency: Latency,
+}
+
 /// Errors of the filter and of the two single-sensor solutions against the reference.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct Accuracy {
@@ -241,6 +255,8 @@ pub struct Summary {
     pub attitude_logged: StreamGaps,
     /// Latency of the recorded attitudes.
     pub latency: Latency,
+    /// The MAVLink output, when one ran and reported.
+    pub mavlink: Option<MavlinkSummary>,
     /// Accuracy against the samples' reference orientation (`None` without a reference).
     pub accuracy: Option<Accuracy>,
     /// Whether the recorded filter has a heading reference, so that its yaw error is an
@@ -265,6 +281,12 @@ pub struct SummaryBuilder {
     latency: LatencyHistogram,
     final_reader: Option<Health>,
     final_fuser: Option<Health>,
+    final_mavlink: Option<Health>,
+    /// The MAVLink output's per-report latency percentiles, ns: one pair a second, so a 2 h
+    /// flight holds 7200 of them (115 kB); their medians are the summary's.
+    mavlink_p50_ns: Vec<u64>,
+    mavlink_p99_ns: Vec<u64>,
+    mavlink_max_ns: u64,
 }
 
 impl Default for SummaryBuilder {
@@ -277,6 +299,10 @@ impl Default for SummaryBuilder {
             latency: LatencyHistogram::default(),
             final_reader: None,
             final_fuser: None,
+            final_mavlink: None,
+            mavlink_p50_ns: Vec::new(),
+            mavlink_p99_ns: Vec::new(),
+            mavlink_max_ns: 0,
         }
     }
 }
@@ -293,6 +319,14 @@ impl SummaryBuilder {
                 .push(a.t_host_publish_ns.saturating_sub(a.t_host_read_ns));
         }
         for h in &batch.health {
+            if h.role == ProcessRole::Mavlink as u32 && h.latency_p50_ns > 0 {
+                self.mavlink_p50_ns.push(h.latency_p50_ns);
+                self.mavlink_p99_ns.push(h.latency_p99_ns);
+                self.mavlink_max_ns = self.mavlink_max_ns.max(h.latency_max_ns);
+            }
+            if h.final_report == 1 && h.role == ProcessRole::Mavlink as u32 {
+                self.final_mavlink = Some(*h);
+            }
             if h.final_report == 1 {
                 if h.role == ProcessRole::ImuReader as u32 {
                     self.final_reader = Some(*h);
@@ -312,6 +346,24 @@ impl SummaryBuilder {
         self.join.finish(&mut |j| accuracy.push(&j));
         let us = |ns: u64| ns as f64 / 1000.0;
         let (reader, fuser) = (self.final_reader, self.final_fuser);
+        let median = |v: &mut Vec<u64>| {
+            v.sort_unstable();
+            v.get(v.len() / 2).copied().unwrap_or(0)
+        };
+        let (mut p50, mut p99) = (
+            std::mem::take(&mut self.mavlink_p50_ns),
+            std::mem::take(&mut self.mavlink_p99_ns),
+        );
+        let mavlink = self.final_mavlink.map(|last| MavlinkSummary {
+            attitudes_in: last.samples_in,
+            sent: last.samples_out,
+            frames_dropped: last.overruns,
+            latency: Latency {
+                p50_us: us(median(&mut p50)),
+                p99_us: us(median(&mut p99)),
+                max_us: us(self.mavlink_max_ns),
+            },
+        });
         Summary {
             output: rec.path.display().to_string(),
             samples_read: reader.map(|h| h.samples_out),
@@ -325,6 +377,7 @@ impl SummaryBuilder {
                 p99_us: us(self.latency.percentile(99.0)),
                 max_us: us(self.latency.max()),
             },
+            mavlink,
             accuracy: self.accuracy.stats(),
             yaw_observed: self.accuracy.heading_observed(),
             complete: rec.complete,
@@ -400,6 +453,13 @@ pub fn render(s: &Summary) -> String {
         "latency      read → attitude published: p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs",
         s.latency.p50_us, s.latency.p99_us, s.latency.max_us
     );
+    if let Some(m) = &s.mavlink {
+        let _ = writeln!(
+            out,
+            "mavlink      sent {} of {} attitudes, {} frames dropped; read → sent: p50 {:.1} µs  p99 {:.1} µs  max {:.1} µs",
+            m.sent, m.attitudes_in, m.frames_dropped, m.latency.p50_us, m.latency.p99_us, m.latency.max_us
+        );
+    }
     match &s.accuracy {
         None => {
             let _ = writeln!(

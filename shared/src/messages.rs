@@ -192,6 +192,8 @@ pub enum ProcessRole {
     Logger = 3,
     /// The bridge to Foxglove and Zenoh (the `attitude-bridge` binary).
     Bridge = 4,
+    /// The MAVLink output (`attitude mavlink`).
+    Mavlink = 5,
 }
 
 impl ProcessRole {
@@ -202,6 +204,7 @@ impl ProcessRole {
             ProcessRole::Fuser => "fuser",
             ProcessRole::Logger => "logger",
             ProcessRole::Bridge => "bridge",
+            ProcessRole::Mavlink => "mavlink",
         }
     }
 
@@ -212,6 +215,7 @@ impl ProcessRole {
             2 => Some(ProcessRole::Fuser),
             3 => Some(ProcessRole::Logger),
             4 => Some(ProcessRole::Bridge),
+            5 => Some(ProcessRole::Mavlink),
             _ => None,
         }
     }
