@@ -48,15 +48,7 @@ impl BridgeFile {
         let Some(path) = path else {
             return Ok(Self::default());
         };
-        let read = if path == Path::new("-") {
-            std::io::read_to_string(std::io::stdin())
-        } else {
-            std::fs::read_to_string(path)
-        };
-        let text = read.map_err(|source| ConfigError::Read {
-            path: path.to_owned(),
-            source,
-        })?;
+        let text = shared::config::read_config_text(path)?;
         Self::parse(&text).map_err(|message| ConfigError::Parse {
             path: path.to_owned(),
             message,

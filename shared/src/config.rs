@@ -126,23 +126,29 @@ pub enum ConfigError {
     },
 }
 
-/// Reads a TOML file into `T`; a missing `path` gives `T::default()`, and `-` reads standard
-/// input (how a supervisor hands its children their configuration without a file).
+/// The text of a configuration file; `-` reads standard input (how a supervisor hands its
+/// children their configuration without a file).
+pub fn read_config_text(path: &Path) -> Result<String, ConfigError> {
+    let read = if path == Path::new("-") {
+        std::io::read_to_string(std::io::stdin())
+    } else {
+        std::fs::read_to_string(path)
+    };
+    read.map_err(|source| ConfigError::Read {
+        path: path.to_owned(),
+        source,
+    })
+}
+
+/// Reads a TOML file into `T` (see [`read_config_text`]); a missing `path` gives
+/// `T::default()`.
 pub fn load_toml<T: serde::de::DeserializeOwned + Default>(
     path: Option<&Path>,
 ) -> Result<T, ConfigError> {
     let Some(path) = path else {
         return Ok(T::default());
     };
-    let read = if path == Path::new("-") {
-        std::io::read_to_string(std::io::stdin())
-    } else {
-        std::fs::read_to_string(path)
-    };
-    let text = read.map_err(|source| ConfigError::Read {
-        path: path.to_owned(),
-        source,
-    })?;
+    let text = read_config_text(path)?;
     toml::from_str(&text).map_err(|e| ConfigError::Parse {
         path: path.to_owned(),
         message: e.to_string(),
