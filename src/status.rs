@@ -107,6 +107,33 @@ pub struct ProcessStatus {
     pub rejected: Option<u64>,
 }
 
+impl ProcessStatus {
+    /// A row with what the node list says and nothing from health reports yet.
+    fn without_reports(name: &str, state: State, node: NodeSeen, pid: Option<u32>) -> Self {
+        Self {
+            name: name.to_owned(),
+            state,
+            node,
+            pid,
+            last_report_age_s: None,
+            rate_hz: None,
+            samples_in: None,
+            samples_out: None,
+            gaps: None,
+            lost_samples: None,
+            latency_p50_us: None,
+            latency_p99_us: None,
+            cpu_percent: None,
+            rss_bytes: None,
+            queue_depth: None,
+            filter: None,
+            filter_flags: Vec::new(),
+            resets: None,
+            rejected: None,
+        }
+    }
+}
+
 /// The whole view.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PipelineStatus {
@@ -235,27 +262,8 @@ impl Watcher {
             (None, Some(_)) => NodeSeen::Dead,
             (None, None) => NodeSeen::None,
         };
-        let mut row = ProcessStatus {
-            name: name.to_owned(),
-            state,
-            node,
-            pid,
-            last_report_age_s: age.map(|a| round(a.as_secs_f64(), 1)),
-            rate_hz: None,
-            samples_in: None,
-            samples_out: None,
-            gaps: None,
-            lost_samples: None,
-            latency_p50_us: None,
-            latency_p99_us: None,
-            cpu_percent: None,
-            rss_bytes: None,
-            queue_depth: None,
-            filter: None,
-            filter_flags: Vec::new(),
-            resets: None,
-            rejected: None,
-        };
+        let mut row = ProcessStatus::without_reports(name, state, node, pid);
+        row.last_report_age_s = age.map(|a| round(a.as_secs_f64(), 1));
         if let Some(r) = reports {
             fill_from_reports(&mut row, r);
         }
@@ -448,27 +456,7 @@ mod tests {
     }
 
     fn empty_row(name: &str) -> ProcessStatus {
-        ProcessStatus {
-            name: name.to_owned(),
-            state: State::Up,
-            node: NodeSeen::Alive,
-            pid: Some(1),
-            last_report_age_s: None,
-            rate_hz: None,
-            samples_in: None,
-            samples_out: None,
-            gaps: None,
-            lost_samples: None,
-            latency_p50_us: None,
-            latency_p99_us: None,
-            cpu_percent: None,
-            rss_bytes: None,
-            queue_depth: None,
-            filter: None,
-            filter_flags: Vec::new(),
-            resets: None,
-            rejected: None,
-        }
+        ProcessStatus::without_reports(name, State::Up, NodeSeen::Alive, Some(1))
     }
 
     #[test]

@@ -335,15 +335,7 @@ fn init_logging(verbose: bool) {
         }
         d
     };
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_target(false)
-        .try_init();
-    // Sets iceoryx2's log level (the subscriber above is already in place).
-    shared::logging::init(verbose);
+    shared::logging::init_with_default(&default);
 }
 
 fn main() -> ExitCode {

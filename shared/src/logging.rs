@@ -3,7 +3,12 @@
 
 /// Installs the global subscriber once; later calls do nothing.
 pub fn init(verbose: bool) {
-    let default = if verbose { "debug" } else { "info" };
+    init_with_default(if verbose { "debug" } else { "info" });
+}
+
+/// As [`init`], with `default` as the filter when `RUST_LOG` is not set (a binary that links
+/// chatty crates quietens them here, e.g. `info,zenoh=warn`).
+pub fn init_with_default(default: &str) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
     let _ = tracing_subscriber::fmt()
