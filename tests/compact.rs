@@ -3,6 +3,7 @@
 //! standard messages at full rate; recordings made before the change still read.
 
 use crate::util::*;
+use recording::estimate::has_detail;
 use std::path::{Path, PathBuf};
 use std::process::Output;
 use std::time::Duration;
@@ -20,7 +21,7 @@ fn old_fixture() -> PathBuf {
 }
 
 #[test]
-fn a_default_recording_at_1khz_is_a_quarter_smaller_than_every_channel_and_verifies_bit_for_bit() {
+fn a_default_recording_at_1khz_is_at_most_150_bytes_a_sample_and_verifies_bit_for_bit() {
     // GIVEN a default recording of 6 s at 1 kHz through the three processes, and one of every
     // channel at full rate (the ros profile, as recordings were before)
     let sb = Sandbox::new("compactsize");
@@ -32,12 +33,20 @@ fn a_default_recording_at_1khz_is_a_quarter_smaller_than_every_channel_and_verif
     }
     let rec = sb.read_recording("s.mcap");
     assert_eq!(rec.samples.len(), 6000);
-    // THEN it holds the full-fidelity channels at full rate, the pose at 50 Hz, no duplicate
+    // THEN it holds every sample and every estimate at full rate, the filter's internal state
+    // and the pose at 50 Hz, no duplicate
     let counts = &rec.counts;
     assert_eq!(counts["/imu/sample"], 6000);
-    assert_eq!(counts["/attitude/detail"], 6000);
-    let poses = counts["/attitude/pose"];
-    assert!((299..=301).contains(&poses), "{poses}");
+    assert_eq!(counts["/attitude/estimate"], 6000);
+    assert_eq!(rec.attitudes.len(), 6000);
+    for topic in ["/attitude/pose", "/attitude/detail"] {
+        let n = counts[topic];
+        assert!((299..=301).contains(&n), "{topic}: {n}");
+    }
+    let detailed = rec.attitudes.iter().filter(|a| has_detail(a)).count();
+    assert_eq!(detailed as u64, counts["/attitude/detail"]);
+    // (the first attitude, where the filter initialises, always has its detail)
+    assert!(has_detail(&rec.attitudes[0]));
     for topic in ["/imu/data", "/attitude", "/imu/reference", "/imu/mag"] {
         assert!(!counts.contains_key(topic), "{topic}: {counts:?}");
     }
@@ -46,30 +55,53 @@ fn a_default_recording_at_1khz_is_a_quarter_smaller_than_every_channel_and_verif
     assert_eq!(session["profile"], "compact");
     assert_eq!(
         session["topics"],
-        "/imu/sample,/attitude/pose,/attitude/detail,/diagnostics"
+        "/imu/sample,/attitude/pose,/attitude/detail,/diagnostics,/attitude/estimate"
     );
     assert_eq!(session["pose_rate_hz"], "50");
-    // AND it is at least a quarter smaller (about 265 against 365 B/sample: what is left is
-    // the entropy of the two full-fidelity channels, see BENCHMARKS.md "Recording size")
+    assert_eq!(session["detail_rate_hz"], "50");
+    // AND it is at most 150 bytes a sample, under half of every channel (see BENCHMARKS.md
+    // "Recording size")
     let size = |name| std::fs::metadata(sb.path(name)).unwrap().len() as f64 / 6000.0;
     let (compact, ros) = (size("s.mcap"), size("ros.mcap"));
-    assert!(compact <= 0.75 * ros, "{compact:.1} vs {ros:.1} B/sample");
-    // AND verifies bit for bit
+    assert!(compact <= 150.0, "{compact:.1} B/sample");
+    assert!(compact <= 0.5 * ros, "{compact:.1} vs {ros:.1} B/sample");
+    // AND verifies bit for bit: every estimate, and the internal state where it was recorded
     let out = sb.run(&["verify", "s.mcap"], WATCHDOG);
     assert_success(&out);
     assert!(stdout(&out).contains("6000 of 6000"), "{}", stdout(&out));
+    assert!(
+        stdout(&out).contains(&format!("of the {detailed} recorded with their detail")),
+        "{}",
+        stdout(&out)
+    );
 
-    // AND an export to MCAP brings back every channel at full rate
-    assert_success(&sb.run(&["export", "s.mcap", "-o", "full.mcap"], WATCHDOG));
+    // AND an export to MCAP brings back every channel at full rate, the internal state of
+    // every attitude recomputed (and checked against every recorded field on the way)
+    let out = sb.run(&["export", "s.mcap", "-o", "full.mcap"], WATCHDOG);
+    assert_success(&out);
+    assert!(
+        !String::from_utf8_lossy(&out.stderr).contains("warning"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let full = sb.read_recording("full.mcap");
     for topic in ["/imu/data", "/imu/sample", "/imu/reference"] {
         assert_eq!(full.counts[topic], 6000, "{topic}");
     }
-    for topic in ["/attitude", "/attitude/pose", "/attitude/detail"] {
+    for topic in [
+        "/attitude",
+        "/attitude/pose",
+        "/attitude/estimate",
+        "/attitude/detail",
+    ] {
         assert_eq!(full.counts[topic], 6000, "{topic}");
     }
     assert_eq!(full.samples, rec.samples);
-    assert_eq!(full.attitudes, rec.attitudes);
+    assert_eq!(full.attitudes.len(), rec.attitudes.len());
+    assert!(full.attitudes.iter().all(has_detail));
+    for (a, f) in rec.attitudes.iter().zip(&full.attitudes) {
+        assert!(same_attitude(a, f), "seq {}", a.seq);
+    }
     assert_eq!(full.metadata["session"]["profile"], "ros");
     assert_eq!(full.metadata["fuser"], rec.metadata["fuser"]);
     // AND the export verifies too
@@ -169,11 +201,7 @@ fn a_recording_made_before_compact_recordings_still_verifies_exports_evaluates_a
     assert_eq!(again.samples.len(), 200);
     assert_eq!(again.attitudes.len(), 200);
     for (a, b) in again.attitudes.iter().zip(&old.attitudes) {
-        assert!(
-            fuser::compare::first_difference(a, b).is_none(),
-            "seq {}",
-            a.seq
-        );
+        assert!(same_attitude(a, b), "seq {}", a.seq);
     }
 }
 

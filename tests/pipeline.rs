@@ -13,14 +13,6 @@ fn assert_contiguous(seqs: impl Iterator<Item = u64>) -> u64 {
     n
 }
 
-/// The recorded attitude without the one field a re-run cannot reproduce (host publish time).
-fn comparable(a: &Attitude) -> Attitude {
-    Attitude {
-        t_host_publish_ns: 0,
-        ..*a
-    }
-}
-
 fn offline(samples: &[ImuSample]) -> Vec<Attitude> {
     let mut f = fuser::filter::FilterConfig::default()
         .build()
@@ -42,9 +34,14 @@ fn run_at_1khz_records_every_sample_with_its_attitude_bit_for_bit() {
     assert_eq!(rec.samples.len(), 3000);
     assert_eq!(assert_contiguous(rec.samples.iter().map(|s| s.seq)), 3000);
     assert_eq!(assert_contiguous(rec.attitudes.iter().map(|a| a.seq)), 3000);
-    // (The default, compact channels: each sample and attitude once, the pose at 50 Hz.)
+    // (The default, compact channels: each sample and estimate once, the filter's internal
+    // state and the pose at 50 Hz.)
     assert_eq!(rec.counts.get("/imu/sample"), Some(&3000));
-    assert_eq!(rec.counts.get("/attitude/detail"), Some(&3000));
+    assert_eq!(rec.counts.get("/attitude/estimate"), Some(&3000));
+    assert!(rec
+        .counts
+        .get("/attitude/detail")
+        .is_some_and(|&n| (149..=151).contains(&n)));
     assert!(rec
         .counts
         .get("/attitude/pose")
@@ -53,11 +50,7 @@ fn run_at_1khz_records_every_sample_with_its_attitude_bit_for_bit() {
     // AND the attitude stream is bit for bit what the same filter computes offline.
     let again = offline(&rec.samples);
     for (i, (live, off)) in rec.attitudes.iter().zip(&again).enumerate() {
-        assert_eq!(
-            comparable(live),
-            comparable(off),
-            "first mismatch at sample {i}"
-        );
+        assert!(same_attitude(live, off), "first mismatch at sample {i}");
     }
     let stdout = String::from_utf8_lossy(&out.stdout);
     for word in ["samples", "gaps", "latency", "p99", "filter", "inclination"] {
@@ -110,11 +103,7 @@ fn run_at_2khz_with_the_default_filter_loses_no_sample_and_verifies() {
     // AND the live attitudes are what the same filter computes offline, bit for bit.
     let again = offline(&rec.samples);
     for (i, (live, off)) in rec.attitudes.iter().zip(&again).enumerate() {
-        assert_eq!(
-            comparable(live),
-            comparable(off),
-            "first mismatch at sample {i}"
-        );
+        assert!(same_attitude(live, off), "first mismatch at sample {i}");
     }
 }
 

@@ -110,6 +110,18 @@ pub fn unpaced_synthetic_run(duration: &str) -> Vec<&str> {
     args
 }
 
+/// Whether `recorded`, an attitude as a recording holds it, is the attitude `full` (recomputed,
+/// or from another recording), host times aside: every field of the estimate, and where
+/// `recorded` has its internal state (an `/attitude/detail`), that too.
+pub fn same_attitude(recorded: &shared::Attitude, full: &shared::Attitude) -> bool {
+    let recorded = if recording::estimate::has_detail(recorded) {
+        *recorded
+    } else {
+        recording::estimate::with_detail_of(recorded, full)
+    };
+    fuser::compare::first_difference(&recorded, full).is_none()
+}
+
 /// Waits for `child`'s output; kills it and panics if the watchdog expires.
 pub fn wait_output(mut child: Child, watchdog: Duration) -> Output {
     let start = Instant::now();

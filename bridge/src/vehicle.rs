@@ -239,9 +239,10 @@ impl Sender {
     }
 
     fn send_attitude(&mut self, a: &Attitude) {
-        const CHANNELS: [Channel; 3] = [
+        const CHANNELS: [Channel; 4] = [
             Channel::Attitude,
             Channel::AttitudePose,
+            Channel::AttitudeEstimate,
             Channel::AttitudeDetail,
         ];
         let zenoh = self
@@ -258,6 +259,7 @@ impl Sender {
         if let Some(f) = &self.foxglove {
             f.log(Channel::Attitude, &msgs.quaternion);
             f.log(Channel::AttitudePose, &msgs.pose);
+            f.log(Channel::AttitudeEstimate, &msgs.estimate);
             f.log(Channel::AttitudeDetail, &msgs.detail);
         }
         if let Some(z) = zenoh {

@@ -358,6 +358,33 @@ pub struct AttitudeDetailMsg {
     pub vibration_mps2: f32,
 }
 
+/// `attitude_msgs/msg/AttitudeEstimate`: what the fuser published for one sample, without the
+/// filter's internal state. Every sample's estimate at full rate costs about a third of its
+/// [`AttitudeDetailMsg`] after compression (BENCHMARKS.md, "Recording size").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AttitudeEstimateMsg {
+    /// Stamp = device time of the input sample, frame `world`.
+    pub header: Header,
+    /// `seq` of the input sample.
+    pub seq: u64,
+    /// Quaternion w.
+    pub q_w: f64,
+    /// Quaternion x.
+    pub q_x: f64,
+    /// Quaternion y.
+    pub q_y: f64,
+    /// Quaternion z.
+    pub q_z: f64,
+    /// [`shared::AttitudeStatus`] bits.
+    pub status: u32,
+    /// ns.
+    pub t_device_ns: u64,
+    /// ns.
+    pub t_host_read_ns: u64,
+    /// ns.
+    pub t_host_publish_ns: u64,
+}
+
 fn encode<T: Serialize>(schema: &'static str, msg: &T) -> Result<Vec<u8>, CdrError> {
     cdr::serialize::<_, _, cdr::CdrLe>(msg, cdr::Infinite).map_err(|source| CdrError::Cdr {
         op: "encode",
@@ -536,15 +563,18 @@ pub struct AttitudeMessages {
     pub quaternion: Vec<u8>,
     /// `geometry_msgs/msg/PoseStamped` for `/attitude/pose`.
     pub pose: Vec<u8>,
+    /// `attitude_msgs/msg/AttitudeEstimate` for `/attitude/estimate`.
+    pub estimate: Vec<u8>,
     /// `attitude_msgs/msg/AttitudeDetail` for `/attitude/detail`.
     pub detail: Vec<u8>,
 }
 
-/// Encodes one attitude into its three channels.
+/// Encodes one attitude into its four channels.
 pub fn encode_attitude(a: &Attitude) -> Result<AttitudeMessages, CdrError> {
     Ok(AttitudeMessages {
         quaternion: encode_attitude_quaternion(a)?,
         pose: encode_attitude_pose(a)?,
+        estimate: encode_attitude_estimate(a)?,
         detail: encode_attitude_detail(a)?,
     })
 }
@@ -622,6 +652,35 @@ pub fn decode_attitude_detail(bytes: &[u8]) -> Result<Attitude, CdrError> {
         status: m.status,
         vibration_mps2: m.vibration_mps2,
     })
+}
+
+/// The `attitude_msgs/msg/AttitudeEstimate` of `/attitude/estimate`.
+pub fn encode_attitude_estimate(a: &Attitude) -> Result<Vec<u8>, CdrError> {
+    let estimate = AttitudeEstimateMsg {
+        header: Header::new(a.t_device_ns, WORLD_FRAME),
+        seq: a.seq,
+        q_w: a.q[0],
+        q_x: a.q[1],
+        q_y: a.q[2],
+        q_z: a.q[3],
+        status: a.status,
+        t_device_ns: a.t_device_ns,
+        t_host_read_ns: a.t_host_read_ns,
+        t_host_publish_ns: a.t_host_publish_ns,
+    };
+    encode("attitude_msgs/msg/AttitudeEstimate", &estimate)
+}
+
+/// Decodes an `attitude_msgs/msg/AttitudeEstimate` into an attitude whose internal state is
+/// unknown: see [`crate::estimate`] for what its other fields hold.
+pub fn decode_attitude_estimate(bytes: &[u8]) -> Result<Attitude, CdrError> {
+    let m: AttitudeEstimateMsg = decode("attitude_msgs/msg/AttitudeEstimate", bytes)?;
+    Ok(crate::estimate::from_estimate(
+        m.seq,
+        [m.q_w, m.q_x, m.q_y, m.q_z],
+        m.status,
+        [m.t_device_ns, m.t_host_read_ns, m.t_host_publish_ns],
+    ))
 }
 
 /// Diagnostic levels.

@@ -93,6 +93,23 @@ uint64 t_host_publish_ns
 float32 vibration_mps2
 ";
 
+const ATTITUDE_ESTIMATE: &str = "\
+# The estimate of every sample, losslessly: what the fuser published (attitude::Attitude)
+# without the filter's internal state (bias, covariance, vibration: in AttitudeDetail, which
+# a compact recording holds at a lower rate). roll/pitch/yaw follow from the quaternion.
+# header.stamp = device time of the input sample, frame_id = world (ENU).
+std_msgs/Header header
+uint64 seq
+float64 q_w
+float64 q_x
+float64 q_y
+float64 q_z
+uint32 status
+uint64 t_device_ns
+uint64 t_host_read_ns
+uint64 t_host_publish_ns
+";
+
 /// One schema the logger writes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Schema {
@@ -110,11 +127,14 @@ pub enum Schema {
     ImuSample,
     /// `attitude_msgs/msg/AttitudeDetail`: the full-fidelity copy of `shared::Attitude`.
     AttitudeDetail,
+    /// `attitude_msgs/msg/AttitudeEstimate`: the published estimate of `shared::Attitude`
+    /// (quaternion, status, times), without the filter's internal state.
+    AttitudeEstimate,
 }
 
 impl Schema {
     /// Every schema.
-    pub const ALL: [Schema; 7] = [
+    pub const ALL: [Schema; 8] = [
         Schema::Imu,
         Schema::QuaternionStamped,
         Schema::PoseStamped,
@@ -122,6 +142,7 @@ impl Schema {
         Schema::DiagnosticArray,
         Schema::ImuSample,
         Schema::AttitudeDetail,
+        Schema::AttitudeEstimate,
     ];
 
     /// The schema name as MCAP and ROS 2 spell it (`pkg/msg/Type`).
@@ -134,6 +155,7 @@ impl Schema {
             Schema::DiagnosticArray => "diagnostic_msgs/msg/DiagnosticArray",
             Schema::ImuSample => "attitude_msgs/msg/ImuSample",
             Schema::AttitudeDetail => "attitude_msgs/msg/AttitudeDetail",
+            Schema::AttitudeEstimate => "attitude_msgs/msg/AttitudeEstimate",
         }
     }
 
@@ -168,6 +190,7 @@ impl Schema {
             ),
             Schema::ImuSample => (ATTITUDE_IMU_SAMPLE, vec![header, time]),
             Schema::AttitudeDetail => (ATTITUDE_DETAIL, vec![header, time, vector3]),
+            Schema::AttitudeEstimate => (ATTITUDE_ESTIMATE, vec![header, time]),
         };
         compose(body, &deps)
     }

@@ -24,6 +24,9 @@ struct Message {
     publish_time: u64,
     start: usize,
     end: usize,
+    /// Of an `/attitude/detail`: the attitude's status, and whether it has a detail (what
+    /// decides whether the detail is due).
+    detail_of: Option<(u32, bool)>,
 }
 
 /// The messages one `write_imu` or `write_attitude` call would write, after which the chunk
@@ -53,6 +56,7 @@ impl Batch {
             publish_time,
             start,
             end: self.bytes.len(),
+            detail_of: None,
         });
     }
 
@@ -85,7 +89,11 @@ impl Batch {
         let (seq, t) = (a.seq as u32, a.t_device_ns);
         self.push(Channel::Attitude, seq, t, &msgs.quaternion);
         self.push(Channel::AttitudePose, seq, t, &msgs.pose);
+        self.push(Channel::AttitudeEstimate, seq, t, &msgs.estimate);
         self.push(Channel::AttitudeDetail, seq, t, &msgs.detail);
+        if let Some(m) = self.messages.last_mut() {
+            m.detail_of = Some((a.status, crate::estimate::has_detail(a)));
+        }
         self.end_group(a.t_device_ns);
         Ok(())
     }
@@ -118,9 +126,14 @@ fn write_batch(rec: &mut Recorder, batch: &Batch) -> Result<(), WriteError> {
         for m in &batch.messages[first..group.end] {
             // What the plan leaves out, as `put_imu` and `put_attitude` leave it out.
             let plan = rec.plan_state();
-            if !plan.has(m.channel)
-                || (m.channel == Channel::AttitudePose && !plan.pose_due(m.publish_time))
-            {
+            let due = match (m.channel, m.detail_of) {
+                (Channel::AttitudePose, _) => plan.pose_due(m.publish_time),
+                (Channel::AttitudeDetail, Some((status, has_detail))) => {
+                    plan.detail_due_at(m.publish_time, status, has_detail)
+                }
+                (channel, _) => plan.has(channel),
+            };
+            if !due {
                 continue;
             }
             let data = &batch.bytes[m.start..m.end];

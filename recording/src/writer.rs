@@ -23,7 +23,7 @@ use crate::cdr::{self, CdrError};
 use crate::schemas::{Schema, MESSAGE_ENCODING, SCHEMA_ENCODING};
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Compression, McapError, WriteOptions};
-use shared::{Attitude, Health, ImuSample, ProcessRole, SessionInfo};
+use shared::{Attitude, AttitudeStatus, Health, ImuSample, ProcessRole, SessionInfo};
 use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};
 use std::io::BufWriter;
@@ -48,11 +48,15 @@ pub enum Channel {
     AttitudeDetail,
     /// `/diagnostics`, `diagnostic_msgs/msg/DiagnosticArray`.
     Diagnostics,
+    /// `/attitude/estimate`, `attitude_msgs/msg/AttitudeEstimate` (every attitude's published
+    /// estimate, bit exact, without the filter's internal state). Last, so that the ids of the
+    /// channels before it stay what they were before it existed.
+    AttitudeEstimate,
 }
 
 impl Channel {
     /// Every channel, in the order they are registered.
-    pub const ALL: [Channel; 8] = [
+    pub const ALL: [Channel; 9] = [
         Channel::ImuData,
         Channel::ImuSample,
         Channel::ImuReference,
@@ -61,6 +65,7 @@ impl Channel {
         Channel::AttitudePose,
         Channel::AttitudeDetail,
         Channel::Diagnostics,
+        Channel::AttitudeEstimate,
     ];
 
     /// The MCAP topic.
@@ -74,6 +79,7 @@ impl Channel {
             Channel::AttitudePose => "/attitude/pose",
             Channel::AttitudeDetail => "/attitude/detail",
             Channel::Diagnostics => "/diagnostics",
+            Channel::AttitudeEstimate => "/attitude/estimate",
         }
     }
 
@@ -87,6 +93,7 @@ impl Channel {
             Channel::AttitudePose => Schema::PoseStamped,
             Channel::AttitudeDetail => Schema::AttitudeDetail,
             Channel::Diagnostics => Schema::DiagnosticArray,
+            Channel::AttitudeEstimate => Schema::AttitudeEstimate,
         }
     }
 
@@ -110,7 +117,9 @@ impl Channel {
                 ("world (ENU); body = imu_link", "quaternion body->world")
             }
             Channel::ImuMag => ("imu_link", "a.u. (MTi-normalised), not tesla"),
-            Channel::AttitudeDetail => ("world (ENU); body = imu_link", "SI (see field names)"),
+            Channel::AttitudeDetail | Channel::AttitudeEstimate => {
+                ("world (ENU); body = imu_link", "SI (see field names)")
+            }
             Channel::Diagnostics => ("", "counters; ns"),
         };
         [
@@ -126,8 +135,10 @@ impl Channel {
 #[serde(rename_all = "kebab-case")]
 pub enum Profile {
     /// What `verify`, `replay`, `export` and Foxglove need, once: `/imu/sample` and
-    /// `/attitude/detail` (every field, bit exact, at full rate: Foxglove plots any of them),
-    /// `/attitude/pose` at 50 Hz for Foxglove's 3D panel, and `/diagnostics`. The default.
+    /// `/attitude/estimate` (every field, bit exact, at full rate: Foxglove plots any of them),
+    /// the filter's internal state in `/attitude/detail` at 50 Hz (and at every initialisation,
+    /// reset and new session), `/attitude/pose` at 50 Hz for Foxglove's 3D panel, and
+    /// `/diagnostics`. The default.
     #[default]
     Compact,
     /// Every channel at full rate, the standard ROS messages too (`/imu/data` as
@@ -163,8 +174,10 @@ impl Profile {
                     Channel::AttitudePose,
                     Channel::AttitudeDetail,
                     Channel::Diagnostics,
+                    Channel::AttitudeEstimate,
                 ],
                 pose_interval_ns: COMPACT_POSE_INTERVAL_NS,
+                detail_interval_ns: COMPACT_DETAIL_INTERVAL_NS,
             },
             Profile::Ros => ChannelPlan::everything(),
         }
@@ -174,13 +187,21 @@ impl Profile {
 /// The pose rate of the compact profile: 50 Hz, plenty for a 3D view.
 pub const COMPACT_POSE_INTERVAL_NS: u64 = 20_000_000;
 
-/// Which channels a recording carries, and how often the pose.
+/// The rate of `/attitude/detail` in the compact profile: 50 Hz. The internal state (bias,
+/// covariance) changes slowly, every estimate is in `/attitude/estimate`, and the state between
+/// two details is recomputed bit for bit from `/imu/sample` (`verify`, `export`).
+pub const COMPACT_DETAIL_INTERVAL_NS: u64 = 20_000_000;
+
+/// Which channels a recording carries, and how often the pose and the detail.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ChannelPlan {
     /// The channels written, in [`Channel::ALL`] order.
     pub channels: Vec<Channel>,
     /// Least device time between two `/attitude/pose` messages, ns; 0: every attitude.
     pub pose_interval_ns: u64,
+    /// Least device time between two `/attitude/detail` messages, ns; 0: every attitude. An
+    /// attitude that initialises, resets or starts a session has its detail written anyway.
+    pub detail_interval_ns: u64,
 }
 
 impl Default for ChannelPlan {
@@ -195,6 +216,7 @@ impl ChannelPlan {
         Self {
             channels: Channel::ALL.to_vec(),
             pose_interval_ns: 0,
+            detail_interval_ns: 0,
         }
     }
 
@@ -212,6 +234,7 @@ impl ChannelPlan {
         Ok(Self {
             channels,
             pose_interval_ns: 0,
+            detail_interval_ns: 0,
         })
     }
 
@@ -233,32 +256,67 @@ impl ChannelPlan {
     pub fn metadata(&self) -> BTreeMap<String, String> {
         let mut m = BTreeMap::new();
         m.insert("topics".to_owned(), self.topics());
-        let rate = if self.pose_interval_ns == 0 {
-            "every attitude".to_owned()
-        } else {
-            format!("{}", 1e9 / self.pose_interval_ns as f64)
+        let rate = |interval_ns: u64| {
+            if interval_ns == 0 {
+                "every attitude".to_owned()
+            } else {
+                format!("{}", 1e9 / interval_ns as f64)
+            }
         };
         if self.has(Channel::AttitudePose) {
-            m.insert("pose_rate_hz".to_owned(), rate);
+            m.insert("pose_rate_hz".to_owned(), rate(self.pose_interval_ns));
+        }
+        if self.has(Channel::AttitudeDetail) {
+            m.insert("detail_rate_hz".to_owned(), rate(self.detail_interval_ns));
         }
         m
     }
 }
 
-/// A [`ChannelPlan`] in use: which channels, and when the last pose was written.
+/// A [`ChannelPlan`] in use: which channels, and when the last pose and detail were written.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct PlanState {
     mask: u16,
-    pose_interval_ns: u64,
-    last_pose_ns: Option<u64>,
+    pose: RateLimit,
+    detail: RateLimit,
+}
+
+/// At most one message per interval of device time.
+#[derive(Debug, Clone, Default)]
+struct RateLimit {
+    interval_ns: u64,
+    last_ns: Option<u64>,
+}
+
+impl RateLimit {
+    fn new(interval_ns: u64) -> Self {
+        Self {
+            interval_ns,
+            last_ns: None,
+        }
+    }
+
+    /// Whether a message at device time `t_ns` is due (noted if so, or if `forced`).
+    fn due(&mut self, t_ns: u64, forced: bool) -> bool {
+        let due = forced
+            || match self.last_ns {
+                None => true,
+                // Device time going back (a new session) restarts the rate limit.
+                Some(last) => t_ns < last || t_ns - last >= self.interval_ns,
+            };
+        if due {
+            self.last_ns = Some(t_ns);
+        }
+        due
+    }
 }
 
 impl PlanState {
     pub(crate) fn new(plan: &ChannelPlan) -> Self {
         Self {
             mask: plan.channels.iter().fold(0, |m, c| m | 1 << (*c as u16)),
-            pose_interval_ns: plan.pose_interval_ns,
-            last_pose_ns: None,
+            pose: RateLimit::new(plan.pose_interval_ns),
+            detail: RateLimit::new(plan.detail_interval_ns),
         }
     }
 
@@ -269,18 +327,24 @@ impl PlanState {
 
     /// Whether the pose of the attitude at device time `t_ns` is written (and, if so, notes it).
     pub(crate) fn pose_due(&mut self, t_ns: u64) -> bool {
-        if !self.has(Channel::AttitudePose) {
-            return false;
-        }
-        let due = match self.last_pose_ns {
-            None => true,
-            // Device time going back (a new session) restarts the rate limit.
-            Some(last) => t_ns < last || t_ns - last >= self.pose_interval_ns,
-        };
-        if due {
-            self.last_pose_ns = Some(t_ns);
-        }
-        due
+        self.has(Channel::AttitudePose) && self.pose.due(t_ns, false)
+    }
+
+    /// Whether the detail of `a` is written (and, if so, notes it): at its rate, and always
+    /// where the filter starts over (its state then is worth having exactly). An attitude read
+    /// back without its detail (NaN state) never has one written.
+    pub(crate) fn detail_due(&mut self, a: &Attitude) -> bool {
+        self.detail_due_at(a.t_device_ns, a.status, crate::estimate::has_detail(a))
+    }
+
+    /// [`PlanState::detail_due`] of an attitude at device time `t_ns` with `status`, that
+    /// `has_detail` or not.
+    pub(crate) fn detail_due_at(&mut self, t_ns: u64, status: u32, has_detail: bool) -> bool {
+        const STARTS_OVER: u32 =
+            AttitudeStatus::INITIALISED | AttitudeStatus::RESET | AttitudeStatus::NEW_SESSION;
+        self.has(Channel::AttitudeDetail)
+            && has_detail
+            && self.detail.due(t_ns, status & STARTS_OVER != 0)
     }
 }
 
@@ -496,18 +560,19 @@ pub(crate) trait MessageSink {
     }
 
     /// One attitude on the channels of the plan among `/attitude`, `/attitude/pose` (at its
-    /// rate) and `/attitude/detail`.
+    /// rate), `/attitude/estimate` and `/attitude/detail` (at its rate).
     fn put_attitude(&mut self, a: &Attitude, log_time_ns: u64) -> Result<(), WriteError> {
         let seq = a.seq as u32;
         let t = a.t_device_ns;
-        let (quaternion, detail) = {
+        let (quaternion, estimate) = {
             let plan = self.plan_state();
             (
                 plan.has(Channel::Attitude),
-                plan.has(Channel::AttitudeDetail),
+                plan.has(Channel::AttitudeEstimate),
             )
         };
         let pose = self.plan_state().pose_due(t);
+        let detail = self.plan_state().detail_due(a);
         let enc = |r: Result<Vec<u8>, CdrError>, sink: &Self, topic| {
             r.map_err(|e| sink.encode_error(topic, e))
         };
@@ -518,6 +583,10 @@ pub(crate) trait MessageSink {
         if pose {
             let m = enc(cdr::encode_attitude_pose(a), self, "/attitude/pose")?;
             self.put(Channel::AttitudePose, seq, log_time_ns, t, &m)?;
+        }
+        if estimate {
+            let m = enc(cdr::encode_attitude_estimate(a), self, "/attitude/estimate")?;
+            self.put(Channel::AttitudeEstimate, seq, log_time_ns, t, &m)?;
         }
         if detail {
             let m = enc(cdr::encode_attitude_detail(a), self, "/attitude/detail")?;
@@ -1160,6 +1229,74 @@ mod tests {
         );
         assert!(rec.flush_if_due(4_000_000_000).unwrap());
         assert_eq!(rec.stats().chunks, 4);
+    }
+
+    #[test]
+    fn the_compact_profile_records_every_estimate_and_the_detail_at_50_hz_and_where_the_filter_starts_over(
+    ) {
+        // GIVEN 1 s of attitudes at 1 kHz, the filter resetting at 0.5 s and a new session
+        // (device time back to 0) at 0.75 s
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("compact.mcap");
+        let mut rec = Recorder::create(&path, &opts()).unwrap();
+        let mut written = Vec::new();
+        for seq in 0..1000u64 {
+            let (t_device_ns, status) = match seq {
+                0 => (0, AttitudeStatus::INITIALISED),
+                500 => (seq * 1_000_000, AttitudeStatus::RESET),
+                750 => (0, AttitudeStatus::NEW_SESSION | AttitudeStatus::INITIALISED),
+                s if s > 750 => ((s - 750) * 1_000_000, 0),
+                s => (s * 1_000_000 + 7, 0),
+            };
+            let a = Attitude {
+                seq,
+                t_device_ns,
+                q: [0.5f64.sqrt(), 0.5f64.sqrt(), 0.0, 0.0],
+                rpy_rad: [0.123, 0.0, 0.0],
+                covariance_diag: [seq as f64; 6],
+                status,
+                ..Attitude::default()
+            };
+            rec.write_attitude(&a, seq * 1_000_000).unwrap();
+            written.push(a);
+        }
+        rec.finish().unwrap();
+        // WHEN it is read back
+        let back = crate::reader::read_recording(&path).unwrap();
+        // THEN every attitude is there once, in order
+        assert_eq!(back.counts["/attitude/estimate"], 1000);
+        let seqs: Vec<u64> = back.attitudes.iter().map(|a| a.seq).collect();
+        assert_eq!(seqs, (0..1000).collect::<Vec<_>>());
+        // AND those with a detail are every 20 ms of device time, and where it starts over
+        let detailed: Vec<u64> = back
+            .attitudes
+            .iter()
+            .filter(|a| crate::estimate::has_detail(a))
+            .map(|a| a.seq)
+            .collect();
+        let mut expected: Vec<u64> = (0..500).step_by(20).collect();
+        expected.extend((500..750).step_by(20));
+        expected.extend((750..1000).step_by(20));
+        assert_eq!(detailed, expected);
+        assert_eq!(back.counts["/attitude/detail"], expected.len() as u64);
+        for (a, w) in back.attitudes.iter().zip(&written) {
+            if crate::estimate::has_detail(a) {
+                assert_eq!(a, w);
+            } else {
+                // the estimate exact, the internal state unknown, the angles from q
+                assert_eq!(
+                    (a.q, a.status, a.t_device_ns),
+                    (w.q, w.status, w.t_device_ns)
+                );
+                assert!(a.covariance_diag.iter().all(|v| v.is_nan()));
+                assert!((a.rpy_rad[0] - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+            }
+        }
+        assert_eq!(
+            ChannelPlan::default().metadata()["detail_rate_hz"],
+            "50",
+            "what the logger records in its session metadata"
+        );
     }
 
     #[test]

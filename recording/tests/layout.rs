@@ -244,6 +244,57 @@ fn the_attitude_detail_schema_holds_every_attitude_field_and_nothing_else() {
 }
 
 #[test]
+fn the_attitude_estimate_schema_holds_the_published_fields_and_decodes_back_to_them() {
+    let a = distinct_attitude();
+    let bytes = cdr::encode_attitude(&a).unwrap().estimate;
+    let mut d = decode_by_schema(Schema::AttitudeEstimate, &bytes);
+    assert_eq!(
+        take(&mut d, "header"),
+        json!({ "stamp": stamp(a.t_device_ns), "frame_id": cdr::WORLD_FRAME })
+    );
+    let estimate = json!({
+        "seq": take(&mut d, "seq"),
+        "q": [take(&mut d, "q_w"), take(&mut d, "q_x"), take(&mut d, "q_y"), take(&mut d, "q_z")],
+        "status": take(&mut d, "status"),
+        "t_device_ns": take(&mut d, "t_device_ns"),
+        "t_host_read_ns": take(&mut d, "t_host_read_ns"),
+        "t_host_publish_ns": take(&mut d, "t_host_publish_ns"),
+    });
+    assert!(d.is_empty(), "fields the test does not know: {d:?}");
+    let all = serde_json::to_value(a).unwrap();
+    for key in [
+        "seq",
+        "q",
+        "status",
+        "t_device_ns",
+        "t_host_read_ns",
+        "t_host_publish_ns",
+    ] {
+        assert_eq!(estimate[key], all[key], "{key}");
+    }
+    // AND our decoder gives those fields back exactly, the internal state unknown (NaN) and
+    // roll/pitch/yaw from the quaternion
+    let back = cdr::decode_attitude_estimate(&bytes).unwrap();
+    assert_eq!((back.seq, back.q, back.status), (a.seq, a.q, a.status));
+    assert_eq!(
+        (
+            back.t_device_ns,
+            back.t_host_read_ns,
+            back.t_host_publish_ns
+        ),
+        (a.t_device_ns, a.t_host_read_ns, a.t_host_publish_ns)
+    );
+    assert_eq!(back.rpy_rad, shared::frames::rpy_from_quat(a.q));
+    assert!(!recording::estimate::has_detail(&back));
+    assert!(back
+        .gyro_bias_radps
+        .iter()
+        .chain(&back.covariance_diag)
+        .all(|v| v.is_nan()));
+    assert!(back.vibration_mps2.is_nan());
+}
+
+#[test]
 fn every_schema_text_reads_what_its_encoder_writes_to_the_last_byte() {
     let s = distinct_sample();
     let a = distinct_attitude();
@@ -259,6 +310,7 @@ fn every_schema_text_reads_what_its_encoder_writes_to_the_last_byte() {
         (Schema::QuaternionStamped, attitude.quaternion),
         (Schema::PoseStamped, attitude.pose),
         (Schema::AttitudeDetail, attitude.detail),
+        (Schema::AttitudeEstimate, attitude.estimate),
         (
             Schema::DiagnosticArray,
             cdr::encode_health(&health, None, "host").unwrap(),
@@ -288,7 +340,7 @@ fn every_schema_text_reads_what_its_encoder_writes_to_the_last_byte() {
     let orientation = json!({ "x": q[1], "y": q[2], "z": q[3], "w": q[0] });
     assert_eq!(decoded[4].1["quaternion"], orientation);
     assert_eq!(decoded[5].1["pose"]["orientation"], orientation);
-    let status = &decoded[7].1["status"][0];
+    let status = &decoded[8].1["status"][0];
     assert_eq!(status["name"], "attitude/fuser");
     let values = status["values"].as_array().unwrap();
     assert!(values.contains(&json!({ "key": "samples_in", "value": "5" })));

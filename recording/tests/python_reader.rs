@@ -166,7 +166,7 @@ fn python_mcap_ros2_decodes_every_channel_with_the_written_values() {
     let counts: std::collections::BTreeMap<String, u64> =
         serde_json::from_value(py["counts"].clone()).unwrap();
     assert_eq!(counts, w.counts, "every message of every channel decoded");
-    assert_eq!(counts.len(), 8);
+    assert_eq!(counts.len(), 9);
     assert_eq!(
         py["statistics_message_count"].as_u64().unwrap(),
         w.counts.values().sum::<u64>()
@@ -215,6 +215,23 @@ fn python_mcap_ros2_decodes_every_channel_with_the_written_values() {
     assert_eq!(pose["header"]["frame_id"], "world");
     assert_eq!(f(&pose["pose"]["position"]["x"]), 0.0);
     assert_eq!(f(&pose["pose"]["orientation"]["w"]), a0.q[0]);
+
+    let estimate = &py["first"]["/attitude/estimate"]["msg"];
+    assert_eq!(estimate["seq"].as_u64().unwrap(), a0.seq);
+    assert_eq!(
+        [
+            f(&estimate["q_w"]),
+            f(&estimate["q_x"]),
+            f(&estimate["q_y"]),
+            f(&estimate["q_z"])
+        ],
+        a0.q
+    );
+    assert_eq!(estimate["status"].as_u64().unwrap(), u64::from(a0.status));
+    assert_eq!(
+        estimate["t_host_read_ns"].as_u64().unwrap(),
+        a0.t_host_read_ns
+    );
 
     let al = w.attitudes.last().unwrap();
     let detail = &py["last"]["/attitude/detail"];
@@ -291,7 +308,7 @@ fn python_mcap_ros2_reads_the_offline_writer_output_as_the_mcap_crate_writer_out
     assert_eq!(py_new["counts"]["/imu/sample"].as_u64().unwrap(), 3000);
     assert_eq!(
         py_new["statistics_message_count"].as_u64().unwrap(),
-        3000 * 5 + 1500 + 1000
+        3000 * 6 + 1500 + 1000
     );
 }
 
@@ -324,19 +341,45 @@ fn python_mcap_ros2_decodes_every_channel_of_a_default_compact_recording() {
         topics,
         [
             "/attitude/detail",
+            "/attitude/estimate",
             "/attitude/pose",
             "/diagnostics",
             "/imu/sample"
         ]
     );
-    // AND the full-fidelity channels are at full rate, the pose at 50 Hz (every 20 ms of
-    // device time: 3 s of samples give 150 poses)
+    // AND the samples and the estimates are at full rate, the pose at 50 Hz (every 20 ms of
+    // device time: 3 s of samples give 150), the detail too and wherever the filter starts
+    // over (these attitudes have random status bits)
     assert_eq!(counts["/imu/sample"], 1200);
-    assert_eq!(counts["/attitude/detail"], 1200);
+    assert_eq!(counts["/attitude/estimate"], 1200);
     assert_eq!(counts["/attitude/pose"], 150);
+    const STARTS_OVER: u32 = shared::AttitudeStatus::INITIALISED
+        | shared::AttitudeStatus::RESET
+        | shared::AttitudeStatus::NEW_SESSION;
+    let mut last: Option<u64> = None;
+    let details = w
+        .attitudes
+        .iter()
+        .filter(|a| {
+            let t = a.t_device_ns;
+            let due =
+                a.status & STARTS_OVER != 0 || last.is_none_or(|l| t < l || t - l >= 20_000_000);
+            if due {
+                last = Some(t);
+            }
+            due
+        })
+        .count();
+    assert!(details >= 150);
+    assert_eq!(counts["/attitude/detail"], details as u64);
     let a0 = &w.attitudes[0];
     let pose = &py["first"]["/attitude/pose"]["msg"];
     assert_eq!(f(&pose["pose"]["orientation"]["w"]), a0.q[0]);
-    let d = &py["last"]["/attitude/detail"]["msg"];
-    assert_eq!(f(&d["yaw_rad"]), w.attitudes.last().unwrap().rpy_rad[2]);
+    let d = &py["first"]["/attitude/detail"]["msg"];
+    assert_eq!(f(&d["yaw_rad"]), a0.rpy_rad[2]);
+    assert_eq!(f(&d["covariance_diag"][2]), a0.covariance_diag[2]);
+    let last = w.attitudes.last().unwrap();
+    let e = &py["last"]["/attitude/estimate"]["msg"];
+    assert_eq!(e["seq"].as_u64().unwrap(), last.seq);
+    assert_eq!(f(&e["q_z"]), last.q[3]);
 }

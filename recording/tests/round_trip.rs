@@ -43,7 +43,7 @@ fn the_summary_of_a_finished_file_indexes_every_channel() {
     let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
     let stats = summary.stats.unwrap();
     assert_eq!(stats.message_count, written.counts.values().sum::<u64>());
-    assert_eq!(summary.channels.len(), 8);
+    assert_eq!(summary.channels.len(), 9);
     for ch in summary.channels.values() {
         let schema = ch.schema.as_ref().unwrap();
         assert_eq!(schema.encoding, "ros2msg");

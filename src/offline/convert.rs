@@ -6,14 +6,21 @@
 //! `.mcap` writes every channel at full rate (the `ros` profile: `/imu/data` as
 //! `sensor_msgs/msg/Imu`, `/attitude`, `/attitude/pose`, …) from a compact recording.
 //!
+//! An export brings back what a compact recording keeps only at a lower rate: the filter's
+//! internal state (gyro bias, covariance, vibration) of every attitude recorded as an estimate
+//! alone, recomputed by the recorded filter and checked against every recorded field on the way
+//! ([`Completion`]).
+//!
 //! Both stream in bounded memory. A CSV export reads the recording twice: once for the columns
 //! its header needs (which optional fields any sample has), once for the rows.
 
 use super::fuse::{offline_options, refuse_overwriting_input};
 use super::output::Pending;
-use super::{input_metadata, report_input, stream_input, Format};
+use super::reproduce::Reproducer;
+use super::{filter_config, input_metadata, report_input, stream_input, FilterChoice, Format};
 use anyhow::{bail, Context, Result};
 use recording::csv::{SampleColumns, SamplesCsvWriter};
+use recording::estimate::has_detail;
 use recording::offline_writer::OfflineWriter;
 use recording::stream::{Join, Joined, MatchBy};
 use recording::{ChannelPlan, ReadOptions};
@@ -93,6 +100,102 @@ fn write_in_file_order(
     next.try_for_each(|a| w.write_attitude(a, a.t_device_ns))
 }
 
+/// The internal state of the attitudes a recording holds as estimates alone, recomputed as
+/// they are exported (see the module documentation).
+struct Completion {
+    /// `None` without a recorded filter, or once its history broke (an attitude without its
+    /// sample) or it diverged.
+    reproducer: Option<Reproducer>,
+    /// Estimates completed.
+    completed: u64,
+    /// Estimates written as recorded, without an internal state.
+    incomplete: u64,
+    /// Why some were not completed, for people.
+    why_not: Option<String>,
+}
+
+impl Completion {
+    fn new(input: &Path, metadata: &BTreeMap<String, BTreeMap<String, String>>) -> Self {
+        let head = recording::Recording {
+            path: input.to_owned(),
+            metadata: metadata.clone(),
+            ..recording::Recording::default()
+        };
+        let filter = if metadata.contains_key("fuser") {
+            filter_config(&head, &FilterChoice::default())
+                .and_then(|(cfg, _)| cfg.build().map_err(anyhow::Error::from))
+        } else {
+            Err(anyhow::anyhow!(
+                "the recording does not say which filter made it"
+            ))
+        };
+        match filter {
+            Ok(f) => Self {
+                reproducer: Some(Reproducer::new(f)),
+                completed: 0,
+                incomplete: 0,
+                why_not: None,
+            },
+            Err(e) => Self {
+                reproducer: None,
+                completed: 0,
+                incomplete: 0,
+                why_not: Some(format!("{e:#}")),
+            },
+        }
+    }
+
+    /// `a`, the attitude of sample `s`, with its internal state when it can be had.
+    fn complete(&mut self, s: &ImuSample, a: Attitude) -> Attitude {
+        let Some(reproducer) = self.reproducer.as_mut() else {
+            self.incomplete += u64::from(!has_detail(&a));
+            return a;
+        };
+        match reproducer.step(s, &a) {
+            Some(r) => {
+                self.completed += u64::from(!r.in_full);
+                r.attitude
+            }
+            None => {
+                if let Some((seq, d)) = reproducer.divergence() {
+                    self.why_not = Some(format!(
+                        "the recorded filter does not reproduce the recording from seq {seq} \
+                         (field {}: recorded {}, recomputed {})",
+                        d.field, d.left, d.right
+                    ));
+                }
+                self.reproducer = None;
+                self.incomplete += u64::from(!has_detail(&a));
+                a
+            }
+        }
+    }
+
+    /// An attitude without its sample: the filter's history breaks there.
+    fn unpaired(&mut self, a: &Attitude) {
+        if self.reproducer.take().is_some() {
+            self.why_not = Some(format!(
+                "the sample of the attitude at seq {} is not in the recording",
+                a.seq
+            ));
+        }
+        self.incomplete += u64::from(!has_detail(a));
+    }
+
+    /// Says on stderr what was left without its internal state, if anything.
+    fn report(&self) {
+        if self.incomplete > 0 {
+            eprintln!(
+                "warning: {} attitudes were recorded without the filter's internal state and \
+                 are exported without it (bias, covariance and vibration NaN; no \
+                 /attitude/detail): {}",
+                self.incomplete,
+                self.why_not.as_deref().unwrap_or("unknown reason")
+            );
+        }
+    }
+}
+
 /// Runs `attitude export`; `allow_damaged` accepts an input with damaged chunks.
 pub fn export(input: &Path, output: &Path, allow_damaged: bool) -> Result<()> {
     let format = Format::of(output)?;
@@ -123,15 +226,13 @@ fn columns_of(input: &Path, allow_damaged: bool) -> Result<SampleColumns> {
     if samples == 0 {
         bail!("{} has no IMU samples to export", input.display());
     }
-    columns.estimate = rec
-        .counts
-        .get(recording::Channel::AttitudeDetail.topic())
-        .is_some_and(|&n| n > 0);
+    columns.estimate = rec.attitude_count() > 0;
     Ok(columns)
 }
 
 fn export_csv(input: &Path, output: &Path, allow_damaged: bool) -> Result<()> {
     let columns = columns_of(input, allow_damaged)?;
+    let mut completion = Completion::new(input, &input_metadata(input)?);
     let pending = Pending::new(output);
     let mut w = SamplesCsvWriter::create(pending.path(), columns)?;
     let (mut rows, mut with_estimate) = (0u64, 0u64);
@@ -140,11 +241,15 @@ fn export_csv(input: &Path, output: &Path, allow_damaged: bool) -> Result<()> {
         let result = match j {
             Joined::Pair(s, a) => {
                 with_estimate += 1;
+                let a = completion.complete(&s, a);
                 w.write(&s, Some(&a))
             }
             Joined::Sample(s) => w.write(&s, None),
             // An estimate without its sample has no row.
-            Joined::Attitude(_) => return,
+            Joined::Attitude(a) => {
+                completion.unpaired(&a);
+                return;
+            }
         };
         rows += 1;
         if let Err(e) = result {
@@ -162,6 +267,7 @@ fn export_csv(input: &Path, output: &Path, allow_damaged: bool) -> Result<()> {
     }
     w.finish()?;
     pending.commit()?;
+    completion.report();
     println!(
         "exported {rows} samples ({with_estimate} with an estimate) from {} → {}",
         input.display(),
@@ -185,6 +291,7 @@ fn export_mcap(input: &Path, output: &Path, allow_damaged: bool) -> Result<()> {
     for (name, values) in metadata.iter().filter(|(n, _)| n.as_str() != "session") {
         w.write_metadata(name, values)?;
     }
+    let mut completion = Completion::new(input, &metadata);
     let (mut samples, mut attitudes) = (0u64, 0u64);
     let mut failed = None;
     let mut write = |j: Joined, w: &mut OfflineWriter| {
@@ -192,6 +299,7 @@ fn export_mcap(input: &Path, output: &Path, allow_damaged: bool) -> Result<()> {
             Joined::Pair(s, a) => {
                 samples += 1;
                 attitudes += 1;
+                let a = completion.complete(&s, a);
                 w.write_imu(&s, s.t_device_ns)
                     .and_then(|()| w.write_attitude(&a, a.t_device_ns))
             }
@@ -201,6 +309,7 @@ fn export_mcap(input: &Path, output: &Path, allow_damaged: bool) -> Result<()> {
             }
             Joined::Attitude(a) => {
                 attitudes += 1;
+                completion.unpaired(&a);
                 w.write_attitude(&a, a.t_device_ns)
             }
         };
@@ -231,6 +340,7 @@ fn export_mcap(input: &Path, output: &Path, allow_damaged: bool) -> Result<()> {
     w.finish()
         .with_context(|| format!("cannot write {}", output.display()))?;
     pending.commit()?;
+    completion.report();
     println!(
         "exported {samples} samples and {attitudes} attitudes on every channel at full rate \
          (ros profile) from {} → {}",

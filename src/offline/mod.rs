@@ -18,6 +18,7 @@ pub mod fuse;
 pub mod output;
 pub mod pipeline;
 pub mod plot;
+pub mod reproduce;
 pub mod synth;
 pub mod tune;
 pub mod verify;

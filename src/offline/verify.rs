@@ -7,9 +7,9 @@
 //! every recorded sample would not reproduce it. Streamed: samples and attitudes are paired as
 //! they are read ([`recording::stream::Join`]), so the memory does not grow with the file.
 
+use super::reproduce::Reproducer;
 use super::{describe, filter_config, input_metadata, report_input, FilterChoice};
 use anyhow::{bail, Result};
-use fuser::compare::first_difference;
 use recording::stream::{Join, Joined, MatchBy};
 use recording::Recording;
 use std::ops::ControlFlow;
@@ -20,6 +20,9 @@ use std::path::Path;
 struct Comparison {
     attitudes: usize,
     compared: usize,
+    /// Of those compared, how many with their internal state (an `/attitude/detail`); the
+    /// others are estimates (`/attitude/estimate`), compared in every field they hold.
+    compared_in_full: usize,
     /// The first mismatch: seq, field, recorded, recomputed.
     mismatch: Option<(u64, String, String, String)>,
     /// The first attitude whose sample is not in the recording.
@@ -42,11 +45,7 @@ pub fn run(path: &Path, overrides: &FilterChoice, allow_damaged: bool) -> Result
             recording::ReadOptions { attitudes: false },
             &mut |_| ControlFlow::Continue(()),
         )?;
-        let attitudes = rec
-            .counts
-            .get(recording::Channel::AttitudeDetail.topic())
-            .copied()
-            .unwrap_or(0);
+        let attitudes = rec.attitude_count();
         if attitudes == 0 {
             bail!(
                 "{} has no recorded attitudes to verify{}",
@@ -63,9 +62,10 @@ pub fn run(path: &Path, overrides: &FilterChoice, allow_damaged: bool) -> Result
         );
     }
     let (cfg, source) = filter_config(&head, overrides)?;
-    let mut filter = cfg
+    let filter = cfg
         .build()
         .map_err(|e| anyhow::anyhow!("invalid filter configuration: {e}"))?;
+    let mut reproducer = Reproducer::new(filter);
 
     let mut c = Comparison::default();
     let mut join = Join::new(MatchBy::Seq);
@@ -74,15 +74,17 @@ pub fn run(path: &Path, overrides: &FilterChoice, allow_damaged: bool) -> Result
             return;
         }
         match j {
-            Joined::Pair(s, recorded) => {
-                let recomputed = filter.step(&s);
-                match first_difference(&recorded, &recomputed) {
-                    Some(d) => {
-                        c.mismatch = Some((recorded.seq, d.field.to_string(), d.left, d.right))
-                    }
-                    None => c.compared += 1,
+            Joined::Pair(s, recorded) => match reproducer.step(&s, &recorded) {
+                Some(r) => {
+                    c.compared += 1;
+                    c.compared_in_full += usize::from(r.in_full);
                 }
-            }
+                None => {
+                    if let Some((seq, d)) = reproducer.divergence() {
+                        c.mismatch = Some((*seq, d.field.clone(), d.left.clone(), d.right.clone()));
+                    }
+                }
+            },
             // A sample the fuser did not see.
             Joined::Sample(_) => {}
             // The sample of an attitude is missing: the filter's history breaks there.
@@ -156,8 +158,18 @@ pub fn run(path: &Path, overrides: &FilterChoice, allow_damaged: bool) -> Result
     if compared == 0 {
         bail!("no recorded attitude could be compared: nothing was verified");
     }
-    println!(
-        "reproduced   bit for bit: all {compared} compared attitudes (every field but the host times)"
-    );
+    if c.compared_in_full == compared {
+        println!(
+            "reproduced   bit for bit: all {compared} compared attitudes (every field but the \
+             host times)"
+        );
+    } else {
+        println!(
+            "reproduced   bit for bit: all {compared} compared attitudes (every recorded field \
+             but the host times: the quaternion and status of all {compared}, and the internal \
+             state, bias and covariance, of the {} recorded with their detail)",
+            c.compared_in_full
+        );
+    }
     Ok(())
 }

@@ -243,7 +243,7 @@ impl<'s> State<'s> {
         info.count += 1;
         match message {
             Ok(Message::Sample(s)) => self.rec.samples.push(s),
-            Ok(Message::Attitude(a)) => self.rec.attitudes.push(a),
+            Ok(Message::Attitude(a)) => self.push_attitude(a),
             Ok(Message::Health(h)) => self.rec.health.push(h),
             Err(source) => {
                 return Err(ReadError::Decode {
@@ -255,6 +255,22 @@ impl<'s> State<'s> {
             }
         }
         Ok(())
+    }
+
+    /// Keeps one attitude per estimate: the `/attitude/estimate` of an attitude and the
+    /// `/attitude/detail` right after it (the writers put them one after the other, in one
+    /// chunk) become the detail.
+    #[inline]
+    fn push_attitude(&mut self, a: shared::Attitude) {
+        use crate::estimate::has_detail;
+        if let Some(last) = self.rec.attitudes.last_mut() {
+            let same = last.seq == a.seq && last.t_device_ns == a.t_device_ns;
+            if same && !has_detail(last) && has_detail(&a) {
+                *last = a;
+                return;
+            }
+        }
+        self.rec.attitudes.push(a);
     }
 
     fn process_record(

@@ -18,6 +18,9 @@ pub(super) enum Decoder {
     Sample,
     /// `/attitude/detail` into an [`Attitude`].
     Attitude,
+    /// `/attitude/estimate` into an [`Attitude`] without its internal state
+    /// ([`crate::estimate`]).
+    Estimate,
     /// `/diagnostics` into a [`Health`].
     Health,
 }
@@ -37,6 +40,7 @@ impl Decoder {
         match channel {
             Channel::ImuSample => Some(Self::Sample),
             Channel::AttitudeDetail if attitudes => Some(Self::Attitude),
+            Channel::AttitudeEstimate if attitudes => Some(Self::Estimate),
             Channel::Diagnostics => Some(Self::Health),
             _ => None,
         }
@@ -49,6 +53,7 @@ impl Decoder {
         Ok(match self {
             Self::Sample => Message::Sample(cdr::decode_imu_sample(data)?),
             Self::Attitude => Message::Attitude(cdr::decode_attitude_detail(data)?),
+            Self::Estimate => Message::Attitude(cdr::decode_attitude_estimate(data)?),
             Self::Health => Message::Health(cdr::decode_health(data)?),
         })
     }

@@ -2,7 +2,6 @@
 //! damaged, and how much was recovered.
 
 use super::apply::State;
-use crate::writer::Channel;
 use mcap::records::op;
 use mcap::McapError;
 use std::fs::File;
@@ -98,11 +97,7 @@ pub(super) fn conclude(st: &mut State, file: &mut File, walk: Walk) {
                 st.rec.chunks,
                 st.rec.samples.len() + st.streamed,
                 // Counted, not decoded, when the attitudes were not asked for.
-                st.rec
-                    .counts
-                    .get(Channel::AttitudeDetail.topic())
-                    .copied()
-                    .unwrap_or(0),
+                st.rec.attitude_count(),
                 st.rec.health.len() + st.streamed_health
             ));
         }

@@ -113,7 +113,9 @@ pub struct Recording {
     pub path: PathBuf,
     /// Every sample of `/imu/sample`, in file order.
     pub samples: Vec<ImuSample>,
-    /// Every attitude of `/attitude/detail`, in file order.
+    /// Every attitude, in file order: one per `/attitude/estimate` or `/attitude/detail`
+    /// (the detail where both were recorded; [`crate::estimate`] says what an attitude known
+    /// only by its estimate holds).
     pub attitudes: Vec<Attitude>,
     /// Every health report of `/diagnostics`, in file order.
     pub health: Vec<Health>,
@@ -144,6 +146,15 @@ pub struct Recording {
     /// the end of a file that was closed (its end magic is there). A file merely cut off (a
     /// killed logger) has no entry here: that is in [`Recording::complete`] and the note.
     pub damage: Vec<Damage>,
+}
+
+impl Recording {
+    /// How many attitudes the file holds (read or only counted): its estimates, or, in a file
+    /// without estimates (written before they existed, or with explicit topics), its details.
+    pub fn attitude_count(&self) -> u64 {
+        let count = |c: crate::Channel| self.counts.get(c.topic()).copied().unwrap_or(0);
+        count(crate::Channel::AttitudeEstimate).max(count(crate::Channel::AttitudeDetail))
+    }
 }
 
 /// One damaged or skipped part of a recording.
@@ -429,6 +440,7 @@ mod tests {
         let options = crate::RecorderOptions {
             sync_each_chunk: false,
             chunk_size_bytes: 2048, // many chunks, decoded by several threads
+            plan: crate::ChannelPlan::everything(),
             ..crate::RecorderOptions::default()
         };
         crate::write_session(&path, &options, &[], &samples, &attitudes).unwrap();

@@ -160,6 +160,7 @@ pub fn write_synthetic(
         rec.write_attitude(&a, t + 100_000).unwrap();
         bump("/attitude");
         bump("/attitude/pose");
+        bump("/attitude/estimate");
         bump("/attitude/detail");
         w.samples.push(s);
         w.sample_log_times.push(t);

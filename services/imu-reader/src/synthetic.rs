@@ -541,7 +541,7 @@ impl Generator {
 
     /// The next sample with the bias truth in it.
     pub fn next_truth(&mut self) -> Option<TruthSample> {
-        match self {
+        let mut truth = match self {
             Self::Euler(g) => {
                 let bias = g.spec().gyro_bias_radps;
                 g.next().map(|sample| TruthSample {
@@ -551,18 +551,31 @@ impl Generator {
                 })
             }
             Self::Scenario(g) => g.next_truth(),
-        }
+        }?;
+        as_device_output(&mut truth.sample);
+        Some(truth)
     }
+}
+
+/// Rounds what a sample measures to `f32`, as a device delivers it: the MTi sends `Float32`
+/// (Xbus), a MAVLink autopilot `float` fields. The fuser then sees exactly the kind of input a
+/// real source gives it (still as `f64`), and a recording of the synthetic IMU compresses as one
+/// of the device does: the 29 low mantissa bits of an `f64` computed from noise are noise to zstd
+/// (BENCHMARKS.md, "Recording size").
+fn as_device_output(s: &mut ImuSample) {
+    let round = |v: &mut f64| *v = f64::from(*v as f32);
+    s.acc_mps2.iter_mut().for_each(round);
+    s.gyro_radps.iter_mut().for_each(round);
+    s.mag_au.iter_mut().for_each(round);
+    s.reference_q.iter_mut().for_each(round);
+    round(&mut s.temperature_c);
 }
 
 impl Iterator for Generator {
     type Item = ImuSample;
 
     fn next(&mut self) -> Option<ImuSample> {
-        match self {
-            Self::Euler(g) => g.next(),
-            Self::Scenario(g) => g.next_truth().map(|t| t.sample),
-        }
+        self.next_truth().map(|t| t.sample)
     }
 }
 

@@ -80,6 +80,11 @@ pub struct Config {
     /// Rate of `/attitude/pose` (when recorded), Hz; 0 = every attitude. Default: 50 for
     /// `compact`, every attitude for `ros` and for explicit `topics`. Range 0–100000.
     pub pose_rate_hz: Option<f64>,
+    /// Rate of `/attitude/detail` (when recorded), Hz; 0 = every attitude. An attitude where
+    /// the filter initialises, resets or starts a new session always has its detail. Default: 50
+    /// for `compact` (every estimate is in `/attitude/estimate`), every attitude for `ros` and
+    /// for explicit `topics`. Range 0–100000.
+    pub detail_rate_hz: Option<f64>,
 }
 
 impl Default for Config {
@@ -96,6 +101,7 @@ impl Default for Config {
             profile: Profile::default(),
             topics: None,
             pose_rate_hz: None,
+            detail_rate_hz: None,
         }
     }
 }
@@ -148,16 +154,21 @@ impl Config {
                 key: "logger.topics",
                 value: topic,
                 expected: "topics of /imu/data, /imu/sample, /imu/reference, /imu/mag, /attitude, \
-                           /attitude/pose, /attitude/detail, /diagnostics",
+                           /attitude/pose, /attitude/estimate, /attitude/detail, /diagnostics",
             })?;
         }
-        if let Some(r) = self.pose_rate_hz {
-            if !(r.is_finite() && (0.0..=100_000.0).contains(&r)) {
-                return Err(ConfigError::OutOfRange {
-                    key: "logger.pose_rate_hz",
-                    value: r.to_string(),
-                    expected: "0 (every attitude) to 100000 Hz",
-                });
+        for (key, rate) in [
+            ("logger.pose_rate_hz", self.pose_rate_hz),
+            ("logger.detail_rate_hz", self.detail_rate_hz),
+        ] {
+            if let Some(r) = rate {
+                if !(r.is_finite() && (0.0..=100_000.0).contains(&r)) {
+                    return Err(ConfigError::OutOfRange {
+                        key,
+                        value: r.to_string(),
+                        expected: "0 (every attitude) to 100000 Hz",
+                    });
+                }
             }
         }
         if self.output.as_os_str().is_empty() {
@@ -204,8 +215,12 @@ impl Config {
             Some(topics) => ChannelPlan::of_topics(topics).unwrap_or_else(|_| self.profile.plan()),
             None => self.profile.plan(),
         };
+        let interval_ns = |hz: f64| if hz > 0.0 { (1e9 / hz) as u64 } else { 0 };
         if let Some(r) = self.pose_rate_hz {
-            plan.pose_interval_ns = if r > 0.0 { (1e9 / r) as u64 } else { 0 };
+            plan.pose_interval_ns = interval_ns(r);
+        }
+        if let Some(r) = self.detail_rate_hz {
+            plan.detail_interval_ns = interval_ns(r);
         }
         plan
     }
@@ -266,6 +281,10 @@ pub struct Args {
     /// with the compact profile].
     #[arg(long, value_name = "HZ", help_heading = "Recording")]
     pub pose_rate: Option<f64>,
+    /// Rate of /attitude/detail (the filter's internal state), Hz, 0 = every attitude [config:
+    /// logger.detail_rate_hz; default 50 with the compact profile].
+    #[arg(long, value_name = "HZ", help_heading = "Recording")]
+    pub detail_rate: Option<f64>,
 }
 
 impl Args {
@@ -306,6 +325,9 @@ impl Args {
         }
         if let Some(r) = self.pose_rate {
             cfg.pose_rate_hz = Some(r);
+        }
+        if let Some(r) = self.detail_rate {
+            cfg.detail_rate_hz = Some(r);
         }
     }
 }
