@@ -33,16 +33,16 @@ fn a_default_recording_at_1khz_is_at_most_150_bytes_a_sample_and_verifies_bit_fo
     }
     let rec = sb.read_recording("s.mcap");
     assert_eq!(rec.samples.len(), 6000);
-    // THEN it holds every sample and every estimate at full rate, the filter's internal state
-    // and the pose at 50 Hz, no duplicate
+    // THEN it holds every sample and every estimate at full rate, the pose at 50 Hz, the
+    // filter's internal state at 10 Hz, no duplicate
     let counts = &rec.counts;
     assert_eq!(counts["/imu/sample"], 6000);
     assert_eq!(counts["/attitude/estimate"], 6000);
     assert_eq!(rec.attitudes.len(), 6000);
-    for topic in ["/attitude/pose", "/attitude/detail"] {
-        let n = counts[topic];
-        assert!((299..=301).contains(&n), "{topic}: {n}");
-    }
+    let poses = counts["/attitude/pose"];
+    assert!((299..=301).contains(&poses), "{poses}");
+    let details = counts["/attitude/detail"];
+    assert!((59..=61).contains(&details), "{details}");
     let detailed = rec.attitudes.iter().filter(|a| has_detail(a)).count();
     assert_eq!(detailed as u64, counts["/attitude/detail"]);
     // (the first attitude, where the filter initialises, always has its detail)
@@ -58,7 +58,7 @@ fn a_default_recording_at_1khz_is_at_most_150_bytes_a_sample_and_verifies_bit_fo
         "/imu/sample,/attitude/pose,/attitude/detail,/diagnostics,/attitude/estimate"
     );
     assert_eq!(session["pose_rate_hz"], "50");
-    assert_eq!(session["detail_rate_hz"], "50");
+    assert_eq!(session["detail_rate_hz"], "10");
     // AND it is at most 150 bytes a sample, under half of every channel (see BENCHMARKS.md
     // "Recording size")
     let size = |name| std::fs::metadata(sb.path(name)).unwrap().len() as f64 / 6000.0;

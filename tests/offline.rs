@@ -3,6 +3,7 @@
 
 use crate::util::*;
 use fuser::compare::first_difference;
+use recording::estimate::{has_detail, with_detail_of};
 use shared::{Attitude, ImuSample};
 use std::path::{Path, PathBuf};
 use std::process::Output;
@@ -32,10 +33,18 @@ fn read(path: &Path) -> recording::Recording {
     recording::read_recording(path).expect("read recording")
 }
 
+/// The same attitudes, host times aside; where only one of two has the filter's internal state
+/// (a compact recording holds it at 10 Hz), the fields of the estimate.
 fn assert_same_attitudes(a: &[Attitude], b: &[Attitude]) {
     assert_eq!(a.len(), b.len());
     for (x, y) in a.iter().zip(b) {
-        if let Some(d) = first_difference(x, y) {
+        let (x, y) = if has_detail(x) { (y, x) } else { (x, y) };
+        let x = if has_detail(x) {
+            *x
+        } else {
+            with_detail_of(x, y)
+        };
+        if let Some(d) = first_difference(&x, y) {
             panic!("seq {}: {} {} vs {}", x.seq, d.field, d.left, d.right);
         }
     }
@@ -133,10 +142,12 @@ fn csv_export_import_and_fuse_round_trip_the_samples_and_the_estimate() {
             (b.seq, b.t_device_ns, b.status)
         );
         assert_eq!(a.q.map(f64::to_bits), b.q.map(f64::to_bits));
-        assert_eq!(
-            a.gyro_bias_radps.map(f64::to_bits),
-            b.gyro_bias_radps.map(f64::to_bits)
-        );
+        if has_detail(b) {
+            assert_eq!(
+                a.gyro_bias_radps.map(f64::to_bits),
+                b.gyro_bias_radps.map(f64::to_bits)
+            );
+        }
     }
     // And the imported recording (no fuser metadata) verifies once the filter is named.
     let out = sb.run(&["verify", "i.mcap"], WATCHDOG);

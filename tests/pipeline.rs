@@ -34,14 +34,14 @@ fn run_at_1khz_records_every_sample_with_its_attitude_bit_for_bit() {
     assert_eq!(rec.samples.len(), 3000);
     assert_eq!(assert_contiguous(rec.samples.iter().map(|s| s.seq)), 3000);
     assert_eq!(assert_contiguous(rec.attitudes.iter().map(|a| a.seq)), 3000);
-    // (The default, compact channels: each sample and estimate once, the filter's internal
-    // state and the pose at 50 Hz.)
+    // (The default, compact channels: each sample and estimate once, the pose at 50 Hz, the
+    // filter's internal state at 10 Hz.)
     assert_eq!(rec.counts.get("/imu/sample"), Some(&3000));
     assert_eq!(rec.counts.get("/attitude/estimate"), Some(&3000));
     assert!(rec
         .counts
         .get("/attitude/detail")
-        .is_some_and(|&n| (149..=151).contains(&n)));
+        .is_some_and(|&n| (29..=31).contains(&n)));
     assert!(rec
         .counts
         .get("/attitude/pose")

@@ -2,19 +2,10 @@
 
 use crate::util::*;
 use recording::reader::{read_recording, Recording};
-use shared::{Attitude, ImuSample};
+use shared::ImuSample;
 use std::time::Duration;
 
 const WATCHDOG: Duration = Duration::from_secs(90);
-
-/// What a re-run must reproduce: everything but the host clock.
-fn comparable_attitude(a: &Attitude) -> Attitude {
-    Attitude {
-        t_host_read_ns: 0,
-        t_host_publish_ns: 0,
-        ..*a
-    }
-}
 
 fn comparable_sample(s: &ImuSample) -> ImuSample {
     ImuSample { t_host_ns: 0, ..*s }
@@ -51,12 +42,7 @@ fn a_replay_at_max_speed_reproduces_the_recording_bit_for_bit() {
     }
     assert_eq!(again.attitudes.len(), original.attitudes.len());
     for (a, b) in original.attitudes.iter().zip(&again.attitudes) {
-        assert_eq!(
-            comparable_attitude(a),
-            comparable_attitude(b),
-            "first mismatch at seq {}",
-            a.seq
-        );
+        assert!(same_attitude(a, b), "first mismatch at seq {}", a.seq);
     }
     // AND `verify` says the replayed recording reproduces, and names the first mismatch with
     // a changed parameter.
@@ -131,16 +117,10 @@ fn a_recording_cut_by_sigkill_replays_up_to_its_last_complete_chunk() {
         .attitudes
         .iter()
         .filter(|a| a.seq >= first_attitude)
-        .map(comparable_attitude)
         .collect();
     assert_eq!(first_attitude, 0, "the fuser saw the stream from its start");
     for (a, b) in killed.attitudes.iter().zip(&replayed) {
-        assert_eq!(
-            comparable_attitude(a),
-            *b,
-            "first mismatch at seq {}",
-            a.seq
-        );
+        assert!(same_attitude(a, b), "first mismatch at seq {}", a.seq);
     }
     // AND the user is told how much was recovered.
     assert!(stderr.contains("Recovered"), "{stderr}");
@@ -230,7 +210,7 @@ fn a_recording_split_by_size_continues_seq_across_its_parts() {
         "--chunk-size",
         "65536",
         "--split-size",
-        "128K",
+        "64K",
     ]);
     // Twice: the second, shorter, recording must not leave the first one's extra parts.
     assert_success(&sb.run(&args, WATCHDOG));

@@ -367,14 +367,9 @@ pub struct AttitudeEstimateMsg {
     pub header: Header,
     /// `seq` of the input sample.
     pub seq: u64,
-    /// Quaternion w.
-    pub q_w: f64,
-    /// Quaternion x.
-    pub q_x: f64,
-    /// Quaternion y.
-    pub q_y: f64,
-    /// Quaternion z.
-    pub q_z: f64,
+    /// Body → world (ENU), as `geometry_msgs/Quaternion` (x, y, z, w): Foxglove's `@rpy`
+    /// turns it into roll, pitch and yaw.
+    pub orientation: Quaternion,
     /// [`shared::AttitudeStatus`] bits.
     pub status: u32,
     /// ns.
@@ -659,10 +654,7 @@ pub fn encode_attitude_estimate(a: &Attitude) -> Result<Vec<u8>, CdrError> {
     let estimate = AttitudeEstimateMsg {
         header: Header::new(a.t_device_ns, WORLD_FRAME),
         seq: a.seq,
-        q_w: a.q[0],
-        q_x: a.q[1],
-        q_y: a.q[2],
-        q_z: a.q[3],
+        orientation: Quaternion::from_wxyz(a.q),
         status: a.status,
         t_device_ns: a.t_device_ns,
         t_host_read_ns: a.t_host_read_ns,
@@ -675,9 +667,10 @@ pub fn encode_attitude_estimate(a: &Attitude) -> Result<Vec<u8>, CdrError> {
 /// unknown: see [`crate::estimate`] for what its other fields hold.
 pub fn decode_attitude_estimate(bytes: &[u8]) -> Result<Attitude, CdrError> {
     let m: AttitudeEstimateMsg = decode("attitude_msgs/msg/AttitudeEstimate", bytes)?;
+    let q = m.orientation;
     Ok(crate::estimate::from_estimate(
         m.seq,
-        [m.q_w, m.q_x, m.q_y, m.q_z],
+        [q.w, q.x, q.y, q.z],
         m.status,
         [m.t_device_ns, m.t_host_read_ns, m.t_host_publish_ns],
     ))

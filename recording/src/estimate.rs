@@ -3,7 +3,7 @@
 //!
 //! A compact recording holds every attitude's published estimate (seq, quaternion, status,
 //! times) at full rate, and the filter's internal state (gyro bias, covariance, vibration) only
-//! in the `/attitude/detail` of some of them (50 Hz by default; BENCHMARKS.md, "Recording size",
+//! in the `/attitude/detail` of some of them (10 Hz by default; BENCHMARKS.md, "Recording size",
 //! says why). The reader hands both over as [`Attitude`]s, one per `seq`: the detail when it is
 //! there, otherwise the estimate, whose unknown internal state is NaN and whose roll, pitch and
 //! yaw are computed from the quaternion. [`has_detail`] tells the two apart: no filter publishes

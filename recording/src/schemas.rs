@@ -96,14 +96,12 @@ float32 vibration_mps2
 const ATTITUDE_ESTIMATE: &str = "\
 # The estimate of every sample, losslessly: what the fuser published (attitude::Attitude)
 # without the filter's internal state (bias, covariance, vibration: in AttitudeDetail, which
-# a compact recording holds at a lower rate). roll/pitch/yaw follow from the quaternion.
+# a compact recording holds at a lower rate). roll/pitch/yaw follow from the orientation
+# (Foxglove: /attitude/estimate.orientation.@rpy).
 # header.stamp = device time of the input sample, frame_id = world (ENU).
 std_msgs/Header header
 uint64 seq
-float64 q_w
-float64 q_x
-float64 q_y
-float64 q_z
+geometry_msgs/Quaternion orientation
 uint32 status
 uint64 t_device_ns
 uint64 t_host_read_ns
@@ -190,7 +188,7 @@ impl Schema {
             ),
             Schema::ImuSample => (ATTITUDE_IMU_SAMPLE, vec![header, time]),
             Schema::AttitudeDetail => (ATTITUDE_DETAIL, vec![header, time, vector3]),
-            Schema::AttitudeEstimate => (ATTITUDE_ESTIMATE, vec![header, time]),
+            Schema::AttitudeEstimate => (ATTITUDE_ESTIMATE, vec![header, time, quaternion]),
         };
         compose(body, &deps)
     }

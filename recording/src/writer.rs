@@ -136,7 +136,7 @@ impl Channel {
 pub enum Profile {
     /// What `verify`, `replay`, `export` and Foxglove need, once: `/imu/sample` and
     /// `/attitude/estimate` (every field, bit exact, at full rate: Foxglove plots any of them),
-    /// the filter's internal state in `/attitude/detail` at 50 Hz (and at every initialisation,
+    /// the filter's internal state in `/attitude/detail` at 10 Hz (and at every initialisation,
     /// reset and new session), `/attitude/pose` at 50 Hz for Foxglove's 3D panel, and
     /// `/diagnostics`. The default.
     #[default]
@@ -187,10 +187,11 @@ impl Profile {
 /// The pose rate of the compact profile: 50 Hz, plenty for a 3D view.
 pub const COMPACT_POSE_INTERVAL_NS: u64 = 20_000_000;
 
-/// The rate of `/attitude/detail` in the compact profile: 50 Hz. The internal state (bias,
-/// covariance) changes slowly, every estimate is in `/attitude/estimate`, and the state between
-/// two details is recomputed bit for bit from `/imu/sample` (`verify`, `export`).
-pub const COMPACT_DETAIL_INTERVAL_NS: u64 = 20_000_000;
+/// The rate of `/attitude/detail` in the compact profile: 10 Hz. The internal state (bias,
+/// covariance) changes slowly, every estimate is in `/attitude/estimate` (Foxglove plots its
+/// roll, pitch and yaw at full rate), and the state between two details is recomputed bit for
+/// bit from `/imu/sample` (`verify`, `export`).
+pub const COMPACT_DETAIL_INTERVAL_NS: u64 = 100_000_000;
 
 /// Which channels a recording carries, and how often the pose and the detail.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -1232,7 +1233,7 @@ mod tests {
     }
 
     #[test]
-    fn the_compact_profile_records_every_estimate_and_the_detail_at_50_hz_and_where_the_filter_starts_over(
+    fn the_compact_profile_records_every_estimate_and_the_detail_at_10_hz_and_where_the_filter_starts_over(
     ) {
         // GIVEN 1 s of attitudes at 1 kHz, the filter resetting at 0.5 s and a new session
         // (device time back to 0) at 0.75 s
@@ -1267,16 +1268,16 @@ mod tests {
         assert_eq!(back.counts["/attitude/estimate"], 1000);
         let seqs: Vec<u64> = back.attitudes.iter().map(|a| a.seq).collect();
         assert_eq!(seqs, (0..1000).collect::<Vec<_>>());
-        // AND those with a detail are every 20 ms of device time, and where it starts over
+        // AND those with a detail are every 100 ms of device time, and where it starts over
         let detailed: Vec<u64> = back
             .attitudes
             .iter()
             .filter(|a| crate::estimate::has_detail(a))
             .map(|a| a.seq)
             .collect();
-        let mut expected: Vec<u64> = (0..500).step_by(20).collect();
-        expected.extend((500..750).step_by(20));
-        expected.extend((750..1000).step_by(20));
+        let mut expected: Vec<u64> = (0..500).step_by(100).collect();
+        expected.extend((500..750).step_by(100));
+        expected.extend((750..1000).step_by(100));
         assert_eq!(detailed, expected);
         assert_eq!(back.counts["/attitude/detail"], expected.len() as u64);
         for (a, w) in back.attitudes.iter().zip(&written) {
@@ -1294,7 +1295,7 @@ mod tests {
         }
         assert_eq!(
             ChannelPlan::default().metadata()["detail_rate_hz"],
-            "50",
+            "10",
             "what the logger records in its session metadata"
         );
     }

@@ -254,7 +254,10 @@ fn the_attitude_estimate_schema_holds_the_published_fields_and_decodes_back_to_t
     );
     let estimate = json!({
         "seq": take(&mut d, "seq"),
-        "q": [take(&mut d, "q_w"), take(&mut d, "q_x"), take(&mut d, "q_y"), take(&mut d, "q_z")],
+        "q": {
+            let q = take(&mut d, "orientation");
+            [q["w"].clone(), q["x"].clone(), q["y"].clone(), q["z"].clone()]
+        },
         "status": take(&mut d, "status"),
         "t_device_ns": take(&mut d, "t_device_ns"),
         "t_host_read_ns": take(&mut d, "t_host_read_ns"),

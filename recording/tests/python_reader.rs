@@ -218,15 +218,8 @@ fn python_mcap_ros2_decodes_every_channel_with_the_written_values() {
 
     let estimate = &py["first"]["/attitude/estimate"]["msg"];
     assert_eq!(estimate["seq"].as_u64().unwrap(), a0.seq);
-    assert_eq!(
-        [
-            f(&estimate["q_w"]),
-            f(&estimate["q_x"]),
-            f(&estimate["q_y"]),
-            f(&estimate["q_z"])
-        ],
-        a0.q
-    );
+    let o = &estimate["orientation"];
+    assert_eq!([f(&o["w"]), f(&o["x"]), f(&o["y"]), f(&o["z"])], a0.q);
     assert_eq!(estimate["status"].as_u64().unwrap(), u64::from(a0.status));
     assert_eq!(
         estimate["t_host_read_ns"].as_u64().unwrap(),
@@ -348,8 +341,8 @@ fn python_mcap_ros2_decodes_every_channel_of_a_default_compact_recording() {
         ]
     );
     // AND the samples and the estimates are at full rate, the pose at 50 Hz (every 20 ms of
-    // device time: 3 s of samples give 150), the detail too and wherever the filter starts
-    // over (these attitudes have random status bits)
+    // device time: 3 s of samples give 150), the detail at 10 Hz and wherever the filter
+    // starts over (these attitudes have random status bits)
     assert_eq!(counts["/imu/sample"], 1200);
     assert_eq!(counts["/attitude/estimate"], 1200);
     assert_eq!(counts["/attitude/pose"], 150);
@@ -363,14 +356,14 @@ fn python_mcap_ros2_decodes_every_channel_of_a_default_compact_recording() {
         .filter(|a| {
             let t = a.t_device_ns;
             let due =
-                a.status & STARTS_OVER != 0 || last.is_none_or(|l| t < l || t - l >= 20_000_000);
+                a.status & STARTS_OVER != 0 || last.is_none_or(|l| t < l || t - l >= 100_000_000);
             if due {
                 last = Some(t);
             }
             due
         })
         .count();
-    assert!(details >= 150);
+    assert!(details >= 30);
     assert_eq!(counts["/attitude/detail"], details as u64);
     let a0 = &w.attitudes[0];
     let pose = &py["first"]["/attitude/pose"]["msg"];
@@ -381,5 +374,5 @@ fn python_mcap_ros2_decodes_every_channel_of_a_default_compact_recording() {
     let last = w.attitudes.last().unwrap();
     let e = &py["last"]["/attitude/estimate"]["msg"];
     assert_eq!(e["seq"].as_u64().unwrap(), last.seq);
-    assert_eq!(f(&e["q_z"]), last.q[3]);
+    assert_eq!(f(&e["orientation"]["z"]), last.q[3]);
 }

@@ -81,7 +81,7 @@ pub struct Config {
     /// `compact`, every attitude for `ros` and for explicit `topics`. Range 0–100000.
     pub pose_rate_hz: Option<f64>,
     /// Rate of `/attitude/detail` (when recorded), Hz; 0 = every attitude. An attitude where
-    /// the filter initialises, resets or starts a new session always has its detail. Default: 50
+    /// the filter initialises, resets or starts a new session always has its detail. Default: 10
     /// for `compact` (every estimate is in `/attitude/estimate`), every attitude for `ros` and
     /// for explicit `topics`. Range 0–100000.
     pub detail_rate_hz: Option<f64>,
@@ -282,7 +282,7 @@ pub struct Args {
     #[arg(long, value_name = "HZ", help_heading = "Recording")]
     pub pose_rate: Option<f64>,
     /// Rate of /attitude/detail (the filter's internal state), Hz, 0 = every attitude [config:
-    /// logger.detail_rate_hz; default 50 with the compact profile].
+    /// logger.detail_rate_hz; default 10 with the compact profile].
     #[arg(long, value_name = "HZ", help_heading = "Recording")]
     pub detail_rate: Option<f64>,
 }
