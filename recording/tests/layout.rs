@@ -252,12 +252,10 @@ fn the_attitude_estimate_schema_holds_the_published_fields_and_decodes_back_to_t
         take(&mut d, "header"),
         json!({ "stamp": stamp(a.t_device_ns), "frame_id": cdr::WORLD_FRAME })
     );
+    let q = take(&mut d, "orientation");
     let estimate = json!({
         "seq": take(&mut d, "seq"),
-        "q": {
-            let q = take(&mut d, "orientation");
-            [q["w"].clone(), q["x"].clone(), q["y"].clone(), q["z"].clone()]
-        },
+        "q": [q["w"], q["x"], q["y"], q["z"]],
         "status": take(&mut d, "status"),
         "t_device_ns": take(&mut d, "t_device_ns"),
         "t_host_read_ns": take(&mut d, "t_host_read_ns"),

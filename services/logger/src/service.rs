@@ -55,8 +55,10 @@ pub struct Config {
     /// Close a chunk once its messages hold this many uncompressed bytes. Default 1 MiB
     /// (1 048 576), range 4 KiB–64 MiB.
     pub chunk_size_bytes: u64,
-    /// zstd compression level: 0 = zstd's default (3), 1 (fastest) to 22 (smallest). Default 0.
-    /// (Negative zstd levels are not accepted by the MCAP writer.)
+    /// zstd compression level: 0 = zstd's default (3), 1 (fastest) to 22 (smallest). Default 6:
+    /// 3 % smaller than 3 for about a fifth more of the logger's CPU, 2 % of a core at 2 kHz
+    /// (BENCHMARKS.md, "Recording size"). (Negative zstd levels are not accepted by the MCAP
+    /// writer.)
     pub compression_level: i32,
     /// Replace an existing file at `output`. When false, an existing file is an error. Default
     /// true. (Under a supervisor that restarts the logger, false keeps a crashed recording.)
@@ -87,13 +89,16 @@ pub struct Config {
     pub detail_rate_hz: Option<f64>,
 }
 
+/// The logger's default zstd level (see [`Config::compression_level`]).
+pub const DEFAULT_COMPRESSION_LEVEL: i32 = 6;
+
 impl Default for Config {
     fn default() -> Self {
         Self {
             output: PathBuf::from("session.mcap"),
             chunk_duration_s: 1.0,
             chunk_size_bytes: 1 << 20,
-            compression_level: 0,
+            compression_level: DEFAULT_COMPRESSION_LEVEL,
             overwrite: true,
             sync_each_chunk: true,
             split_size_bytes: None,
