@@ -12,6 +12,10 @@ use std::sync::{mpsc, Mutex, RwLock};
 
 /// Threads decoding chunks at most.
 const MAX_DECODE_THREADS: usize = 4;
+/// Chunks in flight per decoding thread at most (queued, being decoded, or decoded and waiting
+/// for an earlier chunk): the job queue's two each and the one being decoded, as many as keep
+/// the workers busy while the sink works. Each costs about 2 MB (the chunk, its decoded items).
+const IN_FLIGHT_PER_WORKER: usize = 3;
 
 /// A chunk for a worker: its whole record (opcode, length, body).
 struct ChunkJob {
@@ -40,15 +44,7 @@ pub(super) fn with_decoders<R>(
             scope.spawn(move || decode_chunks(job_rx, &done_tx, known));
         }
         drop(done_tx);
-        let mut order = Ordered {
-            pending: VecDeque::new(),
-            done: BTreeMap::new(),
-            next_index: 0,
-            jobs: Some(job_tx),
-            done_rx,
-            known,
-            spare: Vec::new(),
-        };
+        let mut order = Ordered::new(job_tx, done_rx, known, workers * IN_FLIGHT_PER_WORKER);
         let outcome = read(&mut order, st);
         // No more jobs: the workers end once the queue is empty.
         order.jobs = None;
@@ -106,9 +102,33 @@ pub(super) struct Ordered<'a> {
     known: &'a RwLock<Decoders>,
     /// Buffers of applied chunks, for the next jobs.
     spare: Vec<Vec<u8>>,
+    /// Chunks handed out and not yet applied: queued, being decoded, or decoded and waiting
+    /// for an earlier one.
+    in_flight: usize,
+    /// At most this many chunks in flight.
+    max_in_flight: usize,
 }
 
-impl Ordered<'_> {
+impl<'a> Ordered<'a> {
+    fn new(
+        jobs: mpsc::SyncSender<ChunkJob>,
+        done_rx: mpsc::Receiver<(u64, ChunkResult)>,
+        known: &'a RwLock<Decoders>,
+        max_in_flight: usize,
+    ) -> Self {
+        Self {
+            pending: VecDeque::new(),
+            done: BTreeMap::new(),
+            next_index: 0,
+            jobs: Some(jobs),
+            done_rx,
+            known,
+            spare: Vec::new(),
+            in_flight: 0,
+            max_in_flight: max_in_flight.max(1),
+        }
+    }
+
     /// Hands the chunk record `body` (at `offset`) to the workers; false when the read must
     /// stop (the workers are gone, or the sink said stop).
     pub(super) fn push_chunk(
@@ -117,8 +137,26 @@ impl Ordered<'_> {
         offset: u64,
         st: &mut State,
     ) -> Result<bool, ReadError> {
+        // Bounds the chunks in flight. The job queue alone does not: while a worker is held up
+        // on a chunk (descheduled on a loaded machine) the others go on taking jobs, and their
+        // results pile up behind it; the longer the file, the longer the longest such stall, so
+        // the peak memory grew with the file (11–13 chunks in flight measured on 10 M samples,
+        // and up to 57 MB against 20 MB).
+        while self.in_flight >= self.max_in_flight {
+            match self.done_rx.recv() {
+                Ok((i, r)) => {
+                    self.done.insert(i, r);
+                }
+                Err(_) => return Ok(false),
+            }
+            self.apply_ready(st, false)?;
+            if st.stop {
+                return Ok(false);
+            }
+        }
         let index = self.next_index;
         self.next_index += 1;
+        self.in_flight += 1;
         self.pending.push_back(Pending::Chunk(index));
         let job = ChunkJob {
             index,
@@ -210,6 +248,7 @@ impl Ordered<'_> {
                         None => return Ok(()),
                     };
                     self.pending.pop_front();
+                    self.in_flight -= 1;
                     let spare = st.apply_chunk(result, self.known)?;
                     if self.spare.len() < MAX_DECODE_THREADS * 2 {
                         self.spare.push(spare);
@@ -234,4 +273,63 @@ fn chunk_record(body: &[u8], mut bytes: Vec<u8>) -> Vec<u8> {
     bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
     bytes.extend_from_slice(body);
     bytes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reader::{ReadOptions, Recording};
+    use std::time::Duration;
+
+    /// A worker held up on the first chunk: meanwhile the read loop hands out no more chunks
+    /// than the bound, instead of letting the other results pile up behind that one.
+    #[test]
+    fn a_held_up_chunk_stops_the_handing_out_at_the_bound() {
+        const BOUND: usize = 3;
+        const CHUNKS: u64 = 20;
+        let known = RwLock::new(Decoders::new());
+        let (job_tx, job_rx) = mpsc::sync_channel::<ChunkJob>(CHUNKS as usize);
+        let (done_tx, done_rx) = mpsc::channel();
+        // Decodes every chunk at once but the first, which it holds until no job has come for
+        // a while (a descheduled worker); counts the jobs it took meanwhile.
+        let worker = std::thread::spawn(move || {
+            let finish = |job: ChunkJob| {
+                let result = ChunkResult {
+                    offset: job.offset,
+                    spare: job.bytes,
+                    ..ChunkResult::default()
+                };
+                let _ = done_tx.send((job.index, result));
+            };
+            let (mut held, mut taken_while_held) = (None, 0);
+            loop {
+                match job_rx.recv_timeout(Duration::from_millis(200)) {
+                    Ok(job) if job.index == 0 => held = Some(job),
+                    Ok(job) => {
+                        taken_while_held += usize::from(held.is_some());
+                        finish(job);
+                    }
+                    Err(e) => {
+                        if let Some(job) = held.take() {
+                            finish(job);
+                        }
+                        if e == mpsc::RecvTimeoutError::Disconnected {
+                            return taken_while_held;
+                        }
+                    }
+                }
+            }
+        });
+        let mut st = State::new(Recording::default(), ReadOptions::default(), None);
+        let mut order = Ordered::new(job_tx, done_rx, &known, BOUND);
+        for i in 0..CHUNKS {
+            assert!(order.push_chunk(b"chunk", i * 100, &mut st).unwrap());
+        }
+        order.jobs = None;
+        order.apply_ready(&mut st, true).unwrap();
+        let taken_while_held = worker.join().unwrap();
+        assert_eq!(taken_while_held, BOUND - 1);
+        assert_eq!(st.rec.chunks, CHUNKS);
+        assert_eq!(order.in_flight, 0);
+    }
 }
