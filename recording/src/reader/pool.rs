@@ -34,7 +34,7 @@ pub(super) fn with_decoders<R>(
     let workers = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .clamp(1, MAX_DECODE_THREADS);
-    // A bounded queue: the memory in flight stays bounded.
+    // A bounded queue; the memory in flight is bounded by `Ordered`'s chunks in flight.
     let (job_tx, job_rx) = mpsc::sync_channel::<ChunkJob>(workers * 2);
     let job_rx = Mutex::new(job_rx);
     std::thread::scope(|scope| {
