@@ -329,9 +329,16 @@ enum Item {
 pub fn run(opts: &GroundOptions) -> Result<GroundReport, Error> {
     crate::config::validate_vehicle(&opts.vehicle)?;
     crate::signals::install();
+    // Every detail that arrives is kept: the link already limits the rate, and the ground side
+    // cannot recompute the filter's state between two details (it lacks most samples).
+    let plan = recording::ChannelPlan {
+        detail_interval_ns: 0,
+        ..recording::ChannelPlan::default()
+    };
     let options = RecorderOptions {
         overwrite: opts.overwrite,
         hardware_id: opts.vehicle.clone(),
+        plan,
         ..RecorderOptions::default()
     };
     let rec = Recorder::create(&opts.output, &options)?;

@@ -194,7 +194,8 @@ pub fn free_port() -> u16 {
 }
 
 /// `attitude run` on the synthetic IMU at 1 kHz for `seconds`, recording to `output`, with
-/// `config` (its `[pipeline]` and `[bridge]`).
+/// `config` (its `[pipeline]` and `[bridge]`). The recording holds the detail of every attitude
+/// (`--detail-rate 0`), so that what arrives over a link compares with it field by field.
 pub fn run_args<'a>(config: &'a str, seconds: &'a str, output: &'a str) -> Vec<&'a str> {
     vec![
         "run",
@@ -204,6 +205,8 @@ pub fn run_args<'a>(config: &'a str, seconds: &'a str, output: &'a str) -> Vec<&
         "1000",
         "--duration",
         seconds,
+        "--detail-rate",
+        "0",
         "-o",
         output,
     ]
