@@ -143,14 +143,7 @@ impl<'a> Ordered<'a> {
         // the peak memory grew with the file (11–13 chunks in flight measured on 10 M samples,
         // and up to 57 MB against 20 MB).
         while self.in_flight >= self.max_in_flight {
-            match self.done_rx.recv() {
-                Ok((i, r)) => {
-                    self.done.insert(i, r);
-                }
-                Err(_) => return Ok(false),
-            }
-            self.apply_ready(st, false)?;
-            if st.stop {
+            if !self.apply_one_more(st)? {
                 return Ok(false);
             }
         }
@@ -169,6 +162,19 @@ impl<'a> Ordered<'a> {
         let handed = self.hand_out(&jobs, job, st);
         self.jobs = Some(jobs);
         handed
+    }
+
+    /// Waits for the next result of a worker and applies what is then ready in file order.
+    /// False when the workers are gone or the sink asked to stop.
+    fn apply_one_more(&mut self, st: &mut State) -> Result<bool, ReadError> {
+        match self.done_rx.recv() {
+            Ok((i, r)) => {
+                self.done.insert(i, r);
+            }
+            Err(_) => return Ok(false),
+        }
+        self.apply_ready(st, false)?;
+        Ok(!st.stop)
     }
 
     /// Queues a top-level record other than a chunk, to be applied in its turn.
@@ -196,14 +202,7 @@ impl<'a> Ordered<'a> {
                 Err(mpsc::TrySendError::Full(j)) => {
                     job = j;
                     // The queue is full, so a worker is busy and a result will come.
-                    match self.done_rx.recv() {
-                        Ok((i, r)) => {
-                            self.done.insert(i, r);
-                        }
-                        Err(_) => return Ok(false),
-                    }
-                    self.apply_ready(st, false)?;
-                    if st.stop {
+                    if !self.apply_one_more(st)? {
                         return Ok(false);
                     }
                 }
