@@ -27,6 +27,8 @@ def main():
     ap.add_argument("--binary", default="target/release/attitude")
     ap.add_argument("--runs", type=int, default=3, help="rounds (one run without, one with)")
     ap.add_argument("--rates", default="full", help="the bridge's Zenoh rate limit (Hz or full)")
+    ap.add_argument("--nice", type=int, default=10,
+                    help="[bridge] nice, and the nice of the router and ground logger")
     a = ap.parse_args()
     bridge = os.path.join(os.path.dirname(a.binary), "attitude-bridge")
     rate = '"full"' if a.rates == "full" else a.rates
@@ -36,19 +38,23 @@ def main():
         with_bridge = os.path.join(d, "bridge.toml")
         open(plain, "w").write("[pipeline]\n")
         open(with_bridge, "w").write(
-            "[pipeline]\n[bridge]\nvehicle = \"bench\"\n[bridge.foxglove]\n"
+            f"[pipeline]\n[bridge]\nvehicle = \"bench\"\nnice = {a.nice}\n[bridge.foxglove]\n"
             f"listen = \"127.0.0.1:{free_port()}\"\n[bridge.zenoh]\nmode = \"client\"\n"
             f"connect = [\"{router}\"]\n[bridge.zenoh.rates]\nattitude = {rate}\nimu = {rate}\n")
         quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        rtr = subprocess.Popen([bridge, "router", "--listen", router], **quiet)
-        ground = subprocess.Popen([bridge, "logger", "--vehicle", "bench", "--connect", router,
-                                   "-o", os.path.join(d, "ground.mcap")], **quiet)
+        # The router and the ground logger stand for the ground station's processes: on the
+        # vehicle's cores here, but no more favoured than the bridge (nice 10) would be there.
+        ground_side = ["nice", "-n", str(a.nice)]
+        rtr = subprocess.Popen([*ground_side, bridge, "router", "--listen", router], **quiet)
+        ground = subprocess.Popen([*ground_side, bridge, "logger", "--vehicle", "bench",
+                                   "--connect", router, "-o", os.path.join(d, "ground.mcap")],
+                                  **quiet)
         time.sleep(1.0)
         results = {"without": [], "with": []}
         try:
             for _ in range(a.runs):
                 for name, cfg in [("without", plain), ("with", with_bridge)]:
-                    a.config, a.profile = cfg, None
+                    a.config, a.profile, a.arg = cfg, None, []
                     r = run_once(a, None)
                     l = r["latency"]
                     cpu = r["procs"].get("bridge", {}).get("cpu_pct")

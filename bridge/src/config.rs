@@ -96,6 +96,11 @@ pub struct BridgeConfig {
     /// Messages the bridge holds between the shared memory and the network; when the network
     /// side falls behind, the oldest are dropped and counted. Default 8192, range 16–1 000 000.
     pub queue_size: usize,
+    /// How much less the scheduler favours the bridge than a normal process: its nice value,
+    /// 0–19. The bridge is best effort and the fuser is not: on a busy 2-core computer a bridge
+    /// at the fuser's priority raised the fuser's latency p99 by half (BENCHMARKS.md, "The
+    /// bridge"). Default 10; 0 leaves it as started.
+    pub nice: i32,
     /// Foxglove live (WebSocket server).
     pub foxglove: FoxgloveConfig,
     /// Zenoh.
@@ -107,6 +112,7 @@ impl Default for BridgeConfig {
         Self {
             vehicle: None,
             queue_size: 8192,
+            nice: 10,
             foxglove: FoxgloveConfig::default(),
             zenoh: ZenohConfig::default(),
         }
@@ -129,6 +135,13 @@ impl BridgeConfig {
                 key: "bridge.queue_size",
                 value: self.queue_size.to_string(),
                 expected: "16–1000000 messages",
+            });
+        }
+        if !(0..=19).contains(&self.nice) {
+            return Err(ConfigError::OutOfRange {
+                key: "bridge.nice",
+                value: self.nice.to_string(),
+                expected: "0–19 (0: as started)",
             });
         }
         self.foxglove.validate()?;

@@ -404,6 +404,8 @@ impl Sender {
 pub fn run(common: &CommonConfig, cfg: &BridgeConfig) -> Result<BridgeReport, Error> {
     common.validate()?;
     cfg.validate(common)?;
+    // Before any thread starts: the threads started from here on inherit it.
+    lower_priority(cfg.nice);
     let vehicle = cfg.vehicle_name(common);
     let host = hostname();
     let foxglove = if cfg.foxglove.enabled {
@@ -672,4 +674,53 @@ pub fn hostname() -> String {
     }
     let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
     String::from_utf8_lossy(&buf[..end]).into_owned()
+}
+
+/// Makes this thread, and the threads it starts from now on (they inherit it), `nice` steps
+/// less favoured by the scheduler (never more favoured than it already is): the bridge must
+/// not take the CPU from the fuser when both want it.
+fn lower_priority(nice: i32) {
+    if nice == 0 {
+        return;
+    }
+    // SAFETY: getpriority/setpriority only read and change this thread's scheduling weight (on
+    // Linux `who = 0` is the calling thread). A failed getpriority returns -1, below any
+    // `nice` asked for, so it cannot make the bridge more favoured.
+    let result = unsafe {
+        let current = libc::getpriority(libc::PRIO_PROCESS, 0);
+        libc::setpriority(libc::PRIO_PROCESS, 0, current.max(nice))
+    };
+    if result != 0 {
+        warn!(
+            nice,
+            "cannot lower the bridge's priority: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
+#[cfg(test)]
+mod priority_tests {
+    use super::lower_priority;
+
+    fn nice_of_this_thread() -> i32 {
+        // SAFETY: reads this thread's nice value.
+        unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) }
+    }
+
+    #[test]
+    fn the_bridge_lowers_its_priority_and_never_raises_it() {
+        // In a thread of its own: the nice value is per thread and inherited by new threads.
+        std::thread::spawn(|| {
+            lower_priority(10);
+            assert_eq!(nice_of_this_thread(), 10);
+            assert_eq!(std::thread::spawn(nice_of_this_thread).join().unwrap(), 10);
+            lower_priority(5);
+            assert_eq!(nice_of_this_thread(), 10, "never more favoured than before");
+            lower_priority(0);
+            assert_eq!(nice_of_this_thread(), 10);
+        })
+        .join()
+        .unwrap();
+    }
 }
