@@ -233,7 +233,8 @@ pub struct ZenohConfig {
     /// Endpoints to listen on, e.g. `["tcp/0.0.0.0:7447"]` so the ground station connects to
     /// the vehicle. Default: Zenoh's (a peer listens on a random TCP port).
     pub listen: Vec<String>,
-    /// Find peers and routers by UDP multicast. Default false: endpoints are explicit.
+    /// Find peers and routers by UDP multicast. Default false (endpoints are explicit), or,
+    /// with a `config_file`, what the file says (Zenoh's default: on).
     pub multicast_scouting: Option<bool>,
     /// A full Zenoh configuration file (JSON5), for what the keys here do not cover: TLS
     /// certificates, access control, interfaces. The keys here override it where set.

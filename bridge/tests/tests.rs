@@ -8,5 +8,8 @@
 mod foxglove_live;
 mod ground;
 mod status_remote;
+// Built with `--features tls` only: `cargo test -p attitude-bridge --features tls --test integration tls`.
+#[cfg(feature = "tls")]
+mod tls;
 mod util;
 mod zenoh_live;
