@@ -108,7 +108,10 @@ fn a_vehicle_is_recorded_on_the_ground_over_mutual_tls_and_an_impostor_gets_noth
     // The impostor trusts the real CA (so it would accept the router) but shows its own cert.
     sb.write("impostor.json5", &ground_config(dir, "ca.pem", "impostor"));
     // With a Zenoh file of their own, our tools leave scouting to it: here, endpoints only.
-    sb.write("ground.toml", "[bridge.zenoh]\nmulticast_scouting = false\n");
+    sb.write(
+        "ground.toml",
+        "[bridge.zenoh]\nmulticast_scouting = false\n",
+    );
 
     let router = format!("tls/127.0.0.1:{}", free_port());
     let (router_proc, lines) = sb.spawn_bridge(&[
@@ -195,7 +198,11 @@ fn a_vehicle_is_recorded_on_the_ground_over_mutual_tls_and_an_impostor_gets_noth
 
     let vehicle = sb.read_recording("vehicle.mcap");
     let ground = sb.read_recording("ground.mcap");
-    assert!(vehicle.attitudes.len() >= 4900, "{}", vehicle.attitudes.len());
+    assert!(
+        vehicle.attitudes.len() >= 4900,
+        "{}",
+        vehicle.attitudes.len()
+    );
     assert!(ground.complete);
     assert_eq!(
         ground.attitudes, vehicle.attitudes,
