@@ -14,7 +14,10 @@
 //! at `full` the recorded `seq`s show the same gap. The `session` metadata record says the
 //! recording was received over Zenoh, from which vehicle and endpoints, with the rate limits
 //! that applied (asked of the vehicle's bridge); the `zenoh` record, written at the end,
-//! holds the counts.
+//! holds the counts. The bridge is asked again while we record (its status every few seconds,
+//! its session records when it holds more, both at once when a link sequence number goes
+//! back: a new bridge), so a late vehicle, a late process record or a restarted pipeline
+//! still gets its records into the file.
 
 use crate::config::{ZenohConfig, ZenohMode};
 use crate::keys;
@@ -25,13 +28,13 @@ use crate::zenoh_link::{self, ConnectWait};
 use crate::Error;
 use recording::cdr;
 use recording::{Recorder, RecorderOptions};
-use shared::seq::SeqTracker;
+use shared::seq::{SeqEvent, SeqTracker};
 use shared::time::{monotonic_ns, realtime_ns};
 use shared::{ProcessRole, SessionInfo};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, OnceLock};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use tracing::{info, warn};
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::Sample;
@@ -126,7 +129,7 @@ pub struct GroundReport {
 }
 
 struct Link {
-    _session: Session,
+    session: Session,
     _subscribers: Vec<Subscriber<()>>,
 }
 
@@ -135,7 +138,18 @@ struct Link {
 struct Learnt {
     status: Option<VehicleStatus>,
     sessions: Option<Vec<SessionRecord>>,
+    /// Set by the writer when a link sequence number went back: a new bridge (the vehicle's
+    /// pipeline restarted, perhaps set up anew), whose status and records are to be asked for.
+    bridge_restarted: bool,
 }
+
+/// How often the vehicle is asked while it has not answered (it may start after us) and in
+/// the first seconds after it did (its processes' records reach its bridge one by one), then
+/// how often its status is asked (to see new session records). The status is a few kB: every
+/// 5 s is little beside the data, even on a radio link.
+const ASK_SOON: Duration = Duration::from_millis(500);
+const SETTLING: Duration = Duration::from_secs(10);
+const ASK_LATER: Duration = Duration::from_secs(5);
 
 fn open_link(
     opts: &GroundOptions,
@@ -177,6 +191,12 @@ fn open_link(
         mode.name(),
         opts.output.display()
     );
+    let session = &slot
+        .get_or_init(|| Link {
+            session,
+            _subscribers: subscribers,
+        })
+        .session;
     let status_key = keys::status_key(&opts.vehicle);
     let session_key = keys::session_key(&opts.vehicle);
     let query = |key: &str| -> Option<String> {
@@ -189,43 +209,58 @@ fn open_link(
         let sample = reply.result().ok()?;
         String::from_utf8(sample.payload().to_bytes().into_owned()).ok()
     };
-    // Ask the bridge how it sends until it answers (it may start after us).
-    let mut status = None;
-    let mut sessions = None;
-    for _ in 0..600 {
-        if crate::signals::stop_requested() {
-            break;
-        }
-        if status.is_none() {
-            status =
-                query(&status_key).and_then(|t| serde_json::from_str::<VehicleStatus>(&t).ok());
-        }
-        if status.is_some() && sessions.is_none() {
-            sessions = query(&session_key)
-                .and_then(|t| serde_json::from_str::<Vec<SessionRecord>>(&t).ok())
-                .filter(|s| !s.is_empty());
-        }
-        if status.is_some() && sessions.is_some() {
-            break;
-        }
-        {
+    // Ask the bridge how it sends and how its pipeline was set up, and ask again for as long
+    // as we record: the vehicle may start after us, its processes' records may come after its
+    // first answer, and a restarted pipeline is a new bridge with new records.
+    let mut have: Option<Vec<SessionRecord>> = None;
+    let mut answered: Option<Instant> = None;
+    let mut last_ask: Option<Instant> = None;
+    while !crate::signals::stop_requested() {
+        let restarted = {
             let mut l = learnt.lock().unwrap_or_else(|p| p.into_inner());
-            if l.status.is_none() {
-                l.status.clone_from(&status);
+            std::mem::take(&mut l.bridge_restarted)
+        };
+        if restarted {
+            have = None;
+            answered = None;
+        }
+        let every = if answered.is_some_and(|t| t.elapsed() >= SETTLING) {
+            ASK_LATER
+        } else {
+            ASK_SOON
+        };
+        if restarted || last_ask.is_none_or(|t| t.elapsed() >= every) {
+            last_ask = Some(Instant::now());
+            let status =
+                query(&status_key).and_then(|t| serde_json::from_str::<VehicleStatus>(&t).ok());
+            if let Some(status) = status {
+                let known = have.as_ref().map_or(0, |h| h.len() as u64);
+                if have.is_none() || status.session_records > known {
+                    let records = query(&session_key)
+                        .and_then(|t| serde_json::from_str::<Vec<SessionRecord>>(&t).ok())
+                        .filter(|s| !s.is_empty());
+                    if records.is_some() {
+                        have = records;
+                    }
+                }
+                if have.is_some() && answered.is_none() {
+                    answered = Some(Instant::now());
+                }
+                let mut l = learnt.lock().unwrap_or_else(|p| p.into_inner());
+                l.status = Some(status);
+                l.sessions.clone_from(&have);
             }
         }
-        std::thread::sleep(Duration::from_millis(500));
+        std::thread::sleep(Duration::from_millis(50));
     }
-    {
-        let mut l = learnt.lock().unwrap_or_else(|p| p.into_inner());
-        l.status = status;
-        l.sessions = sessions;
-    }
-    let _ = slot.set(Link {
-        _session: session,
-        _subscribers: subscribers,
-    });
     Ok(())
+}
+
+/// Whether two answers of the vehicle's bridge describe the same set-up (what goes into the
+/// `session` record).
+fn same_setup(a: &VehicleStatus, b: &VehicleStatus) -> bool {
+    (&a.rates, &a.host, &a.prefix, &a.bridge_version)
+        == (&b.rates, &b.host, &b.prefix, &b.bridge_version)
 }
 
 fn session_metadata(
@@ -275,6 +310,8 @@ struct Writer {
     counts: BTreeMap<Group, GroupCounts>,
     link_seq: BTreeMap<Group, SeqTracker>,
     sample_seq: BTreeMap<Group, SeqTracker>,
+    /// A link sequence number went back since the Zenoh thread was last told.
+    bridge_restarted: bool,
 }
 
 impl Writer {
@@ -282,7 +319,11 @@ impl Writer {
         let counts = self.counts.entry(m.group).or_default();
         if let Some(s) = m.link_seq {
             let t = self.link_seq.entry(m.group).or_default();
-            t.observe(s);
+            // One publisher's messages arrive in order: a number that goes back is a new
+            // bridge, numbering from 0 again.
+            if t.observe(s) == SeqEvent::OutOfOrder {
+                self.bridge_restarted = true;
+            }
             counts.link_gaps = t.gaps();
             counts.link_lost = t.lost();
         }
@@ -361,10 +402,14 @@ pub fn run(opts: &GroundOptions) -> Result<GroundReport, Error> {
         counts: BTreeMap::new(),
         link_seq: BTreeMap::new(),
         sample_seq: BTreeMap::new(),
+        bridge_restarted: false,
     };
     let started = monotonic_ns();
-    let mut session_written = false;
-    let mut sessions_written = false;
+    // The vehicle's status as last written in a `session` record, and the records written:
+    // each is written once, a new one (a restarted, reconfigured pipeline) when it comes, so
+    // the file's last `session`, `imu-reader` and `fuser` records are the latest pipeline's.
+    let mut session_written: Option<VehicleStatus> = None;
+    let mut records_written: Vec<SessionRecord> = Vec::new();
     let mut last_status = None;
     loop {
         let stop = crate::signals::stop_requested()
@@ -380,24 +425,31 @@ pub fn run(opts: &GroundOptions) -> Result<GroundReport, Error> {
             w.write(m)?;
         }
         {
-            let l = learnt.lock().unwrap_or_else(|p| p.into_inner());
-            if !session_written && l.status.is_some() {
-                w.rec
-                    .write_metadata("session", session_metadata(opts, l.status.as_ref()))?;
-                last_status.clone_from(&l.status);
-                session_written = true;
+            let mut l = learnt.lock().unwrap_or_else(|p| p.into_inner());
+            if std::mem::take(&mut w.bridge_restarted) {
+                l.bridge_restarted = true;
             }
-            if !sessions_written {
-                if let Some(records) = &l.sessions {
-                    for r in records {
-                        let Some(role) = ProcessRole::from_u32(r.role) else {
-                            continue;
-                        };
-                        if let Some(info) = SessionInfo::new(role, &r.text) {
-                            w.rec.write_session_info(&info)?;
-                        }
-                    }
-                    sessions_written = true;
+            if let Some(status) = &l.status {
+                if session_written
+                    .as_ref()
+                    .is_none_or(|s| !same_setup(s, status))
+                {
+                    w.rec
+                        .write_metadata("session", session_metadata(opts, Some(status)))?;
+                    session_written = Some(status.clone());
+                }
+                last_status = Some(status.clone());
+            }
+            for r in l.sessions.iter().flatten() {
+                if records_written.contains(r) {
+                    continue;
+                }
+                records_written.push(r.clone());
+                let Some(role) = ProcessRole::from_u32(r.role) else {
+                    continue;
+                };
+                if let Some(info) = SessionInfo::new(role, &r.text) {
+                    w.rec.write_session_info(&info)?;
                 }
             }
         }
@@ -406,7 +458,7 @@ pub fn run(opts: &GroundOptions) -> Result<GroundReport, Error> {
             break;
         }
     }
-    if !session_written {
+    if session_written.is_none() {
         w.rec
             .write_metadata("session", session_metadata(opts, None))?;
     }

@@ -42,6 +42,10 @@ pub struct VehicleStatus {
     pub zenoh_reconnects: u64,
     /// Every process's latest health report.
     pub processes: Vec<ProcessStatus>,
+    /// How many session records (`attitude/<vehicle>/session`) the bridge holds: a ground
+    /// logger asks for them again when this grows. Absent from older bridges.
+    #[serde(default)]
+    pub session_records: u64,
 }
 
 /// Rate and loss of one stream.

@@ -86,6 +86,7 @@ impl Shared {
         s.zenoh_sent = c.zenoh_sent.load(Ordering::Relaxed);
         s.zenoh_connected = c.zenoh_connected.load(Ordering::Relaxed);
         s.zenoh_reconnects = c.zenoh_reconnects.load(Ordering::Relaxed);
+        s.session_records = lock(&self.sessions).len() as u64;
         serde_json::to_string(&s).unwrap_or_else(|_| "{}".to_owned())
     }
 }

@@ -175,3 +175,37 @@ fn a_router_killed_and_restarted_mid_run_leaves_one_counted_gap_on_the_ground_an
         .iter()
         .all(|a| recorded.get(&a.seq) == Some(a)));
 }
+
+#[test]
+fn a_vehicle_pipeline_restarted_with_a_new_setup_leaves_the_new_setup_in_the_ground_recording() {
+    let sb = Sandbox::new("restartsetup");
+    let router = format!("tcp/127.0.0.1:{}", free_port());
+    let router_proc = start_router(&sb, &router);
+    let (ground, lines) = start_ground_logger(&sb, "echo", &router, "ground.mcap");
+    drain(lines);
+    let base = vehicle_config(&sb.prefix, "echo", &router);
+    sb.write("first.toml", &format!("{base}[fuser]\nfilter = \"mekf\"\n"));
+    sb.write(
+        "second.toml",
+        &format!("{base}[fuser]\nfilter = \"paper\"\n"),
+    );
+    assert_success(&sb.attitude(&run_args("first.toml", "3", "first.mcap")));
+    assert_success(&sb.attitude(&run_args("second.toml", "3", "second.mcap")));
+    std::thread::sleep(Duration::from_millis(1000));
+    stop(ground);
+    stop(router_proc);
+
+    let first = sb.read_recording("first.mcap");
+    let second = sb.read_recording("second.mcap");
+    let ground = sb.read_recording("ground.mcap");
+    assert_ne!(first.metadata["fuser"], second.metadata["fuser"]);
+    // Both runs' data, and the set-up of the one that ran last (the reader keeps the last
+    // record of each name): not the first run's, as when the records were asked only once.
+    assert_eq!(
+        ground.attitudes.len(),
+        first.attitudes.len() + second.attitudes.len()
+    );
+    assert_eq!(ground.metadata["fuser"], second.metadata["fuser"]);
+    assert_eq!(ground.metadata["imu-reader"], second.metadata["imu-reader"]);
+    assert_eq!(ground.metadata["session"]["vehicle"], "echo");
+}
