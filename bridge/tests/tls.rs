@@ -204,9 +204,10 @@ fn a_vehicle_is_recorded_on_the_ground_over_mutual_tls_and_an_impostor_gets_noth
         vehicle.attitudes.len()
     );
     assert!(ground.complete);
-    assert_eq!(
-        ground.attitudes, vehicle.attitudes,
-        "every attitude, over TLS through the vehicle's access control"
+    assert_same_attitudes(
+        &ground.attitudes,
+        &vehicle.attitudes,
+        "every attitude, over TLS through the vehicle's access control",
     );
     assert_eq!(ground.samples, vehicle.samples);
     assert_eq!(ground.metadata["session"]["vehicle"], "quad1");
