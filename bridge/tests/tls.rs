@@ -186,6 +186,10 @@ fn a_vehicle_is_recorded_on_the_ground_over_mutual_tls_and_an_impostor_gets_noth
     assert_success(&seen);
     let text = String::from_utf8_lossy(&seen.stdout);
     assert!(text.contains("vehicle      quad1"), "{text}");
+    eprintln!(
+        "[impostor's status] {}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
     assert!(
         !refused.status.success(),
         "the impostor is refused: {}",
