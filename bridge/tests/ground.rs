@@ -94,10 +94,9 @@ fn two_vehicles_are_recorded_on_the_ground_at_once_each_complete_in_its_own_file
             "{v}: {}",
             vehicle.attitudes.len()
         );
-        assert_same_attitudes(
-            &ground.attitudes,
-            &vehicle.attitudes,
-            &format!("{v}: every attitude, and only its own"),
+        assert_eq!(
+            ground.attitudes, vehicle.attitudes,
+            "{v}: every attitude, and only its own"
         );
         assert_eq!(ground.samples, vehicle.samples, "{v}: every sample");
         let session = &ground.metadata["session"];
@@ -174,7 +173,7 @@ fn a_router_killed_and_restarted_mid_run_leaves_one_counted_gap_on_the_ground_an
     assert!(ground
         .attitudes
         .iter()
-        .all(|a| recorded.get(&a.seq).is_some_and(|r| same_attitude(r, a))));
+        .all(|a| recorded.get(&a.seq) == Some(a)));
 }
 
 #[test]

@@ -273,38 +273,3 @@ impl Listener {
             .collect()
     }
 }
-
-/// Whether `a` and `b` are the same attitude: its estimate (seq, times, quaternion, status)
-/// bit for bit, and the filter's internal state where both have it. A compact recording holds
-/// that state at 10 Hz only (NaN elsewhere, see `recording::estimate`), so `==` on whole
-/// attitudes read from recordings never holds.
-pub fn same_attitude(a: &shared::Attitude, b: &shared::Attitude) -> bool {
-    use recording::estimate::has_detail;
-    let both = has_detail(a) && has_detail(b);
-    let key = |x: &shared::Attitude| {
-        let mut v = vec![
-            x.seq,
-            x.t_device_ns,
-            x.t_host_read_ns,
-            x.t_host_publish_ns,
-            u64::from(x.status),
-        ];
-        v.extend(x.q.map(f64::to_bits));
-        if both {
-            v.extend(x.rpy_rad.map(f64::to_bits));
-            v.extend(x.gyro_bias_radps.map(f64::to_bits));
-            v.extend(x.covariance_diag.map(f64::to_bits));
-            v.push(u64::from(x.vibration_mps2.to_bits()));
-        }
-        v
-    };
-    key(a) == key(b)
-}
-
-/// The same attitudes in the same order (see [`same_attitude`]).
-pub fn assert_same_attitudes(a: &[shared::Attitude], b: &[shared::Attitude], what: &str) {
-    assert_eq!(a.len(), b.len(), "{what}: as many attitudes");
-    if let Some((x, y)) = a.iter().zip(b).find(|(x, y)| !same_attitude(x, y)) {
-        panic!("{what}: seq {} differs:\n{x:?}\n{y:?}", x.seq);
-    }
-}

@@ -57,10 +57,9 @@ fn a_zenoh_subscriber_receives_every_attitude_of_the_recording_in_full_mode() {
         rec.attitudes.len(),
         "every attitude over Zenoh"
     );
-    assert_same_attitudes(
-        &details,
-        &rec.attitudes,
-        "the same attitudes, bit for bit, in order",
+    assert_eq!(
+        details, rec.attitudes,
+        "the same attitudes, bit for bit, in order"
     );
 
     let quats = listener.payloads(&quat_key);
@@ -113,10 +112,10 @@ fn a_rate_limited_bridge_sends_the_configured_rates_of_the_recordings_values() {
         .map(|p| cdr::decode_attitude_detail(p).expect("an AttitudeDetail"))
         .collect();
     for a in &details {
-        assert!(
-            recorded.get(&a.seq).is_some_and(|r| same_attitude(r, a)),
-            "a sent attitude is the recorded one: seq {}",
-            a.seq
+        assert_eq!(
+            recorded.get(&a.seq),
+            Some(a),
+            "a sent attitude is the recorded one"
         );
     }
     let rate = |times: &[u64]| {
