@@ -2,8 +2,7 @@
 //! `export`, and what they do with bad files.
 
 use crate::util::*;
-use fuser::compare::first_difference;
-use recording::estimate::{has_detail, with_detail_of};
+use recording::estimate::has_detail;
 use shared::{Attitude, ImuSample};
 use std::path::{Path, PathBuf};
 use std::process::Output;
@@ -39,12 +38,7 @@ fn assert_same_attitudes(a: &[Attitude], b: &[Attitude]) {
     assert_eq!(a.len(), b.len());
     for (x, y) in a.iter().zip(b) {
         let (x, y) = if has_detail(x) { (y, x) } else { (x, y) };
-        let x = if has_detail(x) {
-            *x
-        } else {
-            with_detail_of(x, y)
-        };
-        if let Some(d) = first_difference(&x, y) {
+        if let Some(d) = attitude_difference(x, y) {
             panic!("seq {}: {} {} vs {}", x.seq, d.field, d.left, d.right);
         }
     }

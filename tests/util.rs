@@ -114,12 +114,20 @@ pub fn unpaced_synthetic_run(duration: &str) -> Vec<&str> {
 /// or from another recording), host times aside: every field of the estimate, and where
 /// `recorded` has its internal state (an `/attitude/detail`), that too.
 pub fn same_attitude(recorded: &shared::Attitude, full: &shared::Attitude) -> bool {
+    attitude_difference(recorded, full).is_none()
+}
+
+/// The first field in which `recorded` is not `full`, as [`same_attitude`] compares them.
+pub fn attitude_difference(
+    recorded: &shared::Attitude,
+    full: &shared::Attitude,
+) -> Option<fuser::compare::FieldDifference> {
     let recorded = if recording::estimate::has_detail(recorded) {
         *recorded
     } else {
         recording::estimate::with_detail_of(recorded, full)
     };
-    fuser::compare::first_difference(&recorded, full).is_none()
+    fuser::compare::first_difference(&recorded, full)
 }
 
 /// Waits for `child`'s output; kills it and panics if the watchdog expires.

@@ -359,7 +359,7 @@ pub struct AttitudeDetailMsg {
 }
 
 /// `attitude_msgs/msg/AttitudeEstimate`: what the fuser published for one sample, without the
-/// filter's internal state. Every sample's estimate at full rate costs about a third of its
+/// filter's internal state. Every sample's estimate at full rate costs less than half of its
 /// [`AttitudeDetailMsg`] after compression (BENCHMARKS.md, "Recording size").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AttitudeEstimateMsg {

@@ -106,8 +106,6 @@ struct Completion {
     /// `None` without a recorded filter, or once its history broke (an attitude without its
     /// sample) or it diverged.
     reproducer: Option<Reproducer>,
-    /// Estimates completed.
-    completed: u64,
     /// Estimates written as recorded, without an internal state.
     incomplete: u64,
     /// Why some were not completed, for people.
@@ -129,19 +127,14 @@ impl Completion {
                 "the recording does not say which filter made it"
             ))
         };
-        match filter {
-            Ok(f) => Self {
-                reproducer: Some(Reproducer::new(f)),
-                completed: 0,
-                incomplete: 0,
-                why_not: None,
-            },
-            Err(e) => Self {
-                reproducer: None,
-                completed: 0,
-                incomplete: 0,
-                why_not: Some(format!("{e:#}")),
-            },
+        let (reproducer, why_not) = match filter {
+            Ok(f) => (Some(Reproducer::new(f)), None),
+            Err(e) => (None, Some(format!("{e:#}"))),
+        };
+        Self {
+            reproducer,
+            incomplete: 0,
+            why_not,
         }
     }
 
@@ -152,10 +145,7 @@ impl Completion {
             return a;
         };
         match reproducer.step(s, &a) {
-            Some(r) => {
-                self.completed += u64::from(!r.in_full);
-                r.attitude
-            }
+            Some(r) => r.attitude,
             None => {
                 if let Some((seq, d)) = reproducer.divergence() {
                     self.why_not = Some(format!(
