@@ -17,6 +17,9 @@
 //! assert!((rpy[1] + 30f64.to_radians()).abs() < 1e-12);
 //! ```
 
+/// Standard gravity (CGPM 1901), m/s²: the one value of g in the project.
+pub const STANDARD_GRAVITY_MPS2: f64 = 9.80665;
+
 /// A 3-vector.
 pub type V3 = [f64; 3];
 /// A quaternion (w, x, y, z).

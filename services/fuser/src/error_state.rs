@@ -15,7 +15,7 @@
 //! differences.
 
 use crate::harness::Estimate;
-use nalgebra::{Matrix2, Matrix3, SMatrix, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix2x3, Matrix3, SMatrix, UnitQuaternion, Vector2, Vector3};
 use shared::frames::{Quat, V3};
 
 /// 6×6 covariance.
@@ -159,16 +159,7 @@ impl ErrorState {
 
     /// The tilt residual of specific force `acc_mps2` (body frame); `None` for a zero vector.
     pub fn tilt_innovation(&self, acc_mps2: V3) -> Option<TiltInnovation> {
-        let n = Vector3::from(acc_mps2).norm();
-        if n.is_nan() || n <= 0.0 {
-            return None;
-        }
-        let u = self.to_world(acc_mps2) / n;
-        // The rotation that turns u onto e_z has axis u × e_z = (u_y, −u_x, 0) and angle
-        // acos(u_z); as δθ it is (u_y, −u_x)·angle/sin(angle), exact at any angle.
-        let s = (u.x * u.x + u.y * u.y).sqrt();
-        let scale = angle_over_sine(s, u.z);
-        let residual = Vector2::new(u.y * scale, -u.x * scale);
+        let residual = tilt_residual(&self.to_world(acc_mps2))?;
         let p = &self.p;
         Some(TiltInnovation {
             residual,
@@ -185,6 +176,46 @@ impl ErrorState {
             }
             None => false,
         }
+    }
+
+    /// Turns the estimate about world x and y by `residual` (rad), so that the vertical it was
+    /// measured against becomes the estimate's, and gives the tilt the variance `tilt_var`
+    /// (rad² per axis), uncorrelated with the rest of the state: the tilt is then the
+    /// measurement's, whatever it was before.
+    pub fn set_tilt(&mut self, residual: Vector2<f64>, tilt_var: f64) {
+        self.q = exp_rotation(Vector3::new(residual.x, residual.y, 0.0)) * self.q;
+        self.q.renormalize_fast();
+        for i in ATT..ATT + 2 {
+            for j in 0..6 {
+                self.p[(i, j)] = 0.0;
+                self.p[(j, i)] = 0.0;
+            }
+            self.p[(i, i)] = tilt_var;
+        }
+    }
+
+    /// An observation `y = H·b + v` of the gyro bias through the 2×3 matrix `h`, with noise
+    /// variance `r` ((rad/s)² per row). It moves the bias only, never the attitude (whose
+    /// tilt comes from the accelerometer directly); with that gain the covariance update is
+    /// the Joseph form. Returns the normalised innovation squared, or `None` when the
+    /// innovation covariance is singular (nothing applied).
+    pub fn apply_bias_rows(&mut self, y: Vector2<f64>, h: &Matrix2x3<f64>, r: f64) -> Option<f64> {
+        let pbb = self.p.fixed_view::<3, 3>(BIAS, BIAS).into_owned();
+        let pab = self.p.fixed_view::<3, 3>(ATT, BIAS).into_owned();
+        let pht = pbb * h.transpose();
+        let s = h * pht + Matrix2::identity() * r;
+        let s_inv = s.try_inverse()?;
+        let innovation = y - h * self.bias;
+        let nis = (innovation.transpose() * s_inv * innovation)[0];
+        let k = pht * s_inv;
+        self.bias += k * innovation;
+        // (I − K·H) on the bias block; the attitude rows keep their gain of zero.
+        let i_kh = Matrix3::identity() - k * h;
+        let pbb_new = i_kh * pbb * i_kh.transpose() + k * k.transpose() * r;
+        let pab_new = pab * i_kh.transpose();
+        let paa = self.p.fixed_view::<3, 3>(ATT, ATT).into_owned();
+        self.set_blocks(&paa, &pab_new, &((pbb_new + pbb_new.transpose()) * 0.5));
+        Some(nis)
     }
 
     /// [`ErrorState::apply_tilt`] with the inverse innovation covariance already at hand.
@@ -320,6 +351,21 @@ fn angle_over_sine(s: f64, c: f64) -> f64 {
     } else {
         1.0
     }
+}
+
+/// The rotation (rad, about world x and y) that turns the world-frame vector `v` onto the
+/// vertical; `None` for a zero or non-finite vector.
+pub fn tilt_residual(v: &Vector3<f64>) -> Option<Vector2<f64>> {
+    let n = v.norm();
+    if !(n.is_finite() && n > 0.0) {
+        return None;
+    }
+    let u = v / n;
+    // The rotation that turns u onto e_z has axis u × e_z = (u_y, −u_x, 0) and angle
+    // acos(u_z); as δθ it is (u_y, −u_x)·angle/sin(angle), exact at any angle.
+    let s = (u.x * u.x + u.y * u.y).sqrt();
+    let scale = angle_over_sine(s, u.z);
+    Some(Vector2::new(u.y * scale, -u.x * scale))
 }
 
 /// The orientation whose vertical is the measured specific force `acc_mps2` (body frame) and

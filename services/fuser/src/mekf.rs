@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use shared::AttitudeStatus;
 
 /// Standard gravity, m/s².
-pub const GRAVITY_MPS2: f64 = 9.80665;
+pub const GRAVITY_MPS2: f64 = shared::frames::STANDARD_GRAVITY_MPS2;
 
 /// Tuning of `mekf` (`[fuser.mekf]`). Noise parameters are densities, so the same values hold at
 /// any sample rate; `attitude tune` measures the first three on a static recording.

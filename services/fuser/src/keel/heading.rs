@@ -1,0 +1,122 @@
+//! Magnetometer heading with disturbance rejection: the field's norm and dip are learnt, and a
+//! field whose norm or dip departs from them, or whose heading disagrees with the gyro, is not
+//! used, for at most `mag_max_rejection_s`, after which the new field becomes the reference.
+
+use crate::error_state::{heading_residual, ErrorState, ATT};
+use shared::AttitudeStatus;
+
+const YAW: usize = ATT + 2;
+
+/// How much longer than the longest rejection the learnt reference remembers: a reference
+/// that followed every field within a rejection's time would follow the disturbance itself.
+pub const REFERENCE_MEMORY_PER_REJECTION: f64 = 10.0;
+
+/// The tolerances of [`Params`](super::Params) the monitor uses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeadingTolerances {
+    pub norm_fraction: f64,
+    pub dip_rad: f64,
+    /// Squared gate on the mean heading residual, in standard deviations².
+    pub gate2: f64,
+    pub max_rejection_s: f64,
+    /// Heading noise PSD, rad²·s.
+    pub psd: f64,
+    /// Time constant of the mean heading residual, s.
+    pub residual_time_constant_s: f64,
+}
+
+/// Per-step gains.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeadingGains {
+    /// Of the mean heading residual.
+    pub residual: f64,
+    /// Of the learnt norm and dip.
+    pub reference: f64,
+}
+
+/// The learnt magnetic reference: norm and dip of the undisturbed field.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Reference {
+    norm: f64,
+    dip_rad: f64,
+}
+
+/// The monitor's state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct HeadingMonitor {
+    reference: Option<Reference>,
+    /// Seconds of fields rejected in a row.
+    rejected_s: f64,
+    /// Mean heading residual, rad: a disturbance shows in it long before a single sample,
+    /// whose noise is large, stands out.
+    residual_mean: f64,
+}
+
+impl HeadingMonitor {
+    /// Corrects the heading of `state` from the field `mag` (body frame) seen `dt_s` after the
+    /// last sample. Returns [`AttitudeStatus`] bits.
+    pub fn correct(
+        &mut self,
+        state: &mut ErrorState,
+        mag: [f64; 3],
+        dt_s: f64,
+        gains: HeadingGains,
+        tol: &HeadingTolerances,
+    ) -> u32 {
+        /// See the comment on the first field below.
+        const FIRST_FIELD_MIN_DT_S: f64 = 1e-3;
+        let m_world = state.to_world(mag);
+        let norm = m_world.norm();
+        if norm.is_nan() || norm <= 0.0 {
+            return 0;
+        }
+        let dip = (m_world.z / norm).clamp(-1.0, 1.0).asin();
+        let Some(residual) = heading_residual(&state.q, mag) else {
+            return 0;
+        };
+        let Some(reference) = self.reference else {
+            // The first field defines north: the heading is then that field's, with its noise
+            // over one step (of at least a millisecond: a first sample has no step before it),
+            // and no longer correlated with the tilt or the bias.
+            state.rotate_heading(residual);
+            for j in 0..6 {
+                state.p[(YAW, j)] = 0.0;
+                state.p[(j, YAW)] = 0.0;
+            }
+            state.p[(YAW, YAW)] = tol.psd / dt_s.max(FIRST_FIELD_MIN_DT_S);
+            self.reference = Some(Reference { norm, dip_rad: dip });
+            return AttitudeStatus::HEADING_OBSERVED;
+        };
+        if dt_s <= 0.0 {
+            return AttitudeStatus::HEADING_OBSERVED;
+        }
+        let r = tol.psd / dt_s;
+        self.residual_mean += (residual - self.residual_mean) * gains.residual;
+        // The mean's variance: the heading's own, plus the noise averaged over the mean's time
+        // constant.
+        let mean_var = state.p[(YAW, YAW)] + tol.psd / (2.0 * tol.residual_time_constant_s);
+        let disturbed = (norm / reference.norm - 1.0).abs() > tol.norm_fraction
+            || (dip - reference.dip_rad).abs() > tol.dip_rad
+            || self.residual_mean.powi(2) > tol.gate2 * mean_var;
+        if disturbed && self.rejected_s < tol.max_rejection_s {
+            self.rejected_s += dt_s;
+            return AttitudeStatus::HEADING_OBSERVED | AttitudeStatus::MAG_DISTURBED;
+        }
+        if disturbed {
+            // Disturbed for too long: the field has changed for good. Take it as it is now,
+            // with a heading uncertainty that lets the filter follow it.
+            self.reference = Some(Reference { norm, dip_rad: dip });
+            let p = &mut state.p[(YAW, YAW)];
+            *p = p.max(self.residual_mean.powi(2));
+        } else {
+            let k = gains.reference;
+            self.reference = Some(Reference {
+                norm: reference.norm + (norm - reference.norm) * k,
+                dip_rad: reference.dip_rad + (dip - reference.dip_rad) * k,
+            });
+        }
+        self.rejected_s = 0.0;
+        state.apply_heading(residual, r);
+        AttitudeStatus::HEADING_OBSERVED
+    }
+}

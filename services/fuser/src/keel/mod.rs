@@ -1,0 +1,824 @@
+//! `keel`: the default filter. The [`error_state`](crate::error_state) quaternion core plus what
+//! a vehicle needs around it.
+//!
+//! - **The accelerometer, always, averaged in the world frame.** Over any window of a few
+//!   seconds the mean specific force of a vehicle whose velocity stays bounded is gravity:
+//!   vibration, a hand's motion and a hover's wobble average out, and rotation does not smear
+//!   the average because every sample is first turned into the estimate's world frame by the
+//!   gyro-propagated attitude ([`lowpass`]: second order, time constant `acc_time_constant_s`;
+//!   the average is turned with every correction, so it lives in an almost-inertial frame).
+//!   The tilt is that average's, at every sample: no disturbance ever switches it off.
+//!   `vibration_mps2` and `ACC_DISTURBED` describe the data (the departure of the
+//!   world-frame specific force from its average); they decide nothing.
+//! - **Bias learning in motion and at rest, with no clip.** The gyro biases are Kalman states
+//!   whose initial σ covers turn-on biases of several °/s. In motion, the corrections the
+//!   averaged gravity keeps asking for are the drift that a bias error causes, seen through the
+//!   attitude's (averaged) rotation: an observation of the two horizontal axes of the bias in
+//!   the world frame, with a noise that holds the bias σ at `motion_bias_sigma`. At rest
+//!   ([`rest`]: gyro and accelerometer steady for `rest_min_s`), the gyro itself observes all
+//!   three axes.
+//! - **Initialisation from the mean of the first samples**: for its first
+//!   `acc_time_constant_s` the average is the plain mean of what has been seen, so a first
+//!   sample far off (vibration present from the start) weighs no more than the others.
+//! - **Magnetometer heading with disturbance rejection** ([`heading`]) when the samples carry a
+//!   field.
+//!
+//! Every parameter has a physical unit and none depends on the sample rate.
+//!
+//! ```
+//! use fuser::keel::{Keel, Params};
+//! let filter = Keel::new(Params::default()).unwrap();
+//! # let _ = filter;
+//! ```
+
+pub mod heading;
+pub mod lowpass;
+pub mod rest;
+
+use crate::error_state::{tilt_residual, ErrorState, BIAS};
+use crate::filter::{non_negative, positive, ParamError};
+use crate::harness::{Estimate, Estimator, Input};
+use heading::{HeadingGains, HeadingMonitor, HeadingTolerances, REFERENCE_MEMORY_PER_REJECTION};
+use lowpass::{LowPass, LowPassCoeffs};
+use nalgebra::{Matrix2x3, SVector, Vector2, Vector3};
+use rest::{RestDetector, RestGains, RestThresholds};
+use serde::{Deserialize, Serialize};
+use shared::frames::STANDARD_GRAVITY_MPS2;
+use shared::AttitudeStatus;
+
+/// Tuning of `keel` (`[fuser.keel]`). The defaults hold for an MTi and for a hobby-grade MEMS
+/// IMU alike; `attitude tune` measures the noise terms on a static recording.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Params {
+    /// Gyro white noise (angle random walk), rad/s/√Hz. Default 1e-3 (above most MEMS gyros, to
+    /// cover timing and scale errors). Valid: > 0.
+    pub gyro_noise_density: f64,
+    /// Gyro scale and misalignment error, as a fraction of the rate: uncertainty that grows
+    /// with the rotation speed (and so shortens the accelerometer average). Default 0.0075.
+    /// Valid: ≥ 0.
+    pub gyro_scale_error: f64,
+    /// Gyro bias instability, rad/s: how far the bias wanders over `bias_time_constant_s`.
+    /// Default 3e-4 (0.017 °/s). Valid: ≥ 0.
+    pub gyro_bias_instability: f64,
+    /// Time over which the bias wanders by `gyro_bias_instability`, s. Default 100. Valid: > 0.
+    pub bias_time_constant_s: f64,
+    /// Initial standard deviation of each gyro bias, rad/s. Default 0.1 (5.7 °/s): a turn-on
+    /// bias of several °/s is learnt, and none is clipped. Valid: > 0.
+    pub initial_bias_sigma: f64,
+    /// Accelerometer white noise (velocity random walk), m/s²/√Hz. Default 2e-3. Valid: > 0.
+    pub acc_noise_density: f64,
+    /// Shortest time constant of the world-frame average of the accelerometer that gives the
+    /// tilt, s. Longer stops more of a vehicle's own acceleration, shorter follows the gyro's
+    /// errors (bias, scale at high rates) sooner: the filter chooses between this and
+    /// `acc_time_constant_max_s` at every sample, as the ratio of the two says (the
+    /// accelerometer's disturbance power against the gyro's error growth, from the bias σ,
+    /// the rate and `gyro_scale_error`). Also the length of the warm-up. Default 2.
+    /// Valid: > 0.
+    pub acc_time_constant_s: f64,
+    /// Longest time constant of that average, s. Default 6. Valid: ≥ `acc_time_constant_s`.
+    pub acc_time_constant_max_s: f64,
+    /// Noise density of the bias that the tilt corrections reveal in motion, rad/s·√s: the
+    /// corrections are the averaged gravity's turns, and carry what of the vehicle's own
+    /// acceleration the average lets through. Lower learns faster and trusts motion more.
+    /// Default 0.0175 (1 °/s·√s). Valid: > 0.
+    pub motion_bias_noise_density: f64,
+    /// Time constant of the vibration measure (the power of the world-frame specific force's
+    /// departure from its average), s. Default 0.5. Valid: > 0.
+    pub vibration_time_constant_s: f64,
+    /// `ACC_DISTURBED` is set while the vibration measure exceeds this, m/s² RMS, or the
+    /// average's norm departs from g by more than a tenth. It only describes the data.
+    /// Default 2. Valid: ≥ 0.
+    pub disturbed_threshold_mps2: f64,
+    /// Rest: largest deviation of the gyro from its mean, rad/s. Default 0.035 (2 °/s).
+    /// Valid: ≥ 0.
+    pub rest_gyro_threshold_radps: f64,
+    /// Rest: largest deviation of the accelerometer from its mean, m/s². Default 0.5. Valid: ≥ 0.
+    pub rest_acc_threshold_mps2: f64,
+    /// Rest must last this long before the gyro is taken as the bias, s. Default 1.5.
+    /// Valid: > 0.
+    pub rest_min_s: f64,
+    /// Time constant of the means the rest test compares against, s. Default 0.5. Valid: > 0.
+    pub rest_time_constant_s: f64,
+    /// What a rest phase may hide of a real rotation (the slow start of a motion, a creep), as
+    /// an error of the bias it observes, rad/s; correlated over `rest_time_constant_s`.
+    /// Default 0.01 (0.57 °/s: a rest phase is evidence, not proof). Valid: ≥ 0.
+    pub rest_bias_sigma: f64,
+    /// Smoothing of the signals before the rest test, s (0 = none): above 0, rotor vibration
+    /// on a vehicle standing still averages out, but so does the unsteadiness of a slow
+    /// manoeuvre. Default 0.1 (rotor harmonics are tens of hertz). Valid: ≥ 0.
+    pub rest_smoothing_s: f64,
+    /// Use the magnetometer for heading when samples carry a field. Default true.
+    pub magnetometer: bool,
+    /// Heading noise of the magnetometer, rad·√s (rad/√Hz). Default 0.05. Valid: > 0.
+    pub mag_noise_density: f64,
+    /// A field whose norm departs from the learnt one by more than this fraction is a
+    /// disturbance. Default 0.1. Valid: > 0.
+    pub mag_norm_tolerance: f64,
+    /// A field whose dip departs from the learnt one by more than this is a disturbance, rad.
+    /// Default 0.175 (10°). Valid: > 0.
+    pub mag_dip_tolerance_rad: f64,
+    /// Heading innovations (their mean over `mag_residual_time_constant_s`) beyond this many
+    /// standard deviations are a disturbance. Default 5. Valid: > 0.
+    pub mag_gate_sigma: f64,
+    /// Time constant of that mean heading innovation, s. Default 0.5. Valid: > 0.
+    pub mag_residual_time_constant_s: f64,
+    /// Longest disturbance before the new field becomes the reference, s. Default 30. Valid: ≥ 0.
+    pub mag_max_rejection_s: f64,
+    /// Longest prediction step, s. Default 0.1. Valid: > 0.
+    pub max_dt_s: f64,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Self {
+            gyro_noise_density: 1e-3,
+            gyro_scale_error: 0.0075,
+            gyro_bias_instability: 3e-4,
+            bias_time_constant_s: 100.0,
+            initial_bias_sigma: 0.1,
+            acc_noise_density: 2e-3,
+            acc_time_constant_s: 2.0,
+            acc_time_constant_max_s: 6.0,
+            motion_bias_noise_density: 1f64.to_radians(),
+            vibration_time_constant_s: 0.5,
+            disturbed_threshold_mps2: 2.0,
+            rest_gyro_threshold_radps: 0.035,
+            rest_acc_threshold_mps2: 0.5,
+            rest_min_s: 1.5,
+            rest_time_constant_s: 0.5,
+            rest_bias_sigma: 1e-2,
+            rest_smoothing_s: 0.1,
+            magnetometer: true,
+            mag_noise_density: 0.05,
+            mag_norm_tolerance: 0.1,
+            mag_dip_tolerance_rad: 10f64.to_radians(),
+            mag_gate_sigma: 5.0,
+            mag_residual_time_constant_s: 0.5,
+            mag_max_rejection_s: 30.0,
+            max_dt_s: 0.1,
+        }
+    }
+}
+
+impl Params {
+    /// Checks every value's range; the message names the field.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        positive("keel.gyro_noise_density", self.gyro_noise_density)?;
+        non_negative("keel.gyro_scale_error", self.gyro_scale_error)?;
+        non_negative("keel.gyro_bias_instability", self.gyro_bias_instability)?;
+        positive("keel.bias_time_constant_s", self.bias_time_constant_s)?;
+        positive("keel.initial_bias_sigma", self.initial_bias_sigma)?;
+        positive("keel.acc_noise_density", self.acc_noise_density)?;
+        positive("keel.acc_time_constant_s", self.acc_time_constant_s)?;
+        positive("keel.acc_time_constant_max_s", self.acc_time_constant_max_s)?;
+        if self.acc_time_constant_max_s < self.acc_time_constant_s {
+            return Err(ParamError {
+                key: "keel.acc_time_constant_max_s",
+                value: self.acc_time_constant_max_s,
+                requirement: "must be ≥ keel.acc_time_constant_s",
+            });
+        }
+        positive("keel.motion_bias_noise_density", self.motion_bias_noise_density)?;
+        positive("keel.vibration_time_constant_s", self.vibration_time_constant_s)?;
+        non_negative("keel.disturbed_threshold_mps2", self.disturbed_threshold_mps2)?;
+        non_negative(
+            "keel.rest_gyro_threshold_radps",
+            self.rest_gyro_threshold_radps,
+        )?;
+        non_negative("keel.rest_acc_threshold_mps2", self.rest_acc_threshold_mps2)?;
+        positive("keel.rest_min_s", self.rest_min_s)?;
+        positive("keel.rest_time_constant_s", self.rest_time_constant_s)?;
+        non_negative("keel.rest_bias_sigma", self.rest_bias_sigma)?;
+        non_negative("keel.rest_smoothing_s", self.rest_smoothing_s)?;
+        positive("keel.mag_noise_density", self.mag_noise_density)?;
+        positive("keel.mag_norm_tolerance", self.mag_norm_tolerance)?;
+        positive("keel.mag_dip_tolerance_rad", self.mag_dip_tolerance_rad)?;
+        positive("keel.mag_gate_sigma", self.mag_gate_sigma)?;
+        positive(
+            "keel.mag_residual_time_constant_s",
+            self.mag_residual_time_constant_s,
+        )?;
+        non_negative("keel.mag_max_rejection_s", self.mag_max_rejection_s)?;
+        positive("keel.max_dt_s", self.max_dt_s)
+    }
+}
+
+/// The variance of a second-order Butterworth average of white samples of variance `D` taken
+/// every `dt`, per `D·dt/τ`: its noise bandwidth is π/(2√2) times its cut-off √2/(2πτ).
+const AVERAGE_VARIANCE_PER_POWER: f64 = 0.5;
+
+/// A departure of the averaged specific force's norm from g beyond this fraction marks the
+/// accelerometer disturbed (a sustained acceleration, a turn).
+const DISTURBED_NORM_FRACTION: f64 = 0.1;
+
+/// How many standard deviations of the bias a rest phase's mean rate may be away from the
+/// bias estimate: beyond that the steadiness is a steady turn, not rest.
+const REST_BIAS_SIGMAS: f64 = 3.0;
+
+/// The average's time constants are steps of 2^(1/8) (9 %) from the shortest, so that their
+/// coefficients are computed once per step length, not at every sample.
+const TAU_LEVELS_PER_DOUBLING: f64 = 8.0;
+/// At most this many levels (a ratio of 2^(63/8) ≈ 235 between the shortest and longest).
+const TAU_LEVELS: usize = 64;
+/// How long a gyro scale error's drift lasts before the rotation changes, s: it turns the
+/// rate-dependent error into a drift the tilt must follow.
+const SCALE_ERROR_DRIFT_S: f64 = 1.0;
+/// How long a bias error's drift is integrated before it shows, s (the same reasoning).
+const BIAS_ERROR_DRIFT_S: f64 = 1.0;
+/// Time constant of the rotation-rate power the time constant is chosen on, s.
+const RATE_POWER_TIME_CONSTANT_S: f64 = 1.0;
+/// A step length within this fraction of the last one reuses its coefficients: device clocks
+/// stamp in ticks, so a nominal rate alternates between two neighbouring steps.
+const DT_REUSE_FRACTION: f64 = 1e-3;
+
+/// Values derived once from [`Params`], never written by an update.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Coeffs {
+    /// Gyro noise PSD, rad²/s.
+    gyro_var_rate: f64,
+    /// Bias random walk, (rad/s)²/s.
+    bias_var_rate: f64,
+    /// Accelerometer noise PSD, (m/s²)²/Hz.
+    acc_psd: f64,
+    /// PSD of what a rest phase may hide, (rad/s)²·s.
+    rest_bias_psd: f64,
+    /// PSD of the bias observation in motion, (rad/s)²·s.
+    motion_bias_psd: f64,
+    rest: RestThresholds,
+    heading: HeadingTolerances,
+    /// Number of time-constant levels.
+    tau_levels: usize,
+}
+
+impl Coeffs {
+    fn new(p: &Params) -> Self {
+        Self {
+            gyro_var_rate: p.gyro_noise_density.powi(2),
+            bias_var_rate: p.gyro_bias_instability.powi(2) / p.bias_time_constant_s,
+            acc_psd: p.acc_noise_density.powi(2),
+            rest_bias_psd: p.rest_bias_sigma.powi(2) * p.rest_time_constant_s,
+            motion_bias_psd: p.motion_bias_noise_density.powi(2),
+            rest: RestThresholds {
+                gyro_radps: p.rest_gyro_threshold_radps,
+                acc_mps2: p.rest_acc_threshold_mps2,
+                min_s: p.rest_min_s,
+            },
+            tau_levels: ((p.acc_time_constant_max_s / p.acc_time_constant_s).log2()
+                * TAU_LEVELS_PER_DOUBLING)
+                .ceil()
+                .clamp(0.0, (TAU_LEVELS - 1) as f64) as usize
+                + 1,
+            heading: HeadingTolerances {
+                norm_fraction: p.mag_norm_tolerance,
+                dip_rad: p.mag_dip_tolerance_rad,
+                gate2: p.mag_gate_sigma.powi(2),
+                max_rejection_s: p.mag_max_rejection_s,
+                psd: p.mag_noise_density.powi(2),
+                residual_time_constant_s: p.mag_residual_time_constant_s,
+            },
+        }
+    }
+}
+
+/// First-order low-pass step gain for a time constant `tau` over `dt`.
+fn lowpass_gain(dt: f64, tau: f64) -> f64 {
+    if dt <= 0.0 {
+        0.0
+    } else {
+        1.0 - (-dt / tau).exp()
+    }
+}
+
+/// What depends on the step length: computed again only when `dt` changes (it rarely does),
+/// since the `exp` and `tan` calls would be a good part of a step's cost.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Gains {
+    dt: f64,
+    /// Of the average, per time-constant level.
+    average: [LowPassCoeffs; TAU_LEVELS],
+    rate_power: f64,
+    vibration: f64,
+    rest: RestGains,
+    heading: HeadingGains,
+    /// Noise of one step's bias observation in motion, (rad/s)².
+    motion_bias_var: f64,
+}
+
+impl Gains {
+    fn for_step(&mut self, p: &Params, c: &Coeffs, dt: f64) -> Self {
+        if (dt - self.dt).abs() > DT_REUSE_FRACTION * dt {
+            *self = Self {
+                dt,
+                average: std::array::from_fn(|level| {
+                    if level < c.tau_levels {
+                        LowPassCoeffs::new(tau_of_level(p, level), dt)
+                    } else {
+                        LowPassCoeffs::PASS_THROUGH
+                    }
+                }),
+                rate_power: lowpass_gain(dt, RATE_POWER_TIME_CONSTANT_S),
+                vibration: lowpass_gain(dt, p.vibration_time_constant_s),
+                rest: RestGains {
+                    mean: lowpass_gain(dt, p.rest_time_constant_s),
+                    smooth: if p.rest_smoothing_s > 0.0 {
+                        lowpass_gain(dt, p.rest_smoothing_s)
+                    } else {
+                        1.0
+                    },
+                },
+                heading: HeadingGains {
+                    residual: lowpass_gain(dt, p.mag_residual_time_constant_s),
+                    reference: lowpass_gain(
+                        dt,
+                        REFERENCE_MEMORY_PER_REJECTION * p.mag_max_rejection_s.max(1.0),
+                    ),
+                },
+                motion_bias_var: if dt > 0.0 {
+                    c.motion_bias_psd / dt
+                } else {
+                    f64::INFINITY
+                },
+            };
+        }
+        *self
+    }
+}
+
+const NO_GAINS: Gains = Gains {
+    dt: -1.0,
+    average: [LowPassCoeffs::PASS_THROUGH; TAU_LEVELS],
+    rate_power: 0.0,
+    vibration: 0.0,
+    rest: RestGains {
+        mean: 0.0,
+        smooth: 0.0,
+    },
+    heading: HeadingGains {
+        residual: 0.0,
+        reference: 0.0,
+    },
+    motion_bias_var: f64::INFINITY,
+};
+
+/// The time constant of a level, s.
+fn tau_of_level(p: &Params, level: usize) -> f64 {
+    (p.acc_time_constant_s * (level as f64 / TAU_LEVELS_PER_DOUBLING).exp2())
+        .min(p.acc_time_constant_max_s)
+}
+
+/// The accelerometer side of `keel`: the averaged gravity and what the bias observation in
+/// motion needs beside it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Averages {
+    /// World-frame specific force (in the estimate's world frame), m/s².
+    gravity: LowPass<3>,
+    /// The attitude's rotation matrix (body → world, column-major), averaged alike: the
+    /// corrections reveal the bias through it.
+    rotation: LowPass<9>,
+    /// The world-frame bias estimate R·b (x, y), rad/s, averaged alike.
+    rotated_bias: LowPass<2>,
+    /// Power of the specific force's departure from its average, (m/s²)².
+    vibration_power: f64,
+    /// Power of the bias-corrected rotation rate, (rad/s)².
+    rate_power: f64,
+    /// The time-constant level in use.
+    tau_level: usize,
+    /// Seconds the averages have run since their warm-up.
+    running_s: f64,
+}
+
+impl Averages {
+    fn new() -> Self {
+        Self {
+            gravity: LowPass::new(),
+            rotation: LowPass::new(),
+            rotated_bias: LowPass::new(),
+            vibration_power: 0.0,
+            rate_power: 0.0,
+            tau_level: 0,
+            running_s: 0.0,
+        }
+    }
+}
+
+/// The default filter.
+#[derive(Debug, Clone)]
+pub struct Keel {
+    params: Params,
+    coeffs: Coeffs,
+    state: ErrorState,
+    averages: Averages,
+    /// `None` until a sample with an accelerometer.
+    rest: Option<RestDetector>,
+    heading: HeadingMonitor,
+    gains: Gains,
+}
+
+impl Keel {
+    /// The filter before its first sample.
+    pub fn new(params: Params) -> Result<Self, ParamError> {
+        params.validate()?;
+        Ok(Self {
+            coeffs: Coeffs::new(&params),
+            state: ErrorState::unknown(params.initial_bias_sigma),
+            averages: Averages::new(),
+            rest: None,
+            heading: HeadingMonitor::default(),
+            gains: NO_GAINS,
+            params,
+        })
+    }
+
+    /// The error-state core (for inspection).
+    pub fn state(&self) -> &ErrorState {
+        &self.state
+    }
+
+    /// The accelerometer disturbance, m/s² RMS.
+    pub fn vibration_mps2(&self) -> f64 {
+        self.averages.vibration_power.sqrt()
+    }
+
+    /// Whether the rest test holds; steps the detector.
+    fn at_rest(&mut self, gyro: Vector3<f64>, acc: Vector3<f64>, dt: f64, gains: &Gains) -> bool {
+        let rest = self.rest.get_or_insert_with(|| RestDetector::new(gyro, acc));
+        let state = &self.state;
+        let th = self.params.rest_gyro_threshold_radps;
+        rest.step(gyro, acc, dt, gains.rest, &self.coeffs.rest, |mean| {
+            (0..3).all(|i| {
+                let sigma = state.p[(BIAS + i, BIAS + i)].max(0.0).sqrt();
+                (mean[i] - state.bias[i]).abs() <= th + REST_BIAS_SIGMAS * sigma
+            })
+        })
+    }
+
+    fn correct_tilt(&mut self, gyro: [f64; 3], acc: [f64; 3], dt: f64, gains: &Gains) -> u32 {
+        let (w, a) = (Vector3::from(gyro), Vector3::from(acc));
+        let warm_up_s = self.params.acc_time_constant_s;
+        let level = self.averages.tau_level;
+        let tau = tau_of_level(&self.params, level);
+        let average = &gains.average[level];
+        let avg = &mut self.averages;
+        let f_world = self.state.q * a;
+        let mean = avg.gravity.step(f_world, average, dt, warm_up_s);
+        let departure = (f_world - mean).norm_squared();
+        avg.vibration_power += (departure - avg.vibration_power) * gains.vibration;
+        let vibration_power = avg.vibration_power;
+        let mut status = 0;
+        let mean_norm = mean.norm();
+        if vibration_power > self.params.disturbed_threshold_mps2.powi(2)
+            || (mean_norm / STANDARD_GRAVITY_MPS2 - 1.0).abs() > DISTURBED_NORM_FRACTION
+        {
+            status |= AttitudeStatus::ACC_DISTURBED;
+        }
+        let at_rest = self.at_rest(w, a, dt, gains);
+        let Some(residual) = tilt_residual(&mean) else {
+            return status | AttitudeStatus::NO_ACC_UPDATE;
+        };
+        // The tilt's variance: the average's noise, and the drift that the horizontal bias's
+        // uncertainty causes over the time the average looks back.
+        let power = (vibration_power * dt).max(self.coeffs.acc_psd);
+        let bias_var = self.horizontal_bias_var();
+        let tilt_var = AVERAGE_VARIANCE_PER_POWER * power / (tau * mean_norm * mean_norm)
+            + bias_var * tau * tau;
+        self.state.set_tilt(residual, tilt_var);
+
+        let r = self.state.q.to_rotation_matrix().into_inner();
+        let rb = r * self.state.bias;
+        let avg = &mut self.averages;
+        let r_mean = avg.rotation.step(
+            SVector::<f64, 9>::from_column_slice(r.as_slice()),
+            average,
+            dt,
+            warm_up_s,
+        );
+        let rb_mean = avg
+            .rotated_bias
+            .step(Vector2::new(rb.x, rb.y), average, dt, warm_up_s);
+        let rate = (w - self.state.bias).norm_squared();
+        avg.rate_power += (rate - avg.rate_power) * gains.rate_power;
+        if avg.gravity.is_running() {
+            avg.running_s += dt;
+        }
+        // The corrections tell the bias only once the averages have run for a time constant:
+        // before, their output still carries the warm-up's plain mean.
+        let settled = avg.running_s >= tau;
+        self.averages.tau_level = self.tau_level_for(power, mean_norm, bias_var);
+        if at_rest {
+            // The observation is the rest test's mean rate, not the last sample: when a motion
+            // starts, the test sees it only after a moment, and the mean has by then taken in
+            // far less of it than the sample.
+            let (mean, spread) = self
+                .rest
+                .as_ref()
+                .map(|r| (r.gyro_mean(), r.gyro_var()))
+                .unwrap_or((w, 0.0));
+            let noise = (self.coeffs.gyro_var_rate + self.coeffs.rest_bias_psd) / dt + spread;
+            self.state.apply_bias_observation(mean.into(), noise);
+            status |= AttitudeStatus::AT_REST;
+        } else if dt > 0.0 && settled && gains.motion_bias_var.is_finite() {
+            // A bias error b̃ turns the estimate by −R·b̃ per second, and the average asks for
+            // that turn back: −residual/dt + R·b̂ ≈ R·b, both averaged as the tilt is.
+            let y = -residual / dt + rb_mean;
+            let h = Matrix2x3::new(
+                r_mean[0], r_mean[3], r_mean[6], r_mean[1], r_mean[4], r_mean[7],
+            );
+            self.state.apply_bias_rows(y, &h, gains.motion_bias_var);
+        }
+        status
+    }
+}
+
+impl Keel {
+    /// The variance of the bias about a horizontal world axis (their mean), (rad/s)²: the
+    /// part of the bias that tilts the estimate.
+    fn horizontal_bias_var(&self) -> f64 {
+        let r = self.state.q.to_rotation_matrix().into_inner();
+        let p_bb = self.state.p.fixed_view::<3, 3>(BIAS, BIAS);
+        let world = r * p_bb * r.transpose();
+        0.5 * (world[(0, 0)] + world[(1, 1)])
+    }
+
+    /// The time-constant level for the next sample: the time constant of the complementary
+    /// filter that weighs the accelerometer's disturbance PSD (`power`, (m/s²)²/Hz, seen
+    /// against |g|) against the gyro's error growth (noise, scale error at the current rate,
+    /// bias σ), √(R/Q), within the configured range.
+    fn tau_level_for(&self, power: f64, gravity_norm: f64, bias_var: f64) -> usize {
+        let r = power / (gravity_norm * gravity_norm);
+        let q = self.coeffs.gyro_var_rate
+            + self.params.gyro_scale_error.powi(2) * self.averages.rate_power * SCALE_ERROR_DRIFT_S
+            + bias_var * BIAS_ERROR_DRIFT_S;
+        let tau = (r / q).sqrt();
+        if !tau.is_finite() {
+            return 0;
+        }
+        let level = ((tau / self.params.acc_time_constant_s).log2() * TAU_LEVELS_PER_DOUBLING)
+            .round()
+            .clamp(0.0, (self.coeffs.tau_levels - 1) as f64);
+        level as usize
+    }
+}
+
+impl Estimator for Keel {
+    fn name(&self) -> &'static str {
+        "keel"
+    }
+
+    fn max_dt_s(&self) -> f64 {
+        self.params.max_dt_s
+    }
+
+    fn initialise(&mut self, input: &Input) {
+        self.state = ErrorState::from_first_sample(input.acc_mps2, self.params.initial_bias_sigma);
+        self.averages = Averages::new();
+        self.rest = None;
+        self.heading = HeadingMonitor::default();
+    }
+
+    fn predict(&mut self, gyro_radps: [f64; 3], dt_s: f64) {
+        let rate = Vector3::from(gyro_radps) - self.state.bias;
+        let scale_var = (self.params.gyro_scale_error * rate.norm()).powi(2);
+        // A scale error is a rate error that lasts: per step it adds (s·|ω|·dt)², as a white
+        // density it would vanish at high rates.
+        let gyro_var_rate = self.coeffs.gyro_var_rate + scale_var * dt_s;
+        self.state
+            .predict(gyro_radps, dt_s, gyro_var_rate, self.coeffs.bias_var_rate);
+    }
+
+    fn correct(&mut self, input: &Input, dt_s: f64) -> u32 {
+        let gains = self.gains.for_step(&self.params, &self.coeffs, dt_s);
+        let before = self.state.q;
+        let mut status = match input.acc_mps2 {
+            Some(acc) => self.correct_tilt(input.gyro_radps, acc, dt_s, &gains),
+            None => {
+                if let Some(rest) = &mut self.rest {
+                    rest.interrupt();
+                }
+                AttitudeStatus::NO_ACC_UPDATE
+            }
+        };
+        if let (Some(mag), true) = (input.mag, self.params.magnetometer) {
+            status |= self.heading.correct(
+                &mut self.state,
+                mag,
+                dt_s,
+                gains.heading,
+                &self.coeffs.heading,
+            );
+        }
+        // The average lives in the estimate's world frame: every correction turns that frame,
+        // and the average with it.
+        let turn = self.state.q * before.inverse();
+        self.averages.gravity.rotate(&turn);
+        status
+    }
+
+    fn estimate(&self) -> Estimate {
+        let mut e = self.state.estimate();
+        e.vibration_mps2 = self.vibration_mps2() as f32;
+        e
+    }
+
+    fn is_healthy(&self) -> bool {
+        self.state.is_sane()
+    }
+
+    fn reset(&mut self) {
+        self.state = ErrorState::unknown(self.params.initial_bias_sigma);
+        self.averages = Averages::new();
+        self.rest = None;
+        self.heading = HeadingMonitor::default();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::filter::Filter;
+    use crate::harness::{Harness, InputLimits};
+    use crate::mekf::Mekf;
+    use nalgebra::UnitQuaternion;
+    use shared::frames::{inclination_between, rpy_from_quat, wrap_pi};
+    use shared::{Attitude, ImuSample, SampleFlags};
+
+    const RATE_HZ: f64 = 200.0;
+
+    fn keel() -> Harness<Keel> {
+        Harness::new(
+            Keel::new(Params::default()).unwrap(),
+            InputLimits::default(),
+        )
+    }
+
+    /// A sample of a motion given by its truth `q` (body → ENU), body rate and world-frame
+    /// linear acceleration.
+    fn sample(
+        k: u64,
+        q: UnitQuaternion<f64>,
+        rate: Vector3<f64>,
+        lin_acc: Vector3<f64>,
+    ) -> ImuSample {
+        let f = q.inverse() * (lin_acc + Vector3::new(0.0, 0.0, GRAVITY_MPS2));
+        let c = q.coords;
+        ImuSample {
+            seq: k,
+            t_device_ns: (k as f64 * 1e9 / RATE_HZ) as u64,
+            gyro_radps: rate.into(),
+            acc_mps2: f.into(),
+            reference_q: [c[3], c[0], c[1], c[2]],
+            flags: SampleFlags::ACC | SampleFlags::GYRO | SampleFlags::REFERENCE,
+            ..ImuSample::default()
+        }
+    }
+
+    fn inclination_deg(a: &Attitude, s: &ImuSample) -> f64 {
+        inclination_between(a.q, s.reference_q).to_degrees()
+    }
+
+    #[test]
+    fn a_turn_on_bias_of_several_degrees_per_second_is_learnt_at_rest_on_every_axis() {
+        // GIVEN a sensor at rest, tilted, with a gyro bias of (3, −4, 5) °/s (beyond VQF's clip).
+        let bias = Vector3::new(3.0, -4.0, 5.0) * std::f64::consts::PI / 180.0;
+        let q = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.0);
+        let mut f = keel();
+        let mut last = Attitude::default();
+        // WHEN it has seen 20 s of samples
+        for k in 0..(20.0 * RATE_HZ) as u64 {
+            last = f.step(&sample(k, q, bias, Vector3::zeros()));
+        }
+        // THEN every axis of the bias is known to 0.05 °/s and the inclination is right.
+        for i in 0..3 {
+            let err = (last.gyro_bias_radps[i] - bias[i]).to_degrees().abs();
+            assert!(err < 0.05, "axis {i}: {err} °/s off ({last:?})");
+        }
+        assert_ne!(last.status & AttitudeStatus::AT_REST, 0);
+        let up = inclination_between(last.q, sample(0, q, bias, Vector3::zeros()).reference_q);
+        assert!(up.to_degrees() < 0.1, "{}°", up.to_degrees());
+    }
+
+    #[test]
+    fn starts_from_the_first_accelerometer_sample_even_upside_down() {
+        let q = UnitQuaternion::from_euler_angles(3.0, 0.4, -2.0);
+        let s = sample(0, q, Vector3::zeros(), Vector3::zeros());
+        let a = keel().step(&s);
+        assert!(inclination_deg(&a, &s) < 1e-6);
+        assert_ne!(a.status & AttitudeStatus::INITIALISED, 0);
+    }
+
+    /// A coordinated turn at 12 m/s: 5 s level, a 3 s roll into `bank` rad (positive: right
+    /// side down, a right turn), then `seconds` in the turn. Returns the worst inclination error
+    /// in the turn, degrees.
+    fn banked_turn(f: &mut dyn Filter, bank: f64, seconds: f64) -> f64 {
+        let speed = 12.0;
+        let (level, roll_in) = (5.0, 3.0);
+        let mut worst: f64 = 0.0;
+        let mut yaw = 0.0;
+        for k in 0..((level + roll_in + seconds) * RATE_HZ) as u64 {
+            let t = k as f64 / RATE_HZ;
+            // Bank and its rate: a smooth step from 0 to `bank` over the roll-in.
+            let x = ((t - level) / roll_in).clamp(0.0, 1.0);
+            let phi = bank * x * x * (3.0 - 2.0 * x);
+            let phi_rate = bank * 6.0 * x * (1.0 - x) / roll_in;
+            // Coordinated: the lift (body z) balances gravity and the centripetal force.
+            let yaw_rate = -GRAVITY_MPS2 * phi.tan() / speed;
+            let q = UnitQuaternion::from_euler_angles(phi, 0.0, yaw);
+            let rate = Vector3::new(phi_rate, 0.0, 0.0)
+                + UnitQuaternion::from_euler_angles(phi, 0.0, 0.0).inverse()
+                    * Vector3::new(0.0, 0.0, yaw_rate);
+            // Towards the centre of the turn, on the right of the velocity.
+            let centre = Vector3::new(yaw.sin(), -yaw.cos(), 0.0) * (yaw_rate.abs() * speed);
+            let s = sample(k, q, rate, centre);
+            let a = f.step(&s);
+            if t >= level + roll_in {
+                worst = worst.max(inclination_deg(&a, &s));
+            }
+            yaw += yaw_rate / RATE_HZ;
+        }
+        worst
+    }
+
+    #[test]
+    fn a_sustained_banked_turn_tilts_keel_far_less_than_a_filter_that_trusts_gravity() {
+        // GIVEN a 45° coordinated turn lasting 10 s: the accelerometer reads 1.41 g along the
+        // body z, exactly as a level vehicle at rest would, only stronger.
+        let bank = 45f64.to_radians();
+        let mut k = keel();
+        let mut m = Harness::new(
+            Mekf::new(Default::default()).unwrap(),
+            InputLimits::default(),
+        );
+        let (keel_worst, mekf_worst) = (
+            banked_turn(&mut k, bank, 10.0),
+            banked_turn(&mut m, bank, 10.0),
+        );
+        // THEN keel, which sees |a| ≠ g last, stays within a fifth of the bank angle, and within
+        // half of what the fixed-trust filter is pulled.
+        assert!(keel_worst < 9.0, "keel {keel_worst}°, mekf {mekf_worst}°");
+        assert!(
+            keel_worst < 0.5 * mekf_worst,
+            "keel {keel_worst}°, mekf {mekf_worst}°"
+        );
+    }
+
+    #[test]
+    fn rotor_vibration_raises_the_vibration_measure_and_does_not_tilt_the_estimate() {
+        let q = UnitQuaternion::from_euler_angles(0.1, 0.2, 0.0);
+        let mut f = keel();
+        let mut quiet = 0.0f32;
+        for k in 0..(20.0 * RATE_HZ) as u64 {
+            let t = k as f64 / RATE_HZ;
+            let mut s = sample(k, q, Vector3::zeros(), Vector3::zeros());
+            if t >= 10.0 {
+                // 87 Hz at 200 Hz: aliased to 87 Hz; 4 m/s² on every axis.
+                let v = 4.0 * (std::f64::consts::TAU * 87.0 * t).sin();
+                for (i, a) in s.acc_mps2.iter_mut().enumerate() {
+                    *a += v * (1.0 + 0.3 * i as f64);
+                }
+            }
+            let a = f.step(&s);
+            if (k as f64) == 10.0 * RATE_HZ - 1.0 {
+                quiet = a.vibration_mps2;
+            }
+            if t > 12.0 {
+                assert!(a.vibration_mps2 > 10.0 * quiet.max(0.01), "{a:?}");
+                assert!(
+                    inclination_deg(&a, &s) < 0.5,
+                    "{}°",
+                    inclination_deg(&a, &s)
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_magnetometer_gives_the_heading_and_a_disturbance_is_rejected() {
+        // GIVEN a field of 1 a.u. dipping 60° towards north, and a vehicle yawed by 2 rad.
+        let north = Vector3::new(0.0, 0.5, -0.866);
+        let q = UnitQuaternion::from_euler_angles(0.2, -0.1, 2.0);
+        let mut f = keel();
+        for k in 0..(30.0 * RATE_HZ) as u64 {
+            let t = k as f64 / RATE_HZ;
+            let mut s = sample(k, q, Vector3::zeros(), Vector3::zeros());
+            // From 15 s to 20 s a steel beam adds a field that turns the horizontal one by 90°.
+            let steel = if (15.0..20.0).contains(&t) {
+                Vector3::new(0.6, -0.5, 0.0)
+            } else {
+                Vector3::zeros()
+            };
+            s.mag_au = (q.inverse() * (north + steel)).into();
+            s.flags |= SampleFlags::MAG;
+            let a = f.step(&s);
+            let yaw_err = wrap_pi(rpy_from_quat(a.q)[2] - 2.0).to_degrees().abs();
+            assert_ne!(a.status & AttitudeStatus::HEADING_OBSERVED, 0);
+            if t > 1.0 {
+                // THEN the heading is the truth's, and a 90° disturbance turns it by no more
+                // than a couple of degrees before it is recognised.
+                assert!(yaw_err < 2.0, "t {t}: heading {yaw_err}° off");
+            }
+            if (15.5..20.0).contains(&t) {
+                assert_ne!(a.status & AttitudeStatus::MAG_DISTURBED, 0, "t {t}");
+            }
+        }
+    }
+}
