@@ -39,6 +39,7 @@ fn main() {
         let mut filter = cfg.build().expect("filter");
         let (mut se, mut n, mut worst) = (0.0, 0usize, 0.0f64);
         let mut series = Vec::new();
+        let mut headings = Vec::new();
         for (k, line) in lines.enumerate() {
             let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
             let mut s = ImuSample {
@@ -68,6 +69,7 @@ fn main() {
                 n += 1;
                 worst = worst.max(e);
                 series.push((v[t], e));
+                headings.push(heading_twist(a.q, q));
             }
         }
         let rmse = (se / n as f64).sqrt();
@@ -80,7 +82,31 @@ fn main() {
             })
             .collect();
         let name = std::path::Path::new(f).file_name().unwrap().to_string_lossy();
-        println!("{name:48} rmse {rmse:6.3}  max {worst:6.2}  quarters {}", qs.join(" "));
+        // Heading after removing one constant offset (BROAD's metric), degrees.
+        let (sx, sy) = headings
+            .iter()
+            .fold((0.0, 0.0), |(x, y), h: &f64| (x + h.cos(), y + h.sin()));
+        let offset = sy.atan2(sx);
+        let h_rmse = (headings
+            .iter()
+            .map(|h| shared::frames::wrap_pi(h - offset).powi(2))
+            .sum::<f64>()
+            / headings.len() as f64)
+            .sqrt()
+            .to_degrees();
+        println!(
+            "{name:48} rmse {rmse:6.3}  max {worst:6.2}  quarters {}  heading {h_rmse:6.2}",
+            qs.join(" ")
+        );
     }
     println!("mean {:.3}", total / files.len() as f64);
+}
+
+/// The twist about the world vertical of `q_est ⊗ q_true⁻¹`, rad.
+fn heading_twist(est: [f64; 4], truth: [f64; 4]) -> f64 {
+    use nalgebra::{Quaternion, UnitQuaternion};
+    let e = UnitQuaternion::from_quaternion(Quaternion::new(est[0], est[1], est[2], est[3]));
+    let t = UnitQuaternion::from_quaternion(Quaternion::new(truth[0], truth[1], truth[2], truth[3]));
+    let d = e * t.inverse();
+    2.0 * d.k.atan2(d.w)
 }

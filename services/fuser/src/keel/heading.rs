@@ -2,7 +2,7 @@
 //! field whose norm or dip departs from them, or whose heading disagrees with the gyro, is not
 //! used, for at most `mag_max_rejection_s`, after which the new field becomes the reference.
 
-use crate::error_state::{heading_residual, ErrorState, ATT};
+use crate::error_state::{heading_residual, ErrorState, ATT, INITIAL_HEADING_SIGMA};
 use shared::AttitudeStatus;
 
 const YAW: usize = ATT + 2;
@@ -83,7 +83,10 @@ impl HeadingMonitor {
                 state.p[(YAW, j)] = 0.0;
                 state.p[(j, YAW)] = 0.0;
             }
-            state.p[(YAW, YAW)] = tol.psd / dt_s.max(FIRST_FIELD_MIN_DT_S);
+            // Never more uncertain than a heading nothing has observed (a noisier one would
+            // read as a diverged state).
+            state.p[(YAW, YAW)] =
+                (tol.psd / dt_s.max(FIRST_FIELD_MIN_DT_S)).min(INITIAL_HEADING_SIGMA.powi(2));
             self.reference = Some(Reference { norm, dip_rad: dip });
             return AttitudeStatus::HEADING_OBSERVED;
         };

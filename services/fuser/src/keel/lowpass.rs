@@ -89,6 +89,11 @@ impl<const N: usize> LowPass<N> {
         }
     }
 
+    /// Whether it has seen no sample yet.
+    pub fn is_empty(&self) -> bool {
+        self.warm_up.is_some_and(|w| w.count == 0.0)
+    }
+
     /// Whether the warm-up is over.
     pub fn is_running(&self) -> bool {
         self.warm_up.is_none()

@@ -110,7 +110,10 @@ pub struct Params {
     pub rest_smoothing_s: f64,
     /// Use the magnetometer for heading when samples carry a field. Default true.
     pub magnetometer: bool,
-    /// Heading noise of the magnetometer, rad·√s (rad/√Hz). Default 0.05. Valid: > 0.
+    /// Heading noise of the magnetometer, rad·√s (rad/√Hz): what the field's direction
+    /// says of the heading beyond the sensor's own noise (soft iron, the motors, steel
+    /// nearby), so well above a data sheet's figure; the gyro carries the heading in between.
+    /// Default 0.5. Valid: > 0.
     pub mag_noise_density: f64,
     /// A field whose norm departs from the learnt one by more than this fraction is a
     /// disturbance. Default 0.1. Valid: > 0.
@@ -150,7 +153,7 @@ impl Default for Params {
             rest_bias_sigma: 1e-2,
             rest_smoothing_s: 0.1,
             magnetometer: true,
-            mag_noise_density: 0.05,
+            mag_noise_density: 0.5,
             mag_norm_tolerance: 0.1,
             mag_dip_tolerance_rad: 10f64.to_radians(),
             mag_gate_sigma: 5.0,
