@@ -19,8 +19,10 @@ pub struct HeadingTolerances {
     /// Squared gate on the mean heading residual, in standard deviations².
     pub gate2: f64,
     pub max_rejection_s: f64,
-    /// Heading noise PSD, rad²·s.
+    /// Heading noise PSD of the correction, rad²·s.
     pub psd: f64,
+    /// Heading noise PSD of a field sample, rad²·s (for the gate).
+    pub sensor_psd: f64,
     /// Time constant of the mean heading residual, s.
     pub residual_time_constant_s: f64,
 }
@@ -97,7 +99,8 @@ impl HeadingMonitor {
         self.residual_mean += (residual - self.residual_mean) * gains.residual;
         // The mean's variance: the heading's own, plus the noise averaged over the mean's time
         // constant.
-        let mean_var = state.p[(YAW, YAW)] + tol.psd / (2.0 * tol.residual_time_constant_s);
+        let mean_var =
+            state.p[(YAW, YAW)] + tol.sensor_psd / (2.0 * tol.residual_time_constant_s);
         let disturbed = (norm / reference.norm - 1.0).abs() > tol.norm_fraction
             || (dip - reference.dip_rad).abs() > tol.dip_rad
             || self.residual_mean.powi(2) > tol.gate2 * mean_var;

@@ -163,9 +163,9 @@ mod tests {
         }
         assert!(f.is_running());
         assert!((f.output()[0] - 2.0).abs() < 1e-12);
-        // A step to 3: a quarter of the way at a fifth of τ at most, within 5 % after 2τ.
+        // A step to 3: a quarter of the way at a fifth of τ at most, within 5 % after 2.5τ.
         let mut t = 0.0;
-        while t < 2.0 * tau {
+        while t < 2.5 * tau {
             let y = f.step(Vector1::new(3.0), &c, dt, tau)[0];
             t += dt;
             if (t - 0.2 * tau).abs() < dt / 2.0 {

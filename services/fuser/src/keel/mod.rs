@@ -115,6 +115,10 @@ pub struct Params {
     /// nearby), so well above a data sheet's figure; the gyro carries the heading in between.
     /// Default 0.5. Valid: > 0.
     pub mag_noise_density: f64,
+    /// Noise of the field's heading sample by sample (the sensor's own), rad·√s: the
+    /// disturbance gate compares the mean heading innovation with it. Default 0.05.
+    /// Valid: > 0.
+    pub mag_sensor_noise_density: f64,
     /// A field whose norm departs from the learnt one by more than this fraction is a
     /// disturbance. Default 0.1. Valid: > 0.
     pub mag_norm_tolerance: f64,
@@ -154,6 +158,7 @@ impl Default for Params {
             rest_smoothing_s: 0.1,
             magnetometer: true,
             mag_noise_density: 0.5,
+            mag_sensor_noise_density: 0.05,
             mag_norm_tolerance: 0.1,
             mag_dip_tolerance_rad: 10f64.to_radians(),
             mag_gate_sigma: 5.0,
@@ -195,6 +200,10 @@ impl Params {
         non_negative("keel.rest_bias_sigma", self.rest_bias_sigma)?;
         non_negative("keel.rest_smoothing_s", self.rest_smoothing_s)?;
         positive("keel.mag_noise_density", self.mag_noise_density)?;
+        positive(
+            "keel.mag_sensor_noise_density",
+            self.mag_sensor_noise_density,
+        )?;
         positive("keel.mag_norm_tolerance", self.mag_norm_tolerance)?;
         positive("keel.mag_dip_tolerance_rad", self.mag_dip_tolerance_rad)?;
         positive("keel.mag_gate_sigma", self.mag_gate_sigma)?;
@@ -278,6 +287,7 @@ impl Coeffs {
                 gate2: p.mag_gate_sigma.powi(2),
                 max_rejection_s: p.mag_max_rejection_s,
                 psd: p.mag_noise_density.powi(2),
+                sensor_psd: p.mag_sensor_noise_density.powi(2),
                 residual_time_constant_s: p.mag_residual_time_constant_s,
             },
         }
@@ -662,7 +672,7 @@ mod tests {
         rate: Vector3<f64>,
         lin_acc: Vector3<f64>,
     ) -> ImuSample {
-        let f = q.inverse() * (lin_acc + Vector3::new(0.0, 0.0, GRAVITY_MPS2));
+        let f = q.inverse() * (lin_acc + Vector3::new(0.0, 0.0, STANDARD_GRAVITY_MPS2));
         let c = q.coords;
         ImuSample {
             seq: k,
@@ -724,7 +734,7 @@ mod tests {
             let phi = bank * x * x * (3.0 - 2.0 * x);
             let phi_rate = bank * 6.0 * x * (1.0 - x) / roll_in;
             // Coordinated: the lift (body z) balances gravity and the centripetal force.
-            let yaw_rate = -GRAVITY_MPS2 * phi.tan() / speed;
+            let yaw_rate = -STANDARD_GRAVITY_MPS2 * phi.tan() / speed;
             let q = UnitQuaternion::from_euler_angles(phi, 0.0, yaw);
             let rate = Vector3::new(phi_rate, 0.0, 0.0)
                 + UnitQuaternion::from_euler_angles(phi, 0.0, 0.0).inverse()
