@@ -313,7 +313,7 @@ enum Command {
     ///
     /// `--set hard --out-dir DIR` writes every scenario of the hard set (flips, yaw-spins,
     /// tumble, rotor-vibration, dash, banked-turn, impacts, bias-drift, mag-turns,
-    /// mag-disturbed) at 100, 400 and 1000 Hz as DIR/{scenario}_{rate}hz.csv, and
+    /// mag-disturbed, vibration-start, long-hover, long-turns) at 100, 400 and 1000 Hz as DIR/{scenario}_{rate}hz.csv, and
     /// DIR/manifest.json listing them. `--profile NAME -o FILE.csv|FILE.mcap` writes one. The
     /// CSV has the columns fuse/eval read (seq, t_ns, t_s, gyr_*, acc_*, mag_* when present,
     /// q_* = the truth) and true_bias_x/y/z (rad/s), true_acc_bias_x/y/z (m/s²), which they

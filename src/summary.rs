@@ -139,10 +139,15 @@ pub struct Accuracy {
 }
 
 /// Whether a sample carries a reference orientation that can be scored against: flagged, finite
-/// and of (nearly) unit norm. An all-zero or NaN quaternion is no truth, whatever the flag says.
+/// and of (nearly) unit norm, and not left out of the data set's metric
+/// ([`SampleFlags::UNSCORED`]). An all-zero or NaN quaternion is no truth, whatever the flag
+/// says.
 fn has_usable_reference(s: &ImuSample) -> bool {
     let n2: f64 = s.reference_q.iter().map(|v| v * v).sum();
-    s.has(SampleFlags::REFERENCE) && n2.is_finite() && (0.81..=1.21).contains(&n2)
+    s.has(SampleFlags::REFERENCE)
+        && !s.has(SampleFlags::UNSCORED)
+        && n2.is_finite()
+        && (0.81..=1.21).contains(&n2)
 }
 
 /// The errors of the filter and of the two single-sensor solutions, accumulated as the samples

@@ -60,7 +60,7 @@ fn sample_bits(s: &ImuSample) -> Vec<u64> {
 fn offline_fuse_gives_the_live_bits_and_verify_passes_then_names_a_changed_parameter() {
     // GIVEN a recording of the live pipeline with a non-default parameter.
     let sb = Sandbox::new("fuseverify");
-    let live_path = record(&sb, "s.mcap", &["-P", "keel.motion_acc_density=0.4"]);
+    let live_path = record(&sb, "s.mcap", &["-P", "keel.acc_time_constant_s=2.5"]);
     let live = read(&live_path);
     assert_eq!(live.attitudes.len(), 2000);
 
@@ -72,7 +72,7 @@ fn offline_fuse_gives_the_live_bits_and_verify_passes_then_names_a_changed_param
     assert!(fused.complete);
     assert_same_attitudes(&live.attitudes, &fused.attitudes);
     assert_eq!(fused.samples, live.samples);
-    assert_eq!(fused.metadata["fuser"]["keel.motion_acc_density"], "0.4");
+    assert_eq!(fused.metadata["fuser"]["keel.acc_time_constant_s"], "2.5");
     assert_eq!(fused.metadata["session"]["tool"], "attitude fuse");
 
     // AND verify reproduces both the live recording and the offline one.
@@ -552,17 +552,17 @@ fn a_streamed_fuse_that_fails_halfway_leaves_the_old_output_and_no_partial_file(
 
 #[test]
 fn a_config_file_given_to_verify_and_fuse_chooses_the_filter() {
-    // GIVEN a recording made with motion_acc_density 0.4.
+    // GIVEN a recording made with acc_time_constant_s 2.5.
     let sb = Sandbox::new("offconfig");
-    record(&sb, "c.mcap", &["-P", "keel.motion_acc_density=0.4"]);
+    record(&sb, "c.mcap", &["-P", "keel.acc_time_constant_s=2.5"]);
     std::fs::write(
         sb.path("same.toml"),
-        "[fuser.keel]\nmotion_acc_density = 0.4\n",
+        "[fuser.keel]\nacc_time_constant_s = 2.5\n",
     )
     .unwrap();
     std::fs::write(
         sb.path("other.toml"),
-        "[fuser.keel]\nmotion_acc_density = 0.5\n",
+        "[fuser.keel]\nacc_time_constant_s = 3.0\n",
     )
     .unwrap();
     // THEN a config file with the recorded value verifies, and says where the filter came from,
@@ -579,7 +579,7 @@ fn a_config_file_given_to_verify_and_fuse_chooses_the_filter() {
             "--config",
             "other.toml",
             "-P",
-            "keel.motion_acc_density=0.4",
+            "keel.acc_time_constant_s=2.5",
         ],
         WATCHDOG,
     );
@@ -591,7 +591,7 @@ fn a_config_file_given_to_verify_and_fuse_chooses_the_filter() {
     );
     assert_success(&out);
     let fused = read(&sb.path("f.mcap"));
-    assert_eq!(fused.metadata["fuser"]["keel.motion_acc_density"], "0.5");
+    assert_eq!(fused.metadata["fuser"]["keel.acc_time_constant_s"], "3.0");
 }
 
 #[test]
@@ -649,4 +649,41 @@ fn every_filter_recorded_live_is_reproduced_bit_for_bit_by_fuse_and_by_verify() 
             assert!(text.contains("bit for bit"), "{filter} {file}: {text}");
         }
     }
+}
+
+#[test]
+fn eval_scores_only_the_movement_rows_of_a_file_that_has_the_column_as_broad_does() {
+    // GIVEN a level, still sensor whose truth is right in the motion phase (movement = 1) and
+    // upside down in the rest phases (movement = 0), as a data set may leave its rest phases
+    // unscored.
+    let sb = Sandbox::new("evalmove");
+    let mut csv =
+        String::from("t_s,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z,q_w,q_x,q_y,q_z,movement\n");
+    for k in 0..3000 {
+        let moving = (1000..2000).contains(&k);
+        let q = if moving { "1,0,0,0" } else { "0,1,0,0" };
+        csv += &format!(
+            "{},0,0,0,0,0,9.81,{q},{}\n",
+            k as f64 / 200.0,
+            u8::from(moving)
+        );
+    }
+    std::fs::write(sb.path("m.csv"), csv).unwrap();
+    // WHEN it is fused to a CSV and evaluated
+    assert_success(&sb.run(&["fuse", "m.csv", "-o", "est.csv"], WATCHDOG));
+    let out = sb.run(&["eval", "est.csv", "--json"], WATCHDOG);
+    assert_success(&out);
+    // THEN only the 1000 motion rows are compared, and the estimate is right on them,
+    let e: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert_eq!(e["compared"], 1000, "{e}");
+    let incl = e["accuracy"]["filter"]["inclination"]["rmse_deg"]
+        .as_f64()
+        .unwrap();
+    assert!(incl < 0.01, "{incl}");
+    // AND the fused file keeps the column, so that the same score comes out of it again.
+    let header = std::fs::read_to_string(sb.path("est.csv")).unwrap();
+    assert!(
+        header.lines().next().unwrap().contains("movement"),
+        "{header:.200}"
+    );
 }

@@ -32,7 +32,7 @@ fn synth_writes_the_hard_set_with_a_manifest_that_fuse_and_eval_read() {
     let manifest = read_json(&sb.path("set/manifest.json"));
     assert_eq!(manifest["set"], "hard");
     let files = manifest["files"].as_array().expect("files");
-    assert_eq!(files.len(), 10 * 3);
+    assert_eq!(files.len(), 13 * 3);
     for f in files {
         let name = f["file"].as_str().unwrap();
         let text = std::fs::read_to_string(sb.path(&format!("set/{name}"))).unwrap();

@@ -221,6 +221,8 @@ struct Columns {
     t_host_ns: Option<usize>,
     temperature: Option<usize>,
     status_word: Option<usize>,
+    /// `movement` (BROAD): 0 marks a sample the data set's metric leaves out.
+    movement: Option<usize>,
     estimate: Option<EstimateColumns>,
 }
 
@@ -335,6 +337,7 @@ impl Columns {
             t_host_ns: one("t_host_ns"),
             temperature: one("temperature_c"),
             status_word: one("status_word"),
+            movement: one("movement"),
             estimate,
         })
     }
@@ -376,6 +379,13 @@ impl Columns {
             }
             if let Some(i) = self.t_host_ns {
                 s.t_host_ns = row.uint(i, "t_host_ns")?.unwrap_or(0);
+            }
+            if let Some(i) = self.movement {
+                match row.uint(i, "movement")? {
+                    Some(0) => s.flags |= SampleFlags::UNSCORED,
+                    Some(1) | None => {}
+                    Some(_) => return Err(row.bad(i, "movement", "0 or 1")),
+                }
             }
             if let Some(i) = self.temperature {
                 let [t] = row.optional([i], ["temperature_c"])?;
@@ -627,6 +637,8 @@ pub struct SampleColumns {
     pub temperature: bool,
     /// `status_word`.
     pub status: bool,
+    /// `movement` (0 for [`SampleFlags::UNSCORED`] samples, else 1).
+    pub movement: bool,
     /// The `est_…` columns.
     pub estimate: bool,
 }
@@ -638,6 +650,7 @@ impl SampleColumns {
         self.reference |= s.has(SampleFlags::REFERENCE);
         self.temperature |= s.has(SampleFlags::TEMPERATURE);
         self.status |= s.has(SampleFlags::STATUS);
+        self.movement |= s.has(SampleFlags::UNSCORED);
     }
 }
 
@@ -676,6 +689,9 @@ impl SamplesCsvWriter {
         }
         if columns.status {
             header.push("status_word");
+        }
+        if columns.movement {
+            header.push("movement");
         }
         if columns.estimate {
             header.extend(EST_Q);
@@ -722,6 +738,9 @@ impl SamplesCsvWriter {
             } else {
                 row.empty(1)?;
             }
+        }
+        if c.movement {
+            row.uint(u64::from(!s.has(SampleFlags::UNSCORED)))?;
         }
         if c.estimate {
             match estimate {

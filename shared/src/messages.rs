@@ -35,6 +35,10 @@ impl SampleFlags {
     pub const TEMPERATURE: u32 = 1 << 4;
     /// `status_word` holds the device's status word.
     pub const STATUS: u32 = 1 << 5;
+    /// The reference is not part of the benchmark's score for this sample: a data set's rest
+    /// phase that its metric leaves out (a CSV `movement = 0` row, as BROAD marks them).
+    /// `eval`, the run summary and `plot` skip it; the reference itself is kept.
+    pub const UNSCORED: u32 = 1 << 6;
 }
 
 /// One inertial sample, as read from a source and published by the imu-reader.

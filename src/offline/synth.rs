@@ -25,7 +25,8 @@ pub const SET_RATES_HZ: [f64; 3] = [100.0, 400.0, 1000.0];
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Set {
     /// Flips, yaw spins, tumbling, rotor vibration, dash, banked turns, impacts, bias drift,
-    /// and two magnetometer scenarios (one with disturbances).
+    /// two magnetometer scenarios (one with disturbances), vibration from the first sample, a
+    /// 10-minute vibrating hover with a drifting bias, and long banked turns.
     Hard,
 }
 

@@ -34,14 +34,21 @@ fn main() {
         let mut lines = text.lines();
         let hdr: Vec<&str> = lines.next().expect("header").split(',').collect();
         let col = |n: &str| hdr.iter().position(|h| *h == n);
-        let (t, gx, ax) = (col("t_s").unwrap(), col("gyr_x").unwrap(), col("acc_x").unwrap());
+        let (t, gx, ax) = (
+            col("t_s").unwrap(),
+            col("gyr_x").unwrap(),
+            col("acc_x").unwrap(),
+        );
         let (mx, qw, mv) = (col("mag_x"), col("q_w").unwrap(), col("movement"));
         let mut filter = cfg.build().expect("filter");
         let (mut se, mut n, mut worst) = (0.0, 0usize, 0.0f64);
         let mut series = Vec::new();
         let mut headings = Vec::new();
         for (k, line) in lines.enumerate() {
-            let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+            let v: Vec<f64> = line
+                .split(',')
+                .map(|x| x.parse().unwrap_or(f64::NAN))
+                .collect();
             let mut s = ImuSample {
                 seq: k as u64,
                 t_device_ns: (v[t] * 1e9).round() as u64,
@@ -61,7 +68,12 @@ fn main() {
                 use std::io::Write;
                 let e = inclination_between(a.q, q).to_degrees();
                 let b = a.gyro_bias_radps.map(f64::to_degrees);
-                writeln!(d, "{},{},{},{},{},{},{}", v[t], e, b[0], b[1], b[2], a.status, a.vibration_mps2).unwrap();
+                writeln!(
+                    d,
+                    "{},{},{},{},{},{},{}",
+                    v[t], e, b[0], b[1], b[2], a.status, a.vibration_mps2
+                )
+                .unwrap();
             }
             if q.iter().all(|x| x.is_finite()) && moving {
                 let e = inclination_between(a.q, q).to_degrees();
@@ -81,7 +93,10 @@ fn main() {
                 format!("{:.2}", series.get(j).map(|p| p.1).unwrap_or(f64::NAN))
             })
             .collect();
-        let name = std::path::Path::new(f).file_name().unwrap().to_string_lossy();
+        let name = std::path::Path::new(f)
+            .file_name()
+            .unwrap()
+            .to_string_lossy();
         // Heading after removing one constant offset (BROAD's metric), degrees.
         let (sx, sy) = headings
             .iter()
@@ -106,7 +121,8 @@ fn main() {
 fn heading_twist(est: [f64; 4], truth: [f64; 4]) -> f64 {
     use nalgebra::{Quaternion, UnitQuaternion};
     let e = UnitQuaternion::from_quaternion(Quaternion::new(est[0], est[1], est[2], est[3]));
-    let t = UnitQuaternion::from_quaternion(Quaternion::new(truth[0], truth[1], truth[2], truth[3]));
+    let t =
+        UnitQuaternion::from_quaternion(Quaternion::new(truth[0], truth[1], truth[2], truth[3]));
     let d = e * t.inverse();
     2.0 * d.k.atan2(d.w)
 }

@@ -3,3 +3,4 @@
 
 mod filter_properties;
 mod paper_simulations;
+mod sustained_motion;

@@ -99,8 +99,7 @@ impl HeadingMonitor {
         self.residual_mean += (residual - self.residual_mean) * gains.residual;
         // The mean's variance: the heading's own, plus the noise averaged over the mean's time
         // constant.
-        let mean_var =
-            state.p[(YAW, YAW)] + tol.sensor_psd / (2.0 * tol.residual_time_constant_s);
+        let mean_var = state.p[(YAW, YAW)] + tol.sensor_psd / (2.0 * tol.residual_time_constant_s);
         let disturbed = (norm / reference.norm - 1.0).abs() > tol.norm_fraction
             || (dip - reference.dip_rad).abs() > tol.dip_rad
             || self.residual_mean.powi(2) > tol.gate2 * mean_var;

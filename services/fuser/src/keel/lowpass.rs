@@ -1,51 +1,46 @@
-//! The second-order Butterworth low-pass that `keel` averages the accelerometer with, and the
-//! warm-up that starts it from the mean of the first samples.
+//! The second-order (Butterworth-damped) low-pass that `keel` averages the accelerometer with,
+//! and the warm-up that starts it from the mean of the first samples.
 //!
 //! Second order because it must pass a tilt that changes over seconds yet stop the motion of a
 //! hand or a vehicle (whose velocity stays bounded, so its acceleration averages out): at ten
 //! times the cut-off a first-order filter still passes a tenth, this one a hundredth.
 
-use nalgebra::{SVector, UnitQuaternion, Vector3};
+use nalgebra::{SVector, UnitQuaternion};
 
-/// The filter's coefficients for one time constant and step (direct form II transposed, a0 = 1).
+/// The filter's step for one time constant and step length: the transition of the error
+/// state `(y − x, ẏ)` over a step with the input `x` held, `Φ = exp(A·dt)` for
+/// `ÿ = ω²·(x − y) − 2ζω·ẏ` with ζ = 1/√2 (Butterworth) and ω = √2/τ (cut-off √2/(2π·τ) Hz),
+/// whose poles are −1/τ ± i/τ.
+///
+/// The state is the average and its rate, not the delay line of a difference equation, so
+/// the time constant may change from one sample to the next without a transient: the
+/// average goes on from where it is, only faster or slower.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LowPassCoeffs {
-    b0: f64,
-    b1: f64,
-    b2: f64,
-    a1: f64,
-    a2: f64,
+    phi: [[f64; 2]; 2],
 }
 
 impl LowPassCoeffs {
-    /// A Butterworth filter whose step response settles, without overshooting much, over
-    /// `tau_s` seconds: cut-off √2/(2π·τ) Hz, sampled every `dt_s` seconds (bilinear
-    /// transform with pre-warping). A cut-off at or beyond Nyquist passes the input through.
+    /// The step for a time constant `tau_s` and a step of `dt_s` seconds. A step of 0 (or a
+    /// time constant that is not a positive number) passes the input through.
     pub fn new(tau_s: f64, dt_s: f64) -> Self {
-        let fc = std::f64::consts::SQRT_2 / (2.0 * std::f64::consts::PI * tau_s);
-        let x = std::f64::consts::PI * fc * dt_s;
-        if !(x.is_finite() && x > 0.0 && x < 0.49 * std::f64::consts::PI) {
+        let x = dt_s / tau_s;
+        if !(x.is_finite() && x > 0.0) {
             return Self::PASS_THROUGH;
         }
-        let c = x.tan();
-        let d = c * c + std::f64::consts::SQRT_2 * c + 1.0;
-        let b0 = c * c / d;
+        let (s, c) = x.sin_cos();
+        let decay = (-x).exp();
         Self {
-            b0,
-            b1: 2.0 * b0,
-            b2: b0,
-            a1: 2.0 * (c * c - 1.0) / d,
-            a2: (1.0 - std::f64::consts::SQRT_2 * c + c * c) / d,
+            phi: [
+                [decay * (c + s), decay * s * tau_s],
+                [-decay * s * 2.0 / tau_s, decay * (c - s)],
+            ],
         }
     }
 
     /// Output = input.
     pub const PASS_THROUGH: Self = Self {
-        b0: 1.0,
-        b1: 0.0,
-        b2: 0.0,
-        a1: 0.0,
-        a2: 0.0,
+        phi: [[0.0, 0.0], [0.0, 0.0]],
     };
 }
 
@@ -58,15 +53,17 @@ struct WarmUp<const N: usize> {
     seconds: f64,
 }
 
-/// A low-pass of an `N`-vector. For its first `tau_s` seconds it outputs the plain mean of
-/// what it has seen and then starts from that mean as if it had always been there, so a first
-/// sample far off (vibration, a bump) weighs no more than any other.
+/// A low-pass of an `N`-vector. For its first `warm_up_s` seconds it outputs the plain mean
+/// of what it has seen and then starts from that mean at rest, so a first sample far off
+/// (vibration, a bump) weighs no more than any other.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LowPass<const N: usize> {
-    state: [SVector<f64, N>; 2],
+    /// The average.
+    output: SVector<f64, N>,
+    /// Its rate of change, per second.
+    rate: SVector<f64, N>,
     /// `None` once running.
     warm_up: Option<WarmUp<N>>,
-    output: SVector<f64, N>,
 }
 
 impl<const N: usize> Default for LowPass<N> {
@@ -79,13 +76,13 @@ impl<const N: usize> LowPass<N> {
     /// A filter that has seen nothing.
     pub fn new() -> Self {
         Self {
-            state: [SVector::zeros(); 2],
+            output: SVector::zeros(),
+            rate: SVector::zeros(),
             warm_up: Some(WarmUp {
                 sum: SVector::zeros(),
                 count: 0.0,
                 seconds: 0.0,
             }),
-            output: SVector::zeros(),
         }
     }
 
@@ -104,32 +101,29 @@ impl<const N: usize> LowPass<N> {
         self.output
     }
 
-    /// Filters one sample `x` taken `dt_s` after the last, with a warm-up of `tau_s`.
+    /// Filters one sample `x` taken `dt_s` after the last, with a warm-up of `warm_up_s`.
     pub fn step(
         &mut self,
         x: SVector<f64, N>,
         c: &LowPassCoeffs,
         dt_s: f64,
-        tau_s: f64,
+        warm_up_s: f64,
     ) -> SVector<f64, N> {
         if let Some(w) = &mut self.warm_up {
             w.sum += x;
             w.count += 1.0;
             w.seconds += dt_s;
-            let mean = w.sum / w.count;
-            self.output = mean;
-            if w.seconds >= tau_s {
-                // The steady state of the filter at a constant input `mean`.
-                self.state = [mean * (1.0 - c.b0), mean * (c.b2 - c.a2)];
+            self.output = w.sum / w.count;
+            if w.seconds >= warm_up_s {
                 self.warm_up = None;
             }
             return self.output;
         }
-        let y = x * c.b0 + self.state[0];
-        self.state[0] = x * c.b1 - y * c.a1 + self.state[1];
-        self.state[1] = x * c.b2 - y * c.a2;
-        self.output = y;
-        y
+        let error = self.output - x;
+        let [[p00, p01], [p10, p11]] = c.phi;
+        self.output = x + error * p00 + self.rate * p01;
+        self.rate = error * p10 + self.rate * p11;
+        self.output
     }
 }
 
@@ -138,12 +132,10 @@ impl LowPass<3> {
     /// just been turned by `r` (the estimate's world frame, corrected), so the average goes on
     /// as if every past sample had been seen in the corrected frame.
     pub fn rotate(&mut self, r: &UnitQuaternion<f64>) {
-        let turn = |v: &mut Vector3<f64>| *v = r * *v;
-        turn(&mut self.state[0]);
-        turn(&mut self.state[1]);
-        turn(&mut self.output);
+        self.output = r * self.output;
+        self.rate = r * self.rate;
         if let Some(w) = &mut self.warm_up {
-            turn(&mut w.sum);
+            w.sum = r * w.sum;
         }
     }
 }
@@ -184,7 +176,12 @@ mod tests {
         let mut peak: f64 = 0.0;
         for k in 0..(30.0 / dt) as usize {
             let t = k as f64 * dt;
-            let y = f.step(Vector1::new((std::f64::consts::TAU * 10.0 * fc * t).sin()), &c, dt, tau);
+            let y = f.step(
+                Vector1::new((std::f64::consts::TAU * 10.0 * fc * t).sin()),
+                &c,
+                dt,
+                tau,
+            );
             if t > 15.0 {
                 peak = peak.max(y[0].abs());
             }
@@ -203,8 +200,27 @@ mod tests {
     }
 
     #[test]
-    fn a_time_constant_below_the_sampling_step_passes_the_input() {
-        assert_eq!(LowPassCoeffs::new(1e-6, 0.01), LowPassCoeffs::PASS_THROUGH);
+    fn no_step_passes_the_input_and_a_tiny_time_constant_follows_it() {
         assert_eq!(LowPassCoeffs::new(1.0, 0.0), LowPassCoeffs::PASS_THROUGH);
+        let c = LowPassCoeffs::new(1e-6, 0.01);
+        assert!(c.phi.iter().flatten().all(|v| v.abs() < 1e-100));
+    }
+
+    #[test]
+    fn a_change_of_time_constant_continues_the_average_without_a_jump() {
+        let (dt, x) = (0.01, Vector1::new(1.0));
+        let mut f = LowPass::<1>::new();
+        f.step(Vector1::new(0.0), &LowPassCoeffs::PASS_THROUGH, dt, 0.0);
+        let slow = LowPassCoeffs::new(5.0, dt);
+        let fast = LowPassCoeffs::new(0.05, dt);
+        let mut y = 0.0;
+        for k in 0..400 {
+            let c = if k % 2 == 0 { &slow } else { &fast };
+            y = f.step(x, c, dt, 0.0)[0];
+            // Never far beyond the input, though the time constant changes a hundredfold at
+            // every sample (a delay line's coefficients changed so can diverge).
+            assert!((0.0..=1.2).contains(&y), "step {k}: {y}");
+        }
+        assert!((y - 1.0).abs() < 1e-3, "{y}");
     }
 }

@@ -81,7 +81,8 @@ impl RestDetector {
         self.acc_smooth += (acc - self.acc_smooth) * gains.smooth;
         self.gyro_mean += (self.gyro_smooth - self.gyro_mean) * gains.mean;
         self.acc_mean += (self.acc_smooth - self.acc_mean) * gains.mean;
-        self.gyro_var += ((gyro - self.gyro_mean).norm_squared() / 3.0 - self.gyro_var) * gains.mean;
+        self.gyro_var +=
+            ((gyro - self.gyro_mean).norm_squared() / 3.0 - self.gyro_var) * gains.mean;
         let steady = (self.gyro_smooth - self.gyro_mean).norm_squared() <= th.gyro_radps.powi(2)
             && (self.acc_smooth - self.acc_mean).norm_squared() <= th.acc_mps2.powi(2)
             && explained(&self.gyro_mean);
