@@ -83,6 +83,12 @@ pub enum Profile {
     MagTurns,
     /// Hard set, with magnetometer: world- and body-frame magnetic disturbances (50 s).
     MagDisturbed,
+    /// Hard set: hover under strong rotor vibration present from the first sample (60 s).
+    VibrationStart,
+    /// Hard set: 10 min of hover under strong vibration with a drifting gyro bias (600 s).
+    LongHover,
+    /// Hard set: coordinated turns held 40 s at 45° bank and 30 s at 30° (92 s).
+    LongTurns,
     /// At rest with known gyro and accelerometer noise, for `attitude tune` (100 Hz, 1 h).
     Static,
 }
@@ -105,12 +111,15 @@ impl Profile {
             Profile::BiasDrift => "bias-drift",
             Profile::MagTurns => "mag-turns",
             Profile::MagDisturbed => "mag-disturbed",
+            Profile::VibrationStart => "vibration-start",
+            Profile::LongHover => "long-hover",
+            Profile::LongTurns => "long-turns",
             Profile::Static => "static",
         }
     }
 
     /// The profiles of the hard synthetic set, in order.
-    pub const HARD_SET: [Profile; 10] = [
+    pub const HARD_SET: [Profile; 13] = [
         Profile::Flips,
         Profile::YawSpins,
         Profile::Tumble,
@@ -121,6 +130,9 @@ impl Profile {
         Profile::BiasDrift,
         Profile::MagTurns,
         Profile::MagDisturbed,
+        Profile::VibrationStart,
+        Profile::LongHover,
+        Profile::LongTurns,
     ];
 
     /// The scenario a motion-model profile stands for (`scenario`: the configured one);
@@ -140,6 +152,9 @@ impl Profile {
             Profile::BiasDrift => bias_drift(),
             Profile::MagTurns => mag_turns(),
             Profile::MagDisturbed => mag_disturbed(),
+            Profile::VibrationStart => vibration_start(),
+            Profile::LongHover => long_hover(),
+            Profile::LongTurns => long_turns(),
             Profile::Static => {
                 let (gyro, acc) = static_noise();
                 static_recording(gyro, acc)

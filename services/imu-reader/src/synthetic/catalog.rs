@@ -33,6 +33,9 @@ pub fn hard_set() -> Vec<(&'static str, ScenarioSpec)> {
         ("bias-drift", bias_drift()),
         ("mag-turns", mag_turns()),
         ("mag-disturbed", mag_disturbed()),
+        ("vibration-start", vibration_start()),
+        ("long-hover", long_hover()),
+        ("long-turns", long_turns()),
     ]
 }
 
@@ -401,6 +404,147 @@ pub fn banked_turn() -> ScenarioSpec {
     let (d1, d2) = (360.0 / r1.abs(), 360.0 / r2.abs());
     // 0–2 rest, 2–7 speed up (heading 0 = East), 7–8.5 roll in, turn 1, 2 s roll across,
     // turn 2, 1.5 s roll out, slow down.
+    let t1 = 8.5;
+    let t2 = t1 + d1 + 2.0;
+    let t3 = t2 + d2 + 1.5;
+    s.translation = vec![
+        TranslationEvent::Push {
+            start_s: 2.0,
+            duration_s: 5.0,
+            accel_mps2: [v / 4.0, 0.0, 0.0],
+            shape: PulseShape::Plateau,
+        },
+        TranslationEvent::Turn {
+            start_s: t1,
+            duration_s: d1,
+            speed_mps: v,
+            heading_deg: 0.0,
+            turn_rate_dps: r1,
+        },
+        TranslationEvent::Turn {
+            start_s: t2,
+            duration_s: d2,
+            speed_mps: v,
+            heading_deg: 0.0,
+            turn_rate_dps: r2,
+        },
+        TranslationEvent::Push {
+            start_s: t3 + 0.5,
+            duration_s: 5.0,
+            accel_mps2: [-v / 4.0, 0.0, 0.0],
+            shape: PulseShape::Plateau,
+        },
+    ];
+    let turn = |d, r| {
+        RotationSegment::one(
+            d,
+            Frame::World,
+            Z,
+            AngleProfile::ConstantRate { rate_dps: r },
+        )
+    };
+    s.rotation = vec![
+        hold(7.0),
+        smooth(1.5, Frame::Body, X, b1),
+        turn(d1, r1),
+        smooth(2.0, Frame::Body, X, b2 - b1),
+        turn(d2, r2),
+        smooth(1.5, Frame::Body, X, -b2),
+    ];
+    s.duration_s = (t3 + 8.0).round();
+    s.vibration = mild_vibration();
+    s
+}
+
+/// A hover whose rotor vibration is there from the very first sample and strong enough that a
+/// single accelerometer sample points on average tens of degrees off the vertical: a filter
+/// that starts from one sample starts far off, and one that then judges the accelerometer
+/// disturbed for good never comes back.
+pub fn vibration_start() -> ScenarioSpec {
+    let mut s = base(
+        "vibration-start: hover wobble under strong rotor vibration from the first sample          (tones 87–201 Hz to ±8 m/s² across the rotor plane, aliased; broadband 2 m/s²)",
+        60.0,
+        [4.0, -3.0, 30.0],
+    );
+    s.rotation = vec![segment(
+        60.0,
+        vec![
+            swing(Frame::World, Z, 20.0, 0.05),
+            swing(Frame::Body, X, 5.0, 0.3),
+            swing(Frame::Body, Y, 4.0, 0.2),
+        ],
+    )];
+    s.vibration = strong_vibration(0.0, 2.0);
+    s
+}
+
+/// Rotor tones across the rotor plane (the body's x and y) and along the thrust, aliased at
+/// every rate of the set, from `start_s`, `scale` times the amplitudes of a mid-size
+/// quad-rotor's.
+fn strong_vibration(start_s: f64, scale: f64) -> Vibration {
+    let tone = |f, a: V3, wander_hz, phase_deg| Tone {
+        frequency_hz: f,
+        amplitude: a.map(|x| x * scale),
+        phase_deg,
+        wander_hz,
+        wander_period_s: 9.0,
+    };
+    Vibration {
+        start_s,
+        acc_tones: vec![
+            tone(87.0, [4.0, 4.0, 3.0], 8.0, [0.0, 90.0, 45.0]),
+            tone(173.0, [2.5, 2.5, 2.0], 8.0, [30.0, 0.0, 200.0]),
+            tone(201.0, [1.0, 1.0, 0.5], 1.5, [0.0, 120.0, 240.0]),
+        ],
+        gyro_tones: vec![tone(87.0, [0.02, 0.02, 0.01], 8.0, [0.0, 90.0, 0.0])],
+        acc_broadband_std_mps2: scale,
+        gyro_broadband_std_radps: dps(0.3),
+    }
+}
+
+/// Ten minutes of hover under strong rotor vibration (the accelerometer more than 2 m/s² off
+/// g on most samples) with a gyro bias that drifts by a good fraction of a degree per second:
+/// the product's own case, where an error that grows with time shows.
+pub fn long_hover() -> ScenarioSpec {
+    let mut s = base(
+        "long-hover: 10 min of hover wobble under strong rotor vibration (from 3 s), the gyro          bias drifting (Markov 0.3 °/s over 60 s plus a rate random walk)",
+        600.0,
+        [2.0, 3.0, -40.0],
+    );
+    s.gyro = SensorModel {
+        markov_std: dps(0.3),
+        markov_tau_s: 60.0,
+        random_walk: dps(0.005),
+        ..hobby_gyro()
+    };
+    s.rotation = vec![
+        hold(2.0),
+        segment(
+            590.0,
+            vec![
+                swing(Frame::World, Z, 45.0, 6.0 / 590.0),
+                swing(Frame::Body, X, 8.0, 0.2),
+                swing(Frame::Body, Y, 6.0, 0.1),
+            ],
+        ),
+        hold(8.0),
+    ];
+    s.vibration = strong_vibration(3.0, 1.0);
+    s
+}
+
+/// Coordinated turns held for long: 12 m/s, 40 s banked at 45° (five full circles), then 30 s
+/// at 30° the other way, the accelerometer along the body z with |a| = g/cos(bank) throughout.
+pub fn long_turns() -> ScenarioSpec {
+    let mut s = base(
+        "long-turns: 12 m/s, 40 s banked 45° to the right, 30 s banked 30° to the left:          sustained coordinated turns (the accelerometer reads g/cos(bank) along the body z)",
+        100.0,
+        [0.0, 0.0, 0.0],
+    );
+    let v = TURN_SPEED_MPS;
+    let (b1, b2) = (45.0, -30.0);
+    let (r1, r2) = (coordinated_turn_rate_dps(b1), coordinated_turn_rate_dps(b2));
+    let (d1, d2) = (40.0, 30.0);
     let t1 = 8.5;
     let t2 = t1 + d1 + 2.0;
     let t3 = t2 + d2 + 1.5;
