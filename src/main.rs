@@ -531,6 +531,15 @@ fn tune_malloc_for_streaming() {
 /// chain that says what kind of failure it is; [`shared::exit::FAILURE`] otherwise.
 fn exit_code(e: &anyhow::Error) -> u8 {
     for cause in e.chain() {
+        if let Some(failed) = cause.downcast_ref::<attitude::supervisor::SessionFailed>() {
+            return failed.code;
+        }
+        if let Some(code) = reader_exit_code(cause) {
+            return code;
+        }
+        if cause.is::<attitude::run::UnusableInput>() {
+            return shared::exit::INPUT;
+        }
         if let Some(logger) = cause.downcast_ref::<logger::Error>() {
             return logger.exit_code();
         }
@@ -579,6 +588,40 @@ fn exit_code(e: &anyhow::Error) -> u8 {
         }
     }
     shared::exit::FAILURE
+}
+
+/// The imu-reader's errors that say what kind of failure they are: a refused configuration,
+/// or an input it cannot work with (permanent: not restarted by the supervisor).
+fn reader_exit_code(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
+    use imu_reader::mti::MtiError;
+    use imu_reader::replay::ReplayError;
+    use imu_reader::source::SourceError;
+    let source = match cause.downcast_ref::<imu_reader::service::Error>() {
+        Some(imu_reader::service::Error::Source(source)) => Some(source),
+        _ => cause.downcast_ref::<SourceError>(),
+    };
+    let replay = match source {
+        Some(SourceError::Replay(e)) => Some(e),
+        Some(SourceError::Mti(MtiError::PortMissing { .. })) => return Some(shared::exit::INPUT),
+        Some(SourceError::Mti(MtiError::Config { .. }) | SourceError::Synthetic(_)) => {
+            return Some(shared::exit::USAGE)
+        }
+        _ => cause.downcast_ref::<ReplayError>(),
+    };
+    let replay = replay?;
+    if matches!(
+        replay,
+        ReplayError::Read { .. } | ReplayError::Damaged { .. }
+    ) {
+        Some(shared::exit::INPUT)
+    } else if matches!(
+        replay,
+        ReplayError::NoPath | ReplayError::Bound { .. } | ReplayError::Window { .. }
+    ) {
+        Some(shared::exit::USAGE)
+    } else {
+        None
+    }
 }
 
 /// Which global options were given on the command line (not only defaulted).
@@ -668,6 +711,7 @@ fn execute(
             if let Some(url) = url {
                 cfg.mavlink.url = Some(url);
             }
+            cfg.mavlink.validate()?;
             attitude_mavlink::service::run(&cfg.pipeline, &cfg.mavlink)
                 .context("mavlink failed")?;
         }

@@ -15,7 +15,7 @@
 
 use crate::config::FileConfig;
 use crate::summary::{render, summarize_file, Summary};
-use crate::supervisor::{ArgsFor, Outcome, ServiceSpec, Supervisor};
+use crate::supervisor::{ArgsFor, Outcome, ServiceSpec, SessionFailed, Supervisor};
 use anyhow::{bail, Context, Result};
 use imu_reader::source::SourceKind;
 use shared::ipc::Pipeline;
@@ -43,9 +43,11 @@ pub fn match_paper_noise_to_profile(cfg: &mut FileConfig, fuser: &fuser::service
 }
 
 /// The file a logger restarted for the `n`-th time records into: beside the output, so that
-/// nothing the killed logger wrote is replaced (`session.mcap` → `session.restart1.mcap`).
+/// nothing the killed logger wrote is replaced (`session.mcap` → `session.restart1.mcap`);
+/// numbered `n` or the first number above it that no file uses, so that a new session's
+/// restarts never replace an earlier session's (nor, with `overwrite = false`, stop at them).
 pub fn continuation_path(output: &Path, n: u32) -> PathBuf {
-    recording::split::continuation_path(output, "restart", n)
+    recording::split::free_continuation_path(output, "restart", n).1
 }
 
 /// Consumers of both samples and attitudes besides the logger and the fuser: the bridge and
@@ -124,8 +126,32 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
         .get_or_insert(DEFAULT_MTI_DURATION_S);
     let output = cfg.logger.output.clone();
     let started = std::time::SystemTime::now();
+    let first_file = cfg.logger.part_path(0);
+    let before = FileIdentity::of(&first_file);
     // One-shot: a service given up ends the run (there would be nothing to summarise).
     let outcome = supervise(&cfg, true)?;
+
+    // An older file the logger left as it was (it recorded nothing) is not this run's: its
+    // figures would say the run did what an earlier one did.
+    // A service that could not work with its input ended the run before anything was
+    // recorded: there is nothing to summarise either.
+    let after = FileIdentity::of(&first_file);
+    let permanent = outcome.permanent_exit().is_some();
+    let unwritten = after.is_none() || after == before;
+    if unwritten {
+        let kept = if after.is_some() {
+            format!(": {} is an older file, left as it was", first_file.display())
+        } else {
+            String::new()
+        };
+        eprintln!("nothing was recorded{kept}");
+    }
+    if permanent || unwritten {
+        match SessionFailed::of(&outcome) {
+            Some(why) => return Err(why.into()),
+            None => bail!("the session ended without a recording"),
+        }
+    }
 
     // Streamed: the summary's memory does not grow with the recording.
     let (summary, recording) = summarize_file(&output)
@@ -141,11 +167,33 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
         let json = serde_json::to_string_pretty(&summary)?;
         std::fs::write(path, json).with_context(|| format!("cannot write {}", path.display()))?;
     }
-    let failed = outcome.failed();
-    if !failed.is_empty() {
-        bail!("{}", failed.join("; "));
+    if let Some(why) = SessionFailed::of(&outcome) {
+        return Err(why.into());
     }
     Ok(summary)
+}
+
+/// What tells one file from another at the same path: a file replaced (renamed over) or
+/// rewritten differs in inode, size or modification time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct FileIdentity {
+    dev: u64,
+    ino: u64,
+    len: u64,
+    modified: Option<std::time::SystemTime>,
+}
+
+impl FileIdentity {
+    fn of(path: &Path) -> Option<Self> {
+        use std::os::unix::fs::MetadataExt;
+        let m = std::fs::metadata(path).ok()?;
+        Some(Self {
+            dev: m.dev(),
+            ino: m.ino(),
+            len: m.len(),
+            modified: m.modified().ok(),
+        })
+    }
 }
 
 /// `attitude launch`: the pipeline supervised until SIGINT/SIGTERM (or the end of its source),
@@ -160,9 +208,8 @@ pub fn launch(mut cfg: FileConfig) -> Result<Outcome> {
     for line in outcome.incidents() {
         tracing::warn!("{line}");
     }
-    let failed = outcome.failed();
-    if !failed.is_empty() {
-        bail!("{}", failed.join("; "));
+    if let Some(why) = SessionFailed::of(&outcome) {
+        return Err(why.into());
     }
     Ok(outcome)
 }
@@ -236,6 +283,19 @@ pub fn check_before_start(cfg: &FileConfig) -> Result<()> {
     check_replay_input(cfg)
 }
 
+/// An input that cannot be worked with, whatever is tried again: exit
+/// [`shared::exit::INPUT`].
+#[derive(Debug)]
+pub struct UnusableInput(pub String);
+
+impl std::fmt::Display for UnusableInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UnusableInput {}
+
 /// A replay must read a file that exists and that the logger is not about to overwrite.
 fn check_replay_input(cfg: &FileConfig) -> Result<()> {
     if !matches!(cfg.reader.source, SourceKind::Replay(_)) {
@@ -244,8 +304,13 @@ fn check_replay_input(cfg: &FileConfig) -> Result<()> {
     let Some(input) = cfg.reader.replay_path() else {
         bail!(imu_reader::replay::ReplayError::NoPath);
     };
-    let input = std::fs::canonicalize(input)
-        .with_context(|| format!("cannot replay {}", input.display()))?;
+    let unusable = |why: String| UnusableInput(format!("cannot replay {}: {why}", input.display()));
+    let input = std::fs::canonicalize(input).map_err(|e| unusable(e.to_string()))?;
+    match std::fs::metadata(&input) {
+        Ok(m) if m.is_file() => {}
+        Ok(_) => return Err(unusable("it is not a regular file".to_owned()).into()),
+        Err(e) => return Err(unusable(e.to_string()).into()),
+    }
     // By inode: a hard link to the input is the input too.
     if crate::offline::output::same_file(&cfg.logger.output, &input) {
         bail!(
@@ -289,12 +354,16 @@ fn validate_before_start(cfg: &FileConfig) -> Result<()> {
     }
     cfg.fuser.filter_config().validate()?;
     check_waits(cfg)?;
+    // Every section, used or not: a bad value is an error before anything starts, not when
+    // the configuration is first used with that source.
+    cfg.reader.mti.validate()?;
+    cfg.reader.replay.validate()?;
+    cfg.mavlink.validate()?;
     match cfg.reader.source {
         SourceKind::Synthetic => {
             imu_reader::synthetic::Generator::new(&cfg.reader.synthetic)?;
         }
-        SourceKind::Mti => cfg.reader.mti.validate()?,
-        SourceKind::Replay(_) => cfg.reader.replay.validate()?,
+        SourceKind::Mti | SourceKind::Replay(_) => {}
         SourceKind::Mavlink(ref url) => {
             if url.is_none() && cfg.reader.mavlink.url.is_none() {
                 return Err(shared::config::ConfigError::OutOfRange {
@@ -310,48 +379,31 @@ fn validate_before_start(cfg: &FileConfig) -> Result<()> {
     Ok(())
 }
 
-/// The services' waits and report periods: the services clamp what is too small, but a value
-/// too large (or infinite) cannot be a duration at all.
+/// The services' waits and report periods, and the numbers of the sections whose services
+/// check them only when they start: a value too large (or infinite) cannot be a duration at all.
 fn check_waits(cfg: &FileConfig) -> Result<(), shared::config::ConfigError> {
+    use shared::config::{in_range, seconds, ConfigError, MAX_SECONDS};
     let (wait, period) = ("0 to 86400 seconds", "0.01 to 3600 seconds");
-    let checks = [
-        (
-            "reader.wait_timeout_s",
-            cfg.reader.wait_timeout_s,
-            0.0,
-            86_400.0,
-            wait,
-        ),
-        (
-            "fuser.wait_timeout_s",
-            cfg.fuser.wait_timeout_s,
-            0.0,
-            86_400.0,
-            wait,
-        ),
-        (
-            "reader.health_period_s",
-            cfg.reader.health_period_s,
-            0.01,
-            3600.0,
-            period,
-        ),
-        (
-            "fuser.health_period_s",
-            cfg.fuser.health_period_s,
-            0.01,
-            3600.0,
-            period,
-        ),
-    ];
-    for (key, value, lo, hi, expected) in checks {
-        if !(value.is_finite() && (lo..=hi).contains(&value)) {
-            return Err(shared::config::ConfigError::OutOfRange {
-                key,
-                value: value.to_string(),
-                expected,
-            });
-        }
+    seconds("reader.wait_timeout_s", cfg.reader.wait_timeout_s, 0.0, 86_400.0, wait)?;
+    seconds("fuser.wait_timeout_s", cfg.fuser.wait_timeout_s, 0.0, 86_400.0, wait)?;
+    let reader_period = cfg.reader.health_period_s;
+    seconds("reader.health_period_s", reader_period, 0.01, 3600.0, period)?;
+    seconds("fuser.health_period_s", cfg.fuser.health_period_s, 0.01, 3600.0, period)?;
+    let m = &cfg.reader.mavlink;
+    if let Some(d) = m.duration_s {
+        seconds("reader.mavlink.duration_s", d, 0.0, MAX_SECONDS, "0 to 31622400 s (a year)")?;
+    }
+    if let Some(hz) = m.rate_hz {
+        in_range("reader.mavlink.rate_hz", hz, 1.0, 10_000.0, "1 to 10000 Hz")?;
+    }
+    let timeout = m.response_timeout_s;
+    seconds("reader.mavlink.response_timeout_s", timeout, 0.01, 60.0, "0.01 to 60 s")?;
+    if m.system_id == 0 {
+        return Err(ConfigError::OutOfRange {
+            key: "reader.mavlink.system_id",
+            value: "0".to_owned(),
+            expected: "1–255 (0 is MAVLink's broadcast id)",
+        });
     }
     Ok(())
 }

@@ -212,6 +212,16 @@ impl Watcher {
         Ok(())
     }
 
+    /// Whether a service's node lives but no report from it came yet.
+    fn awaits_a_report(&self) -> Result<bool> {
+        let nodes = domain::list_nodes(&self.common.prefix, &self.config)?;
+        Ok(nodes.iter().any(|n| {
+            n.alive
+                && SERVICES.iter().any(|r| r.name() == n.name)
+                && !self.reports.contains_key(&(n.name.clone(), n.pid))
+        }))
+    }
+
     /// The view now.
     fn snapshot(&mut self) -> Result<PipelineStatus> {
         let nodes = domain::list_nodes(&self.common.prefix, &self.config)?;
@@ -366,6 +376,16 @@ pub fn run(common: &CommonConfig, request: Request) -> Result<()> {
         let start = Instant::now();
         let listen = request.interval.mul_f64(JSON_LISTEN_PERIODS);
         while start.elapsed() < listen {
+            watcher.poll()?;
+            if shared::ipc::stop_requested(watcher.pipeline.node(), Duration::from_millis(50)) {
+                break;
+            }
+        }
+        // A service whose node lives but that has not reported yet is up or stopped (SIGSTOP,
+        // hung): listening past the stale limit tells which.
+        while start.elapsed() < STALE_AFTER + request.interval.min(STALE_AFTER) / 4
+            && watcher.awaits_a_report()?
+        {
             watcher.poll()?;
             if shared::ipc::stop_requested(watcher.pipeline.node(), Duration::from_millis(50)) {
                 break;

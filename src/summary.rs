@@ -249,6 +249,8 @@ pub struct Summary {
     pub fuser_input_gaps: Option<u64>,
     /// Samples the fuser rejected.
     pub fuser_rejected: Option<u64>,
+    /// New time bases the fuser took (its device time jumped), per its final report.
+    pub fuser_time_jumps: Option<u64>,
     /// `/imu/sample` as recorded.
     pub imu_logged: StreamGaps,
     /// `/attitude/detail` as recorded.
@@ -370,6 +372,7 @@ impl SummaryBuilder {
             samples_fused: fuser.map(|h| h.samples_out),
             fuser_input_gaps: fuser.map(|h| h.gaps),
             fuser_rejected: fuser.map(|h| h.rejected),
+            fuser_time_jumps: fuser.map(|h| h.time_jumps),
             imu_logged: StreamGaps::of(&self.imu),
             attitude_logged: StreamGaps::of(&self.attitude),
             latency: Latency {
@@ -440,13 +443,15 @@ pub fn render(s: &Summary) -> String {
     );
     let _ = writeln!(
         out,
-        "gaps         imu {} ({} lost)  attitude {} ({} lost)  at fuser input {}  rejected {}",
+        "gaps         imu {} ({} lost)  attitude {} ({} lost)  at fuser input {}  rejected {}  \
+         time jumps {}",
         s.imu_logged.gaps,
         s.imu_logged.lost,
         s.attitude_logged.gaps,
         s.attitude_logged.lost,
         opt(s.fuser_input_gaps),
-        opt(s.fuser_rejected)
+        opt(s.fuser_rejected),
+        opt(s.fuser_time_jumps)
     );
     let _ = writeln!(
         out,

@@ -43,15 +43,15 @@ pub struct RestartPolicy {
     /// The back-off doubles with each restart up to this, s. Default 10; range ≥ the first.
     pub restart_backoff_max_s: f64,
     /// A child that has run this long is stable again: its next restart waits the first
-    /// back-off. Default 30 s; range > 0.
+    /// back-off. Default 30 s; range 0.001–86400.
     pub stable_after_s: f64,
     /// Give a service up after this many restarts within `restart_window_s`. Default 10;
     /// range ≥ 0 (0: never restart).
     pub max_restarts: u32,
-    /// The window of `max_restarts`, s. Default 120; range > 0.
+    /// The window of `max_restarts`, s. Default 120; range 0.001–86400.
     pub restart_window_s: f64,
     /// How long a stopping child may take after SIGTERM before it is killed, s. Default 20;
-    /// range > 0.
+    /// range 0.001–3600.
     pub stop_timeout_s: f64,
 }
 
@@ -71,59 +71,50 @@ impl Default for RestartPolicy {
 impl RestartPolicy {
     /// Checks every value's range; the message names the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let range = |key: &'static str, v: f64, lo: f64, hi: f64, expected: &'static str| {
-            if v.is_finite() && v >= lo && v <= hi {
-                Ok(())
-            } else {
-                Err(ConfigError::OutOfRange {
-                    key,
-                    value: v.to_string(),
-                    expected,
-                })
-            }
-        };
-        range(
+        use shared::config::seconds;
+        seconds(
             "supervisor.restart_backoff_s",
             self.restart_backoff_s,
             0.0,
             60.0,
             "must be 0–60 s",
         )?;
-        range(
+        seconds(
             "supervisor.restart_backoff_max_s",
             self.restart_backoff_max_s,
             self.restart_backoff_s,
             3600.0,
             "must be from restart_backoff_s to 3600 s",
         )?;
-        let positive = "must be a positive number of seconds";
-        range(
+        let day = "must be 0.001–86400 s";
+        seconds(
             "supervisor.stable_after_s",
             self.stable_after_s,
             1e-3,
-            f64::MAX,
-            positive,
+            86_400.0,
+            day,
         )?;
-        range(
+        seconds(
             "supervisor.restart_window_s",
             self.restart_window_s,
             1e-3,
-            f64::MAX,
-            positive,
+            86_400.0,
+            day,
         )?;
-        range(
+        seconds(
             "supervisor.stop_timeout_s",
             self.stop_timeout_s,
             1e-3,
-            f64::MAX,
-            positive,
-        )
+            3600.0,
+            "must be 0.001–3600 s",
+        )?;
+        Ok(())
     }
 
     /// The wait before restart number `n` (1 = the first) in a row.
     pub fn backoff(&self, n: u32) -> Duration {
         let doubled = self.restart_backoff_s * 2f64.powi(n.saturating_sub(1).min(30) as i32);
-        Duration::from_secs_f64(doubled.min(self.restart_backoff_max_s))
+        shared::config::duration_s(doubled.min(self.restart_backoff_max_s))
     }
 }
 
@@ -162,6 +153,9 @@ pub struct ServiceReport {
     pub failures: Vec<String>,
     /// It failed too often and was given up.
     pub given_up: bool,
+    /// It was given up at once because it exited with a permanent error: this exit code
+    /// ([`shared::exit::USAGE`] or [`shared::exit::INPUT`]).
+    pub permanent_exit: Option<u8>,
     /// How its last process ended when stopped.
     pub final_status: Option<String>,
 }
@@ -199,12 +193,28 @@ impl Outcome {
             .collect()
     }
 
+    /// The exit code of the first service given up for a permanent error (a refused
+    /// configuration, an input it cannot work with), if any: what the whole session exits with.
+    pub fn permanent_exit(&self) -> Option<u8> {
+        self.services.iter().find_map(|s| s.permanent_exit)
+    }
+
     /// Services that were given up, or whose last process did not end well.
     pub fn failed(&self) -> Vec<String> {
         self.services
             .iter()
             .filter_map(|s| {
-                if s.given_up {
+                if let Some(code) = s.permanent_exit {
+                    Some(format!(
+                        "{} cannot work with this {} (exit status {code}): not restarted",
+                        s.name,
+                        if code == shared::exit::USAGE {
+                            "configuration"
+                        } else {
+                            "input"
+                        }
+                    ))
+                } else if s.given_up {
                     Some(format!(
                         "{} was given up after {} restarts",
                         s.name, s.restarts
@@ -217,6 +227,35 @@ impl Outcome {
                 }
             })
             .collect()
+    }
+}
+
+/// A session that ended because a service failed; `code` is what the command exits with (a
+/// permanent error's own code, else [`shared::exit::FAILURE`]).
+#[derive(Debug)]
+pub struct SessionFailed {
+    /// Each failed service, in words.
+    pub message: String,
+    /// The exit code.
+    pub code: u8,
+}
+
+impl std::fmt::Display for SessionFailed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for SessionFailed {}
+
+impl SessionFailed {
+    /// The failure of `outcome`, if any service failed.
+    pub fn of(outcome: &Outcome) -> Option<Self> {
+        let failed = outcome.failed();
+        (!failed.is_empty()).then(|| Self {
+            message: failed.join("; "),
+            code: outcome.permanent_exit().unwrap_or(shared::exit::FAILURE),
+        })
     }
 }
 
@@ -416,9 +455,15 @@ impl Supervisor {
     fn schedule_restart(&mut self, i: usize, status: &ExitStatus, now: Instant) -> bool {
         let policy = self.policy;
         let s = &mut self.services[i];
-        // A bad configuration fails the same way every time: no use restarting it.
-        let hopeless = status.code() == Some(i32::from(shared::exit::USAGE));
-        let window = Duration::from_secs_f64(policy.restart_window_s);
+        // A bad configuration, or an input the service cannot work with (a damaged recording,
+        // a missing port), fails the same way every time: no use restarting it.
+        let permanent = status
+            .code()
+            .and_then(|c| u8::try_from(c).ok())
+            .filter(|&c| c == shared::exit::USAGE || c == shared::exit::INPUT);
+        let hopeless = permanent.is_some();
+        s.report.permanent_exit = s.report.permanent_exit.or(permanent);
+        let window = shared::config::duration_s(policy.restart_window_s);
         s.recent_restarts
             .retain(|t| now.duration_since(*t) < window);
         if !self.restart || hopeless || s.recent_restarts.len() as u32 >= policy.max_restarts {
@@ -426,8 +471,10 @@ impl Supervisor {
             tracing::error!(
                 "{} is given up ({})",
                 s.spec.name,
-                if hopeless {
+                if permanent == Some(shared::exit::USAGE) {
                     "its configuration is wrong".to_owned()
+                } else if hopeless {
+                    "it cannot work with its input".to_owned()
                 } else {
                     format!(
                         "{} restarts within {} s",
@@ -438,7 +485,7 @@ impl Supervisor {
             );
             return false;
         }
-        if s.started_at.elapsed() >= Duration::from_secs_f64(policy.stable_after_s) {
+        if s.started_at.elapsed() >= shared::config::duration_s(policy.stable_after_s) {
             s.in_a_row = 0;
         }
         s.in_a_row += 1;
@@ -452,7 +499,7 @@ impl Supervisor {
     /// Stops every running child in the order of the data (the reverse of the start order),
     /// each after the one before it has ended.
     pub fn stop_all(&mut self) {
-        let timeout = Duration::from_secs_f64(self.policy.stop_timeout_s);
+        let timeout = shared::config::duration_s(self.policy.stop_timeout_s);
         for s in self.services.iter_mut().rev() {
             let Some(mut child) = s.child.take() else {
                 // Dead and waiting for its restart (or given up): it ends down.

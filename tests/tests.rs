@@ -5,6 +5,7 @@ mod absurd_input;
 mod compact;
 mod config;
 mod damage;
+mod hostile;
 mod mavlink;
 mod mti;
 mod offline;

@@ -812,6 +812,7 @@ pub fn decode_health(bytes: &[u8]) -> Result<Health, CdrError> {
     h.cpu_time_ns = optional("cpu_time_ns")?;
     h.rss_bytes = optional("rss_bytes")?;
     h.queue_depth = optional("queue_depth")?;
+    h.time_jumps = optional("time_jumps")?;
     h.filter_status = if has("filter_status") {
         get32("filter_status")?
     } else {
@@ -906,10 +907,10 @@ mod tests {
         }
 
         #[test]
-        fn health_round_trips_exactly(c in any::<[u64; 18]>(), role in any::<u32>(), pid in any::<u32>(), fin in 0u32..2, filter_status in any::<u32>()) {
+        fn health_round_trips_exactly(c in any::<[u64; 19]>(), role in any::<u32>(), pid in any::<u32>(), fin in 0u32..2, filter_status in any::<u32>()) {
             let h = Health { t_host_ns: c[0], role, pid, samples_in: c[1], samples_out: c[2], gaps: c[3],
                 lost_samples: c[4], rejected: c[5], frames: c[6], checksum_errors: c[7], resyncs: c[8],
-                overruns: c[9], reconnects: c[10], resets: c[11], latency_p50_ns: c[12],
+                overruns: c[9], reconnects: c[10], resets: c[11], time_jumps: c[18], latency_p50_ns: c[12],
                 latency_p99_ns: c[13], latency_max_ns: c[14], cpu_time_ns: c[15], rss_bytes: c[16],
                 queue_depth: c[17], final_report: fin, filter_status };
             prop_assert_eq!(decode_health(&encode_health(&h, None, "host").unwrap()).unwrap(), h);

@@ -36,6 +36,40 @@ pub fn continuation_path(output: &Path, why: &str, n: u32) -> PathBuf {
     output.with_file_name(format!("{stem}.{why}{n}.{ext}"))
 }
 
+/// The first continuation of `output` for `why`, numbered `from` or above, whose name nothing
+/// uses yet (neither the file nor its first part, nor any file whose name starts with it and a
+/// dot, such as its own continuations): a new session's restart or resumed file never reuses an
+/// earlier session's name, whatever `overwrite` says. Gives the number and the path.
+pub fn free_continuation_path(output: &Path, why: &str, from: u32) -> (u32, PathBuf) {
+    let taken = |path: &Path| path.exists() || part_path(path, 0).exists() || has_children(path);
+    let mut n = from.max(1);
+    loop {
+        let path = continuation_path(output, why, n);
+        if !taken(&path) || n == u32::MAX {
+            return (n, path);
+        }
+        n += 1;
+    }
+}
+
+/// Whether a file beside `path` continues it (`s.restart1.resumed1.mcap` for `s.restart1.mcap`).
+fn has_children(path: &Path) -> bool {
+    let (Some(dir), Some(stem)) = (path.parent(), path.file_stem()) else {
+        return false;
+    };
+    let dir = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
+    let prefix = format!("{}.", stem.to_string_lossy());
+    std::fs::read_dir(dir).is_ok_and(|entries| {
+        entries
+            .flatten()
+            .any(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+    })
+}
+
 /// The parts of a split recording that exist, in order from part 0 up to the first missing one.
 pub fn existing_parts(output: &Path) -> Vec<PathBuf> {
     (0..)
@@ -156,6 +190,19 @@ mod tests {
     use super::*;
     use crate::writer::{Recorder, RecorderOptions};
     use shared::ImuSample;
+
+    #[test]
+    fn a_continuation_takes_the_first_number_no_file_uses() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("l.mcap");
+        assert_eq!(free_continuation_path(&out, "restart", 1).0, 1);
+        std::fs::write(dir.path().join("l.restart1.mcap"), b"x").unwrap();
+        std::fs::write(dir.path().join("l.restart2_000.mcap"), b"x").unwrap();
+        std::fs::write(dir.path().join("l.restart3.resumed1.mcap"), b"x").unwrap();
+        let (n, path) = free_continuation_path(&out, "restart", 1);
+        assert_eq!((n, path), (4, dir.path().join("l.restart4.mcap")));
+        assert_eq!(free_continuation_path(&out, "restart", 7).0, 7);
+    }
 
     #[test]
     fn parts_are_numbered_beside_the_output() {

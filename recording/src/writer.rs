@@ -771,6 +771,12 @@ impl Recorder {
         self.holds_data
     }
 
+    /// Whether a sample or an attitude was written, flushed or not: at [`finish`](Self::finish)
+    /// such a recording replaces any older file.
+    pub fn has_data(&self) -> bool {
+        self.holds_data || self.data_messages > 0
+    }
+
     /// Once a sample or an attitude is safely in the file: the recording takes the place of the
     /// older file. Called after each flush.
     fn replace_older_file_if_due(&mut self) -> Result<(), WriteError> {

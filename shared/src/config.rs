@@ -126,6 +126,56 @@ pub enum ConfigError {
     },
 }
 
+/// The one check of a configured number: finite and within `lo..=hi` (the range the key's line
+/// in `attitude config default` states as `expected`); the error names the key. Every duration
+/// and rate of every section goes through here (or [`seconds`]), so that nothing `config check`
+/// accepts can fail later as a duration or a count.
+pub fn in_range(
+    key: &'static str,
+    value: f64,
+    lo: f64,
+    hi: f64,
+    expected: &'static str,
+) -> Result<f64, ConfigError> {
+    if value.is_finite() && value >= lo && value <= hi {
+        Ok(value)
+    } else {
+        Err(ConfigError::OutOfRange {
+            key,
+            value: value.to_string(),
+            expected,
+        })
+    }
+}
+
+/// A configured number of seconds, checked as [`in_range`] (with `hi` at most a year, so that
+/// the instant it gives added to now still exists), as a [`Duration`].
+pub fn seconds(
+    key: &'static str,
+    value: f64,
+    lo: f64,
+    hi: f64,
+    expected: &'static str,
+) -> Result<std::time::Duration, ConfigError> {
+    let s = in_range(key, value, lo.max(0.0), hi.min(MAX_SECONDS), expected)?;
+    Ok(duration_s(s))
+}
+
+/// Longest duration any key accepts, s: a year.
+pub const MAX_SECONDS: f64 = 366.0 * 86_400.0;
+
+/// Seconds as a [`Duration`], never panicking: NaN and negatives are 0, anything beyond
+/// [`MAX_SECONDS`] is [`MAX_SECONDS`]. For values already checked with [`in_range`], where a
+/// bug elsewhere must not turn into an abort.
+pub fn duration_s(value: f64) -> std::time::Duration {
+    let clamped = if value.is_nan() {
+        0.0
+    } else {
+        value.clamp(0.0, MAX_SECONDS)
+    };
+    std::time::Duration::from_secs_f64(clamped)
+}
+
 /// The text of a configuration file; `-` reads standard input (how a supervisor hands its
 /// children their configuration without a file).
 pub fn read_config_text(path: &Path) -> Result<String, ConfigError> {
@@ -158,6 +208,20 @@ pub fn load_toml<T: serde::de::DeserializeOwned + Default>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_number_out_of_range_is_refused_by_key_and_none_panics_as_a_duration() {
+        for bad in [f64::NAN, f64::INFINITY, -1.0, 1e20, 1e300, f64::NEG_INFINITY] {
+            let err = seconds("x.wait_s", bad, 0.0, 60.0, "0–60 s").unwrap_err();
+            assert!(err.to_string().contains("x.wait_s"), "{err}");
+            assert!(duration_s(bad) <= std::time::Duration::from_secs_f64(MAX_SECONDS));
+        }
+        assert_eq!(
+            seconds("x", 1.5, 0.0, 60.0, "").unwrap(),
+            std::time::Duration::from_millis(1500)
+        );
+        assert!(in_range("x", 1e300, 0.0, f64::MAX, "").is_ok());
+    }
 
     #[test]
     fn prefix_with_a_slash_is_rejected_by_name() {

@@ -15,3 +15,7 @@ pub const IPC: u8 = 3;
 /// The recording could not be written (disk full, no permission, an existing file that is
 /// not to be overwritten).
 pub const RECORDING: u8 = 4;
+/// This input cannot be worked with: a recording to replay that is damaged, empty, a directory
+/// or missing; a serial port that does not exist. Permanent: a supervisor does not restart a
+/// service that exits with it (nor with [`USAGE`]).
+pub const INPUT: u8 = 5;

@@ -105,13 +105,17 @@ impl AttitudeStatus {
     /// The step's `dt` was longer than the nominal period by the configured factor (a gap): the
     /// prediction was clamped to the maximum step.
     pub const GAP: u32 = 1 << 1;
-    /// The filter state had diverged (non-finite or covariance out of bounds) and was reset.
+    /// The filter state had diverged (non-finite or covariance out of bounds) and was reset;
+    /// or the device time jumped (forward beyond `[fuser.limits] max_gap_s`, back by more than a
+    /// sample period, or standing still for longer): a new time base, the attitude kept and the
+    /// timing started over from this sample.
     pub const RESET: u32 = 1 << 2;
     /// No accelerometer correction was applied in this step.
     pub const NO_ACC_UPDATE: u32 = 1 << 3;
     /// The first sample: the filter has just been initialised.
     pub const INITIALISED: u32 = 1 << 4;
-    /// `dt` was zero or negative (time did not advance): no prediction.
+    /// `dt` was zero or negative (time did not advance): no prediction; once the device clock
+    /// has stood still for longer than `max_gap_s`, the step is taken as one sample period.
     pub const TIME_NOT_ADVANCING: u32 = 1 << 5;
     /// The filter has a heading reference (a magnetometer): its yaw is an estimate, not an
     /// integral of the gyro.
@@ -258,6 +262,9 @@ pub struct Health {
     pub reconnects: u64,
     /// Filter resets after divergence (fuser).
     pub resets: u64,
+    /// New time bases of the device clock (fuser): jumps forward beyond `max_gap_s`, back by
+    /// more than a sample period, or a clock standing still for longer.
+    pub time_jumps: u64,
     /// Latency percentiles over the last report interval, ns (fuser: sample read → attitude
     /// published; logger: publish → written).
     pub latency_p50_ns: u64,
@@ -297,6 +304,7 @@ impl Health {
             overruns: 0,
             reconnects: 0,
             resets: 0,
+            time_jumps: 0,
             latency_p50_ns: 0,
             latency_p99_ns: 0,
             latency_max_ns: 0,
@@ -317,7 +325,7 @@ impl Health {
     }
 
     /// The counters as (name, value) pairs, in a fixed order (used for `/diagnostics`).
-    pub fn counters(&self) -> [(&'static str, u64); 19] {
+    pub fn counters(&self) -> [(&'static str, u64); 20] {
         [
             ("samples_in", self.samples_in),
             ("samples_out", self.samples_out),
@@ -338,6 +346,7 @@ impl Health {
             ("rss_bytes", self.rss_bytes),
             ("queue_depth", self.queue_depth),
             ("filter_status", u64::from(self.filter_status)),
+            ("time_jumps", self.time_jumps),
         ]
     }
 }

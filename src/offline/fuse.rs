@@ -63,14 +63,22 @@ pub fn run(
     );
     println!(
         "filter {:.3} s ({:.2} M samples/s); with reading and writing {:.3} s; rejected {}, \
-         resets {}, gaps {}",
+         resets {}, gaps {}, time jumps {}",
         fused_s,
         done.estimates as f64 / fused_s.max(1e-9) / 1e6,
         total_s,
         c.rejected,
         c.resets,
-        c.gaps
+        c.gaps,
+        c.time_jumps
     );
+    if c.time_jumps > 0 {
+        eprintln!(
+            "warning: the device time jumped {} time(s) (beyond limits.max_gap_s = {} s, or \
+             back): each a new time base, the attitude kept",
+            c.time_jumps, done.cfg.limits.max_gap_s
+        );
+    }
     Ok(())
 }
 

@@ -47,6 +47,9 @@ pub struct FilterCounters {
     pub gaps: u64,
     /// New sessions of the source after the first (its `seq` went back): each one a restart.
     pub sessions: u64,
+    /// New time bases: the device time jumped forward beyond `limits.max_gap_s`, went back by
+    /// more than a sample period, or stood still for longer than `max_gap_s`.
+    pub time_jumps: u64,
 }
 
 /// The filters there are.
@@ -353,7 +356,7 @@ mod tests {
             s.gyro_radps = [0.0, 0.0, 1.0];
             f.step(&s);
             s.seq = 1;
-            s.t_device_ns = 3_600_000_000_000; // an hour later
+            s.t_device_ns = 1_500_000_000; // within limits.max_gap_s: lost data, not a new clock
             let a = f.step(&s);
             assert_ne!(a.status & AttitudeStatus::GAP, 0);
             // At most max_dt_s (0.1 s) of 1 rad/s was integrated into yaw.
@@ -368,15 +371,22 @@ mod tests {
     }
 
     #[test]
-    fn time_going_backwards_does_not_predict() {
+    fn time_going_back_by_less_than_a_period_does_not_predict() {
         for mut f in every_filter() {
             let mut s = level_sample(0, 1_000_000_000);
             s.gyro_radps = [0.0, 0.0, 1.0];
             f.step(&s);
-            s.t_device_ns = 500_000_000;
+            s.seq = 1;
+            s.t_device_ns = 1_010_000_000;
+            f.step(&s);
+            s.seq = 2;
+            s.t_device_ns = 1_005_000_000;
             let a = f.step(&s);
             assert_ne!(a.status & AttitudeStatus::TIME_NOT_ADVANCING, 0);
-            assert!(a.rpy_rad[2].abs() < 1e-12, "{}", f.name());
+            assert_eq!(a.status & AttitudeStatus::RESET, 0);
+            // Only the one good step of 10 ms at 1 rad/s.
+            assert!((a.rpy_rad[2] - 0.01).abs() < 1e-9, "{}", f.name());
+            assert_eq!(f.counters().time_jumps, 0);
         }
     }
 

@@ -4,7 +4,16 @@
 //! lives here once: `dt` from device time (never the host clock), input checks (missing,
 //! non-finite or physically absurd values are rejected and counted), clamping of gaps, time that
 //! does not advance, divergence detection and reset, a source that starts again (a new session),
-//! counters, and the mapping of the estimate to an [`Attitude`].
+//! a device clock that jumps (a new time base), counters, and the mapping of the estimate to an
+//! [`Attitude`].
+//!
+//! Device time is input like any other and is checked: a step forward beyond
+//! `[fuser.limits] max_gap_s`, a step back by more than one sample period, or a clock that stands
+//! still for longer than `max_gap_s` (counted in sample periods) is a new time base. The filter
+//! keeps its attitude and bias and starts timing over from that sample, predicting it over one
+//! nominal sample period (the last good step) so that the estimate never freezes; the attitude is
+//! flagged `RESET` and the restart counted (`time_jumps`). Without this, one sample stamped near
+//! 2⁶³ ns would make every later one "not advancing" for good.
 //!
 //! A new session is recognised from the samples alone (`seq` going back), not from the IPC
 //! around them, so the offline tools that re-run a recording (`fuse`, `verify`) restart exactly
@@ -88,6 +97,11 @@ pub trait Estimator: Send + 'static {
     fn is_healthy(&self) -> bool;
     /// Back to the state before any sample.
     fn reset(&mut self);
+    /// The device clock jumped (a new time base): the attitude, the bias and the covariance
+    /// stay; only what measures time between samples starts over. The harness already keeps
+    /// the timing (`dt` comes from it), so an estimator whose state holds no absolute time needs
+    /// nothing here: the default keeps everything.
+    fn restart_time_base(&mut self) {}
 }
 
 /// Physical limits of a sample: beyond them a value is a fault, not a measurement, and the sample
@@ -99,6 +113,11 @@ pub struct InputLimits {
     pub max_gyro_radps: f64,
     /// Largest plausible specific force per axis, m/s². Default 490 (50 g). Valid: > 0.
     pub max_acc_mps2: f64,
+    /// Largest forward step of the device time that is still a gap in the data, s; a longer one,
+    /// a step back by more than a sample period, or a clock standing still for longer, is a new
+    /// time base (the filter keeps its attitude and starts timing over). Default 2.
+    /// Valid: 0.001 to 86400.
+    pub max_gap_s: f64,
 }
 
 impl Default for InputLimits {
@@ -106,15 +125,106 @@ impl Default for InputLimits {
         Self {
             max_gyro_radps: 35.0,
             max_acc_mps2: 50.0 * 9.80665,
+            max_gap_s: 2.0,
         }
     }
 }
+
+/// Range of `limits.max_gap_s`, s: below a millisecond every sample at a few hundred hertz would
+/// be a new time base; above a day the nanoseconds are still exact in `u64`.
+pub const MAX_GAP_RANGE_S: (f64, f64) = (0.001, 86_400.0);
 
 impl InputLimits {
     /// Checks every value's range; the message names the field.
     pub fn validate(&self) -> Result<(), crate::filter::ParamError> {
         crate::filter::positive("limits.max_gyro_radps", self.max_gyro_radps)?;
-        crate::filter::positive("limits.max_acc_mps2", self.max_acc_mps2)
+        crate::filter::positive("limits.max_acc_mps2", self.max_acc_mps2)?;
+        let (lo, hi) = MAX_GAP_RANGE_S;
+        if !(self.max_gap_s >= lo && self.max_gap_s <= hi) {
+            return Err(crate::filter::ParamError {
+                key: "limits.max_gap_s",
+                value: self.max_gap_s,
+                requirement: "must be from 0.001 to 86400 (s)",
+            });
+        }
+        Ok(())
+    }
+
+    /// `max_gap_s` in ns (exact: validated to at most a day).
+    fn max_gap_ns(&self) -> u64 {
+        (self.max_gap_s.clamp(MAX_GAP_RANGE_S.0, MAX_GAP_RANGE_S.1) * 1e9) as u64
+    }
+}
+
+/// How one sample's device time relates to the time base.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Step {
+    /// Time advanced by this much (s, clamped to the estimator's longest step when `gap`).
+    Advance { dt_s: f64, gap: bool },
+    /// The same time, or back by at most a sample period: a repeat. Predicted over `dt_s`: 0,
+    /// or the nominal period once the clock has stood still for longer than the bound.
+    NotAdvancing { dt_s: f64 },
+    /// A new time base: predicted over the nominal period, s (0 before one is known).
+    NewTimeBase { dt_s: f64 },
+}
+
+/// The device clock as the harness follows it.
+#[derive(Debug, Clone, Copy, Default)]
+struct Clock {
+    /// Device time of the last sample the time base moved to.
+    last_ns: Option<u64>,
+    /// The last step that was neither a gap nor a jump, ns: the sample period, as far as known.
+    period_ns: Option<u64>,
+    /// Samples in a row whose time did not advance.
+    standing: u64,
+    /// The clock stood still for longer than the bound: until it advances again, each sample is
+    /// taken as one nominal period after the one before.
+    free_running: bool,
+}
+
+impl Clock {
+    /// Classifies `t_ns` and moves the time base; `max_dt_s` is the estimator's longest step.
+    fn step(&mut self, t_ns: u64, max_gap_ns: u64, max_dt_s: f64) -> Step {
+        let Some(last) = self.last_ns else {
+            self.last_ns = Some(t_ns);
+            return Step::Advance {
+                dt_s: 0.0,
+                gap: false,
+            };
+        };
+        let period = self.period_ns.unwrap_or(0);
+        let nominal_s = period as f64 * 1e-9;
+        if t_ns > last && t_ns - last <= max_gap_ns {
+            let step_ns = t_ns - last;
+            self.last_ns = Some(t_ns);
+            self.standing = 0;
+            self.free_running = false;
+            let dt_s = step_ns as f64 * 1e-9;
+            if dt_s > max_dt_s {
+                return Step::Advance {
+                    dt_s: max_dt_s,
+                    gap: true,
+                };
+            }
+            self.period_ns = Some(step_ns);
+            return Step::Advance { dt_s, gap: false };
+        }
+        let repeat = t_ns <= last && last - t_ns <= period;
+        if repeat && self.free_running {
+            self.last_ns = Some(t_ns);
+            return Step::NotAdvancing { dt_s: nominal_s };
+        }
+        if repeat {
+            self.standing += 1;
+            // Standing still for longer than the bound is a broken clock, not a repeat.
+            if self.standing.saturating_mul(period.max(1)) <= max_gap_ns {
+                return Step::NotAdvancing { dt_s: 0.0 };
+            }
+            self.free_running = true;
+        }
+        self.last_ns = Some(t_ns);
+        self.standing = 0;
+        Step::NewTimeBase { dt_s: nominal_s }
     }
 }
 
@@ -124,7 +234,7 @@ pub struct Harness<E> {
     estimator: E,
     limits: InputLimits,
     initialised: bool,
-    last_t_device_ns: Option<u64>,
+    clock: Clock,
     last_seq: Option<u64>,
     counters: FilterCounters,
 }
@@ -136,7 +246,7 @@ impl<E: Estimator> Harness<E> {
             estimator,
             limits,
             initialised: false,
-            last_t_device_ns: None,
+            clock: Clock::default(),
             last_seq: None,
             counters: FilterCounters::default(),
         }
@@ -208,7 +318,7 @@ impl<E: Estimator> Filter for Harness<E> {
         if new_session {
             self.estimator.reset();
             self.initialised = false;
-            self.last_t_device_ns = None;
+            self.clock = Clock::default();
             self.counters.sessions += 1;
             status |= AttitudeStatus::NEW_SESSION;
         }
@@ -220,27 +330,41 @@ impl<E: Estimator> Filter for Harness<E> {
         if !self.initialised {
             self.estimator.initialise(&input);
             self.initialised = true;
+            self.clock = Clock::default();
+            self.clock.step(
+                sample.t_device_ns,
+                self.limits.max_gap_ns(),
+                self.estimator.max_dt_s(),
+            );
             status |= AttitudeStatus::INITIALISED;
         } else {
-            match self.last_t_device_ns {
-                Some(last) if sample.t_device_ns <= last => {
-                    status |= AttitudeStatus::TIME_NOT_ADVANCING
+            let step = self.clock.step(
+                sample.t_device_ns,
+                self.limits.max_gap_ns(),
+                self.estimator.max_dt_s(),
+            );
+            match step {
+                Step::NotAdvancing { dt_s } => {
+                    status |= AttitudeStatus::TIME_NOT_ADVANCING;
+                    dt = dt_s;
                 }
-                Some(last) => {
-                    dt = (sample.t_device_ns - last) as f64 * 1e-9;
-                    let max_dt = self.estimator.max_dt_s();
-                    if dt > max_dt {
-                        dt = max_dt;
+                Step::Advance { dt_s, gap } => {
+                    if gap {
                         status |= AttitudeStatus::GAP;
                         self.counters.gaps += 1;
                     }
-                    self.estimator.predict(input.gyro_radps, dt);
+                    dt = dt_s;
                 }
-                None => {}
+                Step::NewTimeBase { dt_s } => {
+                    self.estimator.restart_time_base();
+                    self.counters.time_jumps += 1;
+                    status |= AttitudeStatus::RESET;
+                    dt = dt_s;
+                }
             }
-        }
-        if status & AttitudeStatus::TIME_NOT_ADVANCING == 0 {
-            self.last_t_device_ns = Some(sample.t_device_ns);
+            if dt > 0.0 {
+                self.estimator.predict(input.gyro_radps, dt);
+            }
         }
         status |= self.estimator.correct(&input, dt);
         if !self.estimator.is_healthy() {
@@ -255,7 +379,7 @@ impl<E: Estimator> Filter for Harness<E> {
     fn reset(&mut self) {
         self.estimator.reset();
         self.initialised = false;
-        self.last_t_device_ns = None;
+        self.clock = Clock::default();
         self.last_seq = None;
     }
 
@@ -266,8 +390,234 @@ impl<E: Estimator> Filter for Harness<E> {
 
 #[cfg(test)]
 mod tests {
-    use crate::filter::{FilterConfig, FilterKind};
+    use crate::filter::{Filter, FilterConfig, FilterKind};
+    use proptest::prelude::*;
     use shared::{AttitudeStatus, ImuSample, SampleFlags};
+
+    /// A sample `k` periods of 10 ms into a turn about the vertical at `YAW_RATE_RADPS`, level,
+    /// stamped `t_ns` by the device.
+    fn turning(k: u64, t_ns: u64) -> ImuSample {
+        ImuSample {
+            seq: k,
+            t_device_ns: t_ns,
+            gyro_radps: [0.0, 0.0, YAW_RATE_RADPS],
+            acc_mps2: [0.0, 0.0, 9.80665],
+            flags: SampleFlags::ACC | SampleFlags::GYRO,
+            ..ImuSample::default()
+        }
+    }
+
+    const YAW_RATE_RADPS: f64 = 0.5;
+    const PERIOD_NS: u64 = 10_000_000;
+
+    fn filters(max_gap_s: f64) -> Vec<Box<dyn Filter>> {
+        FilterKind::ALL
+            .into_iter()
+            .map(|filter| {
+                let mut cfg = FilterConfig {
+                    filter,
+                    ..FilterConfig::default()
+                };
+                cfg.limits.max_gap_s = max_gap_s;
+                cfg.build().unwrap()
+            })
+            .collect()
+    }
+
+    /// The yaw turned through, unwrapped, over the attitudes.
+    fn yaw_turned(attitudes: &[shared::Attitude]) -> f64 {
+        attitudes
+            .windows(2)
+            .map(|w| shared::frames::wrap_pi(w[1].rpy_rad[2] - w[0].rpy_rad[2]))
+            .sum()
+    }
+
+    #[test]
+    fn one_sample_from_the_far_future_is_two_new_time_bases_and_the_estimate_keeps_moving() {
+        for mut f in filters(2.0) {
+            let attitudes: Vec<_> = (0..500u64)
+                .map(|k| {
+                    let t = if k == 200 { i64::MAX as u64 } else { k * PERIOD_NS };
+                    f.step(&turning(k, t))
+                })
+                .collect();
+            let name = f.name();
+            assert_ne!(attitudes[200].status & AttitudeStatus::RESET, 0, "{name}");
+            assert_ne!(attitudes[201].status & AttitudeStatus::RESET, 0, "{name}");
+            assert!(attitudes[202..]
+                .iter()
+                .all(|a| a.status & (AttitudeStatus::TIME_NOT_ADVANCING | AttitudeStatus::RESET)
+                    == 0));
+            assert_eq!(f.counters().time_jumps, 2, "{name}");
+            assert_eq!((f.counters().resets, f.counters().sessions), (0, 0), "{name}");
+            // Each of the two restarts was predicted over one period: the turn is all there.
+            let truth = 499.0 * PERIOD_NS as f64 * 1e-9 * YAW_RATE_RADPS;
+            let turned = yaw_turned(&attitudes);
+            assert!((turned - truth).abs() < 1e-6, "{name}: {turned} vs {truth}");
+        }
+    }
+
+    #[test]
+    fn a_new_time_base_keeps_the_attitude_instead_of_starting_from_level() {
+        let roll = 0.4_f64;
+        for mut f in filters(2.0) {
+            let tilted = |k: u64, t: u64| ImuSample {
+                gyro_radps: [0.0; 3],
+                acc_mps2: [0.0, 9.80665 * roll.sin(), 9.80665 * roll.cos()],
+                ..turning(k, t)
+            };
+            let mut before = f.step(&tilted(0, 0));
+            for k in 1..300 {
+                before = f.step(&tilted(k, k * PERIOD_NS));
+            }
+            // A clock restarting from zero (an autopilot that rebooted, seq going on).
+            let after = f.step(&tilted(300, 0));
+            assert_ne!(after.status & AttitudeStatus::RESET, 0, "{}", f.name());
+            assert_eq!(after.status & AttitudeStatus::INITIALISED, 0, "{}", f.name());
+            let moved = shared::frames::inclination_between(before.q, after.q);
+            assert!(moved < 1e-3, "{}: moved {moved} rad", f.name());
+            assert!((after.rpy_rad[0].abs() - roll).abs() < 0.05, "{}", f.name());
+        }
+    }
+
+    #[test]
+    fn a_jump_within_the_bound_is_a_gap_and_beyond_it_a_new_time_base() {
+        for mut f in filters(2.0) {
+            f.step(&turning(0, 0));
+            let gap = f.step(&turning(1, 1_900_000_000));
+            assert_ne!(gap.status & AttitudeStatus::GAP, 0);
+            assert_eq!(gap.status & AttitudeStatus::RESET, 0);
+            let jump = f.step(&turning(2, 1_900_000_000 + 2_100_000_000));
+            assert_ne!(jump.status & AttitudeStatus::RESET, 0);
+            assert_eq!((f.counters().gaps, f.counters().time_jumps), (1, 1));
+        }
+    }
+
+    #[test]
+    fn a_clock_that_stands_still_for_longer_than_the_bound_is_taken_to_run_at_its_period() {
+        for mut f in filters(0.5) {
+            let attitudes: Vec<_> = (0..300u64)
+                .map(|k| f.step(&turning(k, k.min(100) * PERIOD_NS)))
+                .collect();
+            let name = f.name();
+            // Repeats for 0.5 s worth of periods (no prediction), then one new time base.
+            let frozen = attitudes[101..]
+                .iter()
+                .take_while(|a| a.status & AttitudeStatus::RESET == 0)
+                .count();
+            assert_eq!(frozen, 50, "{name}");
+            assert_eq!(f.counters().time_jumps, 1, "{name}");
+            let later = &attitudes[152..];
+            assert!((yaw_turned(later) - (later.len() - 1) as f64 * 0.005).abs() < 1e-6);
+        }
+    }
+
+    /// What can happen to a device clock at one sample.
+    #[derive(Debug, Clone)]
+    enum Fault {
+        /// This one sample has this time.
+        BadRow(u64),
+        /// The clock is offset by this much from here on (wrapping: ±2⁶³ included).
+        Jump(u64),
+        /// The clock stands still for this many samples.
+        Stuck(u64),
+        /// The sample is delivered twice.
+        Repeat,
+    }
+
+    fn fault() -> impl Strategy<Value = Fault> {
+        let far = prop_oneof![
+            Just(u64::MAX),
+            Just(i64::MAX as u64),
+            Just(1u64 << 63),
+            Just(0u64),
+            any::<u64>(),
+            (0u64..10_000_000_000),
+        ];
+        prop_oneof![
+            far.clone().prop_map(Fault::BadRow),
+            far.prop_map(Fault::Jump),
+            (1u64..200).prop_map(Fault::Stuck),
+            Just(Fault::Repeat),
+        ]
+    }
+
+    /// Device times for `n` samples of a true 100 Hz clock with `faults` at sample indices.
+    fn device_times(n: u64, faults: &[(u64, Fault)]) -> Vec<u64> {
+        let mut offset = 0u64;
+        let mut stuck_until = 0;
+        let mut stuck_at = 0;
+        let mut out = Vec::new();
+        for k in 0..n {
+            let mut t = (k * PERIOD_NS).wrapping_add(offset);
+            let mut bad_row = None;
+            for (at, f) in faults.iter().filter(|(at, _)| *at == k) {
+                let _ = at;
+                match f {
+                    Fault::BadRow(v) => bad_row = Some(*v),
+                    Fault::Jump(by) => {
+                        offset = offset.wrapping_add(*by);
+                        t = (k * PERIOD_NS).wrapping_add(offset);
+                    }
+                    Fault::Stuck(len) => {
+                        stuck_until = k + len;
+                        stuck_at = t;
+                    }
+                    Fault::Repeat => {
+                        if let Some(&last) = out.last() {
+                            bad_row = Some(last);
+                        }
+                    }
+                }
+            }
+            if k < stuck_until {
+                t = stuck_at;
+            }
+            out.push(bad_row.unwrap_or(t));
+        }
+        out
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Whatever the device clock does, the estimate never stands still for longer than
+        /// `max_gap_s` of true time, and every sample gives a finite, unit attitude.
+        #[test]
+        fn no_sequence_of_device_times_freezes_the_estimate_for_longer_than_the_bound(
+            faults in proptest::collection::vec((2u64..400, fault()), 0..12),
+            max_gap_s in 0.05f64..1.0,
+        ) {
+            let times = device_times(400, &faults);
+            let bound = (max_gap_s * 1e9 / PERIOD_NS as f64).ceil() as usize + 1;
+            for mut f in filters(max_gap_s) {
+                let attitudes: Vec<_> = times
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &t)| f.step(&turning(k as u64, t)))
+                    .collect();
+                let mut still = 0usize;
+                for (k, w) in attitudes.windows(2).enumerate() {
+                    prop_assert!(w[1].q.iter().all(|v| v.is_finite()));
+                    let turned = shared::frames::wrap_pi(w[1].rpy_rad[2] - w[0].rpy_rad[2]);
+                    still = if turned.abs() < 1e-9 { still + 1 } else { 0 };
+                    prop_assert!(still <= bound, "{}: frozen {} samples at {}: {:?}",
+                        f.name(), still, k + 1, &times[k.saturating_sub(still + 2)..=k + 1]);
+                }
+            }
+        }
+
+        /// Device times of any value in any order: no panic, always a finite attitude.
+        #[test]
+        fn any_device_times_give_finite_attitudes(times in proptest::collection::vec(any::<u64>(), 1..60)) {
+            for mut f in filters(2.0) {
+                for (k, &t) in times.iter().enumerate() {
+                    let a = f.step(&turning(k as u64, t));
+                    prop_assert!(a.q.iter().chain(&a.rpy_rad).all(|v| v.is_finite()));
+                }
+            }
+        }
+    }
 
     /// `n` samples at 100 Hz from `seq` 0 and device time 0, tilted by `roll` (rad).
     fn session(n: u64, roll: f64) -> Vec<ImuSample> {

@@ -188,6 +188,8 @@ struct Runner {
     health: Health,
     /// Every status bit of the estimates since the last report.
     status_seen: u32,
+    /// Time jumps and divergence resets already seen, for the log.
+    resets_seen: (u64, u64),
 }
 
 impl Runner {
@@ -201,6 +203,9 @@ impl Runner {
                  filter starts from this sample"
             );
         }
+        if attitude.status & AttitudeStatus::RESET != 0 {
+            self.log_reset(sample);
+        }
         attitude.t_host_publish_ns = monotonic_ns();
         out.publish(attitude)?;
         self.status_seen |= attitude.status;
@@ -209,6 +214,36 @@ impl Runner {
         self.health.samples_in += 1;
         self.health.samples_out += 1;
         Ok(())
+    }
+
+    /// Logs a reset: a new time base (the device time jumped) or a diverged state. A clock
+    /// gone mad may jump at every sample: after the first few, only every power of two is told.
+    fn log_reset(&mut self, sample: &ImuSample) {
+        let c = self.filter.counters();
+        let seen = &mut self.resets_seen;
+        let told = |n: u64| n <= 3 || n.is_power_of_two();
+        if c.time_jumps > seen.0 {
+            seen.0 = c.time_jumps;
+            if told(c.time_jumps) {
+                tracing::warn!(
+                    seq = sample.seq,
+                    t_device_ns = sample.t_device_ns,
+                    time_jumps = c.time_jumps,
+                    "the device time jumped (beyond limits.max_gap_s, or back): a new time base, \
+                     the filter keeps its attitude and starts its timing over from this sample"
+                );
+            }
+        }
+        if c.resets > seen.1 {
+            seen.1 = c.resets;
+            if told(c.resets) {
+                tracing::warn!(
+                    seq = sample.seq,
+                    resets = c.resets,
+                    "the filter state diverged and was reset from this sample"
+                );
+            }
+        }
     }
 
     /// The health report now; `queue_depth` is the deepest sample queue since the last one.
@@ -223,6 +258,7 @@ impl Runner {
         h.lost_samples = self.seq.lost();
         h.rejected = c.rejected;
         h.resets = c.resets;
+        h.time_jumps = c.time_jumps;
         h.reconnects = c.sessions;
         h.latency_p50_ns = l.p50_ns;
         h.latency_p99_ns = l.p99_ns;
@@ -264,7 +300,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         attitude_out.wait_for_subscribers(
             &pipeline,
             cfg.wait_for_subscribers,
-            Duration::from_secs_f64(cfg.wait_timeout_s.max(0.0)),
+            shared::config::duration_s(cfg.wait_timeout_s),
         )?;
     }
     // The session record is history: a subscriber gets it only once this publisher updates its
@@ -289,6 +325,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         latency: LatencyWindow::new(),
         health: Health::new(ProcessRole::Fuser),
         status_seen: 0,
+        resets_seen: (0, 0),
     });
     let waitset = ipc::waitset()?;
     let on_sample = samples_in.attach(&waitset)?.ok_or_else(|| {
@@ -298,7 +335,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         )
     })?;
     let on_tick = waitset
-        .attach_interval(Duration::from_secs_f64(cfg.health_period_s.max(0.01)))
+        .attach_interval(shared::config::duration_s(cfg.health_period_s.max(0.01)))
         .map_err(|e| IpcError::waitset("attach the health timer", e))?;
     // Receiving attaches this subscriber to publishers that appeared since; a reader in
     // as-fast-as-possible mode fills a queue in milliseconds and cannot wait for a subscriber

@@ -184,7 +184,7 @@ impl MavlinkSource {
         self.end_at = self
             .cfg
             .duration_s
-            .and_then(|d| Instant::now().checked_add(Duration::from_secs_f64(d.max(0.0))));
+            .and_then(|d| Instant::now().checked_add(shared::config::duration_s(d)));
         if self.cfg.rate_hz.is_some() {
             self.request = Request::Setting {
                 tries: 0,
@@ -203,7 +203,7 @@ impl MavlinkSource {
         let Some(target) = self.target else {
             return;
         };
-        let timeout = Duration::from_secs_f64(self.cfg.response_timeout_s.max(0.01));
+        let timeout = shared::config::duration_s(self.cfg.response_timeout_s.max(0.01));
         let message = self.cfg.request.message();
         match self.request {
             Request::Setting { tries, next } if now >= next => {

@@ -281,7 +281,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         samples_out.wait_for_subscribers(
             &pipeline,
             cfg.wait_for_subscribers,
-            Duration::from_secs_f64(cfg.wait_timeout_s.max(0.0)),
+            shared::config::duration_s(cfg.wait_timeout_s),
         )?;
     }
     session_out.update_connections()?;
@@ -306,7 +306,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         samples_out.name()
     );
 
-    let health_period = Duration::from_secs_f64(cfg.health_period_s.max(0.01));
+    let health_period = shared::config::duration_s(cfg.health_period_s.max(0.01));
     let mut next_health = Instant::now() + health_period;
     let pacing = source.pacing();
     let mut clock_origin: Option<(u64, u64)> = None;

@@ -708,13 +708,17 @@ impl Logger {
         if free_bytes(&self.cfg.output).is_some_and(|free| free < self.cfg.chunk_size_bytes) {
             return;
         }
+        let mut resumed_n = p.resumes;
         let (index, path) = if p.never_started {
             (0, self.cfg.part_path(0))
         } else if self.cfg.splits() {
             let index = u32::try_from(self.report.parts.len()).unwrap_or(u32::MAX);
             (index, self.cfg.part_path(index))
         } else {
-            (0, resumed_path(&self.cfg.output, p.resumes + 1))
+            // The first number no file uses: an earlier session's resumed file stays.
+            let (n, path) = split::free_continuation_path(&self.cfg.output, "resumed", p.resumes + 1);
+            resumed_n = n;
+            (0, path)
         };
         let never_started = p.never_started;
         let mut cfg = self.cfg.clone();
@@ -729,7 +733,7 @@ impl Logger {
                     dropped = p.dropped,
                     "recording resumed after {lost_s:.1} s"
                 );
-                self.resumes = p.resumes + u32::from(!self.cfg.splits() && !never_started);
+                self.resumes = resumed_n;
                 if !never_started {
                     self.report.parts.push(path);
                 }
@@ -980,7 +984,13 @@ pub fn run_until(
     if let Err(e) = &tail {
         first_error.get_or_insert_with(|| e.to_string());
     }
-    if let Some(rec) = logger.rec.as_ref().filter(|r| !r.is_in_place()) {
+    // A recording still in its temporary file replaces the older one at `finish` when it holds
+    // anything (a replay at full speed can be over before its first chunk is flushed).
+    if let Some(rec) = logger
+        .rec
+        .as_ref()
+        .filter(|r| !r.is_in_place() && !r.has_data())
+    {
         warn!(
             path = %rec.path().display(),
             "nothing was recorded: the existing file is left as it was"

@@ -73,6 +73,28 @@ impl Default for Config {
     }
 }
 
+impl Config {
+    /// Checks what serde cannot (the rate is checked as it is read); the error names the key.
+    pub fn validate(&self) -> Result<(), shared::config::ConfigError> {
+        if self.system_id == 0 {
+            // 0 is the broadcast id: a receiver takes such messages as from no one.
+            return Err(shared::config::ConfigError::OutOfRange {
+                key: "mavlink.system_id",
+                value: "0".to_owned(),
+                expected: "1–255 (0 is MAVLink's broadcast id)",
+            });
+        }
+        shared::config::seconds(
+            "mavlink.health_period_s",
+            self.health_period_s,
+            0.01,
+            3600.0,
+            "0.01 to 3600 seconds",
+        )?;
+        Ok(())
+    }
+}
+
 /// Command-line overrides of [`Config`] (for `run` and `mavlink`).
 #[derive(Debug, Clone, Default, clap::Args)]
 #[group(skip)]
@@ -344,7 +366,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         )
     })?;
     let on_health = waitset
-        .attach_interval(Duration::from_secs_f64(cfg.health_period_s.max(0.01)))
+        .attach_interval(shared::config::duration_s(cfg.health_period_s.max(0.01)))
         .map_err(|e| IpcError::waitset("attach the health timer", e))?;
     let on_heartbeat = waitset
         .attach_interval(HEARTBEAT_PERIOD)

@@ -113,8 +113,8 @@ impl MtiConfig {
             return bad("mti.baud", "0".into(), "a baud rate such as 115200");
         }
         if let Some(d) = self.duration_s {
-            if !(d.is_finite() && d >= 0.0) {
-                return bad("mti.duration_s", d.to_string(), "finite and ≥ 0 s");
+            if !(d.is_finite() && (0.0..=shared::config::MAX_SECONDS).contains(&d)) {
+                return bad("mti.duration_s", d.to_string(), "0 to 31622400 s (a year)");
             }
         }
         for (key, v) in [

@@ -357,7 +357,7 @@ pub fn requested_outputs(rate_hz: u16, orientation: bool) -> Vec<OutputConfigEnt
 }
 
 fn timeout_of(cfg: &MtiConfig) -> Duration {
-    Duration::from_secs_f64(cfg.response_timeout_s)
+    shared::config::duration_s(cfg.response_timeout_s)
 }
 
 /// Brings the device into config mode, reads its identity and sets its outputs (module docs).

@@ -127,7 +127,7 @@ impl MtiSource {
             self.end_at = self
                 .cfg
                 .duration_s
-                .and_then(|d| Instant::now().checked_add(Duration::from_secs_f64(d)));
+                .and_then(|d| Instant::now().checked_add(shared::config::duration_s(d)));
         }
     }
 
@@ -154,7 +154,7 @@ impl MtiSource {
                 backoff: FIRST_RETRY,
             };
         } else if let Link::Down { next_try, backoff } = &mut self.link {
-            let max = Duration::from_secs_f64(self.cfg.reconnect_max_backoff_s);
+            let max = shared::config::duration_s(self.cfg.reconnect_max_backoff_s);
             *backoff = (*backoff * 2).min(max);
             *next_try = Instant::now() + *backoff;
             tracing::debug!(
