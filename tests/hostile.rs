@@ -130,8 +130,8 @@ fn numeric_keys(text: &str) -> Vec<(String, String, usize, bool)> {
     out
 }
 
-/// The default file with line `at` replaced by `key = value`, and the run kept short.
-fn with_value(text: &str, at: usize, key: &str, value: &str) -> String {
+/// The default file with each line `at` replaced by `key = value`, and the run kept short.
+fn with_values(text: &str, values: &[(usize, String, String)]) -> String {
     let mut table = String::new();
     text.lines()
         .enumerate()
@@ -139,7 +139,7 @@ fn with_value(text: &str, at: usize, key: &str, value: &str) -> String {
             if let Some(name) = line.strip_prefix('[').and_then(|l| l.strip_suffix(']')) {
                 table = name.to_owned();
             }
-            if i == at {
+            if let Some((_, key, value)) = values.iter().find(|(at, ..)| *at == i) {
                 format!("{key} = {value}")
             } else if table == "reader.synthetic" && line == "duration_s = 10.0" {
                 // A short run, unless this is the key tested.
@@ -152,6 +152,54 @@ fn with_value(text: &str, at: usize, key: &str, value: &str) -> String {
         .join("\n")
 }
 
+/// One numeric key set to one extreme: (line, `table.key`, key, value).
+type Case = (usize, String, String, String);
+
+/// Runs `attitude run` on `cases` together; asserts it stops cleanly (on SIGINT after 4 s if
+/// it runs that long). A set `config check` refuses as a whole (values that only clash with
+/// each other) is split in two and each half run.
+fn run_cases(sb: &Sandbox, default: &str, cases: &[Case], runs: &mut usize) {
+    if cases.is_empty() {
+        return;
+    }
+    let values: Vec<(usize, String, String)> = cases
+        .iter()
+        .map(|(at, _, k, v)| (*at, k.clone(), v.clone()))
+        .collect();
+    let described = cases
+        .iter()
+        .map(|(_, full, _, v)| format!("{full} = {v}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let name = format!("run{runs}-{}.toml", cases[0].0);
+    std::fs::write(sb.path(&name), with_values(default, &values)).unwrap();
+    let check = sb.run(&["config", "check", &name], WATCHDOG);
+    if check.status.code() == Some(2) && cases.len() > 1 {
+        let (a, b) = cases.split_at(cases.len() / 2);
+        run_cases(sb, default, a, runs);
+        run_cases(sb, default, b, runs);
+        return;
+    }
+    assert!(check.status.success(), "{described}: {}", stderr(&check));
+    *runs += 1;
+    let output = format!("run{runs}.mcap");
+    let mut run = sb.spawn_captured(&["run", "--config", &name, "--output", &output]);
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_secs(4) && run.try_wait().unwrap().is_none() {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    if run.try_wait().unwrap().is_none() {
+        signal(&run, libc::SIGINT);
+    }
+    let out = wait_output(run, WATCHDOG);
+    let err = stderr(&out);
+    assert!(
+        out.status.success() && !err.contains("panicked"),
+        "{described}: run ended {:?}: {err}",
+        out.status
+    );
+}
+
 #[test]
 fn no_extreme_value_of_any_number_of_the_configuration_panics_check_or_run() {
     // GIVEN the documented default configuration, and every numeric key in it
@@ -161,7 +209,7 @@ fn no_extreme_value_of_any_number_of_the_configuration_panics_check_or_run() {
     assert!(keys.len() > 80, "{} numeric keys", keys.len());
     let extremes = ["0", "-1", "1e20", "1e300", "nan", "inf"];
     let mut refused = 0;
-    let mut ran = Vec::new();
+    let mut accepted: BTreeMap<&str, Vec<Case>> = BTreeMap::new();
     for (table, key, at, array) in &keys {
         for x in extremes {
             // WHEN one of them is set to an extreme (every element of an array)
@@ -171,7 +219,7 @@ fn no_extreme_value_of_any_number_of_the_configuration_panics_check_or_run() {
             } else {
                 x.to_owned()
             };
-            let text = with_value(default, *at, key, &value);
+            let text = with_values(default, &[(*at, key.clone(), value.clone())]);
             let name = format!("c{at}-{x}.toml");
             std::fs::write(sb.path(&name), &text).unwrap();
             let check = sb.run(&["config", "check", &name], WATCHDOG);
@@ -180,50 +228,41 @@ fn no_extreme_value_of_any_number_of_the_configuration_panics_check_or_run() {
             // THEN `config check` either refuses it, exit 2 naming the key,
             match check.status.code() {
                 Some(2) => {
+                    let section = table.rsplit('.').next().unwrap_or(table);
                     let named = err.contains(&full_key)
                         || err.contains(&format!("{key} = {value}"))
-                        || err.contains(&format!("{}.{key}", table.rsplit('.').next().unwrap()));
+                        || err.contains(&format!("{section}.{key}"));
                     assert!(named, "{full_key} = {value}: refused without naming it: {err}");
                     refused += 1;
-                    continue;
                 }
-                Some(0) => {}
+                Some(0) => accepted
+                    .entry(x)
+                    .or_default()
+                    .push((*at, full_key, key.clone(), value)),
                 other => panic!("{full_key} = {value}: config check exited {other:?}: {err}"),
             }
-            // OR a run with it stops cleanly (a long one on SIGINT).
-            let output = format!("r{at}-{x}.mcap");
-            let mut run = sb.spawn_captured(&["run", "--config", &name, "--output", &output]);
-            let started = Instant::now();
-            while started.elapsed() < Duration::from_secs(4) && run.try_wait().unwrap().is_none() {
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            if run.try_wait().unwrap().is_none() {
-                signal(&run, libc::SIGINT);
-            }
-            let out = wait_output(run, WATCHDOG);
-            let err = stderr(&out);
-            assert!(
-                out.status.code().is_some() && !err.contains("panicked"),
-                "{full_key} = {value}: run ended {:?}: {err}",
-                out.status
-            );
-            assert!(
-                matches!(out.status.code(), Some(0 | 2)),
-                "{full_key} = {value}: run exited {:?}: {err}",
-                out.status
-            );
-            if out.status.code() == Some(2) {
-                assert!(err.contains(&full_key), "{full_key} = {value}: {err}");
-            }
-            ran.push(format!("{full_key} = {value}"));
+        }
+    }
+    // OR a run with it stops cleanly (a long one on SIGINT). What `config check` accepts is
+    // run together, per extreme (values that clash, apart); the run's length, which would hide
+    // the others, on its own.
+    let mut runs = 0;
+    let total: usize = accepted.values().map(Vec::len).sum();
+    for cases in accepted.values() {
+        let (alone, together): (Vec<Case>, Vec<Case>) = cases
+            .iter()
+            .cloned()
+            .partition(|(_, full, ..)| full == "reader.synthetic.duration_s");
+        run_cases(&sb, default, &together, &mut runs);
+        for case in alone {
+            run_cases(&sb, default, std::slice::from_ref(&case), &mut runs);
         }
     }
     eprintln!(
-        "{} numeric keys × {} extremes: {refused} refused by config check, {} ran and stopped \
-         cleanly",
+        "{} numeric keys × {} extremes: {refused} refused by config check naming the key, \
+         {total} accepted and run ({runs} runs), each stopped cleanly",
         keys.len(),
         extremes.len(),
-        ran.len()
     );
 }
 
