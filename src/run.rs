@@ -140,7 +140,10 @@ pub fn run(mut cfg: FileConfig, summary_json: Option<&Path>) -> Result<Summary> 
     let unwritten = after.is_none() || after == before;
     if unwritten {
         let kept = if after.is_some() {
-            format!(": {} is an older file, left as it was", first_file.display())
+            format!(
+                ": {} is an older file, left as it was",
+                first_file.display()
+            )
         } else {
             String::new()
         };
@@ -384,20 +387,56 @@ fn validate_before_start(cfg: &FileConfig) -> Result<()> {
 fn check_waits(cfg: &FileConfig) -> Result<(), shared::config::ConfigError> {
     use shared::config::{in_range, seconds, ConfigError, MAX_SECONDS};
     let (wait, period) = ("0 to 86400 seconds", "0.01 to 3600 seconds");
-    seconds("reader.wait_timeout_s", cfg.reader.wait_timeout_s, 0.0, 86_400.0, wait)?;
-    seconds("fuser.wait_timeout_s", cfg.fuser.wait_timeout_s, 0.0, 86_400.0, wait)?;
+    seconds(
+        "reader.wait_timeout_s",
+        cfg.reader.wait_timeout_s,
+        0.0,
+        86_400.0,
+        wait,
+    )?;
+    seconds(
+        "fuser.wait_timeout_s",
+        cfg.fuser.wait_timeout_s,
+        0.0,
+        86_400.0,
+        wait,
+    )?;
     let reader_period = cfg.reader.health_period_s;
-    seconds("reader.health_period_s", reader_period, 0.01, 3600.0, period)?;
-    seconds("fuser.health_period_s", cfg.fuser.health_period_s, 0.01, 3600.0, period)?;
+    seconds(
+        "reader.health_period_s",
+        reader_period,
+        0.01,
+        3600.0,
+        period,
+    )?;
+    seconds(
+        "fuser.health_period_s",
+        cfg.fuser.health_period_s,
+        0.01,
+        3600.0,
+        period,
+    )?;
     let m = &cfg.reader.mavlink;
     if let Some(d) = m.duration_s {
-        seconds("reader.mavlink.duration_s", d, 0.0, MAX_SECONDS, "0 to 31622400 s (a year)")?;
+        seconds(
+            "reader.mavlink.duration_s",
+            d,
+            0.0,
+            MAX_SECONDS,
+            "0 to 31622400 s (a year)",
+        )?;
     }
     if let Some(hz) = m.rate_hz {
         in_range("reader.mavlink.rate_hz", hz, 1.0, 10_000.0, "1 to 10000 Hz")?;
     }
     let timeout = m.response_timeout_s;
-    seconds("reader.mavlink.response_timeout_s", timeout, 0.01, 60.0, "0.01 to 60 s")?;
+    seconds(
+        "reader.mavlink.response_timeout_s",
+        timeout,
+        0.01,
+        60.0,
+        "0.01 to 60 s",
+    )?;
     if m.system_id == 0 {
         return Err(ConfigError::OutOfRange {
             key: "reader.mavlink.system_id",

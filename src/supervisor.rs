@@ -201,8 +201,12 @@ impl Outcome {
 
     /// Services that were given up, or whose last process did not end well.
     pub fn failed(&self) -> Vec<String> {
+        // A permanent error is the whole story: the others were stopped because of it (and
+        // one stopped while starting up may say so with its own status).
+        let permanent = self.permanent_exit().is_some();
         self.services
             .iter()
+            .filter(|s| !permanent || s.permanent_exit.is_some())
             .filter_map(|s| {
                 if let Some(code) = s.permanent_exit {
                     Some(format!(

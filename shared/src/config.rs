@@ -211,7 +211,14 @@ mod tests {
 
     #[test]
     fn a_number_out_of_range_is_refused_by_key_and_none_panics_as_a_duration() {
-        for bad in [f64::NAN, f64::INFINITY, -1.0, 1e20, 1e300, f64::NEG_INFINITY] {
+        for bad in [
+            f64::NAN,
+            f64::INFINITY,
+            -1.0,
+            1e20,
+            1e300,
+            f64::NEG_INFINITY,
+        ] {
             let err = seconds("x.wait_s", bad, 0.0, 60.0, "0–60 s").unwrap_err();
             assert!(err.to_string().contains("x.wait_s"), "{err}");
             assert!(duration_s(bad) <= std::time::Duration::from_secs_f64(MAX_SECONDS));

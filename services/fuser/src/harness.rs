@@ -437,19 +437,26 @@ mod tests {
         for mut f in filters(2.0) {
             let attitudes: Vec<_> = (0..500u64)
                 .map(|k| {
-                    let t = if k == 200 { i64::MAX as u64 } else { k * PERIOD_NS };
+                    let t = if k == 200 {
+                        i64::MAX as u64
+                    } else {
+                        k * PERIOD_NS
+                    };
                     f.step(&turning(k, t))
                 })
                 .collect();
             let name = f.name();
             assert_ne!(attitudes[200].status & AttitudeStatus::RESET, 0, "{name}");
             assert_ne!(attitudes[201].status & AttitudeStatus::RESET, 0, "{name}");
-            assert!(attitudes[202..]
-                .iter()
-                .all(|a| a.status & (AttitudeStatus::TIME_NOT_ADVANCING | AttitudeStatus::RESET)
-                    == 0));
+            assert!(attitudes[202..].iter().all(|a| a.status
+                & (AttitudeStatus::TIME_NOT_ADVANCING | AttitudeStatus::RESET)
+                == 0));
             assert_eq!(f.counters().time_jumps, 2, "{name}");
-            assert_eq!((f.counters().resets, f.counters().sessions), (0, 0), "{name}");
+            assert_eq!(
+                (f.counters().resets, f.counters().sessions),
+                (0, 0),
+                "{name}"
+            );
             // Each of the two restarts was predicted over one period: the turn is all there.
             let truth = 499.0 * PERIOD_NS as f64 * 1e-9 * YAW_RATE_RADPS;
             let turned = yaw_turned(&attitudes);
@@ -473,7 +480,12 @@ mod tests {
             // A clock restarting from zero (an autopilot that rebooted, seq going on).
             let after = f.step(&tilted(300, 0));
             assert_ne!(after.status & AttitudeStatus::RESET, 0, "{}", f.name());
-            assert_eq!(after.status & AttitudeStatus::INITIALISED, 0, "{}", f.name());
+            assert_eq!(
+                after.status & AttitudeStatus::INITIALISED,
+                0,
+                "{}",
+                f.name()
+            );
             let moved = shared::frames::inclination_between(before.q, after.q);
             assert!(moved < 1e-3, "{}: moved {moved} rad", f.name());
             assert!((after.rpy_rad[0].abs() - roll).abs() < 0.05, "{}", f.name());

@@ -716,7 +716,8 @@ impl Logger {
             (index, self.cfg.part_path(index))
         } else {
             // The first number no file uses: an earlier session's resumed file stays.
-            let (n, path) = split::free_continuation_path(&self.cfg.output, "resumed", p.resumes + 1);
+            let (n, path) =
+                split::free_continuation_path(&self.cfg.output, "resumed", p.resumes + 1);
             resumed_n = n;
             (0, path)
         };
