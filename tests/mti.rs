@@ -204,7 +204,8 @@ fn a_missing_port_is_a_clear_error() {
         ],
         Duration::from_secs(30),
     );
-    assert_eq!(out.status.code(), Some(1));
+    // Exit 5: an input no retry can fix (a supervisor does not restart it).
+    assert_eq!(out.status.code(), Some(i32::from(shared::exit::INPUT)));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("serial port /nonexistent/ttyUSB9 does not exist"),
