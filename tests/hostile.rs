@@ -107,6 +107,25 @@ fn one_device_time_from_the_far_future_is_a_new_time_base_not_a_frozen_filter() 
     );
     assert!(bad_rmse < good_rmse + 0.05, "{bad_rmse} vs {good_rmse}");
     assert!(bad_max < good_max + 0.5, "{bad_max} vs {good_max}");
+
+    // AND live, replayed through the three processes, the fuser logs the jumps, counts them in
+    // its /diagnostics and the run summary says so.
+    assert_success(&sb.run(&["import", "csv", "bad.csv", "-o", "in.mcap"], WATCHDOG));
+    let args = ["run", "--source", "replay:in.mcap", "--speed", "max"];
+    let (out, live) = sb.run_recording(&args, "live.mcap", WATCHDOG);
+    assert!(
+        stderr(&out).contains("device time jumped"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(stdout(&out).contains("time jumps 2"), "{}", stdout(&out));
+    let fuser_final = live
+        .health
+        .iter()
+        .rev()
+        .find(|h| h.role == shared::ProcessRole::Fuser as u32 && h.final_report == 1)
+        .expect("the fuser's final report");
+    assert_eq!(fuser_final.time_jumps, 2);
 }
 
 /// Every numeric key of `config default` (set, or shown commented out), with the line that sets
