@@ -385,7 +385,9 @@ impl Supervisor {
     }
 
     /// Supervises until the source ends, a signal asks to stop (`stop_requested` returning true
-    /// after waiting up to the given time), or — when `give_up_ends` — a service is given up.
+    /// after waiting up to the given time), a service exits with a permanent error
+    /// ([`shared::exit::USAGE`], [`shared::exit::INPUT`]), or — when `give_up_ends` — a
+    /// service is given up.
     /// Then stops everything in order.
     pub fn supervise(
         &mut self,
@@ -406,7 +408,12 @@ impl Supervisor {
                     let how = describe(&status);
                     tracing::error!("{} {how}", s.spec.name);
                     s.report.failures.push(how);
-                    if !self.schedule_restart(i, &status, now) && give_up_ends {
+                    // A permanent error ends `launch` too: it would end every restart the
+                    // same way, and without it the pipeline does nothing (exit 5 or 2 tells
+                    // systemd not to start it again either).
+                    let restarted = self.schedule_restart(i, &status, now);
+                    let permanent = self.services[i].report.permanent_exit.is_some();
+                    if !restarted && (give_up_ends || permanent) {
                         break 'session;
                     }
                 }

@@ -296,7 +296,7 @@ fn no_extreme_value_of_any_number_of_the_configuration_panics_check_or_run() {
     );
 }
 
-/// `attitude run` with `args`, which must end by itself well before the restart budget (10
+/// `attitude run` (or `launch`) with `args`, which must end by itself well before the restart budget (10
 /// restarts over about a minute) could be spent.
 fn run_quickly(sb: &Sandbox, args: &[&str]) -> (Output, Duration) {
     let started = Instant::now();
@@ -342,6 +342,20 @@ fn an_input_no_retry_can_fix_stops_the_run_at_once_with_its_own_exit_code_and_no
             took.as_secs_f64()
         );
     }
+
+    // AND `launch` stops at once too, exit 5, rather than run a pipeline without its source.
+    let (out, took) = run_quickly(
+        &sb,
+        &[
+            "launch",
+            "--source",
+            "replay:garbage.mcap",
+            "--output",
+            "l.mcap",
+        ],
+    );
+    assert_eq!(out.status.code(), Some(5), "{}", stderr(&out));
+    assert!(took < Duration::from_secs(10), "launch took {took:?}");
 
     // AND a replay at full speed that does record over the existing file does not say that
     // nothing was recorded.
