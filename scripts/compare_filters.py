@@ -210,6 +210,9 @@ def score(rec, est):
     q = est.q
     finite_est = np.all(np.isfinite(q), axis=1)
     has_truth = np.all(np.isfinite(rec.q_true), axis=1)
+    if rec.scored is not None:
+        # The data set's own metric leaves some rows out (BROAD: `movement` = 0).
+        has_truth &= rec.scored
     use = has_truth & finite_est
     out = {"nan": int(np.count_nonzero(~finite_est)),
            "truth_samples": int(np.count_nonzero(has_truth))}
@@ -218,7 +221,12 @@ def score(rec, est):
         out["incl_rmse_deg"] = rms(inc)
         out["incl_max_deg"] = float(np.max(inc))
     if est.uses_mag and np.any(use):
-        out["heading_rmse_deg"] = rms(heading_error_deg(rec.q_true[use], q[use]))
+        h = heading_error_deg(rec.q_true[use], q[use])
+        if rec.scored is not None:
+            # BROAD scores heading after removing one constant offset (the circular mean).
+            r = np.radians(h)
+            h = wrap_deg(np.degrees(r - np.arctan2(np.mean(np.sin(r)), np.mean(np.cos(r)))))
+        out["heading_rmse_deg"] = rms(h)
     if est.bias_radps is not None and rec.bias_true is not None:
         out["bias_err_dps"] = bias_error_dps(est.bias_radps, rec.bias_true)
         out["bias_approx"] = rec.bias_approx
@@ -243,6 +251,7 @@ class Recording:
     bias_approx: bool = False
     rate_hz: float = 0.0
     scenario: str = ""
+    scored: "np.ndarray | None" = None  # rows the data set's metric scores (`movement` = 1)
 
     @property
     def n(self) -> int:
@@ -290,9 +299,10 @@ def read_csv(path: Path, group: str, rate_hz=None, scenario="") -> Recording:
         bias, approx = np.array(APPROX_BIAS_RADPS[path.name]), True
     if not rate_hz:
         rate_hz = 1.0 / float(np.median(np.diff(t)))
+    scored = data[:, col["movement"]] == 1 if "movement" in col else None
     return Recording(name=path.name, path=path, group=group, t_s=t, gyr=gyr, acc=acc, mag=mag,
                      q_true=q, bias_true=bias, bias_approx=approx, rate_hz=float(rate_hz),
-                     scenario=scenario)
+                     scenario=scenario, scored=scored)
 
 
 def manifest_entries(directory: Path):
@@ -854,7 +864,7 @@ def parse_args(argv):
                          "(default: ../shared beside the checkout)")
     ap.add_argument("--synthetic", type=Path, action="append", default=[],
                     help="a synthetic set: a directory of CSVs (with manifest.json if present)")
-    ap.add_argument("--no-shared", action="store_true", help="skip the shared flight")
+    ap.add_argument("--no-shared", action="store_true", help="skip the shared data (the EuRoC flight and the BROAD trials)")
     ap.add_argument("--binary", type=Path, default=target_dir() / "release" / "attitude",
                     help="the attitude binary (default: $CARGO_TARGET_DIR/release/attitude)")
     ap.add_argument("--filters", default="auto",
@@ -898,6 +908,8 @@ def main(argv):
         shared = sorted((args.shared / "data").glob("*.csv"))
         for f in shared:
             recs.append(read_csv(f, "EuRoC" if f.name.lower().startswith("euroc") else "shared"))
+        for f in sorted((args.shared / "data" / "broad").glob("*.csv")):
+            recs.append(read_csv(f, "BROAD"))
     for d in args.synthetic:
         recs += load_inputs([d], "synthetic")
     recs += load_inputs(args.inputs, "other")

@@ -614,9 +614,10 @@ impl Keel {
     /// part of the bias that tilts the estimate.
     fn horizontal_bias_var(&self) -> f64 {
         let r = self.state.q.to_rotation_matrix().into_inner();
-        let p_bb = self.state.p.fixed_view::<3, 3>(BIAS, BIAS);
-        let world = r * p_bb * r.transpose();
-        0.5 * (world[(0, 0)] + world[(1, 1)])
+        let p_bb = self.state.p.fixed_view::<3, 3>(BIAS, BIAS).into_owned();
+        // The first two diagonal entries of R·P·Rᵀ, without the rest of it.
+        let (x, y) = (r.row(0).transpose(), r.row(1).transpose());
+        0.5 * (x.dot(&(p_bb * x)) + y.dot(&(p_bb * y)))
     }
 
     /// The time-constant level for the next sample: the time constant of the complementary
