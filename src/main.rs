@@ -96,17 +96,20 @@ enum Command {
         #[command(flatten)]
         services: ServiceArgs,
     },
-    /// Write systemd units for the three services (and attitude.target to start them).
+    /// Write systemd units for every service the configuration runs (and attitude.target).
     ///
-    /// One unit per service, all as one user, Restart=on-failure (not after exit 2, a bad
-    /// configuration), iceoryx2's files in a private runtime directory (/run/NAME, 0700), and
+    /// One unit per service (logger, fuser, imu-reader; mavlink and bridge when configured), all
+    /// as one user, Restart=on-failure (not after exit 2, a bad configuration), iceoryx2's files
+    /// in a private runtime directory (/run/NAME, 0700), each sandboxed to what it needs (its
+    /// serial port, the network only for mavlink, the bridge and a MAVLink source on UDP/TCP),
     /// real-time scheduling allowed for the reader and the fuser. Then:
     /// `systemctl daemon-reload && systemctl enable --now attitude.target`.
     InstallUnits {
         /// Where to write the units.
         #[arg(long, value_name = "DIR", default_value = "/etc/systemd/system")]
         dir: PathBuf,
-        /// The configuration file the services read (absolute).
+        /// The configuration file the services read (absolute; it must exist: the units
+        /// follow it).
         #[arg(
             long = "unit-config",
             value_name = "FILE",
@@ -620,6 +623,14 @@ fn execute(
                 Some(b) => b,
                 None => std::env::current_exe().context("cannot find this executable")?,
             };
+            // The units follow the configuration: which services run, their devices, network
+            // and output directory.
+            let unit_cfg = config::FileConfig::load(Some(&unit_config)).with_context(|| {
+                format!(
+                    "the units are made for the configuration they run: --unit-config {}",
+                    unit_config.display()
+                )
+            })?;
             let opts = attitude::units::UnitOptions {
                 binary,
                 config: unit_config,
@@ -627,6 +638,7 @@ fn execute(
                 group,
                 runtime_directory,
                 realtime: !no_realtime,
+                needs: attitude::units::Needs::of(&unit_cfg),
             };
             for path in attitude::units::install(&dir, &opts, force)? {
                 println!("wrote {}", path.display());

@@ -103,7 +103,8 @@ pub struct ProcessStatus {
     pub filter_flags: Vec<&'static str>,
     /// Filter resets and rejected inputs, totals (fuser).
     pub resets: Option<u64>,
-    /// Inputs rejected, total.
+    /// Inputs rejected, total (fuser; reader: IMU messages of a MAVLink sender that is not the
+    /// autopilot).
     pub rejected: Option<u64>,
 }
 
@@ -311,6 +312,10 @@ fn fill_from_reports(row: &mut ProcessStatus, r: &Reports) {
             problems.join(",")
         });
         row.resets = Some(h.resets);
+        row.rejected = Some(h.rejected);
+    }
+    if is_reader {
+        // The reader's rejected inputs: a MAVLink stranger's IMU messages.
         row.rejected = Some(h.rejected);
     }
 }

@@ -287,6 +287,9 @@ pub struct SummaryBuilder {
     mavlink_p50_ns: Vec<u64>,
     mavlink_p99_ns: Vec<u64>,
     mavlink_max_ns: u64,
+    /// Attitudes flagged `REJECTED_INPUT`: the fuser's rejections where no fuser reported
+    /// (a recording made by the offline `fuse`).
+    attitudes_rejected: u64,
 }
 
 impl Default for SummaryBuilder {
@@ -303,6 +306,7 @@ impl Default for SummaryBuilder {
             mavlink_p50_ns: Vec::new(),
             mavlink_p99_ns: Vec::new(),
             mavlink_max_ns: 0,
+            attitudes_rejected: 0,
         }
     }
 }
@@ -315,6 +319,8 @@ impl SummaryBuilder {
         }
         for a in &batch.attitudes {
             self.attitude.observe(a.seq);
+            self.attitudes_rejected +=
+                u64::from(a.status & shared::AttitudeStatus::REJECTED_INPUT != 0);
             self.latency
                 .push(a.t_host_publish_ns.saturating_sub(a.t_host_read_ns));
         }
@@ -369,7 +375,10 @@ impl SummaryBuilder {
             samples_read: reader.map(|h| h.samples_out),
             samples_fused: fuser.map(|h| h.samples_out),
             fuser_input_gaps: fuser.map(|h| h.gaps),
-            fuser_rejected: fuser.map(|h| h.rejected),
+            // Without a fuser's report (offline `fuse` wrote the file) the attitudes say it.
+            fuser_rejected: fuser.map(|h| h.rejected).or_else(|| {
+                (self.attitude.received() > 0).then_some(self.attitudes_rejected)
+            }),
             imu_logged: StreamGaps::of(&self.imu),
             attitude_logged: StreamGaps::of(&self.attitude),
             latency: Latency {

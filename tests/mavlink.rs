@@ -21,9 +21,9 @@ use std::time::Duration;
 
 /// Set to `1` to fail, rather than skip, when pymavlink cannot be set up.
 const REQUIRE_PYMAVLINK: &str = "ATTITUDE_REQUIRE_PYMAVLINK";
-const WATCHDOG: Duration = Duration::from_secs(180);
+pub(crate) const WATCHDOG: Duration = Duration::from_secs(180);
 
-fn python_dir() -> PathBuf {
+pub(crate) fn python_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python")
 }
 
@@ -91,7 +91,7 @@ fn set_up_venv() -> Result<PathBuf, String> {
 }
 
 /// pymavlink's interpreter, or `None` after one line saying `test` is skipped.
-fn pymavlink_or_skip(test: &str) -> Option<&'static Path> {
+pub(crate) fn pymavlink_or_skip(test: &str) -> Option<&'static Path> {
     static PYTHON: OnceLock<Result<PathBuf, String>> = OnceLock::new();
     match PYTHON.get_or_init(set_up_venv) {
         Ok(python) => Some(python),
@@ -136,7 +136,7 @@ fn heard(listener: Child, out: &Path) -> Value {
     serde_json::from_str(&fs::read_to_string(out).expect("the listener's JSON")).unwrap()
 }
 
-fn of_type<'a>(heard: &'a Value, kind: &str) -> Vec<&'a Value> {
+pub(crate) fn of_type<'a>(heard: &'a Value, kind: &str) -> Vec<&'a Value> {
     heard["messages"]
         .as_array()
         .unwrap()
@@ -145,7 +145,7 @@ fn of_type<'a>(heard: &'a Value, kind: &str) -> Vec<&'a Value> {
         .collect()
 }
 
-fn num(v: &Value) -> f64 {
+pub(crate) fn num(v: &Value) -> f64 {
     v.as_f64().unwrap_or_else(|| panic!("{v} is not a number"))
 }
 
@@ -159,7 +159,7 @@ fn mavlink_health(health: &[Health]) -> Health {
 }
 
 /// A free UDP port on loopback (for a `udpin:` the test starts).
-fn free_udp_port() -> u16 {
+pub(crate) fn free_udp_port() -> u16 {
     let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     s.local_addr().unwrap().port()
 }
@@ -280,7 +280,7 @@ fn at_the_default_rate_a_1_khz_pipeline_sends_50_attitudes_a_second() {
 
 /// Writes a CSV of `n` samples at 200 Hz with a constant specific force (body FLU) and no
 /// rotation: an IMU held still at one attitude.
-fn still_imu_csv(path: &Path, acc_flu: [f64; 3], n: usize) {
+pub(crate) fn still_imu_csv(path: &Path, acc_flu: [f64; 3], n: usize) {
     let mut text = String::from("t_ns,acc_x,acc_y,acc_z,gyr_x,gyr_y,gyr_z\n");
     for i in 0..n {
         let t = 1_000_000_000 + i as u64 * 5_000_000;

@@ -384,8 +384,19 @@ fn install_units_writes_units_systemd_accepts() {
     let sb = Sandbox::new("units");
     let dir = sb.path("units");
     let dir_arg = dir.to_string_lossy().into_owned();
+    let config = sb.path("vehicle.toml");
+    std::fs::write(&config, "").unwrap();
+    let config_arg = config.to_string_lossy().into_owned();
     let out = sb.run(
-        &["install-units", "--dir", &dir_arg, "--user", "root"],
+        &[
+            "install-units",
+            "--dir",
+            &dir_arg,
+            "--unit-config",
+            &config_arg,
+            "--user",
+            "root",
+        ],
         STOP,
     );
     assert!(out.status.success(), "{}", stderr_of(&out));
@@ -412,11 +423,31 @@ fn install_units_writes_units_systemd_accepts() {
     }
     // A second install with other options does not silently replace the first.
     let out = sb.run(
-        &["install-units", "--dir", &dir_arg, "--user", "nobody"],
+        &[
+            "install-units",
+            "--dir",
+            &dir_arg,
+            "--unit-config",
+            &config_arg,
+            "--user",
+            "nobody",
+        ],
         STOP,
     );
     assert!(!out.status.success());
     assert!(stderr_of(&out).contains("--force"), "{}", stderr_of(&out));
+    // The units follow a configuration: one that is not there is refused (exit 2).
+    let out = sb.run(
+        &[
+            "install-units",
+            "--dir",
+            &dir_arg,
+            "--unit-config",
+            "/nonexistent/vehicle.toml",
+        ],
+        STOP,
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", stderr_of(&out));
 }
 
 #[test]

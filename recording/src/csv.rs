@@ -116,7 +116,7 @@ pub struct CsvData {
 
 /// Reads `path`; see the module docs for the columns.
 pub fn read_csv(path: &Path) -> Result<CsvData, CsvError> {
-    let file = File::open(path).map_err(|source| CsvError::Io {
+    let file = crate::input::open_input(path).map_err(|source| CsvError::Io {
         op: "open",
         path: path.to_owned(),
         source,
@@ -139,7 +139,7 @@ pub fn read_csv_from<R: Read>(input: R, path: &Path) -> Result<CsvData, CsvError
 /// rows go to `sink`, in order, so the memory does not grow with the file; `Break` stops.
 /// Returns the rows read.
 pub fn visit_csv(path: &Path, rows: usize, sink: CsvSink<'_>) -> Result<u64, CsvError> {
-    let file = File::open(path).map_err(|source| CsvError::Io {
+    let file = crate::input::open_input(path).map_err(|source| CsvError::Io {
         op: "open",
         path: path.to_owned(),
         source,
@@ -207,6 +207,32 @@ pub fn visit_csv_from<R: Read>(
     Ok(index)
 }
 
+/// Most header columns an error lists, and most characters of each: a header of a megabyte
+/// (a binary file read as CSV, a runaway line) is named, not echoed.
+const LISTED_COLUMNS: usize = 32;
+const LISTED_NAME_CHARS: usize = 40;
+
+/// The header's columns for an error message, bounded (see [`LISTED_COLUMNS`]).
+fn header_listing(header: &csv::StringRecord) -> String {
+    let mut names: Vec<String> = header
+        .iter()
+        .take(LISTED_COLUMNS)
+        .map(|h| {
+            let chars = h.chars().count();
+            if chars > LISTED_NAME_CHARS {
+                let cut: String = h.chars().take(LISTED_NAME_CHARS).collect();
+                format!("`{cut}…` ({chars} characters)")
+            } else {
+                format!("`{h}`")
+            }
+        })
+        .collect();
+    if header.len() > LISTED_COLUMNS {
+        names.push(format!("and {} more", header.len() - LISTED_COLUMNS));
+    }
+    names.join(", ")
+}
+
 /// Column indexes of one header.
 #[derive(Debug)]
 struct Columns {
@@ -251,13 +277,7 @@ impl Columns {
             by_name.entry(name.to_ascii_lowercase()).or_insert(i);
         }
         let one = |name: &str| by_name.get(name).copied();
-        let found = || {
-            header
-                .iter()
-                .map(|h| format!("`{h}`"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
+        let found = || header_listing(header);
         let missing = |column: String, meaning: &'static str| CsvError::MissingColumn {
             path: path.to_owned(),
             column,
@@ -893,6 +913,17 @@ mod tests {
     }
 
     const HEADER: &str = "t_s,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z";
+
+    #[test]
+    fn a_megabyte_header_is_named_in_the_error_not_echoed() {
+        let long = "x".repeat(1 << 20);
+        let many: Vec<String> = (0..5000).map(|i| format!("c{i}")).collect();
+        for header in [long, many.join(",")] {
+            let err = read(&format!("{header}\n1,2\n")).unwrap_err().to_string();
+            assert!(err.len() < 2000, "{} bytes: {}", err.len(), &err[..200]);
+            assert!(err.contains("no column"), "{err}");
+        }
+    }
 
     #[test]
     fn columns_are_found_by_name_in_any_order_and_others_are_ignored() {

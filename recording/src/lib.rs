@@ -20,12 +20,13 @@
 //! Modules: [`schemas`] (schema texts), [`cdr`] (encoding and decoding), [`estimate`] (attitudes recorded
 //! without the filter's internal state), [`writer`] (the
 //! [`Recorder`]), [`reader`] ([`read_recording`]), [`csv`] (samples and attitudes as CSV),
-//! [`split`] (recordings in parts), [`stream`] (iterating in bounded memory), [`offline_writer`] (the faster writer of
+//! [`split`] (recordings in parts), [`input`] (inputs that are regular files only), [`stream`] (iterating in bounded memory), [`offline_writer`] (the faster writer of
 //! [`write_session`], for offline tools).
 
 pub mod cdr;
 pub mod csv;
 pub mod estimate;
+pub mod input;
 pub mod offline_writer;
 pub mod reader;
 pub mod schemas;

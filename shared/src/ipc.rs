@@ -675,6 +675,30 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Outbox<T> {
         Ok(delivered)
     }
 
+    /// Sends every value of `values` in order and wakes the subscribers once: a burst of
+    /// samples (a replay at full speed) costs one wake-up instead of one per sample. Returns
+    /// the subscribers the last one reached.
+    pub fn publish_all(&self, values: &[T]) -> Result<usize, IpcError> {
+        if values.is_empty() {
+            return Ok(0);
+        }
+        let held = self.waits.then(SignalsHeld::new);
+        let mut delivered = 0;
+        for value in values {
+            delivered = self
+                .publisher
+                .send_copy(*value)
+                .map_err(|e| IpcError::Transfer {
+                    op: "send",
+                    service: self.name.clone(),
+                    source: boxed(e),
+                })?;
+        }
+        drop(held);
+        self.notify()?;
+        Ok(delivered)
+    }
+
     /// Wakes the listeners without sending (e.g. after a batch).
     pub fn notify(&self) -> Result<(), IpcError> {
         self.notifier

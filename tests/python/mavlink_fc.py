@@ -3,7 +3,7 @@
 pipeline's `mavlink:udpin:…` source, and answers its interval commands as PX4 does.
 
     mavlink_fc.py --to PORT --csv FILE --rate 200 --out SENT.json [--drop N]
-                  [--listen-out OUT.json]
+                  [--reboot-at S] [--boot-pause S]
 
 Sends a HEARTBEAT (a PX4 quadrotor, system 1 component 1) every 0.1 s until the reader asks
 for a rate (MAV_CMD_SET_MESSAGE_INTERVAL), acknowledges it, answers
@@ -11,6 +11,12 @@ MAV_CMD_GET_MESSAGE_INTERVAL with MESSAGE_INTERVAL, then sends one HIGHRES_IMU p
 `--rate` (FLU/ENU rows converted to FRD), with a HEARTBEAT every second. Row `--drop` is
 encoded (it takes its sequence number) but never sent: a message lost on the way. Writes what
 it sent (the float32 values exactly as packed) and the commands it was given as JSON.
+
+`--reboot-at S`: S seconds into the stream the flight controller reboots as a real one does:
+silent for `--boot-pause` s (the rows of that time are not sent: the vehicle moves on
+unmeasured), then from a new UDP port, its sequence numbers from 0 and `time_usec` from the
+reboot (its time since boot), streaming at once (as PX4 does on an onboard link) and
+answering commands again. Each sent row says which boot (`boot` 0 or 1) it came from.
 """
 import argparse, csv, json, socket, struct, sys, time
 
@@ -37,13 +43,19 @@ def main():
     ap.add_argument("--out", required=True)
     ap.add_argument("--drop", type=int, default=-1)
     ap.add_argument("--timeout", type=float, default=60.0)
+    ap.add_argument("--reboot-at", type=float, default=-1.0)
+    ap.add_argument("--boot-pause", type=float, default=0.5)
     a = ap.parse_args()
 
     rows = list(csv.DictReader(open(a.csv)))
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    sock.setblocking(False)
-    mav = mavlink.MAVLink(Out(sock, ("127.0.0.1", a.to)), srcSystem=1, srcComponent=1)
+
+    def power_on():
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        s.setblocking(False)
+        return s, mavlink.MAVLink(Out(s, ("127.0.0.1", a.to)), srcSystem=1, srcComponent=1)
+
+    sock, mav = power_on()
     parser = mavlink.MAVLink(None)
     parser.robust_parsing = True
     commands, heard_from = [], set()
@@ -58,7 +70,7 @@ def main():
         while True:
             try:
                 data = sock.recv(65536)
-            except BlockingIOError:
+            except (BlockingIOError, ConnectionRefusedError):
                 return asked
             for m in parser.parse_buffer(data) or []:
                 heard_from.add((m.get_srcSystem(), m.get_srcComponent(), m.get_type()))
@@ -82,16 +94,31 @@ def main():
     sent, period = [], 1.0 / a.rate
     t0 = time.monotonic()
     next_heartbeat = t0 + 1.0
+    reboot_row = int(round(a.reboot_at * a.rate)) if a.reboot_at >= 0 else -1
+    boot_row = int(round((a.reboot_at + a.boot_pause) * a.rate))
+    boot = 0
     for i, r in enumerate(rows):
+        if i == reboot_row:
+            sock.close()
+        if reboot_row >= 0 and reboot_row <= i < boot_row:
+            continue
         due = t0 + i * period
         now = time.monotonic()
         if due > now:
             time.sleep(due - now)
+        if i == boot_row and reboot_row >= 0:
+            sock, mav = power_on()
+            boot = 1
+            heartbeat()
+            next_heartbeat = time.monotonic() + 1.0
         serve()
         if time.monotonic() >= next_heartbeat:
             heartbeat()
             next_heartbeat += 1.0
         t_ns = int(r["t_ns"])
+        if boot == 1:
+            # Time since the reboot, from the row's own time: the vehicle's clock started then.
+            t_ns = t_ns - int(rows[reboot_row]["t_ns"])
         acc = [f32(float(r["acc_x"])), f32(-float(r["acc_y"])), f32(-float(r["acc_z"]))]
         gyr = [f32(float(r["gyr_x"])), f32(-float(r["gyr_y"])), f32(-float(r["gyr_z"]))]
         msg = mavlink.MAVLink_highres_imu_message(
@@ -102,7 +129,7 @@ def main():
         if i == a.drop:
             continue
         sock.sendto(buf, ("127.0.0.1", a.to))
-        sent.append({"row": i, "time_usec": t_ns // 1000, "acc": acc, "gyr": gyr})
+        sent.append({"row": i, "time_usec": t_ns // 1000, "acc": acc, "gyr": gyr, "boot": boot})
     time.sleep(0.5)
     serve()
     with open(a.out, "w") as f:

@@ -283,9 +283,22 @@ impl<'s> State<'s> {
                 self.rec.profile = h.profile;
                 self.rec.library = h.library;
             }
-            Record::Schema { header, .. } => {
-                self.schemas.insert(header.id, header.name);
-            }
+            Record::Schema { header, .. } => match self.schemas.get(&header.id) {
+                // The summary repeats the schemas the data section gave: a copy that differs
+                // is a damaged copy (the chunks were decoded with the first), not a reason to
+                // refuse a file whose data is intact.
+                Some(first) if *first != header.name => {
+                    let what = format!(
+                        "schema record {} names {:?}, but the file gave it as {first:?} before:                          this copy is ignored",
+                        header.id, header.name
+                    );
+                    self.damaged(self.record_offset, what);
+                }
+                Some(_) => {}
+                None => {
+                    self.schemas.insert(header.id, header.name);
+                }
+            },
             Record::Channel(c) => {
                 let known_channel = Channel::from_topic(&c.topic);
                 if let Some(channel) = known_channel {

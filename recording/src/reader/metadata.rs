@@ -22,7 +22,7 @@ pub fn read_metadata(path: &Path) -> Result<BTreeMap<String, BTreeMap<String, St
         path: path.to_owned(),
         source,
     };
-    let file = File::open(path).map_err(io)?;
+    let file = crate::input::open_input(path).map_err(io)?;
     let total = file.metadata().map_err(io)?.len();
     let mut magic = [0u8; 8];
     if file.read_exact_at(&mut magic, 0).is_err() || magic != *mcap::MAGIC {

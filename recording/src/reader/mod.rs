@@ -286,7 +286,7 @@ fn read(
     options: ReadOptions,
     sink: Option<BatchSink<'_>>,
 ) -> Result<Recording, ReadError> {
-    let mut file = File::open(path).map_err(io_error(path))?;
+    let mut file = crate::input::open_input(path).map_err(io_error(path))?;
     let total_bytes = file.metadata().map_err(io_error(path))?.len();
     check_magic(&mut file, path)?;
     let rec = Recording {

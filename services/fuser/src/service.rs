@@ -188,7 +188,12 @@ struct Runner {
     health: Health,
     /// Every status bit of the estimates since the last report.
     status_seen: u32,
+    /// Attitudes of this drain not yet sent: one wake-up for a burst of samples.
+    held: Vec<Attitude>,
 }
+
+/// Most attitudes sent with one wake-up (far below the subscribers' queues).
+const BURST: usize = 64;
 
 impl Runner {
     fn process(&mut self, sample: &ImuSample, out: &ipc::Outbox<Attitude>) -> Result<(), IpcError> {
@@ -202,12 +207,22 @@ impl Runner {
             );
         }
         attitude.t_host_publish_ns = monotonic_ns();
-        out.publish(attitude)?;
+        self.held.push(attitude);
+        if self.held.len() >= BURST {
+            self.flush(out)?;
+        }
         self.status_seen |= attitude.status;
         self.latency
             .record(attitude.t_host_publish_ns.saturating_sub(sample.t_host_ns));
         self.health.samples_in += 1;
         self.health.samples_out += 1;
+        Ok(())
+    }
+
+    /// Sends the attitudes held, with one wake-up.
+    fn flush(&mut self, out: &ipc::Outbox<Attitude>) -> Result<(), IpcError> {
+        out.publish_all(&self.held)?;
+        self.held.clear();
         Ok(())
     }
 
@@ -289,6 +304,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         latency: LatencyWindow::new(),
         health: Health::new(ProcessRole::Fuser),
         status_seen: 0,
+        held: Vec::with_capacity(BURST),
     });
     let waitset = ipc::waitset()?;
     let on_sample = samples_in.attach(&waitset)?.ok_or_else(|| {
@@ -309,11 +325,12 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     let mut failure: Option<IpcError> = None;
     let drain = |failure: &mut Option<IpcError>| {
         let mut r = runner.borrow_mut();
-        match samples_in.try_drain(|s| r.process(s, &attitude_out)) {
-            Ok(Ok(_)) => {}
-            Ok(Err(e)) | Err(e) => {
-                failure.get_or_insert(e);
-            }
+        let drained = match samples_in.try_drain(|s| r.process(s, &attitude_out)) {
+            Ok(Ok(_)) => Ok(()),
+            Ok(Err(e)) | Err(e) => Err(e),
+        };
+        if let Err(e) = drained.and_then(|()| r.flush(&attitude_out)) {
+            failure.get_or_insert(e);
         }
     };
     let outcome = ipc::wait_and_process(&waitset, |id| {

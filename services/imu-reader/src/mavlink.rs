@@ -8,13 +8,22 @@
 //! (`MAV_CMD_SET_MESSAGE_INTERVAL`) and reads back the interval it applied
 //! (`MAV_CMD_GET_MESSAGE_INTERVAL` → `MESSAGE_INTERVAL`), once the autopilot has been heard and
 //! the pipeline is ready to take samples.
+//!
+//! Only the configured autopilot is listened to (`attitude_mavlink::autopilot`): IMU messages of
+//! any other sender are counted (`rejected` of the reader on `/diagnostics` and in `status`) and
+//! the sender named once in the log; on `udpin` the heartbeats and commands go to the address
+//! the autopilot's valid frames come from, never to a datagram's mere sender. An autopilot that
+//! reboots starts a new session, as a restarted reader does: `seq` from 0 again, a new session
+//! record.
 
 use crate::source::{Next, Pacing, Source, SourceError};
+use attitude_mavlink::autopilot::Autopilot;
 use attitude_mavlink::codec::{Decoder, Encoder, Frame};
-use attitude_mavlink::dialect::{MavAutopilot, MavCmd, MavMessage, MavResult, MavType};
+use attitude_mavlink::dialect::{MavCmd, MavMessage, MavResult};
 use attitude_mavlink::inbound::{self, ImuMessage, ImuStream};
 use attitude_mavlink::link::{Link, LinkError};
 use attitude_mavlink::outbound::{heartbeat, HeartbeatType};
+use attitude_mavlink::peer::{PeerChoice, Prefer};
 use attitude_mavlink::url::LinkUrl;
 use serde::{Deserialize, Serialize};
 use shared::time::monotonic_ns;
@@ -63,8 +72,11 @@ pub struct MavlinkConfig {
     pub request: RequestMessage,
     /// Which IMU (`HIGHRES_IMU.id`, `RAW_IMU.id`; 0 = the first). Default 0.
     pub imu_id: u8,
-    /// Our system id (heartbeat, commands). Default 1, the vehicle's.
+    /// The vehicle's system id: the autopilot's (whose samples alone are taken) and ours
+    /// (heartbeat, commands; a companion shares its vehicle's). Default 1.
     pub system_id: u8,
+    /// The autopilot's component id. Default 1 (`MAV_COMP_ID_AUTOPILOT1`).
+    pub autopilot_component_id: u8,
     /// Our component id. Default 191 (`MAV_COMP_ID_ONBOARD_COMPUTER`).
     pub component_id: u8,
     /// How long to read, s, from the first sample request (default: until stopped; `attitude
@@ -82,6 +94,7 @@ impl Default for MavlinkConfig {
             request: RequestMessage::default(),
             imu_id: 0,
             system_id: 1,
+            autopilot_component_id: 1,
             component_id: 191,
             duration_s: None,
             response_timeout_s: 1.0,
@@ -122,10 +135,18 @@ pub struct MavlinkSource {
     decoder: Decoder,
     stream: ImuStream,
     encoder: Encoder,
-    queue: VecDeque<(ImuSample, u64)>,
+    /// Samples read and not yet given: the sample, the samples lost before it, whether it is
+    /// the first of a new boot of the autopilot.
+    queue: VecDeque<(ImuSample, u64, bool)>,
+    /// Whether the sample given last was the first of a new boot.
+    new_session: bool,
     started: bool,
     end_at: Option<Instant>,
     next_heartbeat: Instant,
+    /// Who the autopilot is, strangers, reboots.
+    autopilot: Autopilot,
+    /// A udpin link's peer: the autopilot's address.
+    peer: Option<PeerChoice>,
     /// The autopilot's system and component, once heard.
     target: Option<(u8, u8)>,
     request: Request,
@@ -152,6 +173,10 @@ impl MavlinkSource {
             }
         }
         let link = Link::open(&url)?;
+        let autopilot = Autopilot::new(cfg.system_id, cfg.autopilot_component_id);
+        let peer = link
+            .is_udp_in()
+            .then(|| PeerChoice::new(None, Prefer::Only(cfg.system_id, cfg.autopilot_component_id)));
         Ok(Self {
             cfg: cfg.clone(),
             url,
@@ -160,9 +185,12 @@ impl MavlinkSource {
             stream: ImuStream::new(cfg.imu_id),
             encoder: Encoder::new(cfg.system_id, cfg.component_id),
             queue: VecDeque::new(),
+            new_session: false,
             started: false,
             end_at: None,
             next_heartbeat: Instant::now(),
+            autopilot,
+            peer,
             target: None,
             request: Request::Idle,
             applied_interval_us: None,
@@ -185,6 +213,11 @@ impl MavlinkSource {
             .cfg
             .duration_s
             .and_then(|d| Instant::now().checked_add(Duration::from_secs_f64(d.max(0.0))));
+        self.request_rate();
+    }
+
+    /// Asks for the configured rate (again: a rebooted autopilot forgot it).
+    fn request_rate(&mut self) {
         if self.cfg.rate_hz.is_some() {
             self.request = Request::Setting {
                 tries: 0,
@@ -243,19 +276,15 @@ impl MavlinkSource {
     }
 
     fn on_frame(&mut self, frame: &Frame, t_host_ns: u64) {
-        let from = (frame.system_id, frame.component_id);
+        if !self.autopilot.admit(frame, Instant::now()) {
+            return;
+        }
+        if self.target.is_none() && frame.message.is_some() {
+            let (system, component) = self.autopilot.target();
+            tracing::info!(system, component, "autopilot heard");
+            self.target = Some((system, component));
+        }
         match &frame.message {
-            Some(MavMessage::HEARTBEAT(h))
-                if self.target.is_none()
-                    && h.autopilot != MavAutopilot::MAV_AUTOPILOT_INVALID
-                    && !matches!(
-                        h.mavtype,
-                        MavType::MAV_TYPE_GCS | MavType::MAV_TYPE_ONBOARD_CONTROLLER
-                    ) =>
-            {
-                tracing::info!(system = from.0, component = from.1, "autopilot heard");
-                self.target = Some(from);
-            }
             Some(MavMessage::COMMAND_ACK(ack))
                 if ack.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL =>
             {
@@ -295,12 +324,37 @@ impl MavlinkSource {
             }
             _ => {}
         }
-        if let Some((mut sample, lost)) = self.stream.on_frame(frame) {
-            sample.t_host_ns = t_host_ns;
-            self.queue.push_back((sample, lost));
+        self.on_sample_frame(frame, t_host_ns);
+    }
+
+    /// An IMU message of the autopilot's into the queue; the first after a reboot starts a new
+    /// session, with the stream followed afresh (no loss counted across the boot).
+    fn on_sample_frame(&mut self, frame: &Frame, t_host_ns: u64) {
+        let Some((mut sample, mut lost)) = self.stream.on_frame(frame) else {
+            return;
+        };
+        let reboot = self.autopilot.rebooted(sample.t_device_ns);
+        if reboot {
+            self.stream = ImuStream::new(self.cfg.imu_id);
+            if let Some((again, _)) = self.stream.on_frame(frame) {
+                sample = again;
+            }
+            lost = 0;
+            self.applied_interval_us = None;
+            self.request_rate();
         }
-        if self.target.is_none() {
-            self.target = self.stream.sender();
+        sample.t_host_ns = t_host_ns;
+        self.queue.push_back((sample, lost, reboot));
+    }
+
+    /// A udpin link sends to the autopilot's address, once valid frames came from it.
+    fn choose_peer(&mut self, frames: &[Frame]) {
+        let (Some(choice), Some(from)) = (self.peer.as_mut(), self.link.last_sender()) else {
+            return;
+        };
+        self.decoder.discard_partial();
+        if let Some(peer) = choice.on_frames(from, frames) {
+            self.link.set_peer(peer);
         }
     }
 
@@ -317,8 +371,10 @@ impl MavlinkSource {
             }
             let t_host_ns = monotonic_ns();
             self.decoder.push(&buf[..n]);
-            while let Some(frame) = self.decoder.next_frame() {
-                self.on_frame(&frame, t_host_ns);
+            let frames: Vec<Frame> = std::iter::from_fn(|| self.decoder.next_frame()).collect();
+            self.choose_peer(&frames);
+            for frame in &frames {
+                self.on_frame(frame, t_host_ns);
             }
         }
     }
@@ -337,10 +393,13 @@ impl Source for MavlinkSource {
             self.read(READ_SLICE);
         }
         Ok(match self.queue.pop_front() {
-            Some((sample, lost_before)) => Next::Sample {
-                sample,
-                lost_before,
-            },
+            Some((sample, lost_before, new_session)) => {
+                self.new_session = new_session;
+                Next::Sample {
+                    sample,
+                    lost_before,
+                }
+            }
             None => Next::Pending,
         })
     }
@@ -349,11 +408,26 @@ impl Source for MavlinkSource {
         Pacing::Live
     }
 
+    fn take_new_session(&mut self) -> bool {
+        std::mem::take(&mut self.new_session)
+    }
+
     fn describe(&self) -> Vec<(String, String)> {
         let mut out = vec![
             ("source".to_owned(), "mavlink".to_owned()),
             ("url".to_owned(), self.url.to_string()),
             ("imu_id".to_owned(), self.cfg.imu_id.to_string()),
+            (
+                "autopilot".to_owned(),
+                format!(
+                    "system {} component {}",
+                    self.cfg.system_id, self.cfg.autopilot_component_id
+                ),
+            ),
+            (
+                "autopilot_reboots".to_owned(),
+                self.autopilot.reboots().to_string(),
+            ),
             (
                 "frames".to_owned(),
                 "MAVLink body FRD converted to FLU; mG, mrad/s to SI; field in gauss".to_owned(),
@@ -374,6 +448,8 @@ impl Source for MavlinkSource {
         health.frames = d.frames;
         health.checksum_errors = d.checksum_errors;
         health.resyncs = d.resyncs;
-        health.reconnects = self.link.counters().reconnects;
+        // A rebooted autopilot is a source that came back, as a serial port that did.
+        health.reconnects = self.link.counters().reconnects + self.autopilot.reboots();
+        health.rejected = self.autopilot.ignored();
     }
 }

@@ -4,9 +4,15 @@
 //! The device times are published unchanged, so a filter fed from a replay computes the same
 //! `dt`s, and so the same bits, as the live run that made the recording. The gaps of the
 //! recording (jumps in its `seq`) are kept as jumps in the replayed `seq`.
+//!
+//! The recording is streamed, never held: a first pass reads it through (samples counted, not
+//! kept) to refuse a damaged file before anything is published and to know how many samples
+//! the window holds; the second pass ([`BatchStream`]: chunk by chunk on a thread of its own,
+//! a few chunks ahead) gives the samples. Memory does not grow with the recording's length.
 
 use crate::source::{Next, Pacing, Source, SourceError};
-use recording::reader::{read_recording, ReadError};
+use recording::reader::{ReadError, ReadOptions};
+use recording::stream::BatchStream;
 use serde::{Deserialize, Serialize};
 use shared::ImuSample;
 use std::fmt;
@@ -29,9 +35,13 @@ impl Default for Speed {
     }
 }
 
-/// A speed that is neither `max` nor a positive number.
+/// The slowest and the fastest replay factor: beyond them a replay would never end (a factor of
+/// 1e-300 makes every sample due after the end of time) or is `max` in all but name.
+pub const SPEED_RANGE: std::ops::RangeInclusive<f64> = 0.001..=1_000_000.0;
+
+/// A speed that is neither `max` nor a factor in [`SPEED_RANGE`].
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("invalid replay speed {0:?}: expected a factor above 0 (1 = real time, 4 = four times) or \"max\"")]
+#[error("invalid replay speed {0:?}: expected a factor from 0.001 to 1000000 (1 = real time, 4 = four times) or \"max\"")]
 pub struct BadSpeed(pub String);
 
 impl FromStr for Speed {
@@ -44,7 +54,7 @@ impl FromStr for Speed {
         }
         let factor = t.strip_suffix(['x', '×']).unwrap_or(t);
         match factor.parse::<f64>() {
-            Ok(f) if f.is_finite() && f > 0.0 => Ok(Self::Factor(f)),
+            Ok(f) if SPEED_RANGE.contains(&f) => Ok(Self::Factor(f)),
             _ => Err(BadSpeed(s.to_owned())),
         }
     }
@@ -79,8 +89,8 @@ impl From<Speed> for String {
 pub struct ReplayConfig {
     /// The recording (`--source replay:PATH` overrides it). Default: none.
     pub path: Option<PathBuf>,
-    /// `1` real time (default), `4` four times (any factor above 0), `max` as fast as the
-    /// pipeline goes.
+    /// `1` real time (default), `4` four times (any factor from 0.001 to 1000000), `max` as
+    /// fast as the pipeline goes.
     pub speed: Speed,
     /// Skip the samples before this much device time after the first, s (finite, ≥ 0).
     /// Default: none (from the first sample).
@@ -173,7 +183,11 @@ pub enum ReplayError {
 /// The recording's samples as a [`Source`].
 pub struct ReplaySource {
     path: PathBuf,
-    samples: std::vec::IntoIter<ImuSample>,
+    /// The second pass; `None` once it ended.
+    batches: Option<BatchStream>,
+    /// The samples of the batch being replayed.
+    current: std::vec::IntoIter<ImuSample>,
+    window_ns: Window,
     total: usize,
     speed: Speed,
     previous_seq: Option<u64>,
@@ -182,18 +196,64 @@ pub struct ReplaySource {
     progress: Option<indicatif::ProgressBar>,
 }
 
+/// Device times `[start_ns, end_ns)` to replay, once the first sample is known.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Window {
+    start_s: Option<f64>,
+    end_s: Option<f64>,
+    /// `[start, end)` in device ns, from the first sample's time.
+    bounds_ns: Option<(u64, u64)>,
+}
+
+impl Window {
+    fn new(start_s: Option<f64>, end_s: Option<f64>) -> Self {
+        Self {
+            start_s,
+            end_s,
+            bounds_ns: None,
+        }
+    }
+
+    /// Whether `s` is inside; the first sample seen fixes the window's origin.
+    fn holds(&mut self, s: &ImuSample) -> bool {
+        let (start, end) = *self.bounds_ns.get_or_insert_with(|| {
+            let first = s.t_device_ns;
+            let offset_ns = |s: f64| first.saturating_add((s * 1e9).round() as u64);
+            (
+                self.start_s.map_or(0, offset_ns),
+                self.end_s.map_or(u64::MAX, offset_ns),
+            )
+        });
+        s.t_device_ns >= start && s.t_device_ns < end
+    }
+}
+
+fn read_options() -> ReadOptions {
+    // The replay publishes samples only: attitudes are not decoded.
+    ReadOptions { attitudes: false }
+}
+
 impl ReplaySource {
-    /// Reads the recording (`path` overrides the configured one) and selects the window.
+    /// Reads the recording through once (`path` overrides the configured one): refuses it if
+    /// damaged (unless allowed), counts the samples of the window, then starts streaming them.
     pub fn open(cfg: &ReplayConfig, path: Option<&Path>) -> Result<Self, ReplayError> {
         let path = path
             .or(cfg.path.as_deref())
             .ok_or(ReplayError::NoPath)?
             .to_owned();
         cfg.validate()?;
-        let recording = read_recording(&path).map_err(|source| ReplayError::Read {
+        let read_error = |source| ReplayError::Read {
             path: path.clone(),
             source: Box::new(source),
-        })?;
+        };
+        let mut counting = Window::new(cfg.start_s, cfg.end_s);
+        let mut total = 0usize;
+        let recording =
+            recording::split::visit_recording_or_parts(&path, read_options(), &mut |batch| {
+                total += batch.samples.iter().filter(|s| counting.holds(s)).count();
+                std::ops::ControlFlow::Continue(())
+            })
+            .map_err(read_error)?;
         let level = if cfg.allow_damaged {
             "warning"
         } else {
@@ -215,13 +275,13 @@ impl ReplaySource {
                 "replaying an incomplete recording: {note}"
             );
         }
-        let samples = select_window(recording.samples, cfg.start_s, cfg.end_s);
-        let total = samples.len();
         tracing::info!(path = %path.display(), samples = total, speed = %cfg.speed, "replay");
         let progress = cfg.progress.then(|| progress_bar(total as u64));
         Ok(Self {
+            batches: Some(BatchStream::open(&path, read_options())),
             path,
-            samples: samples.into_iter(),
+            current: Vec::new().into_iter(),
+            window_ns: Window::new(cfg.start_s, cfg.end_s),
             total,
             speed: cfg.speed,
             previous_seq: None,
@@ -240,24 +300,44 @@ impl ReplaySource {
     pub fn is_empty(&self) -> bool {
         self.total == 0
     }
+
+    /// The next sample of the window, from the stream; `None` at its end.
+    fn next_in_window(&mut self) -> Result<Option<ImuSample>, ReplayError> {
+        loop {
+            if let Some(s) = self.current.next() {
+                if self.window_ns.holds(&s) {
+                    return Ok(Some(s));
+                }
+                continue;
+            }
+            let Some(stream) = self.batches.as_mut() else {
+                return Ok(None);
+            };
+            match stream.next() {
+                Some(batch) => self.current = batch.samples.into_iter(),
+                None => {
+                    if let Some(stream) = self.batches.take() {
+                        stream.finish().map_err(|source| ReplayError::Read {
+                            path: self.path.clone(),
+                            source: Box::new(source),
+                        })?;
+                    }
+                    return Ok(None);
+                }
+            }
+        }
+    }
 }
 
 /// The samples whose device time lies in `[first + start, first + end)`, in recorded order.
+#[cfg(test)]
 fn select_window(
     samples: Vec<ImuSample>,
     start_s: Option<f64>,
     end_s: Option<f64>,
 ) -> Vec<ImuSample> {
-    let Some(first) = samples.first().map(|s| s.t_device_ns) else {
-        return samples;
-    };
-    let offset_ns = |s: f64| first.saturating_add((s * 1e9).round() as u64);
-    let start = start_s.map_or(0, offset_ns);
-    let end = end_s.map_or(u64::MAX, offset_ns);
-    samples
-        .into_iter()
-        .filter(|s| s.t_device_ns >= start && s.t_device_ns < end)
-        .collect()
+    let mut window = Window::new(start_s, end_s);
+    samples.into_iter().filter(|s| window.holds(s)).collect()
 }
 
 fn progress_bar(len: u64) -> indicatif::ProgressBar {
@@ -276,7 +356,7 @@ fn progress_bar(len: u64) -> indicatif::ProgressBar {
 
 impl Source for ReplaySource {
     fn next_sample(&mut self) -> Result<Next, SourceError> {
-        let Some(sample) = self.samples.next() else {
+        let Some(sample) = self.next_in_window()? else {
             if let Some(bar) = self.progress.take() {
                 bar.finish();
             }
@@ -334,7 +414,7 @@ mod tests {
         assert_eq!("max".parse(), Ok(Speed::Max));
         assert_eq!("4".parse(), Ok(Speed::Factor(4.0)));
         assert_eq!("0.5x".parse(), Ok(Speed::Factor(0.5)));
-        for bad in ["0", "-1", "fast", "nan", "inf", ""] {
+        for bad in ["0", "-1", "fast", "nan", "inf", "", "1e-300", "0.0009", "2e6"] {
             assert!(bad.parse::<Speed>().is_err(), "{bad}");
         }
         for s in [Speed::Max, Speed::Factor(2.5)] {

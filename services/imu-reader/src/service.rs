@@ -313,8 +313,15 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     let mut seq = 0u64;
     let mut published = 0u64;
     let mut interrupted = false;
+    // Unpaced, samples go out in bursts of BURST with one wake-up each: a wake-up per sample
+    // (a notification, the subscribers' wait and wake) cost more than the sample itself.
+    let mut burst = Burst::new(pacing == Pacing::AsFastAsPossible);
     loop {
-        let (mut sample, lost_before) = match source.next_sample()? {
+        let next = source.next_sample()?;
+        if !matches!(next, Next::Sample { .. }) {
+            burst.flush(&samples_out)?;
+        }
+        let (mut sample, lost_before) = match next {
             Next::Sample {
                 sample,
                 lost_before,
@@ -334,6 +341,10 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             }
         };
         health.samples_in += 1;
+        if source.take_new_session() {
+            start_new_session(source.as_ref(), &session_out)?;
+            seq = 0;
+        }
         let check_signals = match pacing {
             Pacing::DeviceTime { speed } => {
                 let (start_ns, t0) =
@@ -349,6 +360,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             Pacing::Live => published.is_multiple_of(64),
         };
         if check_signals && shared::ipc::stop_requested(pipeline.node(), Duration::ZERO) {
+            burst.flush(&samples_out)?;
             interrupted = true;
             break;
         }
@@ -362,11 +374,12 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         if pacing != Pacing::Live || sample.t_host_ns == 0 {
             sample.t_host_ns = monotonic_ns();
         }
-        samples_out.publish(sample)?;
+        burst.publish(sample, &samples_out)?;
         seq += 1;
         published += 1;
         health.samples_out = published;
         if Instant::now() >= next_health {
+            burst.flush(&samples_out)?;
             next_health += health_period;
             report(&mut health, source.as_ref(), &samples_out, &health_out)?;
             session_out.update_connections()?;
@@ -380,6 +393,53 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         published,
         interrupted,
     })
+}
+
+/// Samples of an unpaced source, sent [`Burst::SIZE`] at a time with one wake-up; a paced
+/// source's go out one by one, each the moment it is read.
+struct Burst {
+    held: Vec<ImuSample>,
+    enabled: bool,
+}
+
+impl Burst {
+    /// Far below any subscriber queue (4096): a burst never waits for a consumer it has not
+    /// woken.
+    const SIZE: usize = 64;
+
+    fn new(enabled: bool) -> Self {
+        Self {
+            held: Vec::with_capacity(if enabled { Self::SIZE } else { 0 }),
+            enabled,
+        }
+    }
+
+    fn publish(&mut self, sample: ImuSample, out: &Outbox<ImuSample>) -> Result<(), IpcError> {
+        if !self.enabled {
+            return out.publish(sample).map(drop);
+        }
+        self.held.push(sample);
+        if self.held.len() >= Self::SIZE {
+            self.flush(out)?;
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self, out: &Outbox<ImuSample>) -> Result<(), IpcError> {
+        out.publish_all(&self.held)?;
+        self.held.clear();
+        Ok(())
+    }
+}
+
+/// The source's device started again (an autopilot that rebooted): a new session record, as a
+/// restarted reader would publish (`seq` starts from 0 again).
+fn start_new_session(source: &dyn Source, session_out: &Outbox<SessionInfo>) -> Result<(), Error> {
+    tracing::info!("a new session of the source's device: seq from 0 again");
+    if let Some(info) = SessionInfo::new(ProcessRole::ImuReader, &session_json(source)) {
+        session_out.publish(info)?;
+    }
+    Ok(())
 }
 
 fn report(

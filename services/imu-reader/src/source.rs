@@ -158,6 +158,12 @@ pub trait Source {
     fn pacing(&self) -> Pacing;
     /// What the session metadata should say about this source, as (key, value) pairs.
     fn describe(&self) -> Vec<(String, String)>;
+    /// Whether the sample returned last starts a new session of the device (an autopilot that
+    /// rebooted): the service then numbers samples from 0 again and publishes a new session
+    /// record, as a restarted reader does, so that the fuser starts over. Asked once per sample.
+    fn take_new_session(&mut self) -> bool {
+        false
+    }
     /// Adds the source's own counters (frames, checksum errors, resyncs, reconnects) to the
     /// reader's health report. Sources without any keep the default.
     fn report_health(&self, _health: &mut Health) {}

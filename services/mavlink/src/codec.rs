@@ -121,6 +121,15 @@ impl Decoder {
         self.counters
     }
 
+    /// Drops the bytes of an unfinished frame (counted as skipped): a datagram holds whole
+    /// frames, so what one leaves unfinished is never completed by the next one.
+    pub fn discard_partial(&mut self) {
+        if !self.buf.is_empty() {
+            let n = self.buf.len();
+            self.skip(n);
+        }
+    }
+
     fn skip(&mut self, n: usize) {
         self.buf.drain(..n);
         self.counters.resyncs += 1;

@@ -9,15 +9,19 @@
 //!   and the `HEARTBEAT`;
 //! - [`inbound`]: `HIGHRES_IMU`, `SCALED_IMU`, `RAW_IMU` as the pipeline's samples, gaps in the
 //!   sender's sequence, and the `MAV_CMD_SET_MESSAGE_INTERVAL` request;
+//! - [`peer`]: whom a `udpin` link sends to (never a datagram's mere sender);
+//! - [`autopilot`]: which sender is the autopilot, strangers counted, a reboot seen;
 //! - [`service`]: the `attitude mavlink` process.
 //!
 //! Frames: MAVLink is body FRD and world NED, the pipeline body FLU and world ENU; the one
 //! conversion is in `shared::frames` (`quat_flu_enu_to_frd_ned`, `flu_to_frd`).
 
+pub mod autopilot;
 pub mod codec;
 pub mod inbound;
 pub mod link;
 pub mod outbound;
+pub mod peer;
 pub mod service;
 pub mod url;
 

@@ -4,7 +4,8 @@
 //! is dropped; a stream (TCP, serial) keeps at most [`Link::MAX_PENDING`] bytes that did not go
 //! yet and drops whole frames beyond that, so a frame is never cut in half. A dead peer (a TCP
 //! server that went away, a serial adapter unplugged) is retried with a doubling wait up to one
-//! second; what is sent meanwhile is dropped. Every dropped frame is counted.
+//! second; what is sent meanwhile is dropped. Every dropped frame is counted. A `udpin` link
+//! sends nowhere until its user chooses the peer ([`crate::peer`]) from what it received.
 //!
 //! ```no_run
 //! use attitude_mavlink::link::Link;
@@ -80,10 +81,11 @@ impl<T: Read + Write + AsRawFd + Send> Stream for T {}
 enum Kind {
     Udp {
         socket: UdpSocket,
-        /// Where datagrams go: the target (udpout) or whoever was heard last (udpin).
+        /// Where datagrams go: the target (udpout), or the peer the user chose (udpin: see
+        /// [`crate::peer`]; a datagram's mere arrival never chooses it).
         peer: Option<SocketAddr>,
-        /// Whether a datagram received makes its sender the peer.
-        learn_peer: bool,
+        /// The sender of the last datagram received.
+        last_from: Option<SocketAddr>,
     },
     Stream {
         io: Option<Box<dyn Stream>>,
@@ -156,7 +158,7 @@ impl Link {
                 Kind::Udp {
                     socket,
                     peer: Some(target),
-                    learn_peer: false,
+                    last_from: None,
                 }
             }
             LinkUrl::UdpIn { host, port } => {
@@ -168,7 +170,7 @@ impl Link {
                 Kind::Udp {
                     socket,
                     peer: None,
-                    learn_peer: true,
+                    last_from: None,
                 }
             }
             LinkUrl::TcpOut { host, port } => {
@@ -224,6 +226,29 @@ impl Link {
         match &self.kind {
             Kind::Udp { socket, .. } => socket.local_addr().ok(),
             Kind::Stream { .. } => None,
+        }
+    }
+
+    /// Whether this is a `udpin` link (whose peer its user chooses with [`Self::set_peer`]).
+    pub fn is_udp_in(&self) -> bool {
+        matches!(self.url, LinkUrl::UdpIn { .. })
+    }
+
+    /// The sender of the last datagram [`Self::recv`] gave (UDP).
+    pub fn last_sender(&self) -> Option<SocketAddr> {
+        match &self.kind {
+            Kind::Udp { last_from, .. } => *last_from,
+            Kind::Stream { .. } => None,
+        }
+    }
+
+    /// Sends datagrams to `addr` from now on (UDP; a stream has its one peer).
+    pub fn set_peer(&mut self, addr: SocketAddr) {
+        if let Kind::Udp { peer, .. } = &mut self.kind {
+            if *peer != Some(addr) {
+                tracing::info!(url = %self.url, "MAVLink peer {addr}");
+                *peer = Some(addr);
+            }
         }
     }
 
@@ -326,15 +351,10 @@ impl Link {
         self.reconnect_if_due();
         let got = match &mut self.kind {
             Kind::Udp {
-                socket,
-                peer,
-                learn_peer,
+                socket, last_from, ..
             } => match socket.recv_from(buf) {
                 Ok((n, from)) => {
-                    if *learn_peer && *peer != Some(from) {
-                        tracing::info!(url = %self.url, "MAVLink peer {from}");
-                        *peer = Some(from);
-                    }
+                    *last_from = Some(from);
                     n
                 }
                 // ECONNREFUSED after an ICMP port unreachable: nobody listens yet.
@@ -490,7 +510,7 @@ mod tests {
     }
 
     #[test]
-    fn udp_in_drops_and_counts_until_it_has_heard_a_peer() {
+    fn udp_in_drops_and_counts_until_its_user_chose_a_peer() {
         let mut link = Link::open(&"udpin:127.0.0.1:0".parse().unwrap()).unwrap();
         assert!(!link.send(b"nobody"));
         assert_eq!(link.counters().frames_dropped, 1);
@@ -500,6 +520,11 @@ mod tests {
         assert!(link.wait_readable(Duration::from_secs(5)));
         let mut buf = [0u8; 16];
         assert_eq!(link.recv(&mut buf), 2);
+        // A datagram alone chooses no peer.
+        assert!(!link.send(b"still nobody"));
+        let from = link.last_sender().unwrap();
+        assert_eq!(from, peer.local_addr().unwrap());
+        link.set_peer(from);
         assert!(link.send(b"to you"));
         let (n, _) = peer.recv_from(&mut buf).unwrap();
         assert_eq!(&buf[..n], b"to you");

@@ -11,9 +11,10 @@
 //! `frames` MAVLink frames sent, `overruns` frames dropped, `reconnects` of a TCP or serial
 //! link, `latency_*` from the sample being read to its `ATTITUDE_QUATERNION` being sent.
 
-use crate::codec::{Decoder, Encoder};
+use crate::codec::{Decoder, Encoder, Frame};
 use crate::link::{Link, LinkError};
 use crate::outbound::{self, Decimator, HeartbeatType, Rate, Rates};
+use crate::peer::{PeerChoice, Prefer};
 use crate::url::LinkUrl;
 use serde::{Deserialize, Serialize};
 use shared::ipc::{self, Inbox, IpcError, Outbox, Pipeline, Topic};
@@ -56,6 +57,11 @@ pub struct Config {
     pub odometry: bool,
     /// Health report period, s. Default 1.
     pub health_period_s: f64,
+    /// `udpin` only: the one peer to send to. Default: none (see [`crate::peer`]).
+    pub peer: Option<std::net::SocketAddr>,
+    /// `udpin`: the ground station's system id, the one that may take the link over. Default
+    /// 255 (QGroundControl's, Mission Planner's).
+    pub gcs_system_id: u8,
 }
 
 impl Default for Config {
@@ -69,6 +75,8 @@ impl Default for Config {
             attitude: true,
             odometry: false,
             health_period_s: 1.0,
+            peer: None,
+            gcs_system_id: 255,
         }
     }
 }
@@ -140,6 +148,14 @@ pub enum Error {
     /// The link could not be opened.
     #[error(transparent)]
     Link(#[from] LinkError),
+    /// A peer configured for a link that is not `udpin`.
+    #[error("mavlink.peer = {peer} applies to a udpin: link only, not {url}")]
+    PeerNotUdpIn {
+        /// The peer.
+        peer: std::net::SocketAddr,
+        /// The link.
+        url: String,
+    },
     /// An IPC failure.
     #[error(transparent)]
     Ipc(#[from] IpcError),
@@ -149,7 +165,7 @@ impl Error {
     /// The exit code (`shared::exit`): a missing URL is bad usage.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Self::NoUrl => shared::exit::USAGE,
+            Self::NoUrl | Self::PeerNotUdpIn { .. } => shared::exit::USAGE,
             Self::Link(_) => shared::exit::FAILURE,
             Self::Ipc(_) => shared::exit::IPC,
         }
@@ -195,8 +211,10 @@ struct Sender {
     cfg: Config,
     link: Link,
     encoder: Encoder,
-    /// What the peer sends us: read and dropped (a udpin link learns its peer from it).
+    /// What the peer sends us: read and dropped (a udpin link chooses its peer from it).
     incoming: Decoder,
+    /// A udpin link's peer.
+    peer: Option<PeerChoice>,
     decimator: Decimator,
     rates: Box<[(u64, [f64; 3])]>,
     seq: SeqTracker,
@@ -208,11 +226,19 @@ struct Sender {
 
 impl Sender {
     fn new(cfg: &Config, link: Link) -> Self {
+        let peer = link.is_udp_in().then(|| {
+            PeerChoice::new(cfg.peer, Prefer::FirstThenSystem(cfg.gcs_system_id))
+        });
+        let mut link = link;
+        if let Some(addr) = cfg.peer {
+            link.set_peer(addr);
+        }
         Self {
             cfg: cfg.clone(),
             link,
             encoder: Encoder::new(cfg.system_id, cfg.component_id),
             incoming: Decoder::default(),
+            peer,
             decimator: Decimator::default(),
             rates: vec![(u64::MAX, [0.0; 3]); RATE_RING].into_boxed_slice(),
             seq: SeqTracker::default(),
@@ -283,7 +309,21 @@ impl Sender {
                 break;
             }
             self.incoming.push(&buf[..n]);
-            while self.incoming.next_frame().is_some() {}
+            let frames: Vec<Frame> = std::iter::from_fn(|| self.incoming.next_frame()).collect();
+            self.choose_peer(&frames);
+        }
+    }
+
+    /// A udpin link: whether the datagram just read moves the peer ([`crate::peer`]).
+    fn choose_peer(&mut self, frames: &[Frame]) {
+        let (Some(choice), Some(from)) = (self.peer.as_mut(), self.link.last_sender()) else {
+            return;
+        };
+        // A datagram holds whole frames: what one left unfinished is no start of the next
+        // sender's.
+        self.incoming.discard_partial();
+        if let Some(peer) = choice.on_frames(from, frames) {
+            self.link.set_peer(peer);
         }
     }
 
@@ -313,6 +353,14 @@ impl Sender {
 /// Runs until SIGINT/SIGTERM, then sends what is queued and stops.
 pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     let url = cfg.url.clone().ok_or(Error::NoUrl)?;
+    if let Some(peer) = cfg.peer {
+        if !matches!(url, LinkUrl::UdpIn { .. }) {
+            return Err(Error::PeerNotUdpIn {
+                peer,
+                url: url.to_string(),
+            });
+        }
+    }
     let link = Link::open(&url)?;
     let pipeline = Pipeline::open(ProcessRole::Mavlink, common)?;
     let health_out: Outbox<Health> = pipeline.publisher(Topic::Health)?;

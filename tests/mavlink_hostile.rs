@@ -1,0 +1,385 @@
+//! The MAVLink link in a hostile world, against pymavlink playing the autopilot, a stranger on
+//! the network and two ground stations (set up as `tests/mavlink.rs` says): a stranger's IMU
+//! is not taken for the autopilot's, a stranger's datagrams (garbage or valid) never take the
+//! attitude stream away from the ground station, and an autopilot that reboots is a new session
+//! the filter starts over from.
+
+use crate::mavlink::{free_udp_port, num, pymavlink_or_skip, python_dir, WATCHDOG};
+use crate::status::{row, status_json};
+use crate::util::*;
+use serde_json::Value;
+use shared::frames::inclination_between;
+use shared::{AttitudeStatus, Health, ProcessRole};
+use std::fs;
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+/// Starts a pymavlink script of `tests/python` with `args`.
+fn start_script(python: &Path, script: &str, args: &[String]) -> Child {
+    Command::new(python)
+        .arg(python_dir().join(script))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("start {script}: {e}"))
+}
+
+/// Waits for the script's `READY` line.
+fn wait_ready(child: &mut Child) {
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().expect("stdout"))
+        .read_line(&mut line)
+        .expect("READY");
+    assert_eq!(line.trim(), "READY", "the script said {line:?}");
+}
+
+/// Waits for a script to finish successfully; gives the JSON it wrote to `out`.
+fn finished(child: Child, out: &Path) -> Value {
+    let output = wait_output(child, WATCHDOG);
+    assert!(
+        output.status.success(),
+        "{}: {}",
+        out.display(),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_str(&fs::read_to_string(out).expect("the script's JSON")).unwrap()
+}
+
+fn final_health(health: &[Health], role: ProcessRole) -> Health {
+    *health
+        .iter()
+        .rev()
+        .find(|h| h.role == role as u32 && h.final_report == 1)
+        .unwrap_or_else(|| panic!("no final report of {role:?}"))
+}
+
+fn s(text: impl ToString) -> String {
+    text.to_string()
+}
+
+/// `attitude run` reading `--source mavlink:udpin:127.0.0.1:PORT` at 200 Hz into `s.mcap`.
+fn start_reader_run(sb: &Sandbox, port: u16) -> Child {
+    let source = format!("mavlink:udpin:127.0.0.1:{port}");
+    sb.command(&[
+        "run",
+        "--source",
+        &source,
+        "--rate",
+        "200",
+        "--duration",
+        "120",
+        "-o",
+        "s.mcap",
+    ])
+    .stdout(Stdio::null())
+    .stderr(Stdio::piped())
+    .spawn()
+    .expect("spawn attitude run")
+}
+
+/// The pymavlink flight controller streaming `csv` to `port` (with `extra` options).
+fn start_autopilot(python: &Path, port: u16, csv: &Path, out: &Path, extra: &[&str]) -> Child {
+    let mut args = vec![s("--to"), s(port), s("--rate"), s(200), s("--csv")];
+    args.push(csv.display().to_string());
+    args.extend([s("--out"), out.display().to_string()]);
+    args.extend(extra.iter().map(s));
+    start_script(python, "mavlink_fc.py", &args)
+}
+
+fn synth_csv(sb: &Sandbox, profile: &str, seconds: &str) {
+    let out = sb.run(
+        &[
+            "synth",
+            "--profile",
+            profile,
+            "--rate",
+            "200",
+            "--duration",
+            seconds,
+            "-o",
+            "rec.csv",
+        ],
+        WATCHDOG,
+    );
+    assert_success(&out);
+}
+
+#[test]
+fn a_stranger_s_imu_heard_first_is_ignored_named_once_and_shown_in_status() {
+    let test = "a_stranger_s_imu_heard_first_is_ignored_named_once_and_shown_in_status";
+    let Some(python) = pymavlink_or_skip(test) else {
+        return;
+    };
+    let sb = Sandbox::new("mavstranger");
+    synth_csv(&sb, "paper-sim2", "3");
+    let port = free_udp_port();
+    let run = start_reader_run(&sb, port);
+    // GIVEN a stranger (system 77, claiming to be a PX4 autopilot) streaming HIGHRES_IMU,
+    // HEARTBEAT and garbage into the reader's port a second before the autopilot speaks
+    let stranger_out = sb.path("stranger.json");
+    let mut stranger = start_script(
+        python,
+        "mavlink_stranger.py",
+        &[
+            s("--to"),
+            s(port),
+            s("--out"),
+            stranger_out.display().to_string(),
+            s("--imu"),
+            s("--garbage"),
+            s("--duration"),
+            s(7),
+        ],
+    );
+    wait_ready(&mut stranger);
+    std::thread::sleep(Duration::from_secs(1));
+    let sent_path = sb.path("sent.json");
+    let fc = start_autopilot(python, port, &sb.path("rec.csv"), &sent_path, &[]);
+    // WHILE the autopilot streams, status shows the reader rejecting the stranger's messages
+    std::thread::sleep(Duration::from_millis(2500));
+    let status = status_json(&sb, &[]);
+    let reader_row = row(&status, "imu-reader");
+    assert!(
+        reader_row["rejected"].as_u64().is_some_and(|n| n > 0),
+        "{reader_row:#}"
+    );
+    let sent = finished(fc, &sent_path);
+    let heard_by_stranger = finished(stranger, &stranger_out);
+    signal(&run, SIGTERM);
+    let run_out = wait_output(run, WATCHDOG);
+    assert_success(&run_out);
+    let rec = sb.read_recording("s.mcap");
+
+    // THEN every sample recorded is the autopilot's, and every one it sent was recorded
+    let sent = sent["sent"].as_array().unwrap();
+    assert_eq!(rec.samples.len(), sent.len());
+    for (sample, m) in rec.samples.iter().zip(sent) {
+        let acc: Vec<f64> = m["acc"].as_array().unwrap().iter().map(num).collect();
+        assert_eq!(sample.acc_mps2, [acc[0], -acc[1], -acc[2]], "row {}", m["row"]);
+    }
+    // AND the stranger's IMU messages were counted, its name said once with the fix
+    let reader = final_health(&rec.health, ProcessRole::ImuReader);
+    let stranger_imu = num(&heard_by_stranger["sent"]) as u64;
+    assert!(
+        reader.rejected > 100 && reader.rejected <= stranger_imu,
+        "rejected {} of {stranger_imu}",
+        reader.rejected
+    );
+    let stderr = String::from_utf8_lossy(&run_out.stderr);
+    let named = "HIGHRES_IMU from system 77 ignored; set system_id = 77 if that is the autopilot";
+    assert_eq!(stderr.matches(named).count(), 1, "{stderr}");
+    // AND our heartbeats and commands went to the autopilot, none to the stranger
+    assert_eq!(heard_by_stranger["heard"].as_array().unwrap().len(), 0);
+    assert!(sent_to_autopilot_has_our_heartbeat(&sb));
+}
+
+fn sent_to_autopilot_has_our_heartbeat(sb: &Sandbox) -> bool {
+    let sent: Value =
+        serde_json::from_str(&fs::read_to_string(sb.path("sent.json")).unwrap()).unwrap();
+    sent["heard_from"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|h| h[0] == 1 && h[1] == 191 && h[2] == "HEARTBEAT")
+}
+
+/// Arrival times (CLOCK_MONOTONIC s) of the `ATTITUDE_QUATERNION`s a ground station got.
+fn quaternion_times(heard: &Value) -> Vec<f64> {
+    heard["messages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|m| m["type"] == "ATTITUDE_QUATERNION")
+        .map(|m| num(&m["t"]))
+        .collect()
+}
+
+#[test]
+fn garbage_and_a_stranger_never_take_the_attitude_stream_from_the_ground_station() {
+    let test = "garbage_and_a_stranger_never_take_the_attitude_stream_from_the_ground_station";
+    let Some(python) = pymavlink_or_skip(test) else {
+        return;
+    };
+    let sb = Sandbox::new("mavhijack");
+    let port = free_udp_port();
+    let url = format!("udpin:127.0.0.1:{port}");
+    let mut args = synthetic_run("9");
+    args.extend(["--mavlink", &url, "-o", "s.mcap"]);
+    let run = sb.spawn(&args);
+    std::thread::sleep(Duration::from_secs(1));
+    let gcs = |name: &str, speak: u32, duration: u32| {
+        let out = sb.path(name);
+        let mut child = start_script(
+            python,
+            "mavlink_gcs.py",
+            &[
+                s("--to"),
+                s(port),
+                s("--out"),
+                out.display().to_string(),
+                s("--speak"),
+                s(speak),
+                s("--duration"),
+                s(duration),
+            ],
+        );
+        wait_ready(&mut child);
+        (child, out)
+    };
+    // GIVEN a ground station (system 255) that spoke first and keeps speaking for 4 s
+    let (first, first_out) = gcs("first.json", 4, 9);
+    std::thread::sleep(Duration::from_millis(1500));
+    // WHEN a stranger sends garbage and valid MAVLink from system 77 at 50 Hz for 2 s
+    let stranger_out = sb.path("stranger.json");
+    let mut stranger = start_script(
+        python,
+        "mavlink_stranger.py",
+        &[
+            s("--to"),
+            s(port),
+            s("--out"),
+            stranger_out.display().to_string(),
+            s("--garbage"),
+            s("--imu"),
+            s("--duration"),
+            s(2),
+        ],
+    );
+    wait_ready(&mut stranger);
+    let stranger = finished(stranger, &stranger_out);
+    // AND THEN another ground station (system 255 too) speaks from another port, after the
+    // first fell silent
+    std::thread::sleep(Duration::from_millis(600));
+    let (second, second_out) = gcs("second.json", 3, 3);
+    let second = finished(second, &second_out);
+    let first = finished(first, &first_out);
+    let run_out = wait_output(run, WATCHDOG);
+    assert_success(&run_out);
+
+    // THEN the stranger got nothing
+    assert_eq!(stranger["heard"].as_array().unwrap().len(), 0, "{stranger}");
+    // AND the first ground station got the attitude at 50 Hz all through the attack
+    let (attack_start, attack_end) = (num(&stranger["start"]), num(&stranger["end"]));
+    let first_times = quaternion_times(&first);
+    let during: Vec<f64> = first_times
+        .iter()
+        .copied()
+        .filter(|t| (attack_start..attack_end).contains(t))
+        .collect();
+    let expected = 50.0 * (attack_end - attack_start);
+    assert!(
+        during.len() as f64 >= 0.9 * expected,
+        "{} of {expected:.0} attitudes during the attack",
+        during.len()
+    );
+    let longest_gap = during
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .fold(0.0, f64::max);
+    assert!(longest_gap < 0.25, "a {longest_gap:.3} s gap during the attack");
+    // AND the second ground station took the stream over: it got it, the first no more
+    let second_start = num(&second["start"]);
+    let second_times = quaternion_times(&second);
+    assert!(second_times.len() >= 40, "{} attitudes", second_times.len());
+    assert!(
+        first_times.iter().all(|&t| t < second_start + 0.2),
+        "the first ground station still got attitudes after the second spoke"
+    );
+}
+
+/// Column `name` of a CSV header, as an index.
+fn column(header: &[&str], name: &str) -> usize {
+    header
+        .iter()
+        .position(|c| *c == name)
+        .unwrap_or_else(|| panic!("no column {name}"))
+}
+
+#[test]
+fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_1_degree_2_s_on()
+{
+    let test = "an_autopilot_that_reboots_3_s_in_is_a_new_session";
+    let Some(python) = pymavlink_or_skip(test) else {
+        return;
+    };
+    // GIVEN a pymavlink autopilot streaming a moving IMU as HIGHRES_IMU at 200 Hz, which reboots
+    // 3 s in (silent 0.5 s, then from a new port, sequence and time_usec from 0 again)
+    let sb = Sandbox::new("mavreboot");
+    synth_csv(&sb, "paper-sim1", "8");
+    let port = free_udp_port();
+    let run = start_reader_run(&sb, port);
+    let sent_path = sb.path("sent.json");
+    let fc = start_autopilot(
+        python,
+        port,
+        &sb.path("rec.csv"),
+        &sent_path,
+        &["--reboot-at", "3", "--boot-pause", "0.5"],
+    );
+    let sent = finished(fc, &sent_path);
+    signal(&run, SIGTERM);
+    let run_out = wait_output(run, WATCHDOG);
+    assert_success(&run_out);
+    let rec = sb.read_recording("s.mcap");
+    let sent = sent["sent"].as_array().unwrap();
+    let after_reboot: Vec<&Value> = sent.iter().filter(|m| m["boot"] == 1).collect();
+    assert!(after_reboot.len() > 800, "{} rows after the reboot", after_reboot.len());
+    assert_eq!(rec.samples.len(), sent.len());
+
+    // THEN the reader started a new session: seq from 0 again, once, at the first sample of
+    // the new boot; reader and fuser count it
+    let restarts: Vec<usize> = rec
+        .samples
+        .windows(2)
+        .enumerate()
+        .filter(|(_, w)| w[1].seq < w[0].seq)
+        .map(|(i, _)| i + 1)
+        .collect();
+    assert_eq!(restarts, [sent.len() - after_reboot.len()]);
+    assert_eq!(rec.samples[restarts[0]].seq, 0);
+    assert_eq!(
+        final_health(&rec.health, ProcessRole::ImuReader).reconnects,
+        1
+    );
+    assert_eq!(final_health(&rec.health, ProcessRole::Fuser).reconnects, 1);
+    let new_sessions = rec
+        .attitudes
+        .iter()
+        .filter(|a| a.status & AttitudeStatus::NEW_SESSION != 0)
+        .count();
+    assert_eq!(new_sessions, 1);
+
+    // AND the estimate keeps moving after it, never frozen, and 2 s after the reboot it is
+    // within 1° of the truth (inclination), as it stays to the end
+    let text = fs::read_to_string(sb.path("rec.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let q_at = ["q_w", "q_x", "q_y", "q_z"].map(|c| column(&header, c));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect())
+        .collect();
+    let second_session = &rec.attitudes[rec.attitudes.len() - after_reboot.len()..];
+    let mut worst_after_2_s = 0.0f64;
+    let mut roll_range = (f64::MAX, f64::MIN);
+    for (a, m) in second_session.iter().zip(&after_reboot) {
+        assert_eq!(a.t_device_ns, m["time_usec"].as_u64().unwrap() * 1000);
+        assert_eq!(a.status & AttitudeStatus::TIME_NOT_ADVANCING, 0, "{a:?}");
+        roll_range = (roll_range.0.min(a.rpy_rad[0]), roll_range.1.max(a.rpy_rad[0]));
+        if a.t_device_ns >= 2_000_000_000 {
+            let r = &rows[m["row"].as_u64().unwrap() as usize];
+            let truth = q_at.map(|i| r[i]);
+            worst_after_2_s = worst_after_2_s.max(inclination_between(a.q, truth).to_degrees());
+        }
+    }
+    let moved_deg = (roll_range.1 - roll_range.0).to_degrees();
+    assert!(moved_deg > 5.0, "roll moved {moved_deg:.2}° after the reboot");
+    assert!(
+        worst_after_2_s < 1.0,
+        "inclination error up to {worst_after_2_s:.3}° from 2 s after the reboot"
+    );
+    eprintln!("reboot: worst inclination error from 2 s after the reboot {worst_after_2_s:.3}°");
+}
