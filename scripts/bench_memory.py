@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Memory benchmark: peak RSS of every offline tool on recordings of N samples, and their size.
+"""Memory benchmark: peak RSS of every offline tool (and of a replay through the three
+processes) on recordings of N samples, and their size.
 
 For each N it makes a recording offline (no live run of hours): `attitude synth` (paper sim 2
 at --rate Hz, N samples) then `attitude fuse` to MCAP (samples, attitudes, fuser metadata),
@@ -36,6 +37,8 @@ def main():
     ap.add_argument("--binary", default="target/release/attitude")
     ap.add_argument("--dir", default=None, help="where to write the files (default: a temp dir)")
     ap.add_argument("--old", action="store_true", help="an older binary: no `summary` command")
+    ap.add_argument("--replay-only", action="store_true",
+                    help="measure the replay only (and what makes its recording)")
     a = ap.parse_args()
     binary = os.path.abspath(a.binary)
     base = a.dir or tempfile.mkdtemp(prefix="bench-memory-")
@@ -55,6 +58,19 @@ def main():
         os.remove(os.path.join(d, "raw.mcap"))
         if not a.old:
             r["summary (run's summary)"] = run("summary", "rec.mcap")
+        # The whole pipeline: peak RSS of the largest of its processes (wait4's ru_maxrss
+        # covers the children `run` waited for).
+        r["run --source replay: --speed max"] = run(
+            "run", "--prefix", f"benchmem{os.getpid()}", "--source", "replay:rec.mcap",
+            "--speed", "max", "-o", "rep.mcap")
+        os.remove(os.path.join(d, "rep.mcap"))
+        if a.replay_only:
+            results[n] = r
+            for tool, (rss, wall) in r.items():
+                print(f"  {tool:<26} {rss:8.1f} MiB  {wall:8.2f} s", flush=True)
+            sizes[n] = os.path.getsize(os.path.join(d, "rec.mcap"))
+            shutil.rmtree(d)
+            continue
         r["eval"] = run("eval", "rec.mcap")
         r["verify"] = run("verify", "rec.mcap")
         r["plot"] = run("plot", "rec.mcap", "-o", "p.png")

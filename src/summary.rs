@@ -376,9 +376,9 @@ impl SummaryBuilder {
             samples_fused: fuser.map(|h| h.samples_out),
             fuser_input_gaps: fuser.map(|h| h.gaps),
             // Without a fuser's report (offline `fuse` wrote the file) the attitudes say it.
-            fuser_rejected: fuser.map(|h| h.rejected).or_else(|| {
-                (self.attitude.received() > 0).then_some(self.attitudes_rejected)
-            }),
+            fuser_rejected: fuser
+                .map(|h| h.rejected)
+                .or_else(|| (self.attitude.received() > 0).then_some(self.attitudes_rejected)),
             imu_logged: StreamGaps::of(&self.imu),
             attitude_logged: StreamGaps::of(&self.attitude),
             latency: Latency {

@@ -79,7 +79,9 @@ impl Needs {
             ..Self::default()
         };
         match &cfg.reader.source {
-            SourceKind::Mti => needs.reader_devices.push(PathBuf::from(&cfg.reader.mti.port)),
+            SourceKind::Mti => needs
+                .reader_devices
+                .push(PathBuf::from(&cfg.reader.mti.port)),
             SourceKind::Mavlink(url) => {
                 if let Some(url) = url.as_ref().or(cfg.reader.mavlink.url.as_ref()) {
                     let (device, network) = link_needs(url);
@@ -400,7 +402,9 @@ mod tests {
         };
         let files = render(&opts);
         assert_eq!(files.len(), 6);
-        assert!(files[0].1.contains("attitude-mavlink.service attitude-fuser.service"));
+        assert!(files[0]
+            .1
+            .contains("attitude-mavlink.service attitude-fuser.service"));
         let reader = unit(&files, "imu-reader");
         assert!(reader.contains("DeviceAllow=/dev/ttyUSB3 rw"));
         assert!(reader.contains("RestrictAddressFamilies=AF_UNIX\nIPAddressDeny=any"));
@@ -417,7 +421,10 @@ mod tests {
         assert!(fuser.contains("AmbientCapabilities=CAP_SYS_NICE"));
         assert!(!fuser.contains("RestrictRealtime"));
         for name in ["logger", "bridge", "mavlink"] {
-            assert!(unit(&files, name).contains("RestrictRealtime=yes"), "{name}");
+            assert!(
+                unit(&files, name).contains("RestrictRealtime=yes"),
+                "{name}"
+            );
         }
     }
 

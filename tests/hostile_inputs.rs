@@ -28,7 +28,10 @@ fn still_csv(path: &Path, n: usize, nan_row: Option<usize>) {
         } else {
             "9.80665".to_owned()
         };
-        text.push_str(&format!("{},0,0,{z},0,0,0\n", 1_000_000_000 + i * 10_000_000));
+        text.push_str(&format!(
+            "{},0,0,{z},0,0,0\n",
+            1_000_000_000 + i * 10_000_000
+        ));
     }
     fs::write(path, text).unwrap();
 }
@@ -143,7 +146,10 @@ fn a_flipped_byte_in_a_schema_of_the_summary_leaves_a_file_with_intact_chunks_re
     fs::write(&path, &bytes).unwrap();
     // WHEN it is read with --allow-damaged THEN every sample is there, and the damaged copy
     // is reported
-    let out = sb.run(&["summary", "rec.mcap", "--json", "--allow-damaged"], WATCHDOG);
+    let out = sb.run(
+        &["summary", "rec.mcap", "--json", "--allow-damaged"],
+        WATCHDOG,
+    );
     assert_success(&out);
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(summary["imu_logged"]["recorded"], 1000, "{summary:#}");

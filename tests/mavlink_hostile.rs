@@ -159,7 +159,12 @@ fn a_stranger_s_imu_heard_first_is_ignored_named_once_and_shown_in_status() {
     assert_eq!(rec.samples.len(), sent.len());
     for (sample, m) in rec.samples.iter().zip(sent) {
         let acc: Vec<f64> = m["acc"].as_array().unwrap().iter().map(num).collect();
-        assert_eq!(sample.acc_mps2, [acc[0], -acc[1], -acc[2]], "row {}", m["row"]);
+        assert_eq!(
+            sample.acc_mps2,
+            [acc[0], -acc[1], -acc[2]],
+            "row {}",
+            m["row"]
+        );
     }
     // AND the stranger's IMU messages were counted, its name said once with the fix
     let reader = final_health(&rec.health, ProcessRole::ImuReader);
@@ -276,11 +281,11 @@ fn garbage_and_a_stranger_never_take_the_attitude_stream_from_the_ground_station
         "{} of {expected:.0} attitudes during the attack",
         during.len()
     );
-    let longest_gap = during
-        .windows(2)
-        .map(|w| w[1] - w[0])
-        .fold(0.0, f64::max);
-    assert!(longest_gap < 0.25, "a {longest_gap:.3} s gap during the attack");
+    let longest_gap = during.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
+    assert!(
+        longest_gap < 0.25,
+        "a {longest_gap:.3} s gap during the attack"
+    );
     // AND the second ground station took the stream over: it got it, the first no more
     let second_start = num(&second["start"]);
     let second_times = quaternion_times(&second);
@@ -300,8 +305,7 @@ fn column(header: &[&str], name: &str) -> usize {
 }
 
 #[test]
-fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_1_degree_2_s_on()
-{
+fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_1_degree_2_s_on() {
     let test = "an_autopilot_that_reboots_3_s_in_is_a_new_session";
     let Some(python) = pymavlink_or_skip(test) else {
         return;
@@ -327,7 +331,11 @@ fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_
     let rec = sb.read_recording("s.mcap");
     let sent = sent["sent"].as_array().unwrap();
     let after_reboot: Vec<&Value> = sent.iter().filter(|m| m["boot"] == 1).collect();
-    assert!(after_reboot.len() > 800, "{} rows after the reboot", after_reboot.len());
+    assert!(
+        after_reboot.len() > 800,
+        "{} rows after the reboot",
+        after_reboot.len()
+    );
     assert_eq!(rec.samples.len(), sent.len());
 
     // THEN the reader started a new session: seq from 0 again, once, at the first sample of
@@ -360,7 +368,11 @@ fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let q_at = ["q_w", "q_x", "q_y", "q_z"].map(|c| column(&header, c));
     let rows: Vec<Vec<f64>> = lines
-        .map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect())
+        .map(|l| {
+            l.split(',')
+                .map(|v| v.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
         .collect();
     let second_session = &rec.attitudes[rec.attitudes.len() - after_reboot.len()..];
     let mut worst_after_2_s = 0.0f64;
@@ -368,7 +380,10 @@ fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_
     for (a, m) in second_session.iter().zip(&after_reboot) {
         assert_eq!(a.t_device_ns, m["time_usec"].as_u64().unwrap() * 1000);
         assert_eq!(a.status & AttitudeStatus::TIME_NOT_ADVANCING, 0, "{a:?}");
-        roll_range = (roll_range.0.min(a.rpy_rad[0]), roll_range.1.max(a.rpy_rad[0]));
+        roll_range = (
+            roll_range.0.min(a.rpy_rad[0]),
+            roll_range.1.max(a.rpy_rad[0]),
+        );
         if a.t_device_ns >= 2_000_000_000 {
             let r = &rows[m["row"].as_u64().unwrap() as usize];
             let truth = q_at.map(|i| r[i]);
@@ -376,7 +391,10 @@ fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_
         }
     }
     let moved_deg = (roll_range.1 - roll_range.0).to_degrees();
-    assert!(moved_deg > 5.0, "roll moved {moved_deg:.2}° after the reboot");
+    assert!(
+        moved_deg > 5.0,
+        "roll moved {moved_deg:.2}° after the reboot"
+    );
     assert!(
         worst_after_2_s < 1.0,
         "inclination error up to {worst_after_2_s:.3}° from 2 s after the reboot"

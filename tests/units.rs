@@ -49,7 +49,12 @@ fn exposure(unit: &Path) -> f64 {
     text.lines()
         .find_map(|l| {
             let rest = l.split("Overall exposure level for ").nth(1)?;
-            rest.split(": ").nth(1)?.split_whitespace().next()?.parse().ok()
+            rest.split(": ")
+                .nth(1)?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()
         })
         .unwrap_or_else(|| {
             panic!(
@@ -202,7 +207,10 @@ fn every_unit_a_configuration_runs_verifies_and_rates_at_most_3_while_keeping_wh
             assert!(unit_text(&units, "imu-reader").contains("DeviceAllow=/dev/ttyUSB0 rw"));
             let logger = unit_text(&units, "logger");
             let dir = output.parent().unwrap().display().to_string();
-            assert!(logger.contains(&format!("ReadWritePaths={dir}")), "{logger}");
+            assert!(
+                logger.contains(&format!("ReadWritePaths={dir}")),
+                "{logger}"
+            );
         } else {
             assert!(unit_text(&units, "mavlink").contains("DeviceAllow=/dev/ttyAMA0 rw"));
             assert!(unit_text(&units, "imu-reader").contains("PrivateDevices=yes"));

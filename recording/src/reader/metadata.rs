@@ -4,7 +4,6 @@ use super::length_prefix::parse_record_checked;
 use super::{ReadError, MAX_CHUNK_BYTES};
 use mcap::records::{op, Record};
 use std::collections::BTreeMap;
-use std::fs::File;
 use std::os::unix::fs::FileExt;
 use std::path::Path;
 

@@ -174,9 +174,12 @@ impl MavlinkSource {
         }
         let link = Link::open(&url)?;
         let autopilot = Autopilot::new(cfg.system_id, cfg.autopilot_component_id);
-        let peer = link
-            .is_udp_in()
-            .then(|| PeerChoice::new(None, Prefer::Only(cfg.system_id, cfg.autopilot_component_id)));
+        let peer = link.is_udp_in().then(|| {
+            PeerChoice::new(
+                None,
+                Prefer::Only(cfg.system_id, cfg.autopilot_component_id),
+            )
+        });
         Ok(Self {
             cfg: cfg.clone(),
             url,

@@ -414,7 +414,9 @@ mod tests {
         assert_eq!("max".parse(), Ok(Speed::Max));
         assert_eq!("4".parse(), Ok(Speed::Factor(4.0)));
         assert_eq!("0.5x".parse(), Ok(Speed::Factor(0.5)));
-        for bad in ["0", "-1", "fast", "nan", "inf", "", "1e-300", "0.0009", "2e6"] {
+        for bad in [
+            "0", "-1", "fast", "nan", "inf", "", "1e-300", "0.0009", "2e6",
+        ] {
             assert!(bad.parse::<Speed>().is_err(), "{bad}");
         }
         for s in [Speed::Max, Speed::Factor(2.5)] {

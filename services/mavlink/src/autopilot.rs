@@ -209,7 +209,10 @@ mod tests {
         let mut fc = Encoder::new(1, 1);
         ap.admit(&heartbeat(&mut fc), t0);
         assert!(!ap.rebooted(S / 5));
-        ap.admit(&heartbeat(&mut Encoder::new(1, 1)), t0 + Duration::from_secs(2));
+        ap.admit(
+            &heartbeat(&mut Encoder::new(1, 1)),
+            t0 + Duration::from_secs(2),
+        );
         assert!(ap.rebooted(S * 3 / 2));
         // Far from a boot the clock going back alone is not a reboot; with the sequence
         // starting over it is.

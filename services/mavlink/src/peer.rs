@@ -163,7 +163,9 @@ mod tests {
         let mut bad = heartbeat(255, 190);
         let last = bad.len() - 1;
         bad[last] ^= 1;
-        let unknown = [0xFD, 2, 0, 0, 42, 255, 190, 178, 0, 0, 0xAA, 0xBB, 0x12, 0x34];
+        let unknown = [
+            0xFD, 2, 0, 0, 42, 255, 190, 178, 0, 0, 0xAA, 0xBB, 0x12, 0x34,
+        ];
         for datagram in [&b"garbage"[..], &bad, &unknown] {
             assert_eq!(choice.on_frames(addr(1), &frames(datagram)), None);
         }

@@ -226,9 +226,9 @@ struct Sender {
 
 impl Sender {
     fn new(cfg: &Config, link: Link) -> Self {
-        let peer = link.is_udp_in().then(|| {
-            PeerChoice::new(cfg.peer, Prefer::FirstThenSystem(cfg.gcs_system_id))
-        });
+        let peer = link
+            .is_udp_in()
+            .then(|| PeerChoice::new(cfg.peer, Prefer::FirstThenSystem(cfg.gcs_system_id)));
         let mut link = link;
         if let Some(addr) = cfg.peer {
             link.set_peer(addr);
