@@ -178,11 +178,10 @@ fn every_unit_a_configuration_runs_verifies_and_rates_at_most_3_while_keeping_wh
                 !realtime,
                 "{name} {service}"
             );
-            let networked = match (name, *service) {
-                (_, "bridge") => true,
-                ("everything", "mavlink") | ("over-mavlink", "imu-reader") => true,
-                _ => false,
-            };
+            let networked = matches!(
+                (name, *service),
+                (_, "bridge") | ("everything", "mavlink") | ("over-mavlink", "imu-reader")
+            );
             assert_eq!(
                 text.contains("AF_INET"),
                 networked,
