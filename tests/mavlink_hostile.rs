@@ -174,6 +174,13 @@ fn a_stranger_s_imu_heard_first_is_ignored_named_once_and_shown_in_status() {
         "rejected {} of {stranger_imu}",
         reader.rejected
     );
+    eprintln!(
+        "fault-matrix: stranger's IMU first: {} of {} autopilot samples recorded, {} stranger \
+         messages rejected of {stranger_imu} sent",
+        rec.samples.len(),
+        sent.len(),
+        reader.rejected
+    );
     let stderr = String::from_utf8_lossy(&run_out.stderr);
     let named = "HIGHRES_IMU from system 77 ignored; set system_id = 77 if that is the autopilot";
     assert_eq!(stderr.matches(named).count(), 1, "{stderr}");
@@ -285,6 +292,12 @@ fn garbage_and_a_stranger_never_take_the_attitude_stream_from_the_ground_station
     assert!(
         longest_gap < 0.25,
         "a {longest_gap:.3} s gap during the attack"
+    );
+    eprintln!(
+        "fault-matrix: udpin hijack: {} of {expected:.0} attitudes during the attack, longest \
+         gap {longest_gap:.3} s, stranger got {}",
+        during.len(),
+        stranger["heard"].as_array().map_or(0, Vec::len)
     );
     // AND the second ground station took the stream over: it got it, the first no more
     let second_start = num(&second["start"]);
@@ -399,5 +412,9 @@ fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_
         worst_after_2_s < 1.0,
         "inclination error up to {worst_after_2_s:.3}° from 2 s after the reboot"
     );
-    eprintln!("reboot: worst inclination error from 2 s after the reboot {worst_after_2_s:.3}°");
+    eprintln!(
+        "fault-matrix: autopilot reboot: worst inclination error from 2 s after it \
+         {worst_after_2_s:.3}°, roll moved {moved_deg:.1}° after it, {} samples in the new session",
+        second_session.len()
+    );
 }

@@ -91,8 +91,7 @@ fn no_samples(input: &Path) -> anyhow::Error {
 }
 
 fn build(cfg: &FilterConfig) -> Result<Box<dyn fuser::filter::Filter>> {
-    cfg.build()
-        .map_err(|e| anyhow::anyhow!("invalid filter configuration: {e}"))
+    cfg.build().context("invalid filter configuration")
 }
 
 /// Where the estimates go: an estimate CSV, or a complete MCAP recording.

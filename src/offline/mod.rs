@@ -37,6 +37,12 @@ pub enum Format {
     Csv,
 }
 
+/// A file name whose extension names no format: bad usage (exit 2), like any other wrong
+/// command line.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot tell the format of {}: the name must end in .mcap or .csv", .0.display())]
+pub struct UnknownFormat(pub std::path::PathBuf);
+
 impl Format {
     /// The format of `path`, by its extension.
     pub fn of(path: &Path) -> Result<Self> {
@@ -48,10 +54,7 @@ impl Format {
         {
             Some("mcap") => Ok(Format::Mcap),
             Some("csv") => Ok(Format::Csv),
-            _ => bail!(
-                "cannot tell the format of {}: the name must end in .mcap or .csv",
-                path.display()
-            ),
+            _ => Err(UnknownFormat(path.to_owned()).into()),
         }
     }
 }

@@ -291,9 +291,7 @@ pub fn run(file: &Path, output: &Path, angle: Angle, allow_damaged: bool) -> Res
             file.display(),
             cfg.filter.name()
         );
-        let f = cfg
-            .build()
-            .map_err(|e| anyhow!("invalid filter configuration: {e}"))?;
+        let f = cfg.build().context("invalid filter configuration")?;
         c = collect(file, Some(f), angle, allow_damaged)?;
     }
     let lines = |acc: &MinMax, gyro: &MinMax, filter: &MinMax, reference: Option<&MinMax>| {

@@ -9,7 +9,7 @@
 
 use super::reproduce::Reproducer;
 use super::{describe, filter_config, input_metadata, report_input, FilterChoice};
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use recording::stream::{Join, Joined, MatchBy};
 use recording::Recording;
 use std::ops::ControlFlow;
@@ -62,9 +62,7 @@ pub fn run(path: &Path, overrides: &FilterChoice, allow_damaged: bool) -> Result
         );
     }
     let (cfg, source) = filter_config(&head, overrides)?;
-    let filter = cfg
-        .build()
-        .map_err(|e| anyhow::anyhow!("invalid filter configuration: {e}"))?;
+    let filter = cfg.build().context("invalid filter configuration")?;
     let mut reproducer = Reproducer::new(filter);
 
     let mut c = Comparison::default();
