@@ -164,3 +164,34 @@ fn a_flipped_byte_in_a_schema_of_the_summary_leaves_a_file_with_intact_chunks_re
     assert_eq!(out.status.code(), Some(1), "{}", stderr_of(&out));
     assert!(stderr_of(&out).contains("--allow-damaged"));
 }
+
+#[test]
+fn every_bad_command_line_value_exits_2() {
+    let sb = Sandbox::new("exitcodes");
+    still_csv(&sb.path("in.csv"), 100, None);
+    for args in [
+        &["fuse", "in.csv", "-P", "x=-1", "-o", "o.mcap"][..],
+        &["fuse", "in.csv", "-P", "x=nan", "-o", "o.mcap"],
+        &[
+            "fuse",
+            "in.csv",
+            "-P",
+            "keel.acc_noise_density=-1",
+            "-o",
+            "o.mcap",
+        ],
+        &[
+            "fuse",
+            "in.csv",
+            "-P",
+            "keel.acc_noise_density=nan",
+            "-o",
+            "o.mcap",
+        ],
+        &["fuse", "in.csv", "-o", "y.txt"],
+        &["export", "in.txt", "-o", "o.csv"],
+    ] {
+        let out = sb.run(args, WATCHDOG);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr_of(&out));
+    }
+}

@@ -39,9 +39,20 @@ pub enum Format {
 
 /// A file name whose extension names no format: bad usage (exit 2), like any other wrong
 /// command line.
-#[derive(Debug, thiserror::Error)]
-#[error("cannot tell the format of {}: the name must end in .mcap or .csv", .0.display())]
+#[derive(Debug)]
 pub struct UnknownFormat(pub std::path::PathBuf);
+
+impl std::fmt::Display for UnknownFormat {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "cannot tell the format of {}: the name must end in .mcap or .csv",
+            self.0.display()
+        )
+    }
+}
+
+impl std::error::Error for UnknownFormat {}
 
 impl Format {
     /// The format of `path`, by its extension.
