@@ -307,7 +307,10 @@ fn bad_files_give_a_clear_error_and_exit_code_1_never_a_panic() {
         assert_clean_failure(&sb, &[cmd, "cut.mcap"], "no recorded attitudes");
         assert_clean_failure(&sb, &[cmd, "foreign.mcap"], "unknown/msg/Thing");
         assert_clean_failure(&sb, &[cmd, "nope.mcap"], "nope.mcap");
-        assert_clean_failure(&sb, &[cmd, "session.bin"], ".mcap or .csv");
+        // A name that says no format is a wrong command line: bad usage, exit 2.
+        let out = sb.run(&[cmd, "session.bin"], WATCHDOG);
+        assert_eq!(out.status.code(), Some(2), "{cmd}: {}", stderr(&out));
+        assert!(stderr(&out).contains(".mcap or .csv"), "{}", stderr(&out));
     }
     for (file, needle) in [
         ("empty.csv", "empty"),
@@ -330,8 +333,10 @@ fn bad_files_give_a_clear_error_and_exit_code_1_never_a_panic() {
         "no IMU samples",
     );
     assert_clean_failure(&sb, &["fuse", "s.mcap", "-o", "s.mcap"], "is the input");
-    assert_clean_failure(&sb, &["fuse", "s.mcap", "-o", "o.txt"], ".mcap or .csv");
-    // A bad option value is a usage error: exit code 2.
+    // A bad option value (an output name that says no format too) is a usage error: exit 2.
+    let out = sb.run(&["fuse", "s.mcap", "-o", "o.txt"], WATCHDOG);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(stderr(&out).contains(".mcap or .csv"), "{}", stderr(&out));
     let out = sb.run(&["eval", "s.mcap", "--window", "0"], WATCHDOG);
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
     assert!(stderr(&out).contains("--window"), "{}", stderr(&out));
