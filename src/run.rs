@@ -190,10 +190,19 @@ fn supervise(cfg: &FileConfig, give_up_ends: bool) -> Result<Outcome> {
             .collect::<Vec<_>>()
             .join(", ")
     );
-    supervisor.supervise(
+    let outcome = supervisor.supervise(
         |wait| shared::ipc::stop_requested(guard.node(), wait),
         give_up_ends,
-    )
+    )?;
+    // Every service has exited, and the prefix is still ours: its lock files and node counter
+    // go with them rather than pile up in /dev/shm.
+    match shared::domain::config(&cfg.pipeline)
+        .and_then(|config| shared::domain::remove_leftovers(&cfg.pipeline, &config))
+    {
+        Ok(removed) => tracing::debug!(removed, "the prefix's files removed"),
+        Err(e) => tracing::warn!("cannot remove the prefix's files: {e}"),
+    }
+    Ok(outcome)
 }
 
 /// The files the run's recording went on in after its first one: those of restarted loggers

@@ -195,3 +195,33 @@ fn every_bad_command_line_value_exits_2() {
         assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr_of(&out));
     }
 }
+
+/// The files in /dev/shm whose names carry `prefix` (iceoryx2's and our lock files).
+fn shm_files_of(prefix: &str) -> Vec<String> {
+    fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(prefix))
+        .collect()
+}
+
+#[test]
+fn a_run_that_stops_cleanly_leaves_nothing_of_its_prefix_in_shared_memory() {
+    let sb = Sandbox::new("leftovers");
+    let (_, rec) = sb.run_recording(
+        &["run", "--rate", "200", "--duration", "1"],
+        "l.mcap",
+        WATCHDOG,
+    );
+    assert_eq!(rec.samples.len(), 200);
+    assert_eq!(shm_files_of(&sb.prefix), Vec::<String>::new());
+    // AND the prefix works again at once.
+    let (_, rec) = sb.run_recording(
+        &["run", "--rate", "200", "--duration", "1"],
+        "m.mcap",
+        WATCHDOG,
+    );
+    assert_eq!(rec.samples.len(), 200);
+    assert_eq!(shm_files_of(&sb.prefix), Vec::<String>::new());
+}

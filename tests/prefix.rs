@@ -351,9 +351,10 @@ fn a_root_directory_others_can_enter_is_refused_naming_it() {
 
 #[test]
 fn a_node_counter_filled_with_ff_is_replaced_at_the_next_start_when_no_one_uses_the_prefix() {
-    // GIVEN a prefix used once, whose node counter is then overwritten with 0xFF.
+    // GIVEN a prefix used once (by a service alone: a `run` that stops cleanly removes the
+    // counter), whose node counter is then overwritten with 0xFF.
     let sb = Sandbox::new("ffcounter");
-    let first = sb.run(&["run", "--duration", "0.3", "-o", "one.mcap"], STOP);
+    let first = sb.run(&["imu-reader", "--rate", "100", "--duration", "0.3"], STOP);
     assert_success(&first);
     let file = counter_file(&sb.prefix);
     let len = std::fs::metadata(&file).unwrap().len() as usize;
@@ -371,7 +372,8 @@ fn a_node_counter_filled_with_ff_is_replaced_at_the_next_start_when_no_one_uses_
         stderr(&out)
     );
     assert_eq!(rec.samples.len(), 500);
-    assert_eq!(mode(&file), 0o600);
+    // The new counter was private, and the run, stopping cleanly, removed it.
+    assert_eq!(mode_if_there(&file), None);
 }
 
 #[test]
@@ -412,7 +414,8 @@ fn a_node_counter_that_another_user_owns_is_refused_naming_the_file_and_the_owne
         return;
     }
     let sb = Sandbox::new("foreign");
-    assert_success(&sb.run(&["run", "--duration", "0.3", "-o", "one.mcap"], STOP));
+    // A service alone leaves its counter (a `run` that stops cleanly removes it).
+    assert_success(&sb.run(&["imu-reader", "--rate", "100", "--duration", "0.3"], STOP));
     let file = counter_file(&sb.prefix);
     std::os::unix::fs::chown(&file, Some(65534), Some(65534)).unwrap();
     let out = sb.run(&["run", "--duration", "0.3", "-o", "two.mcap"], STOP);

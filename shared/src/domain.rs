@@ -451,11 +451,60 @@ fn lock(common: &CommonConfig, path: &StdPath, holder: &str) -> Result<ClaimGuar
             pid,
         });
     }
+    // A supervisor that stopped cleanly removes its prefix's lock files (see
+    // [`remove_leftovers`]): a lock taken on a file that was removed meanwhile guards nothing,
+    // so take the one now at the path.
+    let here = std::fs::symlink_metadata(path).map(|m| (m.dev(), m.ino()));
+    if here.ok() != Some((meta.dev(), meta.ino())) {
+        drop(file);
+        return lock(common, path, holder);
+    }
     file.set_len(0)
         .and_then(|()| file.rewind())
         .and_then(|()| write!(file, "{}", std::process::id()))
         .map_err(|e| fail(format!("cannot write this process's pid into it: {e}")))?;
     Ok(ClaimGuard { _file: file })
+}
+
+/// After a clean stop of a supervisor (`run`, `launch`) whose processes have all exited: removes
+/// what the prefix left in shared memory and in its lock directory (the lock files of the
+/// supervisor and its services, the domain's node counter), unless a process of the prefix
+/// still lives. The supervisor still holds the prefix's claim while it does this, so no
+/// other pipeline is starting on it. Returns the files removed.
+pub fn remove_leftovers(common: &CommonConfig, config: &Config) -> Result<usize, IpcError> {
+    let me = std::process::id();
+    if list_nodes(&common.prefix, config)?
+        .iter()
+        .any(|n| n.alive && n.pid != me)
+    {
+        return Ok(0);
+    }
+    let dir = root_override(common).unwrap_or_else(|| PathBuf::from(SHM_DIR));
+    let locks = format!("attitude_{}.", common.prefix);
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .map(|entries| {
+            entries
+                .flatten()
+                .map(|e| e.path())
+                .filter(|p| {
+                    p.file_name()
+                        .and_then(|n| n.to_str())
+                        .and_then(|n| n.strip_prefix(&locks))
+                        .is_some_and(|rest| rest.ends_with(".lock") && !rest.contains('/'))
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    files.extend(counter_file(&common.prefix));
+    let mut removed = 0;
+    for file in files {
+        if std::fs::symlink_metadata(&file).is_ok_and(|m| m.uid() == effective_uid())
+            && std::fs::remove_file(&file).is_ok()
+        {
+            removed += 1;
+        }
+    }
+    Ok(removed)
 }
 
 /// Node creation failed: if the domain's counter file is damaged, remove it when no process of
