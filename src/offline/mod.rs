@@ -37,6 +37,23 @@ pub enum Format {
     Csv,
 }
 
+/// A file name whose extension names no format: bad usage (exit 2), like any other wrong
+/// command line.
+#[derive(Debug)]
+pub struct UnknownFormat(pub std::path::PathBuf);
+
+impl std::fmt::Display for UnknownFormat {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "cannot tell the format of {}: the name must end in .mcap or .csv",
+            self.0.display()
+        )
+    }
+}
+
+impl std::error::Error for UnknownFormat {}
+
 impl Format {
     /// The format of `path`, by its extension.
     pub fn of(path: &Path) -> Result<Self> {
@@ -48,10 +65,7 @@ impl Format {
         {
             Some("mcap") => Ok(Format::Mcap),
             Some("csv") => Ok(Format::Csv),
-            _ => bail!(
-                "cannot tell the format of {}: the name must end in .mcap or .csv",
-                path.display()
-            ),
+            _ => Err(UnknownFormat(path.to_owned()).into()),
         }
     }
 }
