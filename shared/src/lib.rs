@@ -5,6 +5,7 @@
 //! This crate (`shared/` in the checkout) is not the `../shared` folder of notes and fixtures
 //! beside the checkout.
 
+pub mod clock_sync;
 pub mod config;
 pub mod domain;
 pub mod exit;
