@@ -953,8 +953,8 @@ mod tests {
         let e = s.update(u64::MAX / 2, u64::MAX / 2 + 5);
         assert!(!e.converged);
         assert_eq!(s.state().restarts, 1);
-        let e = s.update(u64::MAX, u64::MAX);
-        assert!(e.t_host_measured_ns <= u64::MAX);
+        let e = s.update(u64::MAX, u64::MAX - 1);
+        assert!(e.t_host_measured_ns < u64::MAX);
     }
 
     #[test]
