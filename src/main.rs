@@ -568,6 +568,7 @@ fn exit_code(e: &anyhow::Error) -> u8 {
             || cause.is::<imu_reader::synthetic::GeneratorError>()
             // Not allowed to schedule in real time: unchanged, it fails the same way again.
             || cause.is::<shared::realtime::RealtimeError>()
+            || cause.is::<shared::clock_sync::ClockSyncConfigError>()
         {
             return shared::exit::USAGE;
         }

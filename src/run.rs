@@ -289,6 +289,10 @@ fn validate_before_start(cfg: &FileConfig) -> Result<()> {
     }
     cfg.fuser.filter_config().validate()?;
     check_waits(cfg)?;
+    cfg.reader
+        .clock_sync
+        .validate()
+        .map_err(|e| anyhow::Error::from(e).context("[reader]"))?;
     match cfg.reader.source {
         SourceKind::Synthetic => {
             imu_reader::synthetic::Generator::new(&cfg.reader.synthetic)?;

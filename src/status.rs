@@ -105,6 +105,55 @@ pub struct ProcessStatus {
     pub resets: Option<u64>,
     /// Inputs rejected, total.
     pub rejected: Option<u64>,
+    /// The clock sync of the samples' measurement times (imu-reader).
+    pub clock: Option<ClockStatus>,
+}
+
+/// What a process's clock sync says (the imu-reader's: device time onto the host's clock).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClockStatus {
+    /// Whether the fit has converged (before that, samples are marked `TIME_UNSYNCED`).
+    pub converged: bool,
+    /// Device clock rate minus host clock rate, ppm (positive: the device runs fast).
+    pub skew_ppm: f64,
+    /// Host measurement time minus device time, s.
+    pub offset_s: f64,
+    /// Delay jitter (arrival minus measurement time) over the last report interval: median, µs.
+    pub jitter_p50_us: f64,
+    /// Its 99th percentile, µs.
+    pub jitter_p99_us: f64,
+    /// Times the fit started over (new sessions, time jumps, delay steps).
+    pub restarts: u64,
+}
+
+impl ClockStatus {
+    /// The clock sync in a report, if the process has one.
+    pub fn of(h: &Health) -> Option<Self> {
+        if h.clock_sync == shared::ClockSyncReport::NONE {
+            return None;
+        }
+        Some(Self {
+            converged: h.clock_sync == shared::ClockSyncReport::CONVERGED,
+            skew_ppm: round(h.clock_skew_ppb as f64 / 1e3, 3),
+            offset_s: round(h.clock_offset_ns as f64 / 1e9, 6),
+            jitter_p50_us: round(h.clock_jitter_p50_ns as f64 / 1e3, 1),
+            jitter_p99_us: round(h.clock_jitter_p99_ns as f64 / 1e3, 1),
+            restarts: h.clock_restarts,
+        })
+    }
+
+    /// One line for the table's foot: `imu-reader clock: skew +100.000 ppm, …`.
+    pub fn line(&self, name: &str) -> String {
+        format!(
+            "{name} clock: skew {:+.3} ppm, offset {:.6} s, delay jitter p50 {:.1} µs p99 {:.1} µs, {} (restarts {})\n",
+            self.skew_ppm,
+            self.offset_s,
+            self.jitter_p50_us,
+            self.jitter_p99_us,
+            if self.converged { "converged" } else { "converging" },
+            self.restarts
+        )
+    }
 }
 
 impl ProcessStatus {
@@ -130,6 +179,7 @@ impl ProcessStatus {
             filter_flags: Vec::new(),
             resets: None,
             rejected: None,
+            clock: None,
         }
     }
 }
@@ -273,6 +323,7 @@ impl Watcher {
 
 fn fill_from_reports(row: &mut ProcessStatus, r: &Reports) {
     let h = &r.last;
+    row.clock = ClockStatus::of(h);
     row.samples_in = Some(h.samples_in);
     row.samples_out = Some(h.samples_out);
     row.gaps = Some(h.gaps);
@@ -440,6 +491,11 @@ pub fn render(status: &PipelineStatus) -> String {
             p.filter.clone().unwrap_or_else(dash),
         ));
     }
+    for p in &status.processes {
+        if let Some(clock) = &p.clock {
+            s.push_str(&clock.line(&p.name));
+        }
+    }
     s
 }
 
@@ -489,6 +545,38 @@ mod tests {
         assert_eq!(row.filter.as_deref(), Some("reset"));
         assert_eq!(row.filter_flags, vec!["reset", "at-rest"]);
         assert_eq!(row.rate_hz, None, "one report gives no rate");
+    }
+
+    #[test]
+    fn the_readers_clock_sync_is_shown_below_the_table() {
+        let mut row = empty_row("imu-reader");
+        let mut h = report(ProcessRole::ImuReader, 1, 0, 0);
+        h.clock_sync = shared::ClockSyncReport::CONVERGED;
+        h.clock_skew_ppb = -150_250;
+        h.clock_offset_ns = 12_345_678_901;
+        h.clock_jitter_p50_ns = 8_000_400;
+        h.clock_jitter_p99_ns = 15_800_000;
+        fill_from_reports(
+            &mut row,
+            &Reports {
+                last: h,
+                previous: None,
+                received: Instant::now(),
+            },
+        );
+        let clock = row.clock.clone().expect("the reader's clock");
+        assert_eq!((clock.skew_ppm, clock.jitter_p99_us), (-150.25, 15_800.0));
+        let table = render(&PipelineStatus {
+            prefix: "p".to_owned(),
+            processes: vec![row],
+        });
+        assert!(
+            table.contains(
+                "imu-reader clock: skew -150.250 ppm, offset 12.345679 s, delay jitter p50 \
+                 8000.4 µs p99 15800.0 µs, converged (restarts 0)"
+            ),
+            "{table}"
+        );
     }
 
     #[test]

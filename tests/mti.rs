@@ -2,7 +2,9 @@
 //! through the real serial code; and `attitude import xbus` on the real captures.
 
 use crate::util::*;
-use imu_reader::mti::emulator::{Emulator, EmulatorConfig, Fault, SentMessage, StartState};
+use imu_reader::mti::emulator::{
+    Delivery, Emulator, EmulatorConfig, Fault, SentMessage, StartState,
+};
 use recording::Recording;
 use shared::{Health, ImuSample, ProcessRole, SampleFlags};
 use std::path::{Path, PathBuf};
@@ -322,4 +324,149 @@ fn import_xbus_of_a_file_without_frames_says_so() {
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("holds no MTi samples"), "{err}");
+}
+
+/// Errors of the samples' measurement times against the emulator's true ones, for the samples
+/// measured `settle_s` or more after `from_ns` (host monotonic): (the estimate's, the arrival
+/// time's), ns, once the smallest delay among them (the constant no estimator can observe) is
+/// removed; and that smallest delay.
+fn measurement_errors(
+    samples: &[ImuSample],
+    sent: &[SentMessage],
+    from_ns: u64,
+    settle_s: f64,
+) -> (Vec<f64>, Vec<f64>, u64) {
+    let after = from_ns + (settle_s * 1e9) as u64;
+    let pairs: Vec<(&ImuSample, u64)> = samples
+        .iter()
+        .map(|s| (s, sent_at(sent, s).t_measured_host_ns))
+        .filter(|(_, truth)| *truth >= after)
+        .collect();
+    let min_delay = pairs
+        .iter()
+        .map(|(s, truth)| s.t_host_ns.saturating_sub(*truth))
+        .min()
+        .expect("samples after the settling time");
+    let err = |t: u64, truth: u64| t as f64 - truth as f64 - min_delay as f64;
+    let est = pairs
+        .iter()
+        .map(|(s, truth)| err(s.t_host_measured_ns, *truth))
+        .collect();
+    let arrival = pairs.iter().map(|(s, truth)| err(s.t_host_ns, *truth)).collect();
+    (est, arrival, min_delay)
+}
+
+fn rms(v: &[f64]) -> f64 {
+    (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
+}
+
+fn abs_p99(v: &[f64]) -> f64 {
+    let mut a: Vec<f64> = v.iter().map(|x| x.abs()).collect();
+    a.sort_by(f64::total_cmp);
+    a[((a.len() as f64 * 0.99).ceil() as usize).clamp(1, a.len()) - 1]
+}
+
+/// An emulated MTi whose clock runs `skew_ppm` off, behind a 16 ms latency timer.
+fn bursty_emulator(skew_ppm: f64) -> Emulator {
+    emulator(EmulatorConfig {
+        clock_skew_ppm: skew_ppm,
+        delivery: Delivery::LatencyTimer(Duration::from_millis(16)),
+        ..EmulatorConfig::default()
+    })
+}
+
+fn assert_follows_the_truth(rec: &Recording, sent: &[SentMessage], from_ns: u64, what: &str) {
+    let (est, arrival, min_delay) = measurement_errors(&rec.samples, sent, from_ns, 10.0);
+    let (rms_est, p99_est, rms_arrival) = (rms(&est), abs_p99(&est), rms(&arrival));
+    eprintln!(
+        "{what}: {} samples, constant delay {min_delay} ns, estimate {rms_est:.0} ns RMS \
+         {p99_est:.0} ns p99, arrival {rms_arrival:.0} ns RMS",
+        est.len()
+    );
+    assert!(est.len() > 1000, "{what}: {} samples", est.len());
+    assert!(min_delay < 2_000_000, "{what}: constant delay {min_delay} ns");
+    assert!(rms_est <= 100_000.0, "{what}: {rms_est} ns RMS");
+    assert!(p99_est <= 250_000.0, "{what}: {p99_est} ns p99");
+    assert!(rms_arrival > 1_000_000.0, "{what}: arrival {rms_arrival} ns RMS");
+}
+
+#[test]
+fn measurement_times_follow_a_fast_device_clock_behind_a_16_ms_latency_timer() {
+    // GIVEN an MTi at 400 Hz whose clock runs 100 ppm fast, delivering in 16 ms bursts
+    let sb = Sandbox::new("mticlockfast");
+    let emu = bursty_emulator(100.0);
+    // WHEN the pipeline records it for 14 s
+    let rec = run_on(&sb, &emu, &["--rate", "400", "--duration", "14"], "c.mcap");
+    // THEN after 10 s every sample's measurement time is within 100 µs RMS, 250 µs p99 of
+    // the truth (and the arrival time is milliseconds off)
+    let sent = emu.sent();
+    let first = sent_at(&sent, &rec.samples[0]).t_measured_host_ns;
+    assert_follows_the_truth(&rec, &sent, first, "+100 ppm");
+    assert!(rec.samples[..400].iter().all(|s| s.has(SampleFlags::TIME_UNSYNCED)));
+    assert!(rec.samples[10 * 400..]
+        .iter()
+        .all(|s| !s.has(SampleFlags::TIME_UNSYNCED)));
+    // AND the reader's report says so: skew, jitter up to the timer's period, converged
+    let h = final_reader_health(&rec);
+    assert_eq!(h.clock_sync, shared::ClockSyncReport::CONVERGED);
+    assert!(
+        (h.clock_skew_ppb - 100_000).abs() < 20_000,
+        "{} ppb",
+        h.clock_skew_ppb
+    );
+    let p99 = rec
+        .health
+        .iter()
+        .filter(|h| h.role == ProcessRole::ImuReader as u32)
+        .map(|h| h.clock_jitter_p99_ns)
+        .max()
+        .unwrap_or(0);
+    assert!(p99 > 8_000_000 && p99 < 20_000_000, "{p99} ns");
+}
+
+#[test]
+fn measurement_times_follow_a_slow_device_clock_again_after_a_reconnect() {
+    // GIVEN an MTi at 400 Hz whose clock runs 150 ppm slow, delivering in 16 ms bursts
+    let sb = Sandbox::new("mticlockslow");
+    let emu = bursty_emulator(-150.0);
+    let port = port(&emu);
+    let child = sb
+        .command(&[
+            "run", "--source", "mti", "--port", &port, "--rate", "400", "--duration", "17",
+            "--output", "r.mcap",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    // WHEN the port hangs up for 0.3 s after 2 s of data
+    let start = Instant::now();
+    while emu.generated() < 800 {
+        assert!(start.elapsed() < WATCHDOG, "watchdog: the stream never started");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    emu.inject(Fault::HangUp {
+        down_for: Duration::from_millis(300),
+    });
+    let out = wait_output(child, WATCHDOG);
+    assert_success(&out);
+    // THEN 10 s after the reconnect the measurement times follow the truth again
+    let rec = sb.read_recording("r.mcap");
+    let sent = emu.sent();
+    let jump = rec
+        .samples
+        .windows(2)
+        .find(|w| w[1].seq != w[0].seq + 1)
+        .expect("the gap of the hang-up");
+    let reconnected = sent_at(&sent, &jump[1]).t_measured_host_ns;
+    assert!(jump[1].has(SampleFlags::TIME_UNSYNCED), "a new session starts over");
+    assert_follows_the_truth(&rec, &sent, reconnected, "-150 ppm after a reconnect");
+    let h = final_reader_health(&rec);
+    assert_eq!(h.reconnects, 1);
+    assert!(h.clock_restarts >= 1, "{h:?}");
+    assert!(
+        (h.clock_skew_ppb + 150_000).abs() < 20_000,
+        "{} ppb",
+        h.clock_skew_ppb
+    );
 }

@@ -21,10 +21,15 @@
 //! ```
 //!
 //! Conventions (documented choices):
-//! - `header.stamp` = device time (`t_device_ns`) of the sample (for attitudes: of the input
-//!   sample; for health: the report's host monotonic `t_host_ns`), split into `sec: i32` and
-//!   `nanosec: u32`; times beyond `i32::MAX` s saturate to `(i32::MAX, 999_999_999)`. The
-//!   project schemas carry the exact `u64` ns besides.
+//! - `header.stamp` of the standard ROS messages (`sensor_msgs/msg/Imu`, `MagneticField`,
+//!   `QuaternionStamped`, `PoseStamped`) written by the live recorder = the sample's measurement
+//!   time on the host's realtime clock (`t_host_measured_ns` moved by realtime − monotonic: what
+//!   a ROS 2 user's other topics use); otherwise (the `*_at`-less encoders, offline writers,
+//!   samples without a measurement time) and in the project schemas = device time
+//!   (`t_device_ns`) of the sample (for attitudes: of the input sample; for health: the
+//!   report's host monotonic `t_host_ns`). Split into `sec: i32` and `nanosec: u32`; times
+//!   beyond `i32::MAX` s saturate to `(i32::MAX, 999_999_999)`. The project schemas carry the
+//!   exact `u64` ns besides.
 //! - Frames: `imu_link` for sample data (body = MTi sensor frame, x forward, y left, z up);
 //!   `world` for orientations and poses (ENU, DESIGN.md §4). The quaternion rotates `imu_link`
 //!   vectors into `world`; poses have position 0.
@@ -40,7 +45,7 @@
 
 use serde::de::{self, SeqAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
-use shared::{Attitude, Health, ImuSample, ProcessRole, SampleFlags};
+use shared::{Attitude, ClockSyncReport, Health, ImuSample, ProcessRole, SampleFlags};
 use std::fmt;
 
 /// Frame of sample data (body frame = MTi sensor frame).
@@ -427,10 +432,26 @@ pub fn encode_imu(s: &ImuSample) -> Result<ImuMessages, CdrError> {
     })
 }
 
-/// The `sensor_msgs/msg/Imu` of `/imu/data`.
+/// The measurement time of `s` on the host's realtime clock, given how that clock stands to the
+/// monotonic one (`realtime_minus_monotonic_ns`); `None` when the sample has no measurement time
+/// (a recording made before it existed) or the sum is out of range.
+pub fn measured_realtime_ns(s: &ImuSample, realtime_minus_monotonic_ns: i64) -> Option<u64> {
+    if s.t_host_measured_ns == 0 {
+        return None;
+    }
+    s.t_host_measured_ns
+        .checked_add_signed(realtime_minus_monotonic_ns)
+}
+
+/// The `sensor_msgs/msg/Imu` of `/imu/data`, stamped with device time.
 pub fn encode_imu_data(s: &ImuSample) -> Result<Vec<u8>, CdrError> {
+    encode_imu_data_at(s, s.t_device_ns)
+}
+
+/// The `sensor_msgs/msg/Imu` of `/imu/data`, stamped `stamp_ns`.
+pub fn encode_imu_data_at(s: &ImuSample, stamp_ns: u64) -> Result<Vec<u8>, CdrError> {
     let imu = ImuMsg {
-        header: Header::new(s.t_device_ns, IMU_FRAME),
+        header: Header::new(stamp_ns, IMU_FRAME),
         orientation: Quaternion::from_wxyz([1.0, 0.0, 0.0, 0.0]),
         orientation_covariance: covariance(false),
         angular_velocity: Vector3::from_array(s.gyro_radps),
@@ -443,11 +464,16 @@ pub fn encode_imu_data(s: &ImuSample) -> Result<Vec<u8>, CdrError> {
 
 /// The `geometry_msgs/msg/QuaternionStamped` of `/imu/reference`, when the REFERENCE flag is set.
 pub fn encode_imu_reference(s: &ImuSample) -> Result<Option<Vec<u8>>, CdrError> {
+    encode_imu_reference_at(s, s.t_device_ns)
+}
+
+/// [`encode_imu_reference`] stamped `stamp_ns`.
+pub fn encode_imu_reference_at(s: &ImuSample, stamp_ns: u64) -> Result<Option<Vec<u8>>, CdrError> {
     if !s.has(SampleFlags::REFERENCE) {
         return Ok(None);
     }
     let msg = QuaternionStampedMsg {
-        header: Header::new(s.t_device_ns, WORLD_FRAME),
+        header: Header::new(stamp_ns, WORLD_FRAME),
         quaternion: Quaternion::from_wxyz(s.reference_q),
     };
     encode("geometry_msgs/msg/QuaternionStamped", &msg).map(Some)
@@ -455,11 +481,16 @@ pub fn encode_imu_reference(s: &ImuSample) -> Result<Option<Vec<u8>>, CdrError> 
 
 /// The `sensor_msgs/msg/MagneticField` of `/imu/mag`, when the MAG flag is set.
 pub fn encode_imu_mag(s: &ImuSample) -> Result<Option<Vec<u8>>, CdrError> {
+    encode_imu_mag_at(s, s.t_device_ns)
+}
+
+/// [`encode_imu_mag`] stamped `stamp_ns`.
+pub fn encode_imu_mag_at(s: &ImuSample, stamp_ns: u64) -> Result<Option<Vec<u8>>, CdrError> {
     if !s.has(SampleFlags::MAG) {
         return Ok(None);
     }
     let msg = MagneticFieldMsg {
-        header: Header::new(s.t_device_ns, IMU_FRAME),
+        header: Header::new(stamp_ns, IMU_FRAME),
         magnetic_field: Vector3::from_array(s.mag_au),
         magnetic_field_covariance: [0.0; 9],
     };
@@ -484,15 +515,27 @@ pub fn decode_imu_sample(bytes: &[u8]) -> Result<ImuSample, CdrError> {
 }
 
 fn decode_imu_sample_with_serde(bytes: &[u8]) -> Result<ImuSample, CdrError> {
-    let m: ImuSampleMsg = decode("attitude_msgs/msg/ImuSample", bytes)?;
+    const SCHEMA: &str = "attitude_msgs/msg/ImuSample";
+    let m: ImuSampleMsg = match decode(SCHEMA, bytes) {
+        Ok(m) => m,
+        Err(e) => {
+            // A recording older than `t_host_measured_ns` ends right before it; the field follows
+            // two u32 at an 8-byte boundary, so it needs no padding and eight zero bytes are
+            // exactly the 0 ("unknown") it stands for.
+            let mut padded = bytes.to_vec();
+            padded.extend_from_slice(&[0; 8]);
+            decode(SCHEMA, &padded).map_err(|_| e)?
+        }
+    };
     Ok(m.sample)
 }
 
 /// [`decode_imu_sample`]'s fast path (the reader's hottest decode): the layout the writer
 /// produces (little-endian CDR, a UTF-8 frame id, nothing after the last field), read field by
-/// field without allocating. `None` for anything else, which the serde decoder then decodes or
-/// refuses with its own error; so the result is always the serde decoder's. Its offsets are the
-/// serde layout's, checked on random and damaged messages by the test
+/// field without allocating; a message of a recording made before `t_host_measured_ns` existed
+/// ends before it and reads as 0. `None` for anything else, which the serde decoder then
+/// decodes or refuses with its own error; so the result is always the serde decoder's. Its
+/// offsets are the serde layout's, checked on random and damaged messages by the test
 /// `the_hand_decoder_of_samples_takes_what_the_writer_writes_and_agrees_with_serde`.
 fn decode_imu_sample_by_hand(bytes: &[u8]) -> Option<ImuSample> {
     /// seq, two times, acc, gyro, mag, reference, temperature: 8-byte fields after the header.
@@ -507,16 +550,23 @@ fn decode_imu_sample_by_hand(bytes: &[u8]) -> Option<ImuSample> {
     let text = text.strip_suffix(&[0]).unwrap_or(text);
     std::str::from_utf8(text).ok()?;
     let start = (12 + len).next_multiple_of(8);
-    if body.len() != start + WORDS * 8 + 8 {
-        return None;
-    }
+    let tail = start + WORDS * 8;
+    let has_measured = match body.len().checked_sub(tail)? {
+        16 => true,
+        8 => false,
+        _ => return None,
+    };
     let mut words = [0u64; WORDS];
     for (i, w) in words.iter_mut().enumerate() {
         let at = start + i * 8;
         *w = u64::from_le_bytes(body.get(at..at + 8)?.try_into().ok()?);
     }
     let f = |i: usize| f64::from_bits(words[i]);
-    let tail = start + WORDS * 8;
+    let t_host_measured_ns = if has_measured {
+        u64::from_le_bytes(body.get(tail + 8..tail + 16)?.try_into().ok()?)
+    } else {
+        0
+    };
     Some(ImuSample {
         seq: words[0],
         t_device_ns: words[1],
@@ -528,6 +578,7 @@ fn decode_imu_sample_by_hand(bytes: &[u8]) -> Option<ImuSample> {
         temperature_c: f(16),
         status_word: u32_at(tail)?,
         flags: u32_at(tail + 4)?,
+        t_host_measured_ns,
     })
 }
 
@@ -574,19 +625,29 @@ pub fn encode_attitude(a: &Attitude) -> Result<AttitudeMessages, CdrError> {
     })
 }
 
-/// The `geometry_msgs/msg/QuaternionStamped` of `/attitude`.
+/// The `geometry_msgs/msg/QuaternionStamped` of `/attitude`, stamped with device time.
 pub fn encode_attitude_quaternion(a: &Attitude) -> Result<Vec<u8>, CdrError> {
+    encode_attitude_quaternion_at(a, a.t_device_ns)
+}
+
+/// [`encode_attitude_quaternion`] stamped `stamp_ns`.
+pub fn encode_attitude_quaternion_at(a: &Attitude, stamp_ns: u64) -> Result<Vec<u8>, CdrError> {
     let quaternion = QuaternionStampedMsg {
-        header: Header::new(a.t_device_ns, WORLD_FRAME),
+        header: Header::new(stamp_ns, WORLD_FRAME),
         quaternion: Quaternion::from_wxyz(a.q),
     };
     encode("geometry_msgs/msg/QuaternionStamped", &quaternion)
 }
 
-/// The `geometry_msgs/msg/PoseStamped` of `/attitude/pose`.
+/// The `geometry_msgs/msg/PoseStamped` of `/attitude/pose`, stamped with device time.
 pub fn encode_attitude_pose(a: &Attitude) -> Result<Vec<u8>, CdrError> {
+    encode_attitude_pose_at(a, a.t_device_ns)
+}
+
+/// [`encode_attitude_pose`] stamped `stamp_ns`.
+pub fn encode_attitude_pose_at(a: &Attitude, stamp_ns: u64) -> Result<Vec<u8>, CdrError> {
     let pose = PoseStampedMsg {
-        header: Header::new(a.t_device_ns, WORLD_FRAME),
+        header: Header::new(stamp_ns, WORLD_FRAME),
         pose: Pose {
             position: Vector3::from_array([0.0; 3]),
             orientation: Quaternion::from_wxyz(a.q),
@@ -747,6 +808,7 @@ pub fn encode_health(
             value: RosString(v.to_string()),
         });
     }
+    values.extend(clock_values(h));
     let msg = DiagnosticArrayMsg {
         header: Header::new(h.t_host_ns, ""),
         status: vec![DiagnosticStatus {
@@ -817,7 +879,56 @@ pub fn decode_health(bytes: &[u8]) -> Result<Health, CdrError> {
     } else {
         0
     };
+    if has("clock_converged") {
+        let signed = |key: &str| -> Result<i64, CdrError> {
+            let text = status
+                .values
+                .iter()
+                .find(|kv| kv.key.0 == key)
+                .map(|kv| kv.value.0.as_str())
+                .unwrap_or("");
+            text.parse().map_err(|_| CdrError::NotHealth {
+                reason: format!("value {key:?} = {text:?} is not an integer"),
+            })
+        };
+        h.clock_sync = match get("clock_converged")? {
+            0 => ClockSyncReport::CONVERGING,
+            _ => ClockSyncReport::CONVERGED,
+        };
+        h.clock_skew_ppb = signed("clock_skew_ppb")?;
+        h.clock_offset_ns = signed("clock_offset_ns")?;
+        h.clock_jitter_p50_ns = get("clock_jitter_p50_ns")?;
+        h.clock_jitter_p99_ns = get("clock_jitter_p99_ns")?;
+        h.clock_restarts = get("clock_restarts")?;
+    }
     Ok(h)
+}
+
+/// The clock sync's values of a report for `/diagnostics` (none when the process has none):
+/// skew both in ppm (for people) and exactly in ppb, offset, jitter, whether converged.
+fn clock_values(h: &Health) -> Vec<KeyValue> {
+    if h.clock_sync == ClockSyncReport::NONE {
+        return Vec::new();
+    }
+    let converged = u64::from(h.clock_sync == ClockSyncReport::CONVERGED);
+    [
+        ("clock_converged", converged.to_string()),
+        (
+            "clock_skew_ppm",
+            format!("{:.3}", h.clock_skew_ppb as f64 / 1000.0),
+        ),
+        ("clock_skew_ppb", h.clock_skew_ppb.to_string()),
+        ("clock_offset_ns", h.clock_offset_ns.to_string()),
+        ("clock_jitter_p50_ns", h.clock_jitter_p50_ns.to_string()),
+        ("clock_jitter_p99_ns", h.clock_jitter_p99_ns.to_string()),
+        ("clock_restarts", h.clock_restarts.to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| KeyValue {
+        key: k.into(),
+        value: RosString(v),
+    })
+    .collect()
 }
 
 #[cfg(test)]
@@ -854,16 +965,17 @@ mod tests {
         let mut v = vec![s.seq, s.t_device_ns, s.t_host_ns, s.temperature_c.to_bits()];
         v.extend(bits(&s.acc_mps2).into_iter().chain(bits(&s.gyro_radps)));
         v.extend(bits(&s.mag_au).into_iter().chain(bits(&s.reference_q)));
-        v.extend([u64::from(s.status_word), u64::from(s.flags)]);
+        v.extend([u64::from(s.status_word), u64::from(s.flags), s.t_host_measured_ns]);
         v
     }
 
     prop_compose! {
         fn any_sample()(seq in any::<u64>(), t_device_ns in any::<u64>(), t_host_ns in any::<u64>(),
             acc in arr::<3>(), gyro in arr::<3>(), mag in arr::<3>(), q in arr::<4>(),
-            temperature_c in any_f64(), status_word in any::<u32>(), flags in any::<u32>()) -> ImuSample {
+            temperature_c in any_f64(), status_word in any::<u32>(), flags in any::<u32>(),
+            t_host_measured_ns in any::<u64>()) -> ImuSample {
             ImuSample { seq, t_device_ns, t_host_ns, acc_mps2: acc, gyro_radps: gyro, mag_au: mag,
-                reference_q: q, temperature_c, status_word, flags }
+                reference_q: q, temperature_c, status_word, flags, t_host_measured_ns }
         }
     }
 
@@ -889,6 +1001,7 @@ mod tests {
             prop_assert_eq!(bits(&back.reference_q), bits(&s.reference_q));
             prop_assert_eq!(back.temperature_c.to_bits(), s.temperature_c.to_bits());
             prop_assert_eq!((back.status_word, back.flags), (s.status_word, s.flags));
+            prop_assert_eq!(back.t_host_measured_ns, s.t_host_measured_ns);
             prop_assert_eq!(msgs.reference.is_some(), s.has(SampleFlags::REFERENCE));
             prop_assert_eq!(msgs.mag.is_some(), s.has(SampleFlags::MAG));
         }
@@ -906,12 +1019,16 @@ mod tests {
         }
 
         #[test]
-        fn health_round_trips_exactly(c in any::<[u64; 18]>(), role in any::<u32>(), pid in any::<u32>(), fin in 0u32..2, filter_status in any::<u32>()) {
+        fn health_round_trips_exactly(c in any::<[u64; 18]>(), role in any::<u32>(), pid in any::<u32>(), fin in 0u32..2, filter_status in any::<u32>(),
+            clock in proptest::option::of((1u64..3, any::<i64>(), any::<i64>(), any::<[u64; 3]>()))) {
+            let (clock_sync, skew, offset, k) = clock.unwrap_or((0, 0, 0, [0; 3]));
             let h = Health { t_host_ns: c[0], role, pid, samples_in: c[1], samples_out: c[2], gaps: c[3],
                 lost_samples: c[4], rejected: c[5], frames: c[6], checksum_errors: c[7], resyncs: c[8],
                 overruns: c[9], reconnects: c[10], resets: c[11], latency_p50_ns: c[12],
                 latency_p99_ns: c[13], latency_max_ns: c[14], cpu_time_ns: c[15], rss_bytes: c[16],
-                queue_depth: c[17], final_report: fin, filter_status };
+                queue_depth: c[17], final_report: fin, filter_status, clock_sync,
+                clock_skew_ppb: skew, clock_offset_ns: offset, clock_jitter_p50_ns: k[0],
+                clock_jitter_p99_ns: k[1], clock_restarts: k[2] };
             prop_assert_eq!(decode_health(&encode_health(&h, None, "host").unwrap()).unwrap(), h);
         }
 
@@ -943,6 +1060,21 @@ mod tests {
                 let slow = slow.unwrap();
                 prop_assert_eq!(sample_bits(&fast), sample_bits(&slow));
             }
+        }
+
+        #[test]
+        fn a_sample_recorded_before_the_measurement_time_existed_decodes_with_it_unknown(
+            s in any_sample(),
+        ) {
+            // Such a message is today's without its last field, which is 8-byte aligned.
+            let mut old = encode_imu(&s).unwrap().sample;
+            old.truncate(old.len() - 8);
+            let expected = ImuSample { t_host_measured_ns: 0, ..s };
+            let fast = decode_imu_sample_by_hand(&old);
+            prop_assert!(fast.is_some());
+            prop_assert_eq!(sample_bits(&fast.unwrap()), sample_bits(&expected));
+            let slow = decode_imu_sample_with_serde(&old).unwrap();
+            prop_assert_eq!(sample_bits(&slow), sample_bits(&expected));
         }
 
         #[test]

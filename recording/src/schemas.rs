@@ -60,6 +60,8 @@ const DIAGNOSTIC_ARRAY: &str =
 const ATTITUDE_IMU_SAMPLE: &str = "\
 # Every field of the pipeline's ImuSample, losslessly (attitude::ImuSample).
 # header.stamp = device time (t_device_ns), frame_id = imu_link.
+# t_host_measured_ns: the measurement time on the host's CLOCK_MONOTONIC (0 = unknown; in
+# recordings made before it existed the message ends before it).
 std_msgs/Header header
 uint64 seq
 uint64 t_device_ns
@@ -71,6 +73,7 @@ float64[4] reference_q
 float64 temperature_c
 uint32 status_word
 uint32 flags
+uint64 t_host_measured_ns
 ";
 const ATTITUDE_DETAIL: &str = "\
 # Every field of the pipeline's Attitude, losslessly (attitude::Attitude).

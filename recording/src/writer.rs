@@ -280,7 +280,16 @@ pub(crate) struct PlanState {
     mask: u16,
     pose: RateLimit,
     detail: RateLimit,
+    /// The standard ROS messages' stamps (module docs): how the host's realtime clock stands
+    /// to its monotonic one, when known (the live recorder; offline writers stamp device time).
+    pub(crate) realtime_minus_monotonic_ns: Option<i64>,
+    /// The measurement times of the latest samples by `seq` (a ring), so that an attitude,
+    /// which follows its sample, is stamped with that sample's measurement time.
+    measured: Vec<(u64, u64)>,
 }
+
+/// How many samples back an attitude finds its sample's measurement time.
+const MEASURED_RING: usize = 1024;
 
 /// At most one message per interval of device time.
 #[derive(Debug, Clone, Default)]
@@ -318,6 +327,34 @@ impl PlanState {
             mask: plan.channels.iter().fold(0, |m, c| m | 1 << (*c as u16)),
             pose: RateLimit::new(plan.pose_interval_ns),
             detail: RateLimit::new(plan.detail_interval_ns),
+            realtime_minus_monotonic_ns: None,
+            measured: Vec::new(),
+        }
+    }
+
+    /// The stamp of a standard ROS message of sample `s`: its measurement time on the host's
+    /// realtime clock where both are known, else its device time. Notes it for its attitude.
+    pub(crate) fn sample_stamp_ns(&mut self, s: &ImuSample) -> u64 {
+        let stamp = self
+            .realtime_minus_monotonic_ns
+            .and_then(|offset| cdr::measured_realtime_ns(s, offset));
+        if let Some(stamp) = stamp {
+            if self.measured.is_empty() {
+                self.measured = vec![(u64::MAX, 0); MEASURED_RING];
+            }
+            if let Some(slot) = self.measured.get_mut(s.seq as usize % MEASURED_RING) {
+                *slot = (s.seq, stamp);
+            }
+        }
+        stamp.unwrap_or(s.t_device_ns)
+    }
+
+    /// The stamp of a standard ROS message of attitude `a`: its sample's (see
+    /// [`PlanState::sample_stamp_ns`]) when that sample was seen lately, else device time.
+    pub(crate) fn attitude_stamp_ns(&self, a: &Attitude) -> u64 {
+        match self.measured.get(a.seq as usize % MEASURED_RING) {
+            Some(&(seq, stamp)) if seq == a.seq => stamp,
+            _ => a.t_device_ns,
         }
     }
 
@@ -531,12 +568,17 @@ pub(crate) trait MessageSink {
     fn put_imu(&mut self, s: &ImuSample, log_time_ns: u64) -> Result<(), WriteError> {
         let seq = s.seq as u32;
         let t = s.t_device_ns;
-        let plan = self.plan_state().clone();
+        let stamp = self.plan_state().sample_stamp_ns(s);
+        let plan = self.plan_state();
+        let plan = PlanState {
+            mask: plan.mask,
+            ..PlanState::default()
+        };
         let enc = |r: Result<Vec<u8>, CdrError>, sink: &Self, topic| {
             r.map_err(|e| sink.encode_error(topic, e))
         };
         if plan.has(Channel::ImuData) {
-            let m = enc(cdr::encode_imu_data(s), self, "/imu/data")?;
+            let m = enc(cdr::encode_imu_data_at(s, stamp), self, "/imu/data")?;
             self.put(Channel::ImuData, seq, log_time_ns, t, &m)?;
         }
         if plan.has(Channel::ImuSample) {
@@ -545,13 +587,15 @@ pub(crate) trait MessageSink {
         }
         if plan.has(Channel::ImuReference) {
             let r =
-                cdr::encode_imu_reference(s).map_err(|e| self.encode_error("/imu/reference", e))?;
+                cdr::encode_imu_reference_at(s, stamp)
+                    .map_err(|e| self.encode_error("/imu/reference", e))?;
             if let Some(r) = &r {
                 self.put(Channel::ImuReference, seq, log_time_ns, t, r)?;
             }
         }
         if plan.has(Channel::ImuMag) {
-            let m = cdr::encode_imu_mag(s).map_err(|e| self.encode_error("/imu/mag", e))?;
+            let m = cdr::encode_imu_mag_at(s, stamp)
+                .map_err(|e| self.encode_error("/imu/mag", e))?;
             if let Some(m) = &m {
                 self.put(Channel::ImuMag, seq, log_time_ns, t, m)?;
             }
@@ -574,15 +618,16 @@ pub(crate) trait MessageSink {
         };
         let pose = self.plan_state().pose_due(t);
         let detail = self.plan_state().detail_due(a);
+        let stamp = self.plan_state().attitude_stamp_ns(a);
         let enc = |r: Result<Vec<u8>, CdrError>, sink: &Self, topic| {
             r.map_err(|e| sink.encode_error(topic, e))
         };
         if quaternion {
-            let m = enc(cdr::encode_attitude_quaternion(a), self, "/attitude")?;
+            let m = enc(cdr::encode_attitude_quaternion_at(a, stamp), self, "/attitude")?;
             self.put(Channel::Attitude, seq, log_time_ns, t, &m)?;
         }
         if pose {
-            let m = enc(cdr::encode_attitude_pose(a), self, "/attitude/pose")?;
+            let m = enc(cdr::encode_attitude_pose_at(a, stamp), self, "/attitude/pose")?;
             self.put(Channel::AttitudePose, seq, log_time_ns, t, &m)?;
         }
         if estimate {
@@ -738,7 +783,10 @@ impl Recorder {
             chunk_start_ns: None,
             chunk_bytes: 0,
             last_health: BTreeMap::new(),
-            plan: PlanState::new(&options.plan),
+            plan: PlanState {
+                realtime_minus_monotonic_ns: Some(shared::time::realtime_minus_monotonic_ns()),
+                ..PlanState::new(&options.plan)
+            },
             // Schemas and channels went into a first chunk of their own.
             stats: RecorderStats {
                 chunks: 1,
@@ -891,6 +939,9 @@ impl Recorder {
             self.stats.chunks += 1;
         }
         self.chunk_bytes = 0;
+        // The realtime clock may have been stepped (NTP, GNSS time): the next chunk's stamps
+        // follow it.
+        self.plan.realtime_minus_monotonic_ns = Some(shared::time::realtime_minus_monotonic_ns());
         self.after_flush()
     }
 

@@ -156,6 +156,7 @@ fn distinct_sample() -> ImuSample {
             | SampleFlags::REFERENCE
             | SampleFlags::TEMPERATURE
             | SampleFlags::STATUS,
+        t_host_measured_ns: 19,
     }
 }
 

@@ -22,5 +22,6 @@ pub mod usage;
 
 pub use config::{CommonConfig, FlowMode};
 pub use messages::{
-    Attitude, AttitudeStatus, Health, ImuSample, ProcessRole, SampleFlags, SessionInfo,
+    Attitude, AttitudeStatus, ClockSyncReport, Health, ImuSample, ProcessRole, SampleFlags,
+    SessionInfo,
 };

@@ -35,6 +35,9 @@ impl SampleFlags {
     pub const TEMPERATURE: u32 = 1 << 4;
     /// `status_word` holds the device's status word.
     pub const STATUS: u32 = 1 << 5;
+    /// `t_host_measured_ns` comes from a clock-sync fit that has not converged yet (the first
+    /// seconds of a session, or after a time jump): it may be milliseconds off.
+    pub const TIME_UNSYNCED: u32 = 1 << 6;
 }
 
 /// One inertial sample, as read from a source and published by the imu-reader.
@@ -69,6 +72,13 @@ pub struct ImuSample {
     pub status_word: u32,
     /// Which fields are valid: a combination of [`SampleFlags`] bits.
     pub flags: u32,
+    /// When the sample was measured, host `CLOCK_MONOTONIC` ns (as `t_host_ns`): the arrival
+    /// time less the transport delay, estimated online from (device time, arrival) pairs by
+    /// [`crate::clock_sync::ClockSync`], less the configured constant delay of the source.
+    /// [`SampleFlags::TIME_UNSYNCED`] marks samples before the fit converged. 0: unknown (a
+    /// recording made before this field existed). Last, so that older recordings, which end
+    /// before it, still decode.
+    pub t_host_measured_ns: u64,
 }
 
 impl Default for ImuSample {
@@ -84,6 +94,7 @@ impl Default for ImuSample {
             temperature_c: 0.0,
             status_word: 0,
             flags: 0,
+            t_host_measured_ns: 0,
         }
     }
 }
@@ -277,6 +288,35 @@ pub struct Health {
     /// Fuser: every [`AttitudeStatus`] bit set in an estimate of the last report interval
     /// (the filter's health); 0 for the other processes.
     pub filter_status: u32,
+    /// The clock sync of the sample times (imu-reader): a [`ClockSyncReport`] value, 0
+    /// ([`ClockSyncReport::NONE`]) for a process without one; the `clock_*` fields below are
+    /// meaningful only when it is not 0.
+    pub clock_sync: u64,
+    /// Device clock rate minus host clock rate, parts per billion (positive: the device runs
+    /// fast).
+    pub clock_skew_ppb: i64,
+    /// Host measurement time minus device time at the last sample, ns.
+    pub clock_offset_ns: i64,
+    /// Median of arrival minus estimated measurement time over the last report interval, ns.
+    pub clock_jitter_p50_ns: u64,
+    /// 99th percentile of the same, ns.
+    pub clock_jitter_p99_ns: u64,
+    /// Times the fit started over since the process started (new sessions, time jumps, delay
+    /// steps).
+    pub clock_restarts: u64,
+}
+
+/// Values of [`Health::clock_sync`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ClockSyncReport;
+
+impl ClockSyncReport {
+    /// The process has no clock sync.
+    pub const NONE: u64 = 0;
+    /// The fit has not converged yet: measurement times may be milliseconds off.
+    pub const CONVERGING: u64 = 1;
+    /// The fit has converged.
+    pub const CONVERGED: u64 = 2;
 }
 
 impl Health {
@@ -305,6 +345,12 @@ impl Health {
             queue_depth: 0,
             final_report: 0,
             filter_status: 0,
+            clock_sync: ClockSyncReport::NONE,
+            clock_skew_ppb: 0,
+            clock_offset_ns: 0,
+            clock_jitter_p50_ns: 0,
+            clock_jitter_p99_ns: 0,
+            clock_restarts: 0,
         }
     }
 
@@ -389,7 +435,7 @@ mod tests {
 
     #[test]
     fn message_sizes_are_fixed_and_8_byte_aligned() {
-        assert_eq!(std::mem::size_of::<ImuSample>(), 24 + 13 * 8 + 8 + 8);
+        assert_eq!(std::mem::size_of::<ImuSample>(), 24 + 13 * 8 + 8 + 8 + 8);
         assert_eq!(std::mem::size_of::<Attitude>() % 8, 0);
         assert_eq!(std::mem::size_of::<Health>() % 8, 0);
         assert_eq!(std::mem::align_of::<ImuSample>(), 8);

@@ -11,6 +11,18 @@ pub fn realtime_ns() -> u64 {
     clock_ns(libc::CLOCK_REALTIME)
 }
 
+/// `CLOCK_REALTIME` − `CLOCK_MONOTONIC` now, ns: adds to a monotonic time to give the realtime
+/// one (both clocks are slewed alike; only a step of the realtime clock changes it).
+pub fn realtime_minus_monotonic_ns() -> i64 {
+    // Read monotonic on both sides of realtime: their mean is the moment realtime was read.
+    let before = monotonic_ns();
+    let realtime = realtime_ns();
+    let after = monotonic_ns();
+    let monotonic = before / 2 + after / 2 + (before % 2 + after % 2) / 2;
+    (i128::from(realtime) - i128::from(monotonic)).clamp(i128::from(i64::MIN), i128::from(i64::MAX))
+        as i64
+}
+
 /// Sleeps until `CLOCK_MONOTONIC` reaches `deadline_ns` (absolute, so the error of one sleep
 /// never adds to the next). Returns `false` when a signal cut the sleep short, so that the
 /// caller can look at what the signal asked for.

@@ -5,8 +5,10 @@
 //! - [`replay`]: a recording's samples, at 1×, N× or full speed;
 //! - [`mavlink`]: a flight controller's IMU over MAVLink (`HIGHRES_IMU`, `SCALED_IMU`, `RAW_IMU`);
 //! - [`source`]: the [`source::Source`] trait the service reads;
+//! - [`clock`]: every sample's measurement time on the host's clock (one-way clock sync);
 //! - [`service`]: the imu-reader process (seq, host time, pacing, publishing, health).
 
+pub mod clock;
 pub mod mavlink;
 pub mod mti;
 pub mod replay;

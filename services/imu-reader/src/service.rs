@@ -1,6 +1,7 @@
 //! The imu-reader process: reads one source, assigns `seq`, stamps host time, paces and
 //! publishes `ImuSample`s, and reports its health about once a second.
 
+use crate::clock::SampleClock;
 use crate::mavlink::{MavlinkConfig, MavlinkSource};
 use crate::mti::{MtiConfig, MtiSource};
 use crate::replay::{ReplayConfig, ReplaySource, Speed};
@@ -8,6 +9,7 @@ use crate::source::{Next, Pacing, Source, SourceError, SourceKind, SyntheticSour
 use crate::synthetic::{Profile, SyntheticConfig};
 use serde::{Deserialize, Serialize};
 use shared::ipc::{IpcError, Outbox, Pipeline, Topic};
+use shared::clock_sync::ClockSyncConfig;
 use shared::realtime::RealtimeConfig;
 use shared::time::{monotonic_ns, sleep_until_monotonic_ns};
 use shared::units::parse_duration;
@@ -41,6 +43,9 @@ pub struct Config {
     pub replay: ReplayConfig,
     /// The MAVLink source (`[reader.mavlink]`).
     pub mavlink: MavlinkConfig,
+    /// The clock sync of the samples' measurement times (`[reader.clock_sync]`; see
+    /// [`crate::clock`] for the constant delay of each source).
+    pub clock_sync: ClockSyncConfig,
 }
 
 impl Default for Config {
@@ -55,6 +60,7 @@ impl Default for Config {
             mti: MtiConfig::default(),
             replay: ReplayConfig::default(),
             mavlink: MavlinkConfig::default(),
+            clock_sync: ClockSyncConfig::default(),
         }
     }
 }
@@ -210,6 +216,9 @@ pub enum Error {
     /// The real-time settings could not be applied.
     #[error("reader.realtime: {0}")]
     Realtime(#[from] shared::realtime::RealtimeError),
+    /// The clock sync's configuration is out of range.
+    #[error("[reader]: {0}")]
+    ClockSync(#[from] shared::clock_sync::ClockSyncConfigError),
 }
 
 /// What a run did.
@@ -263,6 +272,8 @@ fn session_record(entries: impl IntoIterator<Item = (String, String)>) -> String
 
 /// Runs until the source ends or SIGINT/SIGTERM arrives.
 pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
+    cfg.clock_sync.validate()?;
+    let mut clock = SampleClock::new(cfg.clock_sync);
     let mut source = open_source(cfg)?;
     let pipeline = Pipeline::open(ProcessRole::ImuReader, common)?;
     let samples_out = pipeline.publisher::<ImuSample>(Topic::Imu)?;
@@ -327,6 +338,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
                 }
                 if Instant::now() >= next_health {
                     next_health = Instant::now() + health_period;
+                    clock.report(&mut health);
                     report(&mut health, source.as_ref(), &samples_out, &health_out)?;
                     session_out.update_connections()?;
                 }
@@ -362,18 +374,21 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         if pacing != Pacing::Live || sample.t_host_ns == 0 {
             sample.t_host_ns = monotonic_ns();
         }
+        clock.stamp(&mut sample, source.session());
         samples_out.publish(sample)?;
         seq += 1;
         published += 1;
         health.samples_out = published;
         if Instant::now() >= next_health {
             next_health += health_period;
+            clock.report(&mut health);
             report(&mut health, source.as_ref(), &samples_out, &health_out)?;
             session_out.update_connections()?;
         }
     }
     session_out.update_connections()?;
     health.final_report = 1;
+    clock.report(&mut health);
     report(&mut health, source.as_ref(), &samples_out, &health_out)?;
     tracing::info!(published, interrupted, "imu-reader stopped");
     Ok(RunReport {

@@ -161,6 +161,11 @@ pub trait Source {
     /// Adds the source's own counters (frames, checksum errors, resyncs, reconnects) to the
     /// reader's health report. Sources without any keep the default.
     fn report_health(&self, _health: &mut Health) {}
+    /// Which session of the device the samples come from: it changes when the device may have
+    /// started its clock anew (a reconnect), so the clock sync starts over. Default: one session.
+    fn session(&self) -> u64 {
+        0
+    }
 }
 
 /// The synthetic IMU as a [`Source`].

@@ -11,7 +11,7 @@
 //! `hangup MS`, `status`, `quit`. It stops at `quit`, end of input or Ctrl-C.
 
 use clap::{Parser, ValueEnum};
-use imu_reader::mti::emulator::{Emulator, EmulatorConfig, Fault, StartState};
+use imu_reader::mti::emulator::{Delivery, Emulator, EmulatorConfig, Fault, StartState};
 use std::io::BufRead;
 use std::time::Duration;
 use xbus::Precision;
@@ -56,6 +56,21 @@ struct Args {
     /// Stop sending after this many data messages.
     #[arg(long, value_name = "N")]
     max_messages: Option<u64>,
+    /// How fast the device clock runs against the host's, ppm (e.g. 100 or -150).
+    #[arg(long, value_name = "PPM", default_value_t = 0.0, allow_negative_numbers = true,
+          value_parser = parse_skew)]
+    clock_skew_ppm: f64,
+    /// Deliver in bursts, as a USB adapter's latency timer of this period does (16 for an
+    /// FTDI adapter not at low latency), ms: 1–1000.
+    #[arg(long, value_name = "MS", value_parser = clap::value_parser!(u64).range(1..=1000))]
+    latency_timer_ms: Option<u64>,
+}
+
+fn parse_skew(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(ppm) if ppm.is_finite() && ppm.abs() <= 10_000.0 => Ok(ppm),
+        _ => Err(format!("{text:?} is not a skew of -10000 to 10000 ppm")),
+    }
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -76,6 +91,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         legacy: args.legacy,
         has_orientation: !args.no_orientation,
         max_messages: args.max_messages,
+        clock_skew_ppm: args.clock_skew_ppm,
+        delivery: args
+            .latency_timer_ms
+            .map_or(Delivery::Immediate, |ms| {
+                Delivery::LatencyTimer(Duration::from_millis(ms))
+            }),
         ..EmulatorConfig::default()
     })?;
     println!("{}", emu.port().display());

@@ -5,6 +5,8 @@
 //! - [`decode`]: Xbus frames → [`shared::ImuSample`]s (the one decode path of the live source and
 //!   of `attitude import xbus`);
 //! - [`time`]: SampleTimeFine unwrapping and PacketCounter gap tracking;
+//! - [`low_latency`]: the port's `ASYNC_LOW_LATENCY` flag (FTDI adapters deliver in bursts
+//!   without it);
 //! - [`source`]: [`MtiSource`], the [`crate::source::Source`] that keeps a session alive across
 //!   cable faults (reconnect with backoff, reconfigure, gaps counted);
 //! - `emulator` (with the `emulator` feature): an MTi emulator on a pseudo-terminal, for tests
@@ -26,6 +28,7 @@ pub mod decode;
 #[cfg(feature = "emulator")]
 pub mod emulator;
 pub mod import;
+pub mod low_latency;
 pub mod session;
 pub mod source;
 pub mod time;

@@ -92,6 +92,7 @@ impl Session {
                     source: e,
                 },
             })?;
+        crate::mti::low_latency::request_low_latency(&port, path);
         Ok(Self {
             port,
             path: path.to_owned(),

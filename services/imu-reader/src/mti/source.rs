@@ -358,6 +358,10 @@ impl Source for MtiSource {
         out
     }
 
+    fn session(&self) -> u64 {
+        self.reconnects
+    }
+
     fn report_health(&self, health: &mut Health) {
         let c = self.counters();
         health.frames = c.frames_ok;

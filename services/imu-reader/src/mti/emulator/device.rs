@@ -52,6 +52,8 @@ pub struct DataMessage {
     pub frame: Vec<u8>,
     /// What it carries.
     pub log: SentMessage,
+    /// The device time it was measured at.
+    pub tick: Tick,
 }
 
 impl Device {
@@ -83,6 +85,7 @@ impl Device {
     pub fn state(&self) -> DeviceState {
         self.state
     }
+
 
     /// Powers the device at `now`: the bytes it sends first (a WakeUp, for a device that
     /// starts with one), and, for one that starts measuring, the start of its stream.
@@ -138,7 +141,7 @@ impl Device {
             let tick = self.next_tick;
             self.next_tick += p;
             let (frame, log) = self.message(tick);
-            out.push(DataMessage { frame, log });
+            out.push(DataMessage { frame, log, tick });
             self.index += 1;
         }
         out
@@ -236,6 +239,7 @@ impl Device {
                     precision: layout.settings.precision(),
                     delivered: false,
                     t_host_ns: 0,
+                    t_measured_host_ns: 0,
                 },
             );
         }
@@ -273,6 +277,7 @@ impl Device {
                 precision,
                 delivered: false,
                 t_host_ns: 0,
+                t_measured_host_ns: 0,
             },
         )
     }

@@ -38,9 +38,10 @@ mod pty;
 pub use device::{values_at, DataMessage, Device, Received, Tick, BASE_RATE_HZ};
 pub use faults::Fault;
 
+
 use crate::mti::time::STF_MODULUS_U32;
 use faults::WireFaults;
-use pty::{Pty, POLL};
+use pty::{Pty, FINE_POLL, POLL};
 use shared::time::monotonic_ns;
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -119,6 +120,23 @@ pub struct EmulatorConfig {
     /// Directory of the port symlink. Default: a new directory under the system temp dir,
     /// removed when the emulator is dropped.
     pub dir: Option<PathBuf>,
+    /// How fast the device's clock runs against the host's, ppm (positive: fast; a crystal is
+    /// within ±200). Default 0.
+    pub clock_skew_ppm: f64,
+    /// How the bytes reach the host. Default [`Delivery::Immediate`].
+    pub delivery: Delivery,
+}
+
+/// How the emulated transport delivers the device's data messages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Delivery {
+    /// Each message as soon as it is generated.
+    #[default]
+    Immediate,
+    /// In bursts, as a USB serial adapter's latency timer does: a message waits for the next
+    /// tick of a timer of this period (16 ms on an FTDI adapter not at low latency), so its
+    /// delay is anything from 0 to the period.
+    LatencyTimer(Duration),
 }
 
 impl Default for EmulatorConfig {
@@ -154,6 +172,8 @@ impl Default for EmulatorConfig {
             stf_modulus: STF_MODULUS_U32,
             max_messages: None,
             dir: None,
+            clock_skew_ppm: 0.0,
+            delivery: Delivery::Immediate,
         }
     }
 }
@@ -176,6 +196,10 @@ pub struct SentMessage {
     pub delivered: bool,
     /// Host monotonic time it was written, ns.
     pub t_host_ns: u64,
+    /// Host monotonic time of its SampleTimeFine: when the device measured it, on the host's
+    /// clock (the device clock's start and skew taken out), ns. The truth for the reader's
+    /// clock sync.
+    pub t_measured_host_ns: u64,
 }
 
 #[derive(Debug)]
@@ -227,6 +251,7 @@ impl Emulator {
         std::fs::create_dir_all(&dir)?;
         let link = dir.join("ttyMTi0");
         let pty = Pty::open(&link)?;
+        let timing = (cfg.clock_skew_ppm, cfg.delivery);
         let device = Device::new(cfg);
         let state = device.state();
         let shared = Arc::new(Mutex::new(Shared {
@@ -242,7 +267,7 @@ impl Emulator {
         let thread_link = link.clone();
         let thread = std::thread::Builder::new()
             .name("mti-emulator".into())
-            .spawn(move || run_device(device, pty, &thread_link, &thread_shared))?;
+            .spawn(move || run_device(device, pty, &thread_link, &thread_shared, timing))?;
         Ok(Self {
             shared,
             link,
@@ -306,13 +331,30 @@ impl Drop for Emulator {
 }
 
 /// The device thread: runs `device` on the pty in real time (its ticks from a clock started
-/// here), applies the faults queued in `shared`, logs what it generated, until told to stop.
-fn run_device(mut device: Device, pty: Pty, link: &Path, shared: &Mutex<Shared>) {
-    let clock = Instant::now();
-    let now = || (clock.elapsed().as_nanos() / 100_000) as Tick;
+/// here, running `clock_skew_ppm` fast), applies the faults queued in `shared`, delivers as
+/// `delivery` says, logs what it generated, until told to stop.
+fn run_device(
+    mut device: Device,
+    pty: Pty,
+    link: &Path,
+    shared: &Mutex<Shared>,
+    (clock_skew_ppm, delivery): (f64, Delivery),
+) {
+    let start_ns = monotonic_ns();
+    let rate = 1.0 + clock_skew_ppm * 1e-6;
+    let rate = if rate.is_finite() && rate > 0.0 { rate } else { 1.0 };
+    let now = || ((monotonic_ns() - start_ns) as f64 * rate / 100_000.0) as Tick;
+    // The host time of a device tick: the truth a clock sync is measured against.
+    let host_ns_of = |tick: Tick| start_ns + (tick as f64 * 100_000.0 / rate).round() as u64;
     let mut pty = Some(pty);
+    if let (Some(p), Delivery::LatencyTimer(_)) = (pty.as_mut(), delivery) {
+        // The timer's ticks must be kept to well under a millisecond.
+        p.set_poll(FINE_POLL);
+    }
     let mut wire_faults = WireFaults::default();
     let mut down_until: Option<Instant> = None;
+    // Messages generated but not yet delivered: (due, log entry, bytes).
+    let mut held: VecDeque<(u64, SentMessage, Vec<u8>)> = VecDeque::new();
     let hello = device.power_on(now());
     if let Some(p) = pty.as_mut().filter(|_| !hello.is_empty()) {
         let _ = p.write_all(&hello);
@@ -338,7 +380,10 @@ fn run_device(mut device: Device, pty: Pty, link: &Path, shared: &Mutex<Shared>)
         }
         if let Some(until) = down_until {
             if Instant::now() >= until {
-                if let Ok(p) = Pty::open(link) {
+                if let Ok(mut p) = Pty::open(link) {
+                    if matches!(delivery, Delivery::LatencyTimer(_)) {
+                        p.set_poll(FINE_POLL);
+                    }
                     pty = Some(p);
                     device.reconnected();
                     down_until = None;
@@ -363,14 +408,33 @@ fn run_device(mut device: Device, pty: Pty, link: &Path, shared: &Mutex<Shared>)
         }
         for message in device.advance(now()) {
             let (wire, intact) = wire_faults.apply(message.frame, message.log.index);
+            let log = SentMessage {
+                delivered: intact,
+                t_measured_host_ns: host_ns_of(message.tick),
+                ..message.log
+            };
+            let due = match delivery {
+                Delivery::Immediate => 0,
+                Delivery::LatencyTimer(period) => {
+                    let period = (period.as_nanos() as u64).max(1);
+                    (monotonic_ns() - start_ns).div_ceil(period) * period + start_ns
+                }
+            };
+            held.push_back((due, log, wire));
+        }
+        let now_ns = monotonic_ns();
+        while held.front().is_some_and(|(due, _, _)| *due <= now_ns) {
+            let Some((_, log, wire)) = held.pop_front() else {
+                break;
+            };
             // The log is held while writing, so that whoever has read a message finds it logged.
-            let mut log = lock(shared);
+            let mut sent = lock(shared);
             let t_host_ns = monotonic_ns();
             let written = pty.as_mut().is_some_and(|p| p.write_all(&wire).is_ok());
-            log.sent.push(SentMessage {
-                delivered: written && intact,
+            sent.sent.push(SentMessage {
+                delivered: written && log.delivered,
                 t_host_ns,
-                ..message.log
+                ..log
             });
         }
     }

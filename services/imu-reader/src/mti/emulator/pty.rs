@@ -8,6 +8,8 @@ use std::time::Duration;
 
 /// How long a read of the host's bytes waits: the device thread's loop period.
 pub(super) const POLL: Duration = Duration::from_millis(2);
+/// The loop period when the delivery has a timer to keep.
+pub(super) const FINE_POLL: Duration = Duration::from_micros(200);
 
 /// One pty pair: the master the device talks through, and a slave kept open so the pty lives
 /// (and buffers) while no host has it open.
@@ -20,6 +22,11 @@ impl Pty {
     /// Reads what the host sent (waits at most [`POLL`]).
     pub(super) fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
         self.master.read(buf)
+    }
+
+    /// How long a read waits from now on.
+    pub(super) fn set_poll(&mut self, poll: Duration) {
+        let _ = self.master.set_timeout(poll);
     }
 
     /// Writes all of `data` to the host.
