@@ -7,8 +7,15 @@ use std::time::Duration;
 
 const WATCHDOG: Duration = Duration::from_secs(90);
 
+/// A sample without what the replaying reader stamps anew on this host: its arrival time and
+/// the measurement time fitted from it (and whether that fit had converged).
 fn comparable_sample(s: &ImuSample) -> ImuSample {
-    ImuSample { t_host_ns: 0, ..*s }
+    ImuSample {
+        t_host_ns: 0,
+        t_host_measured_ns: 0,
+        flags: s.flags & !shared::SampleFlags::TIME_UNSYNCED,
+        ..*s
+    }
 }
 
 /// A recording of the synthetic pipeline at 1 kHz for `duration`, nothing dropped.

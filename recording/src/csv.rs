@@ -12,7 +12,7 @@
 //! | `mag_x mag_y mag_z` | magnetic field, a.u. | optional |
 //! | `q_w q_x q_y q_z` | reference orientation, scalar first, body → ENU; `NaN` or empty = none | optional |
 //! | `seq` | sequence number | optional (default: the row index from 0) |
-//! | `t_host_ns`, `temperature_c`, `status_word` | host time, temperature, device status | optional |
+//! | `t_host_ns`, `t_host_measured_ns`, `time_unsynced`, `temperature_c`, `status_word` | host arrival and measurement times (monotonic), 1 when the measurement time's fit had not converged, temperature, device status | optional |
 //! | `est_q_w … est_status` | an estimate, as [`write_samples_csv`] writes it | optional |
 //!
 //! A file without gyro and accelerometer columns but with `q_w q_x q_y q_z` is an *estimate*
@@ -219,6 +219,8 @@ struct Columns {
     /// `q_*`: the reference in a sample file, the estimate in an estimate file.
     q: Option<[usize; 4]>,
     t_host_ns: Option<usize>,
+    t_host_measured_ns: Option<usize>,
+    time_unsynced: Option<usize>,
     temperature: Option<usize>,
     status_word: Option<usize>,
     estimate: Option<EstimateColumns>,
@@ -333,6 +335,8 @@ impl Columns {
             mag,
             q: if imu.is_some() { q } else { None },
             t_host_ns: one("t_host_ns"),
+            t_host_measured_ns: one("t_host_measured_ns"),
+            time_unsynced: one("time_unsynced"),
             temperature: one("temperature_c"),
             status_word: one("status_word"),
             estimate,
@@ -376,6 +380,14 @@ impl Columns {
             }
             if let Some(i) = self.t_host_ns {
                 s.t_host_ns = row.uint(i, "t_host_ns")?.unwrap_or(0);
+            }
+            if let Some(i) = self.t_host_measured_ns {
+                s.t_host_measured_ns = row.uint(i, "t_host_measured_ns")?.unwrap_or(0);
+            }
+            if let Some(i) = self.time_unsynced {
+                if row.uint(i, "time_unsynced")?.unwrap_or(0) != 0 {
+                    s.flags |= SampleFlags::TIME_UNSYNCED;
+                }
             }
             if let Some(i) = self.temperature {
                 let [t] = row.optional([i], ["temperature_c"])?;
@@ -629,11 +641,17 @@ pub struct SampleColumns {
     pub status: bool,
     /// The `est_…` columns.
     pub estimate: bool,
+    /// `t_host_measured_ns` (the measurement time on the host's monotonic clock).
+    pub measured: bool,
+    /// How the recording host's realtime clock stood to its monotonic one: with `measured`,
+    /// adds `t_measured_unix_ns` (the measurement time on the realtime clock).
+    pub realtime_minus_monotonic_ns: Option<i64>,
 }
 
 impl SampleColumns {
     /// Adds the columns sample `s` needs.
     pub fn include(&mut self, s: &ImuSample) {
+        self.measured |= s.t_host_measured_ns != 0;
         self.mag |= s.has(SampleFlags::MAG);
         self.reference |= s.has(SampleFlags::REFERENCE);
         self.temperature |= s.has(SampleFlags::TEMPERATURE);
@@ -663,6 +681,13 @@ impl SamplesCsvWriter {
     /// Creates (or truncates) `path` and writes the header row of `columns`.
     pub fn create(path: &Path, columns: SampleColumns) -> Result<Self, CsvError> {
         let mut header: Vec<&str> = vec!["seq", "t_ns", "t_s", "t_host_ns"];
+        if columns.measured {
+            header.push("t_host_measured_ns");
+            header.push("time_unsynced");
+            if columns.realtime_minus_monotonic_ns.is_some() {
+                header.push("t_measured_unix_ns");
+            }
+        }
         header.extend(GYR);
         header.extend(ACC);
         if columns.mag {
@@ -705,6 +730,13 @@ impl SamplesCsvWriter {
         row.uint(s.t_device_ns)?;
         row.float(s.t_device_ns as f64 * 1e-9)?;
         row.uint(s.t_host_ns)?;
+        if c.measured {
+            row.uint(s.t_host_measured_ns)?;
+            row.uint(u64::from(s.has(SampleFlags::TIME_UNSYNCED)))?;
+            if let Some(offset) = c.realtime_minus_monotonic_ns {
+                row.uint(crate::cdr::measured_realtime_ns(s, offset).unwrap_or(0))?;
+            }
+        }
         row.floats(&s.gyro_radps)?;
         row.floats(&s.acc_mps2)?;
         if c.mag {

@@ -347,6 +347,15 @@ impl ClockSync {
     /// One pair: device time `device_ns` of a sample and the host time `host_ns` it arrived at.
     /// Returns its measurement time on the host clock.
     pub fn update(&mut self, device_ns: u64, host_ns: u64) -> Estimate {
+        let reordered = device_ns < self.last_device_ns
+            && self.last_device_ns - device_ns <= self.cfg.block_ns
+            && host_ns >= self.last_host_ns;
+        if self.fitted && reordered {
+            // A sample a little older than the last one (reordered on the way): mapped through
+            // the line, but nothing learnt from it.
+            let (x, y) = self.relative(device_ns, host_ns);
+            return self.estimate(x, y, host_ns);
+        }
         if self.origin.is_some() {
             let back = device_ns < self.last_device_ns || host_ns < self.last_host_ns;
             let jump = device_ns - self.last_device_ns.min(device_ns) > self.cfg.window_ns;
@@ -387,7 +396,12 @@ impl ClockSync {
             // No fit yet: the line follows the lowest pair, at the kept skew.
             self.offset = y - self.skew * x;
         }
-        let (_, a0) = self.origin.unwrap_or((device_ns, host_ns));
+        self.estimate(x, y, host_ns)
+    }
+
+    /// The measurement time of the pair at (`x`, `y`) that arrived at `host_ns`.
+    fn estimate(&mut self, x: f64, y: f64, host_ns: u64) -> Estimate {
+        let (_, a0) = self.origin.unwrap_or((0, host_ns));
         let t_ns = a0 as f64 + x + self.line(x).min(y) - self.cfg.constant_delay_ns as f64;
         let t_ns = if t_ns.is_finite() && t_ns > 0.0 {
             // At most `host_ns` by construction (rounding aside); `as` saturates anyway.
@@ -942,6 +956,21 @@ mod tests {
         let (est, _, converged) = errors(&mut s3, &later, 3000);
         assert!(converged);
         assert!(rms(&est) < 100_000.0);
+    }
+
+    #[test]
+    fn a_slightly_older_sample_is_mapped_without_starting_over() {
+        let p = at_400hz(10, 100.0, FTDI);
+        let mut s = sync();
+        for x in &p {
+            s.update(x.device_ns, x.host_ns);
+        }
+        let last = p[p.len() - 1];
+        let older = p[p.len() - 3];
+        let e = s.update(older.device_ns, last.host_ns);
+        assert!(e.converged);
+        assert_eq!(s.state().restarts, 0);
+        assert!(e.t_host_measured_ns < last.host_ns);
     }
 
     #[test]

@@ -217,7 +217,20 @@ fn columns_of(input: &Path, allow_damaged: bool) -> Result<SampleColumns> {
         bail!("{} has no IMU samples to export", input.display());
     }
     columns.estimate = rec.attitude_count() > 0;
+    columns.realtime_minus_monotonic_ns = realtime_minus_monotonic_ns(&input_metadata(input)?);
     Ok(columns)
+}
+
+/// How the recording host's realtime clock stood to its monotonic one, as the imu-reader
+/// recorded it in its session record (recordings made before it say nothing).
+fn realtime_minus_monotonic_ns(
+    metadata: &std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>,
+) -> Option<i64> {
+    metadata
+        .get("imu-reader")?
+        .get("realtime_minus_monotonic_ns")?
+        .parse()
+        .ok()
 }
 
 fn export_csv(input: &Path, output: &Path, allow_damaged: bool) -> Result<()> {
@@ -278,6 +291,7 @@ fn export_mcap(input: &Path, output: &Path, allow_damaged: bool) -> Result<()> {
     let pending = Pending::new(output);
     let mut w = OfflineWriter::create(pending.path(), &options)
         .with_context(|| format!("cannot write {}", output.display()))?;
+    w.set_realtime_minus_monotonic_ns(realtime_minus_monotonic_ns(&metadata));
     for (name, values) in metadata.iter().filter(|(n, _)| n.as_str() != "session") {
         w.write_metadata(name, values)?;
     }

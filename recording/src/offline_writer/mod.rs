@@ -102,6 +102,13 @@ impl std::fmt::Debug for OfflineWriter {
 impl OfflineWriter {
     /// Creates (or, with `overwrite`, truncates) `path`, writes the MCAP header and hands the
     /// chunk of every schema and channel to the compressors.
+    /// Stamps the standard ROS messages with the samples' measurement time on the realtime
+    /// clock, given how it stood to the monotonic one on the recording host (the imu-reader's
+    /// session metadata `realtime_minus_monotonic_ns`); `None` (the default): device time.
+    pub fn set_realtime_minus_monotonic_ns(&mut self, offset_ns: Option<i64>) {
+        self.plan.realtime_minus_monotonic_ns = offset_ns;
+    }
+
     pub fn create(path: &Path, options: &RecorderOptions) -> Result<Self, WriteError> {
         let file = crate::writer::create_output(path, options.overwrite)?;
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get());

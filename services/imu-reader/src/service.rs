@@ -264,6 +264,13 @@ fn session_record(entries: impl IntoIterator<Item = (String, String)>) -> String
         "started_unix_ns".to_owned(),
         shared::time::realtime_ns().to_string().into(),
     );
+    // Turns the samples' monotonic times into realtime ones offline (`export`).
+    record.insert(
+        "realtime_minus_monotonic_ns".to_owned(),
+        shared::time::realtime_minus_monotonic_ns()
+            .to_string()
+            .into(),
+    );
     for (k, v) in entries {
         record.insert(k, v.into());
     }
@@ -432,6 +439,7 @@ mod tests {
         }
         assert_eq!(back["pid"], std::process::id().to_string());
         assert!(back["started_unix_ns"].parse::<u64>().is_ok());
-        assert_eq!(back.len(), entries.len() + 4);
+        assert!(back["realtime_minus_monotonic_ns"].parse::<i64>().is_ok());
+        assert_eq!(back.len(), entries.len() + 5);
     }
 }
