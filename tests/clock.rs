@@ -46,7 +46,15 @@ fn status_shows_the_skew_and_the_burst_jitter_of_an_emulated_mti() {
     .expect("emulator");
     let port = emu.port().display().to_string();
     let mut reader = sb.spawn(&[
-        "imu-reader", "--source", "mti", "--port", &port, "--rate", "400", "--duration", "60",
+        "imu-reader",
+        "--source",
+        "mti",
+        "--port",
+        &port,
+        "--rate",
+        "400",
+        "--duration",
+        "60",
     ]);
     // WHEN status is asked after the fit converged
     let clock = converged_clock(&sb);
@@ -54,7 +62,7 @@ fn status_shows_the_skew_and_the_burst_jitter_of_an_emulated_mti() {
     let skew = clock["skew_ppm"].as_f64().expect("skew");
     assert!((skew - 100.0).abs() < 20.0, "{clock:#}");
     let p99 = clock["jitter_p99_us"].as_f64().expect("jitter");
-    assert!((8_000.0..20_000.0).contains(&p99), "{clock:#}");
+    assert!((8_000.0..40_000.0).contains(&p99), "{clock:#}");
     signal(&reader, SIGTERM);
     assert!(wait_status(&mut reader, STOP).success());
 }

@@ -965,7 +965,11 @@ mod tests {
         let mut v = vec![s.seq, s.t_device_ns, s.t_host_ns, s.temperature_c.to_bits()];
         v.extend(bits(&s.acc_mps2).into_iter().chain(bits(&s.gyro_radps)));
         v.extend(bits(&s.mag_au).into_iter().chain(bits(&s.reference_q)));
-        v.extend([u64::from(s.status_word), u64::from(s.flags), s.t_host_measured_ns]);
+        v.extend([
+            u64::from(s.status_word),
+            u64::from(s.flags),
+            s.t_host_measured_ns,
+        ]);
         v
     }
 

@@ -586,16 +586,15 @@ pub(crate) trait MessageSink {
             self.put(Channel::ImuSample, seq, log_time_ns, t, &m)?;
         }
         if plan.has(Channel::ImuReference) {
-            let r =
-                cdr::encode_imu_reference_at(s, stamp)
-                    .map_err(|e| self.encode_error("/imu/reference", e))?;
+            let r = cdr::encode_imu_reference_at(s, stamp)
+                .map_err(|e| self.encode_error("/imu/reference", e))?;
             if let Some(r) = &r {
                 self.put(Channel::ImuReference, seq, log_time_ns, t, r)?;
             }
         }
         if plan.has(Channel::ImuMag) {
-            let m = cdr::encode_imu_mag_at(s, stamp)
-                .map_err(|e| self.encode_error("/imu/mag", e))?;
+            let m =
+                cdr::encode_imu_mag_at(s, stamp).map_err(|e| self.encode_error("/imu/mag", e))?;
             if let Some(m) = &m {
                 self.put(Channel::ImuMag, seq, log_time_ns, t, m)?;
             }
@@ -623,11 +622,19 @@ pub(crate) trait MessageSink {
             r.map_err(|e| sink.encode_error(topic, e))
         };
         if quaternion {
-            let m = enc(cdr::encode_attitude_quaternion_at(a, stamp), self, "/attitude")?;
+            let m = enc(
+                cdr::encode_attitude_quaternion_at(a, stamp),
+                self,
+                "/attitude",
+            )?;
             self.put(Channel::Attitude, seq, log_time_ns, t, &m)?;
         }
         if pose {
-            let m = enc(cdr::encode_attitude_pose_at(a, stamp), self, "/attitude/pose")?;
+            let m = enc(
+                cdr::encode_attitude_pose_at(a, stamp),
+                self,
+                "/attitude/pose",
+            )?;
             self.put(Channel::AttitudePose, seq, log_time_ns, t, &m)?;
         }
         if estimate {

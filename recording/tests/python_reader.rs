@@ -184,10 +184,17 @@ fn python_mcap_ros2_decodes_every_channel_with_the_written_values() {
     assert_eq!(imu["publish_time"].as_u64().unwrap(), s0.t_device_ns);
     let m = &imu["msg"];
     assert_eq!(m["header"]["frame_id"], "imu_link");
-    assert_eq!(m["header"]["stamp"]["sec"].as_u64().unwrap(), 0);
-    assert_eq!(
-        m["header"]["stamp"]["nanosec"].as_u64().unwrap(),
-        s0.t_device_ns
+    // The live recorder stamps the standard messages with the measurement time on the
+    // realtime clock (as it stood to the monotonic one when the file was written).
+    let stamp_ns = m["header"]["stamp"]["sec"].as_u64().unwrap() * 1_000_000_000
+        + m["header"]["stamp"]["nanosec"].as_u64().unwrap();
+    let expected_ns = s0
+        .t_host_measured_ns
+        .checked_add_signed(shared::time::realtime_minus_monotonic_ns())
+        .unwrap();
+    assert!(
+        stamp_ns.abs_diff(expected_ns) < 10_000_000,
+        "{stamp_ns} vs {expected_ns}"
     );
     assert_eq!(f(&m["orientation_covariance"][0]), -1.0);
     assert_eq!(f(&m["angular_velocity"]["x"]), s0.gyro_radps[0]);
@@ -196,6 +203,10 @@ fn python_mcap_ros2_decodes_every_channel_with_the_written_values() {
     let sample = &py["first"]["/imu/sample"]["msg"];
     assert_eq!(sample["seq"].as_u64().unwrap(), 0);
     assert_eq!(sample["t_host_ns"].as_u64().unwrap(), s0.t_host_ns);
+    assert_eq!(
+        sample["t_host_measured_ns"].as_u64().unwrap(),
+        s0.t_host_measured_ns
+    );
     assert_eq!(f(&sample["reference_q"][3]), s0.reference_q[3]);
     assert_eq!(sample["flags"].as_u64().unwrap(), u64::from(s0.flags));
 

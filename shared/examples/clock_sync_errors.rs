@@ -120,5 +120,7 @@ fn main() {
         }
         best = best.min(start.elapsed().as_secs_f64() * 1e9 / p.len() as f64);
     }
-    println!("\nupdate: {best:.1} ns per sample (best of 5 runs of 1e6 samples at 2 kHz; {sink:x})");
+    println!(
+        "\nupdate: {best:.1} ns per sample (best of 5 runs of 1e6 samples at 2 kHz; {sink:x})"
+    );
 }

@@ -51,6 +51,7 @@ pub fn sample(i: u64, rng: &mut Rng) -> ImuSample {
         temperature_c: 25.0 + rng.unit(),
         status_word: (i as u32).wrapping_mul(2_654_435_761),
         flags,
+        t_host_measured_ns: 90_000_000_000 + i * 2_500_123 - 1_234_567,
     };
     if i == 17 {
         s.acc_mps2 = [f64::from_bits(0x7ff8_dead_beef_0001), f64::INFINITY, -0.0];
@@ -190,7 +191,7 @@ pub fn write_synthetic(
 
 /// Bit patterns of every field, so NaN payloads compare exactly.
 pub fn sample_bits(s: &ImuSample) -> Vec<u64> {
-    let mut v = vec![s.seq, s.t_device_ns, s.t_host_ns];
+    let mut v = vec![s.seq, s.t_device_ns, s.t_host_ns, s.t_host_measured_ns];
     for a in [&s.acc_mps2[..], &s.gyro_radps, &s.mag_au, &s.reference_q] {
         v.extend(a.iter().map(|x| x.to_bits()));
     }

@@ -57,11 +57,8 @@ impl SampleClock {
         } else {
             sample.flags |= SampleFlags::TIME_UNSYNCED;
         }
-        self.delays.record(
-            sample
-                .t_host_ns
-                .saturating_sub(estimate.t_host_measured_ns),
-        );
+        self.delays
+            .record(sample.t_host_ns.saturating_sub(estimate.t_host_measured_ns));
     }
 
     /// Writes the fit's state and the interval's jitter into `health`, and starts a new

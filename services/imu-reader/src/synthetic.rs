@@ -476,6 +476,7 @@ impl Iterator for Synthetic {
             temperature_c: 0.0,
             status_word: 0,
             flags: SampleFlags::ACC | SampleFlags::GYRO | SampleFlags::REFERENCE,
+            t_host_measured_ns: 0,
         })
     }
 }

@@ -92,11 +92,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         has_orientation: !args.no_orientation,
         max_messages: args.max_messages,
         clock_skew_ppm: args.clock_skew_ppm,
-        delivery: args
-            .latency_timer_ms
-            .map_or(Delivery::Immediate, |ms| {
-                Delivery::LatencyTimer(Duration::from_millis(ms))
-            }),
+        delivery: args.latency_timer_ms.map_or(Delivery::Immediate, |ms| {
+            Delivery::LatencyTimer(Duration::from_millis(ms))
+        }),
         ..EmulatorConfig::default()
     })?;
     println!("{}", emu.port().display());

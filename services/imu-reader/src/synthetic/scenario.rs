@@ -303,6 +303,7 @@ impl ScenarioSynth {
                 temperature_c: 0.0,
                 status_word: 0,
                 flags,
+                t_host_measured_ns: 0,
             },
             gyro_bias_radps: gyro_bias,
             acc_bias_mps2: acc_bias,

@@ -86,7 +86,6 @@ impl Device {
         self.state
     }
 
-
     /// Powers the device at `now`: the bytes it sends first (a WakeUp, for a device that
     /// starts with one), and, for one that starts measuring, the start of its stream.
     pub fn power_on(&mut self, now: Tick) -> Vec<u8> {

@@ -38,7 +38,6 @@ mod pty;
 pub use device::{values_at, DataMessage, Device, Received, Tick, BASE_RATE_HZ};
 pub use faults::Fault;
 
-
 use crate::mti::time::STF_MODULUS_U32;
 use faults::WireFaults;
 use pty::{Pty, FINE_POLL, POLL};
@@ -342,7 +341,11 @@ fn run_device(
 ) {
     let start_ns = monotonic_ns();
     let rate = 1.0 + clock_skew_ppm * 1e-6;
-    let rate = if rate.is_finite() && rate > 0.0 { rate } else { 1.0 };
+    let rate = if rate.is_finite() && rate > 0.0 {
+        rate
+    } else {
+        1.0
+    };
     let now = || ((monotonic_ns() - start_ns) as f64 * rate / 100_000.0) as Tick;
     // The host time of a device tick: the truth a clock sync is measured against.
     let host_ns_of = |tick: Tick| start_ns + (tick as f64 * 100_000.0 / rate).round() as u64;
