@@ -429,7 +429,8 @@ fn measurement_times_follow_a_fast_device_clock_behind_a_16_ms_latency_timer() {
         .health
         .iter()
         .filter(|h| h.role == ProcessRole::ImuReader as u32)
-        .filter(|h| h.clock_sync == shared::ClockSyncReport::CONVERGED)
+        // (The final report's interval may be empty.)
+        .filter(|h| h.clock_sync == shared::ClockSyncReport::CONVERGED && h.final_report == 0)
         .map(|h| h.clock_jitter_p99_ns)
         .collect::<Vec<_>>();
     assert!(!p99.is_empty());
