@@ -5,7 +5,8 @@
 //!
 //! Every run: 400 Hz for 60 s on a device clock 100 ppm fast (and −150 ppm), errors of the
 //! samples after the first 10 s, once the smallest delay of those samples (the constant no
-//! one-way estimator can observe) is removed; 8 seeds each, the worst seed's figures shown.
+//! one-way estimator can observe) is removed (with a step in the delay: from 2 s after it,
+//! against the new minimum); 8 seeds each, the worst seed's figures shown.
 
 use shared::clock_sync::simulate::{abs_percentile, errors, pairs, rms, DelayPattern};
 use shared::clock_sync::{ClockSync, ClockSyncConfig};
@@ -13,8 +14,11 @@ use std::time::Instant;
 
 const MS: u64 = 1_000_000;
 
+/// A pattern's name, the pattern, and a step of the minimum delay (from sample, by ns).
+type Case = (&'static str, DelayPattern, Option<(usize, i64)>);
+
 fn main() {
-    let patterns: [(&str, DelayPattern, Option<(usize, i64)>); 6] = [
+    let patterns: [Case; 7] = [
         (
             "FTDI latency timer 16 ms (+50 µs host jitter)",
             DelayPattern::LatencyTimer {
@@ -58,6 +62,14 @@ fn main() {
             },
             Some((30 * 400, -3 * MS as i64)),
         ),
+        (
+            "FTDI 16 ms, the minimum delay 3 ms higher from 30 s on",
+            DelayPattern::LatencyTimer {
+                period_ns: 16 * MS,
+                jitter_ns: 50_000,
+            },
+            Some((30 * 400, 3 * MS as i64)),
+        ),
     ];
     println!("| delay pattern | skew | estimate RMS | estimate p99 | arrival RMS | arrival p99 |");
     println!("|---|---|---|---|---|---|");
@@ -78,8 +90,9 @@ fn main() {
                     seed,
                 );
                 let mut sync = ClockSync::new(ClockSyncConfig::default());
-                // A step: errors after it, against the new minimum delay.
-                let from = step.map_or(10 * 400, |(at, _)| at + 400);
+                // A step: errors from 2 s after it (a step up is believed after 1 s), against
+                // the new minimum delay.
+                let from = step.map_or(10 * 400, |(at, _)| at + 2 * 400);
                 let (est, arr, _) = errors(&mut sync, &p, from);
                 worst.0 = worst.0.max(rms(&est));
                 worst.1 = worst.1.max(abs_percentile(&est, 99.0));
