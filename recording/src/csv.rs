@@ -681,13 +681,6 @@ impl SamplesCsvWriter {
     /// Creates (or truncates) `path` and writes the header row of `columns`.
     pub fn create(path: &Path, columns: SampleColumns) -> Result<Self, CsvError> {
         let mut header: Vec<&str> = vec!["seq", "t_ns", "t_s", "t_host_ns"];
-        if columns.measured {
-            header.push("t_host_measured_ns");
-            header.push("time_unsynced");
-            if columns.realtime_minus_monotonic_ns.is_some() {
-                header.push("t_measured_unix_ns");
-            }
-        }
         header.extend(GYR);
         header.extend(ACC);
         if columns.mag {
@@ -701,6 +694,14 @@ impl SamplesCsvWriter {
         }
         if columns.status {
             header.push("status_word");
+        }
+        // After the columns files had before they existed, so that those stay where they were.
+        if columns.measured {
+            header.push("t_host_measured_ns");
+            header.push("time_unsynced");
+            if columns.realtime_minus_monotonic_ns.is_some() {
+                header.push("t_measured_unix_ns");
+            }
         }
         if columns.estimate {
             header.extend(EST_Q);
@@ -730,13 +731,6 @@ impl SamplesCsvWriter {
         row.uint(s.t_device_ns)?;
         row.float(s.t_device_ns as f64 * 1e-9)?;
         row.uint(s.t_host_ns)?;
-        if c.measured {
-            row.uint(s.t_host_measured_ns)?;
-            row.uint(u64::from(s.has(SampleFlags::TIME_UNSYNCED)))?;
-            if let Some(offset) = c.realtime_minus_monotonic_ns {
-                row.uint(crate::cdr::measured_realtime_ns(s, offset).unwrap_or(0))?;
-            }
-        }
         row.floats(&s.gyro_radps)?;
         row.floats(&s.acc_mps2)?;
         if c.mag {
@@ -753,6 +747,13 @@ impl SamplesCsvWriter {
                 row.uint(s.status_word.into())?;
             } else {
                 row.empty(1)?;
+            }
+        }
+        if c.measured {
+            row.uint(s.t_host_measured_ns)?;
+            row.uint(u64::from(s.has(SampleFlags::TIME_UNSYNCED)))?;
+            if let Some(offset) = c.realtime_minus_monotonic_ns {
+                row.uint(crate::cdr::measured_realtime_ns(s, offset).unwrap_or(0))?;
             }
         }
         if c.estimate {

@@ -240,7 +240,7 @@ pub struct ClockSync {
     scatter: f64,
     restarts: u64,
     last_estimate_ns: u64,
-    /// Scratch for the hull (indices into the ring order).
+    /// Scratch for the lower hull of the block minima.
     hull: [Point; MAX_BLOCKS],
 }
 
