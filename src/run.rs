@@ -371,6 +371,10 @@ fn validate_before_start(cfg: &FileConfig) -> Result<()> {
     cfg.reader.mti.validate()?;
     cfg.reader.replay.validate()?;
     cfg.mavlink.validate()?;
+    cfg.reader
+        .clock_sync
+        .validate()
+        .map_err(|e| anyhow::Error::from(e).context("[reader]"))?;
     match cfg.reader.source {
         SourceKind::Synthetic => {
             imu_reader::synthetic::Generator::new(&cfg.reader.synthetic)?;

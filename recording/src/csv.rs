@@ -12,7 +12,7 @@
 //! | `mag_x mag_y mag_z` | magnetic field, a.u. | optional |
 //! | `q_w q_x q_y q_z` | reference orientation, scalar first, body → ENU; `NaN` or empty = none | optional |
 //! | `seq` | sequence number | optional (default: the row index from 0) |
-//! | `t_host_ns`, `temperature_c`, `status_word` | host time, temperature, device status | optional |
+//! | `t_host_ns`, `t_host_measured_ns`, `time_unsynced`, `temperature_c`, `status_word` | host arrival and measurement times (monotonic), 1 when the measurement time's fit had not converged, temperature, device status | optional |
 //! | `est_q_w … est_status` | an estimate, as [`write_samples_csv`] writes it | optional |
 //!
 //! A file without gyro and accelerometer columns but with `q_w q_x q_y q_z` is an *estimate*
@@ -245,6 +245,8 @@ struct Columns {
     /// `q_*`: the reference in a sample file, the estimate in an estimate file.
     q: Option<[usize; 4]>,
     t_host_ns: Option<usize>,
+    t_host_measured_ns: Option<usize>,
+    time_unsynced: Option<usize>,
     temperature: Option<usize>,
     status_word: Option<usize>,
     /// `movement` (BROAD): 0 marks a sample the data set's metric leaves out.
@@ -355,6 +357,8 @@ impl Columns {
             mag,
             q: if imu.is_some() { q } else { None },
             t_host_ns: one("t_host_ns"),
+            t_host_measured_ns: one("t_host_measured_ns"),
+            time_unsynced: one("time_unsynced"),
             temperature: one("temperature_c"),
             status_word: one("status_word"),
             movement: one("movement"),
@@ -405,6 +409,14 @@ impl Columns {
                     Some(0) => s.flags |= SampleFlags::UNSCORED,
                     Some(1) | None => {}
                     Some(_) => return Err(row.bad(i, "movement", "0 or 1")),
+                }
+            }
+            if let Some(i) = self.t_host_measured_ns {
+                s.t_host_measured_ns = row.uint(i, "t_host_measured_ns")?.unwrap_or(0);
+            }
+            if let Some(i) = self.time_unsynced {
+                if row.uint(i, "time_unsynced")?.unwrap_or(0) != 0 {
+                    s.flags |= SampleFlags::TIME_UNSYNCED;
                 }
             }
             if let Some(i) = self.temperature {
@@ -661,11 +673,17 @@ pub struct SampleColumns {
     pub movement: bool,
     /// The `est_…` columns.
     pub estimate: bool,
+    /// `t_host_measured_ns` (the measurement time on the host's monotonic clock).
+    pub measured: bool,
+    /// How the recording host's realtime clock stood to its monotonic one: with `measured`,
+    /// adds `t_measured_unix_ns` (the measurement time on the realtime clock).
+    pub realtime_minus_monotonic_ns: Option<i64>,
 }
 
 impl SampleColumns {
     /// Adds the columns sample `s` needs.
     pub fn include(&mut self, s: &ImuSample) {
+        self.measured |= s.t_host_measured_ns != 0;
         self.mag |= s.has(SampleFlags::MAG);
         self.reference |= s.has(SampleFlags::REFERENCE);
         self.temperature |= s.has(SampleFlags::TEMPERATURE);
@@ -712,6 +730,14 @@ impl SamplesCsvWriter {
         }
         if columns.movement {
             header.push("movement");
+        }
+        // After the columns files had before they existed, so that those stay where they were.
+        if columns.measured {
+            header.push("t_host_measured_ns");
+            header.push("time_unsynced");
+            if columns.realtime_minus_monotonic_ns.is_some() {
+                header.push("t_measured_unix_ns");
+            }
         }
         if columns.estimate {
             header.extend(EST_Q);
@@ -761,6 +787,13 @@ impl SamplesCsvWriter {
         }
         if c.movement {
             row.uint(u64::from(!s.has(SampleFlags::UNSCORED)))?;
+        }
+        if c.measured {
+            row.uint(s.t_host_measured_ns)?;
+            row.uint(u64::from(s.has(SampleFlags::TIME_UNSYNCED)))?;
+            if let Some(offset) = c.realtime_minus_monotonic_ns {
+                row.uint(crate::cdr::measured_realtime_ns(s, offset).unwrap_or(0))?;
+            }
         }
         if c.estimate {
             match estimate {

@@ -5,6 +5,7 @@
 //! This crate (`shared/` in the checkout) is not the `../shared` folder of notes and fixtures
 //! beside the checkout.
 
+pub mod clock_sync;
 pub mod config;
 pub mod domain;
 pub mod exit;
@@ -21,5 +22,6 @@ pub mod usage;
 
 pub use config::{CommonConfig, FlowMode};
 pub use messages::{
-    Attitude, AttitudeStatus, Health, ImuSample, ProcessRole, SampleFlags, SessionInfo,
+    Attitude, AttitudeStatus, ClockSyncReport, Health, ImuSample, ProcessRole, SampleFlags,
+    SessionInfo,
 };

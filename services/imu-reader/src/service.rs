@@ -1,12 +1,14 @@
 //! The imu-reader process: reads one source, assigns `seq`, stamps host time, paces and
 //! publishes `ImuSample`s, and reports its health about once a second.
 
+use crate::clock::SampleClock;
 use crate::mavlink::{MavlinkConfig, MavlinkSource};
 use crate::mti::{MtiConfig, MtiSource};
 use crate::replay::{ReplayConfig, ReplaySource, Speed};
 use crate::source::{Next, Pacing, Source, SourceError, SourceKind, SyntheticSource};
 use crate::synthetic::{Profile, SyntheticConfig};
 use serde::{Deserialize, Serialize};
+use shared::clock_sync::ClockSyncConfig;
 use shared::ipc::{IpcError, Outbox, Pipeline, Topic};
 use shared::realtime::RealtimeConfig;
 use shared::time::{monotonic_ns, sleep_until_monotonic_ns};
@@ -41,6 +43,9 @@ pub struct Config {
     pub replay: ReplayConfig,
     /// The MAVLink source (`[reader.mavlink]`).
     pub mavlink: MavlinkConfig,
+    /// The clock sync of the samples' measurement times (`[reader.clock_sync]`; see
+    /// [`crate::clock`] for the constant delay of each source).
+    pub clock_sync: ClockSyncConfig,
 }
 
 impl Default for Config {
@@ -55,6 +60,7 @@ impl Default for Config {
             mti: MtiConfig::default(),
             replay: ReplayConfig::default(),
             mavlink: MavlinkConfig::default(),
+            clock_sync: ClockSyncConfig::default(),
         }
     }
 }
@@ -210,6 +216,9 @@ pub enum Error {
     /// The real-time settings could not be applied.
     #[error("reader.realtime: {0}")]
     Realtime(#[from] shared::realtime::RealtimeError),
+    /// The clock sync's configuration is out of range.
+    #[error("[reader]: {0}")]
+    ClockSync(#[from] shared::clock_sync::ClockSyncConfigError),
 }
 
 /// What a run did.
@@ -255,6 +264,13 @@ fn session_record(entries: impl IntoIterator<Item = (String, String)>) -> String
         "started_unix_ns".to_owned(),
         shared::time::realtime_ns().to_string().into(),
     );
+    // Turns the samples' monotonic times into realtime ones offline (`export`).
+    record.insert(
+        "realtime_minus_monotonic_ns".to_owned(),
+        shared::time::realtime_minus_monotonic_ns()
+            .to_string()
+            .into(),
+    );
     for (k, v) in entries {
         record.insert(k, v.into());
     }
@@ -263,6 +279,8 @@ fn session_record(entries: impl IntoIterator<Item = (String, String)>) -> String
 
 /// Runs until the source ends or SIGINT/SIGTERM arrives.
 pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
+    cfg.clock_sync.validate()?;
+    let mut clock = SampleClock::new(cfg.clock_sync);
     let mut source = open_source(cfg)?;
     let pipeline = Pipeline::open(ProcessRole::ImuReader, common)?;
     let samples_out = pipeline.publisher::<ImuSample>(Topic::Imu)?;
@@ -334,6 +352,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
                 }
                 if Instant::now() >= next_health {
                     next_health = Instant::now() + health_period;
+                    clock.report(&mut health);
                     report(&mut health, source.as_ref(), &samples_out, &health_out)?;
                     session_out.update_connections()?;
                 }
@@ -374,6 +393,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         if pacing != Pacing::Live || sample.t_host_ns == 0 {
             sample.t_host_ns = monotonic_ns();
         }
+        clock.stamp(&mut sample, source.session());
         burst.publish(sample, &samples_out)?;
         seq += 1;
         published += 1;
@@ -381,12 +401,14 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         if Instant::now() >= next_health {
             burst.flush(&samples_out)?;
             next_health += health_period;
+            clock.report(&mut health);
             report(&mut health, source.as_ref(), &samples_out, &health_out)?;
             session_out.update_connections()?;
         }
     }
     session_out.update_connections()?;
     health.final_report = 1;
+    clock.report(&mut health);
     report(&mut health, source.as_ref(), &samples_out, &health_out)?;
     tracing::info!(published, interrupted, "imu-reader stopped");
     Ok(RunReport {
@@ -477,6 +499,7 @@ mod tests {
         }
         assert_eq!(back["pid"], std::process::id().to_string());
         assert!(back["started_unix_ns"].parse::<u64>().is_ok());
-        assert_eq!(back.len(), entries.len() + 4);
+        assert!(back["realtime_minus_monotonic_ns"].parse::<i64>().is_ok());
+        assert_eq!(back.len(), entries.len() + 5);
     }
 }
