@@ -667,28 +667,25 @@ fn eval_scores_only_the_movement_rows_of_a_file_that_has_the_column_as_broad_doe
     for k in 0..3000 {
         let moving = (1000..2000).contains(&k);
         let q = if moving { "1,0,0,0" } else { "0,1,0,0" };
-        csv += &format!(
-            "{},0,0,0,0,0,9.81,{q},{}\n",
-            k as f64 / 200.0,
-            u8::from(moving)
-        );
+        csv += &format!("{},0,0,0,0,0,9.81,{q},{}\n", k as f64 / 200.0, u8::from(moving));
     }
     std::fs::write(sb.path("m.csv"), csv).unwrap();
-    // WHEN it is fused to a CSV and evaluated
+    // WHEN it is fused, to an estimate file and to a recording, and evaluated
     assert_success(&sb.run(&["fuse", "m.csv", "-o", "est.csv"], WATCHDOG));
-    let out = sb.run(&["eval", "est.csv", "--json"], WATCHDOG);
-    assert_success(&out);
-    // THEN only the 1000 motion rows are compared, and the estimate is right on them,
-    let e: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
-    assert_eq!(e["compared"], 1000, "{e}");
-    let incl = e["accuracy"]["filter"]["inclination"]["rmse_deg"]
-        .as_f64()
-        .unwrap();
-    assert!(incl < 0.01, "{incl}");
-    // AND the fused file keeps the column, so that the same score comes out of it again.
-    let header = std::fs::read_to_string(sb.path("est.csv")).unwrap();
-    assert!(
-        header.lines().next().unwrap().contains("movement"),
-        "{header:.200}"
-    );
+    assert_success(&sb.run(&["fuse", "m.csv", "-o", "f.mcap"], WATCHDOG));
+    for args in [
+        &["eval", "est.csv", "--against", "m.csv", "--json"][..],
+        &["eval", "f.mcap", "--json"][..],
+    ] {
+        let out = sb.run(args, WATCHDOG);
+        assert_success(&out);
+        // THEN only the 1000 motion rows are compared, and the estimate is right on them
+        // (the recording keeps which rows are scored).
+        let e: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+        assert_eq!(e["compared"], 1000, "{args:?}: {e}");
+        let incl = e["accuracy"]["filter"]["inclination"]["rmse_deg"]
+            .as_f64()
+            .unwrap();
+        assert!(incl < 0.01, "{args:?}: {incl}");
+    }
 }

@@ -159,7 +159,13 @@ impl ErrorState {
 
     /// The tilt residual of specific force `acc_mps2` (body frame); `None` for a zero vector.
     pub fn tilt_innovation(&self, acc_mps2: V3) -> Option<TiltInnovation> {
-        let residual = tilt_residual(&self.to_world(acc_mps2))?;
+        // Normalised by the body vector's norm, not the rotated one's: the same to the last
+        // bit as the recordings made with `keel-v1` and `mekf` were.
+        let n = Vector3::from(acc_mps2).norm();
+        if n.is_nan() || n <= 0.0 {
+            return None;
+        }
+        let residual = tilt_residual_of_unit(&(self.to_world(acc_mps2) / n));
         let p = &self.p;
         Some(TiltInnovation {
             residual,
@@ -196,8 +202,9 @@ impl ErrorState {
 
     /// An observation `y = H·b + v` of the gyro bias through the 2×3 matrix `h`, with noise
     /// variance `r` ((rad/s)² per row). It moves the bias only, never the attitude (whose
-    /// tilt comes from the accelerometer directly); with that gain the covariance update is
-    /// the Joseph form. Returns the normalised innovation squared, or `None` when the
+    /// tilt comes from the accelerometer directly): the gain is the optimal one of the bias
+    /// alone, so its block takes the short form `P − K·H·P`, and the attitude–bias block
+    /// `P·(I − K·H)ᵀ`. Returns the normalised innovation squared, or `None` when the
     /// innovation covariance is singular (nothing applied).
     pub fn apply_bias_rows(&mut self, y: Vector2<f64>, h: &Matrix2x3<f64>, r: f64) -> Option<f64> {
         let pbb = self.p.fixed_view::<3, 3>(BIAS, BIAS).into_owned();
@@ -209,12 +216,19 @@ impl ErrorState {
         let nis = (innovation.transpose() * s_inv * innovation)[0];
         let k = pht * s_inv;
         self.bias += k * innovation;
-        // (I − K·H) on the bias block; the attitude rows keep their gain of zero.
-        let i_kh = Matrix3::identity() - k * h;
-        let pbb_new = i_kh * pbb * i_kh.transpose() + k * k.transpose() * r;
-        let pab_new = pab * i_kh.transpose();
-        let paa = self.p.fixed_view::<3, 3>(ATT, ATT).into_owned();
-        self.set_blocks(&paa, &pab_new, &((pbb_new + pbb_new.transpose()) * 0.5));
+        // K·(H·P_bb) = K·phtᵀ: symmetric, computed on the upper triangle and mirrored.
+        for i in 0..3 {
+            for j in i..3 {
+                let v = pbb[(i, j)] - (k[(i, 0)] * pht[(j, 0)] + k[(i, 1)] * pht[(j, 1)]);
+                self.p[(BIAS + i, BIAS + j)] = v;
+                self.p[(BIAS + j, BIAS + i)] = v;
+            }
+        }
+        let pab_new = pab - (pab * h.transpose()) * k.transpose();
+        self.p.fixed_view_mut::<3, 3>(ATT, BIAS).copy_from(&pab_new);
+        self.p
+            .fixed_view_mut::<3, 3>(BIAS, ATT)
+            .copy_from(&pab_new.transpose());
         Some(nis)
     }
 
@@ -360,12 +374,16 @@ pub fn tilt_residual(v: &Vector3<f64>) -> Option<Vector2<f64>> {
     if !(n.is_finite() && n > 0.0) {
         return None;
     }
-    let u = v / n;
+    Some(tilt_residual_of_unit(&(v / n)))
+}
+
+/// [`tilt_residual`] of a unit vector `u`.
+fn tilt_residual_of_unit(u: &Vector3<f64>) -> Vector2<f64> {
     // The rotation that turns u onto e_z has axis u × e_z = (u_y, −u_x, 0) and angle
     // acos(u_z); as δθ it is (u_y, −u_x)·angle/sin(angle), exact at any angle.
     let s = (u.x * u.x + u.y * u.y).sqrt();
     let scale = angle_over_sine(s, u.z);
-    Some(Vector2::new(u.y * scale, -u.x * scale))
+    Vector2::new(u.y * scale, -u.x * scale)
 }
 
 /// The orientation whose vertical is the measured specific force `acc_mps2` (body frame) and

@@ -17,7 +17,7 @@
 //! ```
 
 use crate::harness::{Harness, InputLimits};
-use crate::{keel, mekf, paper};
+use crate::{keel, keel_v1, mekf, paper};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use shared::{Attitude, AttitudeStatus, ImuSample};
@@ -62,16 +62,25 @@ pub enum FilterKind {
     /// A multiplicative quaternion Kalman filter with gyro-bias states and the full non-linear
     /// gravity observation; fixed accelerometer trust.
     Mekf,
-    /// The default: the error-state quaternion filter with adaptive accelerometer trust, a
-    /// vibration measure, bias learning at rest and in motion, initialisation from the first
-    /// samples and magnetometer heading with disturbance rejection.
+    /// The default: the accelerometer averaged in the world frame and always used, over a
+    /// time constant chosen per sample; bias learning at rest and in motion with no clip;
+    /// initialisation from the mean of the first samples; magnetometer heading with
+    /// disturbance rejection.
     #[default]
     Keel,
+    /// The default until 2026-12-22 (recorded then as `keel`): kept to reproduce the
+    /// recordings made with it. In sustained motion it stops using the accelerometer.
+    KeelV1,
 }
 
 impl FilterKind {
     /// Every filter.
-    pub const ALL: [FilterKind; 3] = [FilterKind::Paper, FilterKind::Mekf, FilterKind::Keel];
+    pub const ALL: [FilterKind; 4] = [
+        FilterKind::Paper,
+        FilterKind::Mekf,
+        FilterKind::Keel,
+        FilterKind::KeelV1,
+    ];
 
     /// The configuration name.
     pub fn name(self) -> &'static str {
@@ -79,6 +88,7 @@ impl FilterKind {
             FilterKind::Paper => "paper",
             FilterKind::Mekf => "mekf",
             FilterKind::Keel => "keel",
+            FilterKind::KeelV1 => "keel-v1",
         }
     }
 
@@ -176,6 +186,9 @@ pub struct FilterConfig {
     pub mekf: mekf::Params,
     /// Parameters of the `keel` filter.
     pub keel: keel::Params,
+    /// Parameters of the `keel-v1` filter.
+    #[serde(rename = "keel-v1")]
+    pub keel_v1: keel_v1::Params,
 }
 
 impl FilterConfig {
@@ -186,6 +199,7 @@ impl FilterConfig {
         self.paper.validate()?;
         self.mekf.validate()?;
         self.keel.validate()?;
+        self.keel_v1.validate()?;
         Ok(())
     }
 
@@ -199,6 +213,10 @@ impl FilterConfig {
             )),
             FilterKind::Mekf => Box::new(Harness::new(mekf::Mekf::new(self.mekf)?, self.limits)),
             FilterKind::Keel => Box::new(Harness::new(keel::Keel::new(self.keel)?, self.limits)),
+            FilterKind::KeelV1 => Box::new(Harness::new(
+                keel_v1::Keel::new(self.keel_v1)?,
+                self.limits,
+            )),
         })
     }
 
@@ -227,8 +245,25 @@ impl FilterConfig {
         let name = values
             .get("filter")
             .ok_or_else(|| FilterError::Missing("filter".to_owned()))?;
-        let kind =
+        let mut kind =
             FilterKind::from_name(name).ok_or_else(|| FilterError::UnknownFilter(name.clone()))?;
+        // Recordings made before 2026-12-22 say `keel` for what is now `keel-v1`: its own
+        // parameters tell them apart.
+        let renamed;
+        let values = if kind == FilterKind::Keel && values.contains_key(KEEL_V1_ONLY_KEY) {
+            kind = FilterKind::KeelV1;
+            renamed = values
+                .iter()
+                .map(|(k, v)| match k.strip_prefix("keel.") {
+                    Some(rest) => (format!("keel-v1.{rest}"), v.clone()),
+                    None if k == "filter" => (k.clone(), kind.name().to_owned()),
+                    None => (k.clone(), v.clone()),
+                })
+                .collect::<BTreeMap<_, _>>();
+            &renamed
+        } else {
+            values
+        };
         let mut cfg = FilterConfig {
             filter: kind,
             ..FilterConfig::default()
@@ -272,6 +307,9 @@ fn scalar_text(v: &Value) -> String {
         other => other.to_string(),
     }
 }
+
+/// A parameter that `keel-v1` records and `keel` does not (see [`FilterConfig::from_entries`]).
+const KEEL_V1_ONLY_KEY: &str = "keel.disturbance_gain";
 
 /// The recorded fuser metadata of a session as a JSON object: `process`, `version` and the
 /// configuration's [`FilterConfig::entries`].
@@ -449,9 +487,32 @@ mod tests {
                 FilterKind::Paper => expected.paper = cfg.paper,
                 FilterKind::Mekf => expected.mekf = cfg.mekf,
                 FilterKind::Keel => expected.keel = cfg.keel,
+                FilterKind::KeelV1 => expected.keel_v1 = cfg.keel_v1,
             }
             assert_eq!(back, expected);
         }
+    }
+
+    #[test]
+    fn a_recording_made_by_keel_before_2026_12_22_is_read_as_keel_v1() {
+        let v1 = FilterConfig {
+            filter: FilterKind::KeelV1,
+            ..FilterConfig::default()
+        };
+        // What such a recording says: `keel`, and keel-v1's parameters under `keel.`.
+        let old: BTreeMap<String, String> = v1
+            .entries()
+            .into_iter()
+            .map(|(k, v)| match k.strip_prefix("keel-v1.") {
+                Some(rest) => (format!("keel.{rest}"), v),
+                None if k == "filter" => (k, "keel".to_owned()),
+                None => (k, v),
+            })
+            .collect();
+        assert_eq!(FilterConfig::from_entries(&old).unwrap(), v1);
+        // And today's keel is still keel.
+        let now = FilterConfig::default();
+        assert_eq!(FilterConfig::from_entries(&now.entries()).unwrap(), now);
     }
 
     #[test]

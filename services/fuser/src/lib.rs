@@ -6,7 +6,9 @@
 //! - [`paper`]: the paper's filter as pure functions (`predict`, `update_acc`);
 //! - [`error_state`]: the error-state quaternion Kalman core of `mekf` and `keel`;
 //! - [`mekf`]: the plain multiplicative quaternion filter;
-//! - [`keel`]: the default filter (adaptive trust, bias learning, magnetometer heading);
+//! - [`keel`]: the default filter (the accelerometer averaged in the world frame, bias learning,
+//!   magnetometer heading);
+//! - [`keel_v1`]: the default until 2026-12-22, kept to reproduce the recordings made with it;
 //! - [`allan`]: Allan deviation and the noise terms read off it (`attitude tune`);
 //! - [`baselines`]: accelerometer-only and gyro-only solutions the paper compares against;
 //! - [`eval`]: attitude errors against a reference;
@@ -22,6 +24,7 @@ pub mod filter;
 pub use shared::frames;
 pub mod harness;
 pub mod keel;
+pub mod keel_v1;
 pub mod mekf;
 pub mod paper;
 pub mod service;

@@ -31,6 +31,9 @@ pub struct Config {
     pub mekf: crate::mekf::Params,
     /// Parameters of the `keel` filter (`[fuser.keel]`).
     pub keel: crate::keel::Params,
+    /// Parameters of the `keel-v1` filter (`[fuser.keel-v1]`).
+    #[serde(rename = "keel-v1")]
+    pub keel_v1: crate::keel_v1::Params,
     /// Before subscribing to samples, wait until this many subscribers listen to `Attitude`
     /// (so that none of the first estimates is lost). Default 0: don't wait.
     pub wait_for_subscribers: usize,
@@ -52,6 +55,7 @@ impl Config {
             paper: self.paper,
             mekf: self.mekf,
             keel: self.keel,
+            keel_v1: self.keel_v1,
         }
     }
 
@@ -62,6 +66,7 @@ impl Config {
         self.paper = f.paper;
         self.mekf = f.mekf;
         self.keel = f.keel;
+        self.keel_v1 = f.keel_v1;
     }
 }
 
@@ -74,6 +79,7 @@ impl Default for Config {
             paper: f.paper,
             mekf: f.mekf,
             keel: f.keel,
+            keel_v1: f.keel_v1,
             wait_for_subscribers: 0,
             wait_timeout_s: 10.0,
             realtime: RealtimeConfig::default(),

@@ -40,7 +40,7 @@ use crate::filter::{non_negative, positive, ParamError};
 use crate::harness::{Estimate, Estimator, Input};
 use heading::{HeadingGains, HeadingMonitor, HeadingTolerances, REFERENCE_MEMORY_PER_REJECTION};
 use lowpass::{LowPass, LowPassCoeffs};
-use nalgebra::{Matrix2x3, SVector, Vector2, Vector3};
+use nalgebra::{Matrix2x3, Matrix3, SVector, Vector2, Vector3};
 use rest::{RestDetector, RestGains, RestThresholds};
 use serde::{Deserialize, Serialize};
 use shared::frames::STANDARD_GRAVITY_MPS2;
@@ -289,6 +289,8 @@ struct Coeffs {
     heading: HeadingTolerances,
     /// Number of time-constant levels.
     tau_levels: usize,
+    /// The time constant of each level, s.
+    taus: [f64; TAU_LEVELS],
 }
 
 impl Coeffs {
@@ -309,6 +311,7 @@ impl Coeffs {
                 .ceil()
                 .clamp(0.0, (TAU_LEVELS - 1) as f64) as usize
                 + 1,
+            taus: std::array::from_fn(|level| tau_of_level(p, level)),
             heading: HeadingTolerances {
                 norm_fraction: p.mag_norm_tolerance,
                 dip_rad: p.mag_dip_tolerance_rad,
@@ -336,8 +339,6 @@ fn lowpass_gain(dt: f64, tau: f64) -> f64 {
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Gains {
     dt: f64,
-    /// Of the average, per time-constant level.
-    average: [LowPassCoeffs; TAU_LEVELS],
     rate_power: f64,
     tau_level: f64,
     tau_level_up: f64,
@@ -349,17 +350,25 @@ struct Gains {
 }
 
 impl Gains {
-    fn for_step(&mut self, p: &Params, c: &Coeffs, dt: f64) -> Self {
+    /// The gains for a step of `dt`, and the average's coefficients for it in `average`
+    /// (kept apart: a copy of them at every sample would cost more than using them).
+    fn for_step(
+        &mut self,
+        p: &Params,
+        c: &Coeffs,
+        dt: f64,
+        average: &mut [LowPassCoeffs; TAU_LEVELS],
+    ) -> Self {
         if (dt - self.dt).abs() > DT_REUSE_FRACTION * dt {
+            *average = std::array::from_fn(|level| {
+                if level < c.tau_levels {
+                    LowPassCoeffs::new(tau_of_level(p, level), dt)
+                } else {
+                    LowPassCoeffs::PASS_THROUGH
+                }
+            });
             *self = Self {
                 dt,
-                average: std::array::from_fn(|level| {
-                    if level < c.tau_levels {
-                        LowPassCoeffs::new(tau_of_level(p, level), dt)
-                    } else {
-                        LowPassCoeffs::PASS_THROUGH
-                    }
-                }),
                 rate_power: lowpass_gain(dt, RATE_POWER_TIME_CONSTANT_S),
                 tau_level: lowpass_gain(dt, TAU_SMOOTHING_S),
                 tau_level_up: lowpass_gain(dt, TAU_LENGTHENING_S),
@@ -392,7 +401,6 @@ impl Gains {
 
 const NO_GAINS: Gains = Gains {
     dt: -1.0,
-    average: [LowPassCoeffs::PASS_THROUGH; TAU_LEVELS],
     rate_power: 0.0,
     tau_level: 0.0,
     tau_level_up: 0.0,
@@ -463,6 +471,8 @@ pub struct Keel {
     rest: Option<RestDetector>,
     heading: HeadingMonitor,
     gains: Gains,
+    /// The average's coefficients per time-constant level, for `gains.dt`.
+    average_coeffs: Box<[LowPassCoeffs; TAU_LEVELS]>,
 }
 
 impl Keel {
@@ -476,6 +486,7 @@ impl Keel {
             rest: None,
             heading: HeadingMonitor::default(),
             gains: NO_GAINS,
+            average_coeffs: Box::new([LowPassCoeffs::PASS_THROUGH; TAU_LEVELS]),
             params,
         })
     }
@@ -509,10 +520,14 @@ impl Keel {
         let (w, a) = (Vector3::from(gyro), Vector3::from(acc));
         let warm_up_s = self.params.acc_time_constant_s;
         let level = self.averages.tau_level;
-        let tau = tau_of_level(&self.params, level);
-        let average = &gains.average[level];
+        let tau = self.coeffs.taus[level];
+        let average = self.average_coeffs[level];
+        let average = &average;
         let avg = &mut self.averages;
-        let f_world = self.state.q * a;
+        // The attitude's rotation, once per sample: the tilt correction below turns it by a
+        // fraction of a milliradian, far less than the averages it feeds can tell.
+        let r = self.state.q.to_rotation_matrix().into_inner();
+        let f_world = r * a;
         // An impact (tens of g for milliseconds) would throw the average further in one sample
         // than a second of hand motion: what departs from the average by more than
         // IMPACT_DEPARTURE_G is taken in at that distance.
@@ -547,12 +562,11 @@ impl Keel {
         // The tilt's variance: the average's noise, and the drift that the horizontal bias's
         // uncertainty causes over the time the average looks back.
         let power = (vibration_power * dt).max(self.coeffs.acc_psd);
-        let bias_var = self.horizontal_bias_var();
+        let bias_var = self.horizontal_bias_var(&r);
         let tilt_var = AVERAGE_VARIANCE_PER_POWER * power / (tau * mean_norm * mean_norm)
             + bias_var * tau * tau;
         self.state.set_tilt(residual, tilt_var);
 
-        let r = self.state.q.to_rotation_matrix().into_inner();
         let rb = r * self.state.bias;
         let avg = &mut self.averages;
         let r_mean = avg.rotation.step(
@@ -612,8 +626,7 @@ impl Keel {
 impl Keel {
     /// The variance of the bias about a horizontal world axis (their mean), (rad/s)²: the
     /// part of the bias that tilts the estimate.
-    fn horizontal_bias_var(&self) -> f64 {
-        let r = self.state.q.to_rotation_matrix().into_inner();
+    fn horizontal_bias_var(&self, r: &Matrix3<f64>) -> f64 {
         let p_bb = self.state.p.fixed_view::<3, 3>(BIAS, BIAS).into_owned();
         // The first two diagonal entries of R·P·Rᵀ, without the rest of it.
         let (x, y) = (r.row(0).transpose(), r.row(1).transpose());
@@ -669,7 +682,12 @@ impl Estimator for Keel {
     }
 
     fn correct(&mut self, input: &Input, dt_s: f64) -> u32 {
-        let gains = self.gains.for_step(&self.params, &self.coeffs, dt_s);
+        let gains = self.gains.for_step(
+            &self.params,
+            &self.coeffs,
+            dt_s,
+            &mut self.average_coeffs,
+        );
         let before = self.state.q;
         let mut status = match input.acc_mps2 {
             Some(acc) => self.correct_tilt(input.gyro_radps, acc, dt_s, &gains),
