@@ -191,6 +191,9 @@ fn a_recording_made_before_compact_recordings_still_verifies_exports_evaluates_a
             "replay:old.mcap",
             "--speed",
             "max",
+            // The filter it was made with (the default then, `keel` in its metadata).
+            "--filter",
+            "keel-v1",
             "-o",
             "again.mcap",
         ],

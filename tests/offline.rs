@@ -667,7 +667,11 @@ fn eval_scores_only_the_movement_rows_of_a_file_that_has_the_column_as_broad_doe
     for k in 0..3000 {
         let moving = (1000..2000).contains(&k);
         let q = if moving { "1,0,0,0" } else { "0,1,0,0" };
-        csv += &format!("{},0,0,0,0,0,9.81,{q},{}\n", k as f64 / 200.0, u8::from(moving));
+        csv += &format!(
+            "{},0,0,0,0,0,9.81,{q},{}\n",
+            k as f64 / 200.0,
+            u8::from(moving)
+        );
     }
     std::fs::write(sb.path("m.csv"), csv).unwrap();
     // WHEN it is fused, to an estimate file and to a recording, and evaluated
