@@ -631,10 +631,14 @@ fn every_filter_recorded_live_is_reproduced_bit_for_bit_by_fuse_and_by_verify() 
         let live = read(&sb.path(&live_name));
         assert_eq!(live.attitudes.len(), 1600, "{filter}");
         assert_eq!(live.metadata["fuser"]["filter"], filter);
-        // (keel takes its heading from the field the samples carry; the others cannot.)
+        // (keel and keel-v1 take their heading from the field the samples carry; the others
+        // cannot.)
         assert_eq!(
             fuser::filter::heading_observed(&live.attitudes),
-            kind == fuser::filter::FilterKind::Keel,
+            matches!(
+                kind,
+                fuser::filter::FilterKind::Keel | fuser::filter::FilterKind::KeelV1
+            ),
             "{filter}"
         );
 

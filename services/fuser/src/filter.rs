@@ -213,10 +213,9 @@ impl FilterConfig {
             )),
             FilterKind::Mekf => Box::new(Harness::new(mekf::Mekf::new(self.mekf)?, self.limits)),
             FilterKind::Keel => Box::new(Harness::new(keel::Keel::new(self.keel)?, self.limits)),
-            FilterKind::KeelV1 => Box::new(Harness::new(
-                keel_v1::Keel::new(self.keel_v1)?,
-                self.limits,
-            )),
+            FilterKind::KeelV1 => {
+                Box::new(Harness::new(keel_v1::Keel::new(self.keel_v1)?, self.limits))
+            }
         })
     }
 

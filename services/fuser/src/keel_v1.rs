@@ -161,17 +161,20 @@ impl Params {
         non_negative("keel-v1.motion_acc_density", self.motion_acc_density)?;
         non_negative("keel-v1.disturbance_gain", self.disturbance_gain)?;
         positive(
-            "keel.disturbance_time_constant_s",
+            "keel-v1.disturbance_time_constant_s",
             self.disturbance_time_constant_s,
         )?;
         non_negative("keel-v1.norm_disturbance_gain", self.norm_disturbance_gain)?;
         positive("keel-v1.acc_gate_sigma", self.acc_gate_sigma)?;
         non_negative("keel-v1.acc_max_rejection_s", self.acc_max_rejection_s)?;
         non_negative(
-            "keel.rest_gyro_threshold_radps",
+            "keel-v1.rest_gyro_threshold_radps",
             self.rest_gyro_threshold_radps,
         )?;
-        non_negative("keel-v1.rest_acc_threshold_mps2", self.rest_acc_threshold_mps2)?;
+        non_negative(
+            "keel-v1.rest_acc_threshold_mps2",
+            self.rest_acc_threshold_mps2,
+        )?;
         positive("keel-v1.rest_min_s", self.rest_min_s)?;
         positive("keel-v1.rest_time_constant_s", self.rest_time_constant_s)?;
         non_negative("keel-v1.rest_bias_sigma", self.rest_bias_sigma)?;

@@ -682,12 +682,9 @@ impl Estimator for Keel {
     }
 
     fn correct(&mut self, input: &Input, dt_s: f64) -> u32 {
-        let gains = self.gains.for_step(
-            &self.params,
-            &self.coeffs,
-            dt_s,
-            &mut self.average_coeffs,
-        );
+        let gains = self
+            .gains
+            .for_step(&self.params, &self.coeffs, dt_s, &mut self.average_coeffs);
         let before = self.state.q;
         let mut status = match input.acc_mps2 {
             Some(acc) => self.correct_tilt(input.gyro_radps, acc, dt_s, &gains),

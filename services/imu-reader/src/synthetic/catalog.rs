@@ -462,18 +462,23 @@ pub fn banked_turn() -> ScenarioSpec {
 /// disturbed for good never comes back.
 pub fn vibration_start() -> ScenarioSpec {
     let mut s = base(
-        "vibration-start: hover wobble under strong rotor vibration from the first sample          (tones 87–201 Hz to ±8 m/s² across the rotor plane, aliased; broadband 2 m/s²)",
+        "vibration-start: hover wobble under strong rotor vibration from the first sample \
+         (tones 87–201 Hz to ±8 m/s² across the rotor plane, aliased; broadband 2 m/s²)",
         60.0,
         [4.0, -3.0, 30.0],
     );
-    s.rotation = vec![segment(
-        60.0,
-        vec![
-            swing(Frame::World, Z, 20.0, 0.05),
-            swing(Frame::Body, X, 5.0, 0.3),
-            swing(Frame::Body, Y, 4.0, 0.2),
-        ],
-    )];
+    // Still for the first two seconds, as every scenario, but vibrating from the first sample.
+    s.rotation = vec![
+        hold(2.0),
+        segment(
+            58.0,
+            vec![
+                swing(Frame::World, Z, 20.0, 0.05),
+                swing(Frame::Body, X, 5.0, 0.3),
+                swing(Frame::Body, Y, 4.0, 0.2),
+            ],
+        ),
+    ];
     s.vibration = strong_vibration(0.0, 2.0);
     s
 }
@@ -507,7 +512,8 @@ fn strong_vibration(start_s: f64, scale: f64) -> Vibration {
 /// the product's own case, where an error that grows with time shows.
 pub fn long_hover() -> ScenarioSpec {
     let mut s = base(
-        "long-hover: 10 min of hover wobble under strong rotor vibration (from 3 s), the gyro          bias drifting (Markov 0.3 °/s over 60 s plus a rate random walk)",
+        "long-hover: 10 min of hover wobble under strong rotor vibration (from 3 s), the gyro \
+         bias drifting (Markov 0.3 °/s over 60 s plus a rate random walk)",
         600.0,
         [2.0, 3.0, -40.0],
     );
@@ -537,7 +543,8 @@ pub fn long_hover() -> ScenarioSpec {
 /// at 30° the other way, the accelerometer along the body z with |a| = g/cos(bank) throughout.
 pub fn long_turns() -> ScenarioSpec {
     let mut s = base(
-        "long-turns: 12 m/s, 40 s banked 45° to the right, 30 s banked 30° to the left:          sustained coordinated turns (the accelerometer reads g/cos(bank) along the body z)",
+        "long-turns: 12 m/s, 40 s banked 45° to the right, 30 s banked 30° to the left: \
+         sustained coordinated turns (the accelerometer reads g/cos(bank) along the body z)",
         100.0,
         [0.0, 0.0, 0.0],
     );
@@ -1069,7 +1076,7 @@ mod tests {
             .into_iter()
             .filter(|(_, s)| s.mag.is_none())
             .count();
-        assert_eq!(no_mag, 8);
+        assert_eq!(no_mag, 11);
     }
 
     #[test]
