@@ -392,18 +392,26 @@ pub fn coordinated_turn_rate_dps(bank_deg: f64) -> f64 {
 /// Coordinated banked turns: speed up to 12 m/s, one full circle to the right banked 30°
 /// and one to the left banked 45°, the accelerometer along the body z with |a| = g/cos(bank).
 pub fn banked_turn() -> ScenarioSpec {
-    let mut s = base(
+    let (r1, r2) = (
+        coordinated_turn_rate_dps(30.0),
+        coordinated_turn_rate_dps(-45.0),
+    );
+    coordinated_turns(
         "banked-turn: 12 m/s, a full circle to the right at 30° bank, one to the left at 45°: \
          coordinated (the accelerometer reads g/cos(bank) along the body z for 13 s and 8 s)",
-        44.0,
-        [0.0, 0.0, 0.0],
-    );
+        (30.0, 360.0 / r1.abs()),
+        (-45.0, 360.0 / r2.abs()),
+    )
+}
+
+/// Two coordinated turns at 12 m/s, `(bank_deg, duration_s)` each (positive bank: to the
+/// right): 0–2 s rest, 2–7 s speed up (heading 0 = East), 7–8.5 s roll in, the first turn, 2 s
+/// rolling across, the second, 1.5 s rolling out, slowing down.
+fn coordinated_turns(description: &str, first: (f64, f64), second: (f64, f64)) -> ScenarioSpec {
+    let mut s = base(description, 0.0, [0.0, 0.0, 0.0]);
     let v = TURN_SPEED_MPS;
-    let (b1, b2) = (30.0, -45.0);
+    let ((b1, d1), (b2, d2)) = (first, second);
     let (r1, r2) = (coordinated_turn_rate_dps(b1), coordinated_turn_rate_dps(b2));
-    let (d1, d2) = (360.0 / r1.abs(), 360.0 / r2.abs());
-    // 0–2 rest, 2–7 speed up (heading 0 = East), 7–8.5 roll in, turn 1, 2 s roll across,
-    // turn 2, 1.5 s roll out, slow down.
     let t1 = 8.5;
     let t2 = t1 + d1 + 2.0;
     let t3 = t2 + d2 + 1.5;
@@ -542,66 +550,12 @@ pub fn long_hover() -> ScenarioSpec {
 /// Coordinated turns held for long: 12 m/s, 40 s banked at 45° (five full circles), then 30 s
 /// at 30° the other way, the accelerometer along the body z with |a| = g/cos(bank) throughout.
 pub fn long_turns() -> ScenarioSpec {
-    let mut s = base(
+    coordinated_turns(
         "long-turns: 12 m/s, 40 s banked 45° to the right, 30 s banked 30° to the left: \
          sustained coordinated turns (the accelerometer reads g/cos(bank) along the body z)",
-        100.0,
-        [0.0, 0.0, 0.0],
-    );
-    let v = TURN_SPEED_MPS;
-    let (b1, b2) = (45.0, -30.0);
-    let (r1, r2) = (coordinated_turn_rate_dps(b1), coordinated_turn_rate_dps(b2));
-    let (d1, d2) = (40.0, 30.0);
-    let t1 = 8.5;
-    let t2 = t1 + d1 + 2.0;
-    let t3 = t2 + d2 + 1.5;
-    s.translation = vec![
-        TranslationEvent::Push {
-            start_s: 2.0,
-            duration_s: 5.0,
-            accel_mps2: [v / 4.0, 0.0, 0.0],
-            shape: PulseShape::Plateau,
-        },
-        TranslationEvent::Turn {
-            start_s: t1,
-            duration_s: d1,
-            speed_mps: v,
-            heading_deg: 0.0,
-            turn_rate_dps: r1,
-        },
-        TranslationEvent::Turn {
-            start_s: t2,
-            duration_s: d2,
-            speed_mps: v,
-            heading_deg: 0.0,
-            turn_rate_dps: r2,
-        },
-        TranslationEvent::Push {
-            start_s: t3 + 0.5,
-            duration_s: 5.0,
-            accel_mps2: [-v / 4.0, 0.0, 0.0],
-            shape: PulseShape::Plateau,
-        },
-    ];
-    let turn = |d, r| {
-        RotationSegment::one(
-            d,
-            Frame::World,
-            Z,
-            AngleProfile::ConstantRate { rate_dps: r },
-        )
-    };
-    s.rotation = vec![
-        hold(7.0),
-        smooth(1.5, Frame::Body, X, b1),
-        turn(d1, r1),
-        smooth(2.0, Frame::Body, X, b2 - b1),
-        turn(d2, r2),
-        smooth(1.5, Frame::Body, X, -b2),
-    ];
-    s.duration_s = (t3 + 8.0).round();
-    s.vibration = mild_vibration();
-    s
+        (45.0, 40.0),
+        (-30.0, 30.0),
+    )
 }
 
 /// Impacts of 5 to 30 g lasting 2–8 ms (half-sine knocks and full-sine jolts) in every
