@@ -204,16 +204,16 @@ impl ErrorState {
     /// variance `r` ((rad/s)² per row). It moves the bias only, never the attitude (whose
     /// tilt comes from the accelerometer directly): the gain is the optimal one of the bias
     /// alone, so its block takes the short form `P − K·H·P`, and the attitude–bias block
-    /// `P·(I − K·H)ᵀ`. Returns the normalised innovation squared, or `None` when the
-    /// innovation covariance is singular (nothing applied).
-    pub fn apply_bias_rows(&mut self, y: Vector2<f64>, h: &Matrix2x3<f64>, r: f64) -> Option<f64> {
+    /// `P·(I − K·H)ᵀ`. Nothing is applied when the innovation covariance is singular.
+    pub fn apply_bias_rows(&mut self, y: Vector2<f64>, h: &Matrix2x3<f64>, r: f64) {
         let pbb = self.p.fixed_view::<3, 3>(BIAS, BIAS).into_owned();
         let pab = self.p.fixed_view::<3, 3>(ATT, BIAS).into_owned();
         let pht = pbb * h.transpose();
         let s = h * pht + Matrix2::identity() * r;
-        let s_inv = s.try_inverse()?;
+        let Some(s_inv) = s.try_inverse() else {
+            return;
+        };
         let innovation = y - h * self.bias;
-        let nis = (innovation.transpose() * s_inv * innovation)[0];
         let k = pht * s_inv;
         self.bias += k * innovation;
         // K·(H·P_bb) = K·phtᵀ: symmetric, computed on the upper triangle and mirrored.
@@ -229,7 +229,6 @@ impl ErrorState {
         self.p
             .fixed_view_mut::<3, 3>(BIAS, ATT)
             .copy_from(&pab_new.transpose());
-        Some(nis)
     }
 
     /// [`ErrorState::apply_tilt`] with the inverse innovation covariance already at hand.

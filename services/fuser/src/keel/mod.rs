@@ -362,7 +362,7 @@ impl Gains {
         if (dt - self.dt).abs() > DT_REUSE_FRACTION * dt {
             *average = std::array::from_fn(|level| {
                 if level < c.tau_levels {
-                    LowPassCoeffs::new(tau_of_level(p, level), dt)
+                    LowPassCoeffs::new(c.taus[level], dt)
                 } else {
                     LowPassCoeffs::PASS_THROUGH
                 }
@@ -437,9 +437,8 @@ struct Averages {
     vibration_power: f64,
     /// Power of the bias-corrected rotation rate, (rad/s)².
     rate_power: f64,
-    /// The time-constant level in use.
-    tau_level: usize,
-    /// The level the time constant is heading for, smoothed (a fraction of a level).
+    /// The level the time constant is heading for, smoothed (a fraction of a level); the
+    /// level in use is the nearest one.
     tau_level_smooth: f64,
     /// Seconds the averages have run since their warm-up.
     running_s: f64,
@@ -453,7 +452,6 @@ impl Averages {
             rotated_bias: LowPass::new(),
             vibration_power: 0.0,
             rate_power: 0.0,
-            tau_level: 0,
             tau_level_smooth: 0.0,
             running_s: 0.0,
         }
@@ -519,7 +517,8 @@ impl Keel {
     fn correct_tilt(&mut self, gyro: [f64; 3], acc: [f64; 3], dt: f64, gains: &Gains) -> u32 {
         let (w, a) = (Vector3::from(gyro), Vector3::from(acc));
         let warm_up_s = self.params.acc_time_constant_s;
-        let level = self.averages.tau_level;
+        let level =
+            (self.averages.tau_level_smooth.round() as usize).min(self.coeffs.tau_levels - 1);
         let tau = self.coeffs.taus[level];
         let average = self.average_coeffs[level];
         let average = &average;
@@ -597,7 +596,6 @@ impl Keel {
             gains.tau_level
         };
         avg.tau_level_smooth += (target - avg.tau_level_smooth) * gain;
-        avg.tau_level = (avg.tau_level_smooth.round() as usize).min(self.coeffs.tau_levels - 1);
         if at_rest {
             // The observation is the rest test's mean rate, not the last sample: when a motion
             // starts, the test sees it only after a moment, and the mean has by then taken in
