@@ -26,19 +26,37 @@ const DEFAULT_MTI_DURATION_S: f64 = 10.0;
 
 /// The paper runs its filter on each simulation with that simulation's accelerometer noise
 /// (section 1.3): on `--profile paper-sim1|paper-sim2`, the `paper` filter's `acc_noise_var`
-/// follows the profile unless it was set on the command line or in the configuration file.
+/// follows the profile unless it was set on the command line or in the configuration file,
+/// and so do `keel`'s noise densities (the same figures per √Hz), so that the two filters
+/// are compared on equal terms.
 pub fn match_paper_noise_to_profile(cfg: &mut FileConfig, fuser: &fuser::service::Args) {
     use imu_reader::synthetic::Profile;
     let synthetic = &cfg.reader.synthetic;
     let is_paper = matches!(synthetic.profile, Profile::PaperSim1 | Profile::PaperSim2);
-    let untouched = fuser.acc_noise_var.is_none()
-        && !fuser
-            .params
-            .iter()
-            .any(|p| p.starts_with("paper.acc_noise_var"))
-        && cfg.fuser.paper.acc_noise_var == fuser::paper::Params::default().acc_noise_var;
-    if cfg.reader.source == SourceKind::Synthetic && is_paper && untouched {
-        cfg.fuser.paper.acc_noise_var = synthetic.spec().acc_noise_std_mps2.powi(2);
+    if cfg.reader.source != SourceKind::Synthetic || !is_paper {
+        return;
+    }
+    let spec = synthetic.spec();
+    let set_by_user = |key: &str| fuser.params.iter().any(|p| p.starts_with(key));
+    if fuser.acc_noise_var.is_none()
+        && !set_by_user("paper.acc_noise_var")
+        && cfg.fuser.paper.acc_noise_var == fuser::paper::Params::default().acc_noise_var
+    {
+        cfg.fuser.paper.acc_noise_var = spec.acc_noise_std_mps2.powi(2);
+    }
+    // A white noise of standard deviation σ per sample at `rate_hz` has the density σ/√rate.
+    let per_root_hz = 1.0 / spec.rate_hz.sqrt();
+    let keel_defaults = fuser::keel::Params::default();
+    let keel = &mut cfg.fuser.keel;
+    if !set_by_user("keel.acc_noise_density")
+        && keel.acc_noise_density == keel_defaults.acc_noise_density
+    {
+        keel.acc_noise_density = spec.acc_noise_std_mps2 * per_root_hz;
+    }
+    if !set_by_user("keel.gyro_noise_density")
+        && keel.gyro_noise_density == keel_defaults.gyro_noise_density
+    {
+        keel.gyro_noise_density = spec.gyro_noise_std_radps * per_root_hz;
     }
 }
 

@@ -12,9 +12,12 @@ use nalgebra::{SVector, UnitQuaternion};
 /// `ÿ = ω²·(x − y) − 2ζω·ẏ` with ζ = 1/√2 (Butterworth) and ω = √2/τ (cut-off √2/(2π·τ) Hz),
 /// whose poles are −1/τ ± i/τ.
 ///
-/// The state is the average and its rate, not the delay line of a difference equation, so
-/// the time constant may change from one sample to the next without a transient: the
-/// average goes on from where it is, only faster or slower.
+/// The state is the average and its rate times the time constant (`τ·ẏ`), not the delay line
+/// of a difference equation, so the time constant may change from one sample to the next
+/// without a transient: the average goes on from where it is, only faster or slower. The rate
+/// is kept scaled by τ because that is its natural size (`(x − y)/τ`): when the time constant
+/// grows fortyfold at once (a disturbance ends a clean stretch), a rate left at its old size
+/// would carry the average away for seconds.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LowPassCoeffs {
     phi: [[f64; 2]; 2],
@@ -30,10 +33,11 @@ impl LowPassCoeffs {
         }
         let (s, c) = x.sin_cos();
         let decay = (-x).exp();
+        // Φ for the state (y − x, τ·ẏ): diag(1, τ)·exp(A·dt)·diag(1, 1/τ).
         Self {
             phi: [
-                [decay * (c + s), decay * s * tau_s],
-                [-decay * s * 2.0 / tau_s, decay * (c - s)],
+                [decay * (c + s), decay * s],
+                [-decay * s * 2.0, decay * (c - s)],
             ],
         }
     }
@@ -60,8 +64,8 @@ struct WarmUp<const N: usize> {
 pub struct LowPass<const N: usize> {
     /// The average.
     output: SVector<f64, N>,
-    /// Its rate of change, per second.
-    rate: SVector<f64, N>,
+    /// Its rate of change times the time constant (same unit as the average).
+    scaled_rate: SVector<f64, N>,
     /// `None` once running.
     warm_up: Option<WarmUp<N>>,
 }
@@ -77,7 +81,7 @@ impl<const N: usize> LowPass<N> {
     pub fn new() -> Self {
         Self {
             output: SVector::zeros(),
-            rate: SVector::zeros(),
+            scaled_rate: SVector::zeros(),
             warm_up: Some(WarmUp {
                 sum: SVector::zeros(),
                 count: 0.0,
@@ -121,8 +125,8 @@ impl<const N: usize> LowPass<N> {
         }
         let error = self.output - x;
         let [[p00, p01], [p10, p11]] = c.phi;
-        self.output = x + error * p00 + self.rate * p01;
-        self.rate = error * p10 + self.rate * p11;
+        self.output = x + error * p00 + self.scaled_rate * p01;
+        self.scaled_rate = error * p10 + self.scaled_rate * p11;
         self.output
     }
 }
@@ -133,7 +137,7 @@ impl LowPass<3> {
     /// as if every past sample had been seen in the corrected frame.
     pub fn rotate(&mut self, r: &UnitQuaternion<f64>) {
         self.output = r * self.output;
-        self.rate = r * self.rate;
+        self.scaled_rate = r * self.scaled_rate;
         if let Some(w) = &mut self.warm_up {
             w.sum = r * w.sum;
         }

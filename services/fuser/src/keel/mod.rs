@@ -70,13 +70,19 @@ pub struct Params {
     /// Accelerometer white noise (velocity random walk), m/s²/√Hz. Default 2e-3. Valid: > 0.
     pub acc_noise_density: f64,
     /// Shortest time constant of the world-frame average of the accelerometer that gives the
-    /// tilt, s. Longer stops more of a vehicle's own acceleration, shorter follows the gyro's
-    /// errors (bias, scale at high rates) sooner: the filter chooses between this and
-    /// `acc_time_constant_max_s` at every sample, as the ratio of the two says (the
-    /// accelerometer's disturbance power against the gyro's error growth, from the bias σ,
-    /// the rate and `gyro_scale_error`). Also the length of the warm-up. Default 2.
-    /// Valid: > 0.
+    /// tilt while the accelerometer shows more than its own noise, s. Longer stops more of a
+    /// vehicle's own acceleration, shorter follows the gyro's errors (bias, scale at high
+    /// rates) sooner: the filter chooses between this and `acc_time_constant_max_s` at every
+    /// sample, as the ratio of the two says (the accelerometer's disturbance power against
+    /// the gyro's error growth, from the bias σ, the rate and `gyro_scale_error`). Also the
+    /// longest warm-up. Default 2. Valid: > 0.
     pub acc_time_constant_s: f64,
+    /// Shortest time constant of all, s, taken only while the accelerometer shows nothing but
+    /// its own white noise (`acc_noise_density`; a vehicle at rest, a sensor turned in place):
+    /// then nothing but noise needs averaging out, and the two sensors' noise alone decide.
+    /// The first sample that departs from the average by more than that noise allows ends it
+    /// at once. Default 0.05. Valid: > 0, ≤ `acc_time_constant_s`.
+    pub acc_time_constant_min_s: f64,
     /// Longest time constant of that average, s; also the one it takes while its norm departs
     /// from g by more than 5 % (a sustained acceleration: a banked turn reads g/cos(bank), a
     /// dash adds its own). Default 6. Valid: ≥ `acc_time_constant_s`.
@@ -149,6 +155,7 @@ impl Default for Params {
             initial_bias_sigma: 0.1,
             acc_noise_density: 2e-3,
             acc_time_constant_s: 2.0,
+            acc_time_constant_min_s: 0.05,
             acc_time_constant_max_s: 6.0,
             motion_bias_noise_density: 0.01,
             vibration_time_constant_s: 0.5,
@@ -183,6 +190,14 @@ impl Params {
         positive("keel.acc_noise_density", self.acc_noise_density)?;
         positive("keel.acc_time_constant_s", self.acc_time_constant_s)?;
         positive("keel.acc_time_constant_max_s", self.acc_time_constant_max_s)?;
+        positive("keel.acc_time_constant_min_s", self.acc_time_constant_min_s)?;
+        if self.acc_time_constant_min_s > self.acc_time_constant_s {
+            return Err(ParamError {
+                key: "keel.acc_time_constant_min_s",
+                value: self.acc_time_constant_min_s,
+                requirement: "must be ≤ keel.acc_time_constant_s",
+            });
+        }
         if self.acc_time_constant_max_s < self.acc_time_constant_s {
             return Err(ParamError {
                 key: "keel.acc_time_constant_max_s",
@@ -254,6 +269,9 @@ const BIAS_ERROR_DRIFT_S: f64 = 1.0;
 const TAU_SMOOTHING_S: f64 = 2.0;
 /// ... and a longer one, s.
 const TAU_LENGTHENING_S: f64 = 1.0;
+/// ... and a shorter one while the accelerometer is clean, s: the power that says so is
+/// itself an average over `vibration_time_constant_s`, and only noise remains to weigh.
+const TAU_SHORTENING_CLEAN_S: f64 = 0.25;
 /// Time constant of the rotation-rate power the time constant is chosen on, s.
 const RATE_POWER_TIME_CONSTANT_S: f64 = 1.0;
 /// A step length within this fraction of the last one reuses its coefficients: device clocks
@@ -272,6 +290,19 @@ fn sustained_acceleration(norm: f64) -> bool {
 /// The largest departure from the average a sample is taken in with, in g (see its use).
 const IMPACT_DEPARTURE_G: f64 = 3.0;
 
+/// The accelerometer shows only its own noise while the departure's power stays within this
+/// factor of what `acc_noise_density` gives (the power is itself a noisy average of a
+/// chi-square variable, and the sensor's noise is known only roughly).
+const CLEAN_POWER_FACTOR: f64 = 10.0;
+/// ... and while the power of its norm's departure (one axis of the noise) stays within this
+/// factor of the noise's: the estimate's own errors do not enter it, so it can be strict.
+const CLEAN_NORM_FACTOR: f64 = 2.0;
+/// While the accelerometer is clean, a sample departing from the average by more than this
+/// many of its noise's standard deviations (all axes together) is a disturbance beginning:
+/// it is taken in at that distance, and the time constant returns to the disturbed floor at
+/// once rather than over seconds.
+const CLEAN_DEPARTURE_SIGMAS: f64 = 5.0;
+
 /// Values derived once from [`Params`], never written by an update.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Coeffs {
@@ -289,6 +320,12 @@ struct Coeffs {
     heading: HeadingTolerances,
     /// Number of time-constant levels.
     tau_levels: usize,
+    /// The level of `acc_time_constant_s`, the shortest while the accelerometer shows more
+    /// than its noise (a fraction of a level).
+    disturbed_floor_level: f64,
+    /// The vibration power (m/s², squared, summed over the axes) up to which the
+    /// accelerometer shows only its own noise, at a step of one second: divide by `dt`.
+    clean_power_s: f64,
     /// The time constant of each level, s.
     taus: [f64; TAU_LEVELS],
 }
@@ -306,11 +343,9 @@ impl Coeffs {
                 acc_mps2: p.rest_acc_threshold_mps2,
                 min_s: p.rest_min_s,
             },
-            tau_levels: ((p.acc_time_constant_max_s / p.acc_time_constant_s).log2()
-                * TAU_LEVELS_PER_DOUBLING)
-                .ceil()
-                .clamp(0.0, (TAU_LEVELS - 1) as f64) as usize
-                + 1,
+            tau_levels: level_of(p, p.acc_time_constant_max_s).ceil() as usize + 1,
+            disturbed_floor_level: level_of(p, p.acc_time_constant_s),
+            clean_power_s: CLEAN_POWER_FACTOR * 3.0 * p.acc_noise_density.powi(2),
             taus: std::array::from_fn(|level| tau_of_level(p, level)),
             heading: HeadingTolerances {
                 norm_fraction: p.mag_norm_tolerance,
@@ -342,6 +377,7 @@ struct Gains {
     rate_power: f64,
     tau_level: f64,
     tau_level_up: f64,
+    tau_level_clean: f64,
     vibration: f64,
     rest: RestGains,
     heading: HeadingGains,
@@ -372,6 +408,7 @@ impl Gains {
                 rate_power: lowpass_gain(dt, RATE_POWER_TIME_CONSTANT_S),
                 tau_level: lowpass_gain(dt, TAU_SMOOTHING_S),
                 tau_level_up: lowpass_gain(dt, TAU_LENGTHENING_S),
+                tau_level_clean: lowpass_gain(dt, TAU_SHORTENING_CLEAN_S),
                 vibration: lowpass_gain(dt, p.vibration_time_constant_s),
                 rest: RestGains {
                     mean: lowpass_gain(dt, p.rest_time_constant_s),
@@ -404,6 +441,7 @@ const NO_GAINS: Gains = Gains {
     rate_power: 0.0,
     tau_level: 0.0,
     tau_level_up: 0.0,
+    tau_level_clean: 0.0,
     vibration: 0.0,
     rest: RestGains {
         mean: 0.0,
@@ -418,8 +456,14 @@ const NO_GAINS: Gains = Gains {
 
 /// The time constant of a level, s.
 fn tau_of_level(p: &Params, level: usize) -> f64 {
-    (p.acc_time_constant_s * (level as f64 / TAU_LEVELS_PER_DOUBLING).exp2())
+    (p.acc_time_constant_min_s * (level as f64 / TAU_LEVELS_PER_DOUBLING).exp2())
         .min(p.acc_time_constant_max_s)
+}
+
+/// The level (fractional) of a time constant `tau` s, within the levels there are.
+fn level_of(p: &Params, tau: f64) -> f64 {
+    ((tau / p.acc_time_constant_min_s).log2() * TAU_LEVELS_PER_DOUBLING)
+        .clamp(0.0, (TAU_LEVELS - 1) as f64)
 }
 
 /// The accelerometer side of `keel`: the averaged gravity and what the bias observation in
@@ -435,25 +479,35 @@ struct Averages {
     rotated_bias: LowPass<2>,
     /// Power of the specific force's departure from its average, (m/s²)².
     vibration_power: f64,
+    /// Power of the specific force's norm's departure from the average's, (m/s²)²: what the
+    /// attitude estimate cannot touch (a rotation keeps the norm), so it tells a clean
+    /// accelerometer from a disturbed one whatever the estimate's error.
+    norm_power: f64,
     /// Power of the bias-corrected rotation rate, (rad/s)².
     rate_power: f64,
+
     /// The level the time constant is heading for, smoothed (a fraction of a level); the
     /// level in use is the nearest one.
     tau_level_smooth: f64,
     /// Seconds the averages have run since their warm-up.
     running_s: f64,
+    /// Whether the accelerometer showed only its own noise at the last sample.
+    clean: bool,
 }
 
 impl Averages {
-    fn new() -> Self {
+    /// Averages that have seen nothing, starting at the time-constant level `level`.
+    fn new(level: f64) -> Self {
         Self {
             gravity: LowPass::new(),
             rotation: LowPass::new(),
             rotated_bias: LowPass::new(),
             vibration_power: 0.0,
+            norm_power: 0.0,
             rate_power: 0.0,
-            tau_level_smooth: 0.0,
+            tau_level_smooth: level,
             running_s: 0.0,
+            clean: false,
         }
     }
 }
@@ -477,10 +531,11 @@ impl Keel {
     /// The filter before its first sample.
     pub fn new(params: Params) -> Result<Self, ParamError> {
         params.validate()?;
+        let coeffs = Coeffs::new(&params);
         Ok(Self {
-            coeffs: Coeffs::new(&params),
+            coeffs,
             state: ErrorState::unknown(params.initial_bias_sigma),
-            averages: Averages::new(),
+            averages: Averages::new(coeffs.disturbed_floor_level),
             rest: None,
             heading: HeadingMonitor::default(),
             gains: NO_GAINS,
@@ -516,12 +571,19 @@ impl Keel {
 
     fn correct_tilt(&mut self, gyro: [f64; 3], acc: [f64; 3], dt: f64, gains: &Gains) -> u32 {
         let (w, a) = (Vector3::from(gyro), Vector3::from(acc));
-        let warm_up_s = self.params.acc_time_constant_s;
         let level =
             (self.averages.tau_level_smooth.round() as usize).min(self.coeffs.tau_levels - 1);
         let tau = self.coeffs.taus[level];
+        // The warm-up lasts the time constant in use when it ends: on clean data the level
+        // comes down from the disturbed floor within a second, else it lasts that floor.
+        let warm_up_s = tau;
         let average = self.average_coeffs[level];
         let average = &average;
+        let clean_power = if dt > 0.0 {
+            self.coeffs.clean_power_s / dt
+        } else {
+            f64::INFINITY
+        };
         let avg = &mut self.averages;
         // The attitude's rotation, once per sample: the tilt correction below turns it by a
         // fraction of a milliradian, far less than the averages it feeds can tell.
@@ -529,14 +591,23 @@ impl Keel {
         let f_world = r * a;
         // An impact (tens of g for milliseconds) would throw the average further in one sample
         // than a second of hand motion: what departs from the average by more than
-        // IMPACT_DEPARTURE_G is taken in at that distance.
+        // IMPACT_DEPARTURE_G is taken in at that distance; while the accelerometer is clean,
+        // by more than its noise allows, and that ends the clean state at once.
+        let mut disturbance_began = false;
         let input = if avg.gravity.is_running() {
             let previous = avg.gravity.output();
             let departure = f_world - previous;
-            let limit = IMPACT_DEPARTURE_G * STANDARD_GRAVITY_MPS2;
-            let n = departure.norm();
-            if n > limit {
-                previous + departure * (limit / n)
+            let n2 = departure.norm_squared();
+            let clean_limit2 =
+                CLEAN_DEPARTURE_SIGMAS * CLEAN_DEPARTURE_SIGMAS * clean_power / CLEAN_POWER_FACTOR;
+            let limit2 = if avg.clean && n2 > clean_limit2 {
+                disturbance_began = true;
+                clean_limit2
+            } else {
+                (IMPACT_DEPARTURE_G * STANDARD_GRAVITY_MPS2).powi(2)
+            };
+            if n2 > limit2 {
+                previous + departure * (limit2 / n2).sqrt()
             } else {
                 f_world
             }
@@ -547,8 +618,11 @@ impl Keel {
         let departure = (f_world - mean).norm_squared();
         avg.vibration_power += (departure - avg.vibration_power) * gains.vibration;
         let vibration_power = avg.vibration_power;
-        let mut status = 0;
         let mean_norm = mean.norm();
+        let norm_departure = a.norm() - mean_norm;
+        avg.norm_power += (norm_departure * norm_departure - avg.norm_power) * gains.vibration;
+        let norm_power = avg.norm_power;
+        let mut status = 0;
         if vibration_power > self.params.disturbed_threshold_mps2.powi(2)
             || (mean_norm / STANDARD_GRAVITY_MPS2 - 1.0).abs() > DISTURBED_NORM_FRACTION
         {
@@ -587,11 +661,21 @@ impl Keel {
         let settled = avg.running_s >= tau;
         // The time constant follows its target over seconds, not sample by sample: the
         // disturbance power it is chosen on is itself noisy.
-        let target = self.tau_level_for(power, mean_norm, bias_var);
+        let clean = !disturbance_began
+            && norm_power <= clean_power * (CLEAN_NORM_FACTOR / (3.0 * CLEAN_POWER_FACTOR))
+            && vibration_power <= clean_power
+            && !sustained_acceleration(mean_norm);
+        let target = self.tau_level_for(power, mean_norm, bias_var, clean);
         let avg = &mut self.averages;
+        avg.clean = clean;
+        if disturbance_began {
+            avg.tau_level_smooth = avg.tau_level_smooth.max(self.coeffs.disturbed_floor_level);
+        }
         // Quick to look back longer (a disturbance has begun), slow to shorten again.
         let gain = if target > avg.tau_level_smooth {
             gains.tau_level_up
+        } else if clean {
+            gains.tau_level_clean
         } else {
             gains.tau_level
         };
@@ -635,7 +719,7 @@ impl Keel {
     /// filter that weighs the accelerometer's disturbance PSD (`power`, (m/s²)²/Hz, seen
     /// against |g|) against the gyro's error growth (noise, scale error at the current rate,
     /// bias σ), √(R/Q), within the configured range.
-    fn tau_level_for(&self, power: f64, gravity_norm: f64, bias_var: f64) -> f64 {
+    fn tau_level_for(&self, power: f64, gravity_norm: f64, bias_var: f64, clean: bool) -> f64 {
         let r = power / (gravity_norm * gravity_norm);
         let q = self.coeffs.gyro_var_rate
             + self.params.gyro_scale_error.powi(2) * self.averages.rate_power * SCALE_ERROR_DRIFT_S
@@ -645,11 +729,15 @@ impl Keel {
         } else {
             (r / q).sqrt()
         };
+        let floor = if clean {
+            0.0
+        } else {
+            self.coeffs.disturbed_floor_level
+        };
         if !tau.is_finite() {
-            return 0.0;
+            return floor;
         }
-        ((tau / self.params.acc_time_constant_s).log2() * TAU_LEVELS_PER_DOUBLING)
-            .clamp(0.0, (self.coeffs.tau_levels - 1) as f64)
+        level_of(&self.params, tau).clamp(floor, (self.coeffs.tau_levels - 1) as f64)
     }
 }
 
@@ -664,7 +752,7 @@ impl Estimator for Keel {
 
     fn initialise(&mut self, input: &Input) {
         self.state = ErrorState::from_first_sample(input.acc_mps2, self.params.initial_bias_sigma);
-        self.averages = Averages::new();
+        self.averages = Averages::new(self.coeffs.disturbed_floor_level);
         self.rest = None;
         self.heading = HeadingMonitor::default();
     }
@@ -721,7 +809,7 @@ impl Estimator for Keel {
 
     fn reset(&mut self) {
         self.state = ErrorState::unknown(self.params.initial_bias_sigma);
-        self.averages = Averages::new();
+        self.averages = Averages::new(self.coeffs.disturbed_floor_level);
         self.rest = None;
         self.heading = HeadingMonitor::default();
     }
