@@ -149,8 +149,8 @@ impl Default for Params {
     fn default() -> Self {
         Self {
             gyro_noise_density: 1e-3,
-            gyro_scale_error: 0.0075,
-            gyro_bias_instability: 1e-3,
+            gyro_scale_error: 0.03,
+            gyro_bias_instability: 1e-2,
             bias_time_constant_s: 100.0,
             initial_bias_sigma: 0.1,
             acc_noise_density: 2e-3,
@@ -272,6 +272,11 @@ const TAU_LENGTHENING_S: f64 = 1.0;
 /// ... and a shorter one while the accelerometer is clean, s: the power that says so is
 /// itself an average over `vibration_time_constant_s`, and only noise remains to weigh.
 const TAU_SHORTENING_CLEAN_S: f64 = 0.25;
+/// The departure's power density is measured twice: sample by sample (white) and after a
+/// low-pass of this time constant, s, whose output's power times twice it is the density
+/// below its cut-off: a vehicle's own motion (seconds) has far more there than its white
+/// share says.
+const LOW_FREQUENCY_S: f64 = 0.5;
 /// Time constant of the rotation-rate power the time constant is chosen on, s.
 const RATE_POWER_TIME_CONSTANT_S: f64 = 1.0;
 /// A step length within this fraction of the last one reuses its coefficients: device clocks
@@ -378,6 +383,8 @@ struct Gains {
     tau_level: f64,
     tau_level_up: f64,
     tau_level_clean: f64,
+    body_mean: f64,
+    slow: f64,
     vibration: f64,
     rest: RestGains,
     heading: HeadingGains,
@@ -409,6 +416,8 @@ impl Gains {
                 tau_level: lowpass_gain(dt, TAU_SMOOTHING_S),
                 tau_level_up: lowpass_gain(dt, TAU_LENGTHENING_S),
                 tau_level_clean: lowpass_gain(dt, TAU_SHORTENING_CLEAN_S),
+                slow: lowpass_gain(dt, LOW_FREQUENCY_S),
+                body_mean: lowpass_gain(dt, p.acc_time_constant_s),
                 vibration: lowpass_gain(dt, p.vibration_time_constant_s),
                 rest: RestGains {
                     mean: lowpass_gain(dt, p.rest_time_constant_s),
@@ -442,6 +451,8 @@ const NO_GAINS: Gains = Gains {
     tau_level: 0.0,
     tau_level_up: 0.0,
     tau_level_clean: 0.0,
+    slow: 0.0,
+    body_mean: 0.0,
     vibration: 0.0,
     rest: RestGains {
         mean: 0.0,
@@ -483,6 +494,16 @@ struct Averages {
     /// attitude estimate cannot touch (a rotation keeps the norm), so it tells a clean
     /// accelerometer from a disturbed one whatever the estimate's error.
     norm_power: f64,
+    /// The specific force in the body frame, averaged over `acc_time_constant_s`, m/s²: a
+    /// turn's centripetal force is constant there, and shows in its norm (above g) even when
+    /// the world-frame average hides it (the force turns with the heading, and averages out
+    /// in the world). Vibration averages out of it; rotation only shortens it.
+    body_mean: Vector3<f64>,
+    /// The departure low-passed over `LOW_FREQUENCY_S`, m/s²: what of it an average over
+    /// seconds does not stop as it stops white noise.
+    slow_departure: Vector3<f64>,
+    /// Its power, (m/s²)².
+    slow_power: f64,
     /// Power of the bias-corrected rotation rate, (rad/s)².
     rate_power: f64,
 
@@ -504,6 +525,9 @@ impl Averages {
             rotated_bias: LowPass::new(),
             vibration_power: 0.0,
             norm_power: 0.0,
+            body_mean: Vector3::zeros(),
+            slow_departure: Vector3::zeros(),
+            slow_power: 0.0,
             rate_power: 0.0,
             tau_level_smooth: level,
             running_s: 0.0,
@@ -615,11 +639,20 @@ impl Keel {
             f_world
         };
         let mean = avg.gravity.step(input, average, dt, warm_up_s);
-        let departure = (f_world - mean).norm_squared();
+        let departure_vector = f_world - mean;
+        avg.slow_departure += (departure_vector - avg.slow_departure) * gains.slow;
+        avg.slow_power += (avg.slow_departure.norm_squared() - avg.slow_power) * gains.vibration;
+        let departure = departure_vector.norm_squared();
         avg.vibration_power += (departure - avg.vibration_power) * gains.vibration;
         let vibration_power = avg.vibration_power;
         let mean_norm = mean.norm();
-        let norm_departure = a.norm() - mean_norm;
+        let a_norm = a.norm();
+        avg.body_mean += (a - avg.body_mean) * gains.body_mean;
+        let sustained = sustained_acceleration(mean_norm);
+        let turning = sustained
+            || avg.body_mean.norm()
+                > STANDARD_GRAVITY_MPS2 * (1.0 + SUSTAINED_ACCELERATION_FRACTION);
+        let norm_departure = a_norm - mean_norm;
         avg.norm_power += (norm_departure * norm_departure - avg.norm_power) * gains.vibration;
         let norm_power = avg.norm_power;
         let mut status = 0;
@@ -634,7 +667,9 @@ impl Keel {
         };
         // The tilt's variance: the average's noise, and the drift that the horizontal bias's
         // uncertainty causes over the time the average looks back.
-        let power = (vibration_power * dt).max(self.coeffs.acc_psd);
+        let power = (vibration_power * dt)
+            .max(2.0 * LOW_FREQUENCY_S * self.averages.slow_power)
+            .max(self.coeffs.acc_psd);
         let bias_var = self.horizontal_bias_var(&r);
         let tilt_var = AVERAGE_VARIANCE_PER_POWER * power / (tau * mean_norm * mean_norm)
             + bias_var * tau * tau;
@@ -664,8 +699,8 @@ impl Keel {
         let clean = !disturbance_began
             && norm_power <= clean_power * (CLEAN_NORM_FACTOR / (3.0 * CLEAN_POWER_FACTOR))
             && vibration_power <= clean_power
-            && !sustained_acceleration(mean_norm);
-        let target = self.tau_level_for(power, mean_norm, bias_var, clean);
+            && !sustained;
+        let target = self.tau_level_for(power, mean_norm, bias_var, clean, sustained);
         let avg = &mut self.averages;
         avg.clean = clean;
         if disturbance_began {
@@ -692,7 +727,10 @@ impl Keel {
             let noise = (self.coeffs.gyro_var_rate + self.coeffs.rest_bias_psd) / dt + spread;
             self.state.apply_bias_observation(mean.into(), noise);
             status |= AttitudeStatus::AT_REST;
-        } else if dt > 0.0 && settled && gains.motion_bias_var.is_finite() {
+        } else if dt > 0.0 && settled && gains.motion_bias_var.is_finite() && !turning {
+            // (Not while the average is more than gravity: in a banked turn or a dash its
+            // direction is off by the vehicle's own acceleration, and its corrections would
+            // be learnt as a bias that then tilts the estimate after the turn.)
             // A bias error b̃ turns the estimate by −R·b̃ per second, and the average asks for
             // that turn back: −residual/dt + R·b̂ ≈ R·b, both averaged as the tilt is.
             let y = -residual / dt + rb_mean;
@@ -719,12 +757,19 @@ impl Keel {
     /// filter that weighs the accelerometer's disturbance PSD (`power`, (m/s²)²/Hz, seen
     /// against |g|) against the gyro's error growth (noise, scale error at the current rate,
     /// bias σ), √(R/Q), within the configured range.
-    fn tau_level_for(&self, power: f64, gravity_norm: f64, bias_var: f64, clean: bool) -> f64 {
+    fn tau_level_for(
+        &self,
+        power: f64,
+        gravity_norm: f64,
+        bias_var: f64,
+        clean: bool,
+        sustained: bool,
+    ) -> f64 {
         let r = power / (gravity_norm * gravity_norm);
         let q = self.coeffs.gyro_var_rate
             + self.params.gyro_scale_error.powi(2) * self.averages.rate_power * SCALE_ERROR_DRIFT_S
             + bias_var * BIAS_ERROR_DRIFT_S;
-        let tau = if sustained_acceleration(gravity_norm) {
+        let tau = if sustained {
             self.params.acc_time_constant_max_s
         } else {
             (r / q).sqrt()
