@@ -55,8 +55,8 @@ pub struct Params {
     /// cover timing and scale errors). Valid: > 0.
     pub gyro_noise_density: f64,
     /// Gyro scale and misalignment error, as a fraction of the rate: uncertainty that grows
-    /// with the rotation speed (and so shortens the accelerometer average). Default 0.0075.
-    /// Valid: ≥ 0.
+    /// with the rotation speed (and so shortens the accelerometer average). Default 0.02 (a
+    /// MEMS gyro's sensitivity tolerance is 1–3 %). Valid: ≥ 0.
     pub gyro_scale_error: f64,
     /// Gyro bias instability, rad/s: how far the bias wanders over `bias_time_constant_s`.
     /// Default 1e-3 (0.057 °/s: a MEMS gyro's bias drifts with its temperature, and a filter
@@ -149,8 +149,8 @@ impl Default for Params {
     fn default() -> Self {
         Self {
             gyro_noise_density: 1e-3,
-            gyro_scale_error: 0.03,
-            gyro_bias_instability: 1e-2,
+            gyro_scale_error: 0.02,
+            gyro_bias_instability: 1e-3,
             bias_time_constant_s: 100.0,
             initial_bias_sigma: 0.1,
             acc_noise_density: 2e-3,
