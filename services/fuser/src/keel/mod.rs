@@ -483,11 +483,10 @@ fn level_of(p: &Params, tau: f64) -> f64 {
 struct Averages {
     /// World-frame specific force (in the estimate's world frame), m/s².
     gravity: LowPass<3>,
-    /// The attitude's rotation matrix (body → world, column-major), averaged alike: the
-    /// corrections reveal the bias through it.
-    rotation: LowPass<9>,
-    /// The world-frame bias estimate R·b (x, y), rad/s, averaged alike.
-    rotated_bias: LowPass<2>,
+    /// What the bias observation in motion needs, averaged alike, in one filter: the first
+    /// two rows of the attitude's rotation matrix (body → world; the corrections reveal the
+    /// bias through them), then the world-frame bias estimate R·b (x, y), rad/s.
+    bias_view: LowPass<8>,
     /// Power of the specific force's departure from its average, (m/s²)².
     vibration_power: f64,
     /// Power of the specific force's norm's departure from the average's, (m/s²)²: what the
@@ -521,8 +520,7 @@ impl Averages {
     fn new(level: f64) -> Self {
         Self {
             gravity: LowPass::new(),
-            rotation: LowPass::new(),
-            rotated_bias: LowPass::new(),
+            bias_view: LowPass::new(),
             vibration_power: 0.0,
             norm_power: 0.0,
             body_mean: Vector3::zeros(),
@@ -650,8 +648,8 @@ impl Keel {
         avg.body_mean += (a - avg.body_mean) * gains.body_mean;
         let sustained = sustained_acceleration(mean_norm);
         let turning = sustained
-            || avg.body_mean.norm()
-                > STANDARD_GRAVITY_MPS2 * (1.0 + SUSTAINED_ACCELERATION_FRACTION);
+            || avg.body_mean.norm_squared()
+                > (STANDARD_GRAVITY_MPS2 * (1.0 + SUSTAINED_ACCELERATION_FRACTION)).powi(2);
         let norm_departure = a_norm - mean_norm;
         avg.norm_power += (norm_departure * norm_departure - avg.norm_power) * gains.vibration;
         let norm_power = avg.norm_power;
@@ -675,17 +673,24 @@ impl Keel {
             + bias_var * tau * tau;
         self.state.set_tilt(residual, tilt_var);
 
-        let rb = r * self.state.bias;
+        let b = self.state.bias;
+        let (rx, ry) = (r.row(0), r.row(1));
         let avg = &mut self.averages;
-        let r_mean = avg.rotation.step(
-            SVector::<f64, 9>::from_column_slice(r.as_slice()),
+        let view = avg.bias_view.step(
+            SVector::<f64, 8>::from([
+                rx[0],
+                rx[1],
+                rx[2],
+                ry[0],
+                ry[1],
+                ry[2],
+                rx.dot(&b.transpose()),
+                ry.dot(&b.transpose()),
+            ]),
             average,
             dt,
             warm_up_s,
         );
-        let rb_mean = avg
-            .rotated_bias
-            .step(Vector2::new(rb.x, rb.y), average, dt, warm_up_s);
         let rate = (w - self.state.bias).norm_squared();
         avg.rate_power += (rate - avg.rate_power) * gains.rate_power;
         if avg.gravity.is_running() {
@@ -733,10 +738,8 @@ impl Keel {
             // be learnt as a bias that then tilts the estimate after the turn.)
             // A bias error b̃ turns the estimate by −R·b̃ per second, and the average asks for
             // that turn back: −residual/dt + R·b̂ ≈ R·b, both averaged as the tilt is.
-            let y = -residual / dt + rb_mean;
-            let h = Matrix2x3::new(
-                r_mean[0], r_mean[3], r_mean[6], r_mean[1], r_mean[4], r_mean[7],
-            );
+            let y = -residual / dt + Vector2::new(view[6], view[7]);
+            let h = Matrix2x3::new(view[0], view[1], view[2], view[3], view[4], view[5]);
             self.state.apply_bias_rows(y, &h, gains.motion_bias_var);
         }
         status
