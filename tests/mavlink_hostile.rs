@@ -318,7 +318,7 @@ fn column(header: &[&str], name: &str) -> usize {
 }
 
 #[test]
-fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_1_5_degrees_2_s_on()
+fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_1_degree_2_s_on()
 {
     let test = "an_autopilot_that_reboots_3_s_in_is_a_new_session";
     let Some(python) = pymavlink_or_skip(test) else {
@@ -409,10 +409,9 @@ fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_
         moved_deg > 5.0,
         "roll moved {moved_deg:.2}° after the reboot"
     );
-    // A new session starts the filter over (bias unknown again, its average warming up for
-    // 2 s): keel's worst from 2 s on is 1.2° here, keel-v1's was 0.87°.
+    // A new session starts the filter over (bias unknown again, its average warming up).
     assert!(
-        worst_after_2_s < 1.5,
+        worst_after_2_s < 1.0,
         "inclination error up to {worst_after_2_s:.3}° from 2 s after the reboot"
     );
     eprintln!(
