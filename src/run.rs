@@ -218,7 +218,28 @@ pub fn launch(mut cfg: FileConfig) -> Result<Outcome> {
 }
 
 /// Starts the services of `cfg` and supervises them until the session ends.
+///
+/// `run` (`give_up_ends`) with no iceoryx2 root configured keeps its processes' files in a
+/// root of its own ([`shared::domain::run_root`]): a one-shot run should neither leave records
+/// in the `/tmp/iceoryx2` every iceoryx2 program shares nor meet what others left there. The
+/// root goes once every process of the run has exited (`launch` stays where it is configured:
+/// systemd's units have their own).
 fn supervise(cfg: &FileConfig, give_up_ends: bool) -> Result<Outcome> {
+    let own_root = if give_up_ends && shared::domain::configured_root(&cfg.pipeline).is_none() {
+        Some(shared::domain::RunRoot::create(&cfg.pipeline)?)
+    } else {
+        None
+    };
+    let Some(root) = &own_root else {
+        return supervise_in(cfg, give_up_ends);
+    };
+    let mut in_root = cfg.clone();
+    in_root.pipeline = root.common().clone();
+    // The root is dropped (removed) only after the supervisor's own node, in `supervise_in`.
+    supervise_in(&in_root, give_up_ends)
+}
+
+fn supervise_in(cfg: &FileConfig, give_up_ends: bool) -> Result<Outcome> {
     let toml = toml::to_string(cfg).context("cannot serialise the configuration")?;
     // This process's own node: to receive SIGINT/SIGTERM the iceoryx2 way, and to own the
     // prefix (refused while another pipeline's process runs on it).

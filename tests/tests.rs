@@ -12,6 +12,7 @@ mod mavlink;
 mod mavlink_hostile;
 mod mti;
 mod offline;
+mod operations;
 mod pipeline;
 mod prefix;
 mod recording_safety;

@@ -2,7 +2,8 @@
 //! owns the prefix.
 //!
 //! - **Files.** iceoryx2 keeps node and service records and event sockets under its root path
-//!   (`/tmp/iceoryx2/` unless `[pipeline] iceoryx2_root` or `ATTITUDE_IOX2_ROOT` says otherwise)
+//!   (`/tmp/iceoryx2/` unless `[pipeline] iceoryx2_root` or `ATTITUDE_IOX2_ROOT` says otherwise;
+//!   `attitude run` makes a root of its own, [`run_root`], and removes it when it stops cleanly)
 //!   and shared memory in `/dev/shm/iox2_PREFIX_…`. A configured root must be a directory of
 //!   this user that no one else can enter (it is created 0700 when missing), as systemd's
 //!   `RuntimeDirectory=` makes it. Every segment iceoryx2 makes is 0600 but one: the domain's
@@ -15,7 +16,7 @@
 //!   pid of the first. A supervisor (`run`) needs the whole prefix: it is refused while another
 //!   supervisor or any service is alive on it. Each claim is an exclusive `flock` on a file of
 //!   this user's (`attitude_PREFIX.pipeline.lock`, `attitude_PREFIX.service-fuser.lock`, in the
-//!   configured root or `/dev/shm`), so of two started at the same moment exactly one wins, and
+//!   configured root or `/dev/shm`, the run root's in `/dev/shm`), so of two started at the same moment exactly one wins, and
 //!   the kernel releases it when its process dies, however it dies.
 //! - **Dead nodes** of processes that were killed are removed at every start, with iceoryx2's
 //!   own detection (`Node::list`, `NodeState::Dead`, `try_remove_stale_resources`).
@@ -81,14 +82,141 @@ fn is_pipeline_name(name: &str) -> bool {
         || SUPERVISOR_NAMES.contains(&name)
 }
 
-/// iceoryx2's root path for this pipeline, if not iceoryx2's default: the configuration's
-/// `iceoryx2_root`, else `$ATTITUDE_IOX2_ROOT`.
-pub fn root_override(common: &CommonConfig) -> Option<PathBuf> {
+/// The root path given for this pipeline: the configuration's `iceoryx2_root`, else
+/// `$ATTITUDE_IOX2_ROOT`.
+pub fn configured_root(common: &CommonConfig) -> Option<PathBuf> {
     common.iceoryx2_root.clone().or_else(|| {
         std::env::var_os(ROOT_ENV)
             .filter(|v| !v.is_empty())
             .map(PathBuf::from)
     })
+}
+
+/// iceoryx2's root path for this pipeline, if not iceoryx2's default: the
+/// [`configured_root`], else the [`run_root`] of the prefix while it exists (a `run` is on the
+/// prefix, or one was killed), so that `status` and anything else started on the prefix meet
+/// the run's processes there.
+pub fn root_override(common: &CommonConfig) -> Option<PathBuf> {
+    configured_root(common).or_else(|| {
+        let root = run_root(&common.prefix);
+        std::fs::symlink_metadata(&root)
+            .is_ok_and(|m| m.is_dir())
+            .then_some(root)
+    })
+}
+
+/// The root `attitude run` keeps the iceoryx2 files of `prefix` in when none is configured:
+/// `/tmp/att-HHHHHHH`, one per user and prefix (7 hex digits of an FNV-1a hash of the user id
+/// and the prefix). A one-shot run should not leave records in, or depend on, the
+/// `/tmp/iceoryx2` that every iceoryx2 program of the machine shares; it is removed when the
+/// run stops cleanly.
+///
+/// Short on purpose: iceoryx2's event sockets are `ROOT/iox2_PREFIX_<30 digits>.event`, and a
+/// unix socket's path holds 107 bytes, which a 48-character prefix under a root of 16 (as
+/// iceoryx2's own `/tmp/iceoryx2`, 13) still fits. Two prefixes whose hashes meet would share a
+/// root as every prefix shares `/tmp/iceoryx2`: harmless, their files are named apart.
+pub fn run_root(prefix: &str) -> PathBuf {
+    // FNV-1a, 64 bits: stable across builds and platforms (std's hashers are not).
+    let hash = effective_uid()
+        .to_le_bytes()
+        .into_iter()
+        .chain(prefix.bytes())
+        .fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+            (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+        });
+    PathBuf::from(format!("/tmp/att-{:07x}", hash >> 36))
+}
+
+/// The directory of the prefix's lock files: the configured root (not the run's own, whose
+/// processes must exclude those of the default root too), else `/dev/shm`, beside the shared
+/// memory that every root's processes of the prefix would share.
+fn lock_dir(common: &CommonConfig) -> PathBuf {
+    match configured_root(common) {
+        Some(root) if root != run_root(&common.prefix) => root,
+        _ => PathBuf::from(SHM_DIR),
+    }
+}
+
+/// The [`run_root`] of a `run`, held for as long as it lives and removed when it is dropped,
+/// unless a process of the prefix is still alive in it (a service that outlived a failed stop:
+/// the next `run` on the prefix cleans it up) or it holds anything but iceoryx2's empty
+/// directories (another prefix's run sharing it).
+#[derive(Debug)]
+pub struct RunRoot {
+    common: CommonConfig,
+}
+
+impl RunRoot {
+    /// Makes (or takes over, after a killed run) the run root of `common.prefix`, private to
+    /// this user. Refused, before anything is made, while another pipeline holds the prefix or
+    /// while a process of the prefix lives in the default root: it would not see a root made
+    /// under it.
+    pub fn create(common: &CommonConfig) -> Result<Self, IpcError> {
+        let root = run_root(&common.prefix);
+        // Holding the prefix's pipeline lock for a moment: free, or someone owns the prefix.
+        drop(lock(common, &lock_path(common, "pipeline"), "run")?);
+        let default = crate::ipc::domain_config(&common.prefix)?;
+        // Listing fails only when there is nothing to list (no default root yet).
+        if let Some(other) = list_nodes(&common.prefix, &default)
+            .unwrap_or_default()
+            .into_iter()
+            .filter(|n| n.alive && n.is_pipeline_process())
+            .min_by_key(|n| n.order)
+        {
+            return Err(IpcError::InUse {
+                prefix: common.prefix.clone(),
+                holder: other.name,
+                pid: other.pid,
+            });
+        }
+        check_private_root(&root)?;
+        Ok(Self {
+            common: CommonConfig {
+                iceoryx2_root: Some(root),
+                ..common.clone()
+            },
+        })
+    }
+
+    /// The pipeline's configuration with the run root as its iceoryx2 root.
+    pub fn common(&self) -> &CommonConfig {
+        &self.common
+    }
+}
+
+impl Drop for RunRoot {
+    fn drop(&mut self) {
+        let Some(root) = self.common.iceoryx2_root.clone() else {
+            return;
+        };
+        let alive = config(&self.common)
+            .and_then(|c| list_nodes(&self.common.prefix, &c))
+            .map(|nodes| nodes.into_iter().filter(|n| n.alive).collect::<Vec<_>>());
+        match alive {
+            Ok(alive) if alive.is_empty() => {
+                // Only what is empty (iceoryx2's `nodes/` and `services/`, which it leaves
+                // behind, then the root): never another prefix's files.
+                for dir in ["nodes", "services"] {
+                    let _ = std::fs::remove_dir(root.join(dir));
+                }
+                if let Err(e) = std::fs::remove_dir(&root) {
+                    tracing::warn!(root = %root.display(), "the run's iceoryx2 root is kept: {e}");
+                }
+            }
+            Ok(alive) => tracing::warn!(
+                root = %root.display(),
+                "the run's iceoryx2 root is kept: {} still alive in it",
+                alive
+                    .iter()
+                    .map(|n| format!("{} (pid {})", n.name, n.pid))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            Err(e) => {
+                tracing::warn!(root = %root.display(), "the run's iceoryx2 root is kept: {e}")
+            }
+        }
+    }
 }
 
 fn boxed(e: impl std::error::Error + Send + Sync + 'static) -> crate::ipc::Iceoryx2Error {
@@ -363,11 +491,9 @@ pub struct ClaimGuard {
     _file: std::fs::File,
 }
 
-/// The lock file of `what` (`pipeline`, `service-fuser`, …): beside iceoryx2's files in a
-/// configured root, else in `/dev/shm` beside its shared memory.
+/// The lock file of `what` (`pipeline`, `service-fuser`, …): in the [`lock_dir`].
 fn lock_path(common: &CommonConfig, what: &str) -> PathBuf {
-    let dir = root_override(common).unwrap_or_else(|| PathBuf::from(SHM_DIR));
-    dir.join(format!("attitude_{}.{what}.lock", common.prefix))
+    lock_dir(common).join(format!("attitude_{}.{what}.lock", common.prefix))
 }
 
 /// Takes `claim` for the node `name`, refusing (with the process in the way) when another
@@ -479,7 +605,7 @@ pub fn remove_leftovers(common: &CommonConfig, config: &Config) -> Result<usize,
     {
         return Ok(0);
     }
-    let dir = root_override(common).unwrap_or_else(|| PathBuf::from(SHM_DIR));
+    let dir = lock_dir(common);
     let locks = format!("attitude_{}.", common.prefix);
     let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
         .map(|entries| {

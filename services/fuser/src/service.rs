@@ -104,13 +104,15 @@ pub struct Args {
         help_heading = "Filter"
     )]
     pub params: Vec<String>,
-    /// Paper filter: gyro white-noise variance, (rad/s)² (same as `-P paper.gyro_noise_var=…`).
+    /// Paper filter only (refused with another): gyro white-noise variance, (rad/s)² (same as
+    /// `-P paper.gyro_noise_var=…`).
     #[arg(long, value_name = "VAR", help_heading = "Filter")]
     pub gyro_noise_var: Option<f64>,
-    /// Paper filter: accelerometer white-noise variance, (m/s²)².
+    /// Paper filter only (refused with another): accelerometer white-noise variance, (m/s²)².
     #[arg(long, value_name = "VAR", help_heading = "Filter")]
     pub acc_noise_var: Option<f64>,
-    /// Paper filter: gyro-bias random-walk variance rate, (rad/s)²/s.
+    /// Paper filter only (refused with another): gyro-bias random-walk variance rate,
+    /// (rad/s)²/s.
     #[arg(long, value_name = "VAR", help_heading = "Filter")]
     pub bias_walk_var: Option<f64>,
 }
@@ -128,6 +130,26 @@ impl Args {
     pub fn apply_to_filter(&self, cfg: &mut FilterConfig) -> Result<(), FilterError> {
         if let Some(f) = self.filter {
             cfg.filter = f;
+        }
+        // These three set the paper filter's parameters: with another filter they would change
+        // nothing, and whoever gives one believes it does.
+        if cfg.filter != FilterKind::Paper {
+            let paper_only = [
+                ("--gyro-noise-var", self.gyro_noise_var),
+                ("--acc-noise-var", self.acc_noise_var),
+                ("--bias-walk-var", self.bias_walk_var),
+            ];
+            if let Some((option, _)) = paper_only.iter().find(|(_, v)| v.is_some()) {
+                let name = cfg.filter.name();
+                return Err(FilterError::Key {
+                    key: (*option).to_owned(),
+                    reason: format!(
+                        "is an option of the paper filter, and the filter is {name}: add \
+                         --filter paper, or set the {name} filter's own parameters with -P \
+                         {name}.KEY=VALUE"
+                    ),
+                });
+            }
         }
         if let Some(v) = self.gyro_noise_var {
             cfg.paper.gyro_noise_var = v;

@@ -60,6 +60,12 @@ pub struct Config {
     /// (BENCHMARKS.md, "Recording size"). (Negative zstd levels are not accepted by the MCAP
     /// writer.)
     pub compression_level: i32,
+    /// The zstd level instead of `compression_level` when the pipeline runs as fast as possible
+    /// (`flow = "as-fast-as-possible"`: a replay at `--speed max`, an unpaced synthetic
+    /// source): there the logger's compression is what bounds the whole run's speed (level 6
+    /// took 45 % of the three processes' CPU), and a few percent of file size matter less.
+    /// Same range. Default 1. (`--compression-level` sets both.)
+    pub unpaced_compression_level: i32,
     /// Replace an existing file at `output`. When false, an existing file is an error. Default
     /// true. (Under a supervisor that restarts the logger, false keeps a crashed recording.)
     pub overwrite: bool,
@@ -91,6 +97,9 @@ pub struct Config {
 
 /// The logger's default zstd level (see [`Config::compression_level`]).
 pub const DEFAULT_COMPRESSION_LEVEL: i32 = 6;
+/// The logger's default zstd level as fast as possible (see
+/// [`Config::unpaced_compression_level`]): zstd's fastest.
+pub const DEFAULT_UNPACED_COMPRESSION_LEVEL: i32 = 1;
 
 impl Default for Config {
     fn default() -> Self {
@@ -99,6 +108,7 @@ impl Default for Config {
             chunk_duration_s: 1.0,
             chunk_size_bytes: 1 << 20,
             compression_level: DEFAULT_COMPRESSION_LEVEL,
+            unpaced_compression_level: DEFAULT_UNPACED_COMPRESSION_LEVEL,
             overwrite: true,
             sync_each_chunk: true,
             split_size_bytes: None,
@@ -129,12 +139,20 @@ impl Config {
                 expected: "4096 to 67108864 bytes",
             });
         }
-        if !(0..=22).contains(&self.compression_level) {
-            return Err(ConfigError::OutOfRange {
-                key: "logger.compression_level",
-                value: self.compression_level.to_string(),
-                expected: "0 (zstd default) to 22",
-            });
+        for (key, level) in [
+            ("logger.compression_level", self.compression_level),
+            (
+                "logger.unpaced_compression_level",
+                self.unpaced_compression_level,
+            ),
+        ] {
+            if !(0..=22).contains(&level) {
+                return Err(ConfigError::OutOfRange {
+                    key,
+                    value: level.to_string(),
+                    expected: "0 (zstd default) to 22",
+                });
+            }
         }
         if let Some(size) = self.split_size_bytes {
             if size < self.chunk_size_bytes.max(64 << 10) {
@@ -200,6 +218,16 @@ impl Config {
         }
     }
 
+    /// These settings as a pipeline of `flow` uses them: as fast as possible, the
+    /// `unpaced_compression_level` is the `compression_level`.
+    pub fn for_flow(&self, flow: shared::FlowMode) -> Config {
+        let mut cfg = self.clone();
+        if flow == shared::FlowMode::AsFastAsPossible {
+            cfg.compression_level = self.unpaced_compression_level;
+        }
+        cfg
+    }
+
     /// The recorder options these settings stand for (call [`Config::validate`] first).
     pub fn recorder_options(&self, hardware_id: &str) -> RecorderOptions {
         RecorderOptions {
@@ -244,7 +272,9 @@ pub struct Args {
     /// Close a chunk after this many uncompressed bytes [default 1048576].
     #[arg(long, value_name = "BYTES", help_heading = "Recording")]
     pub chunk_size: Option<u64>,
-    /// zstd level, 0 = default, 1–22 [default 0].
+    /// zstd level, 0 = zstd's default (3), 1–22, whatever the flow [config:
+    /// logger.compression_level, default 6; logger.unpaced_compression_level, default 1, when
+    /// the pipeline runs as fast as possible].
     #[arg(
         long,
         value_name = "LEVEL",
@@ -305,7 +335,9 @@ impl Args {
             cfg.chunk_size_bytes = s;
         }
         if let Some(l) = self.compression_level {
+            // The level asked for on the command line is this run's, paced or not.
             cfg.compression_level = l;
+            cfg.unpaced_compression_level = l;
         }
         if self.overwrite {
             cfg.overwrite = true;
@@ -888,6 +920,7 @@ pub fn run_until(
 ) -> Result<RunReport, Error> {
     cfg.validate()?;
     common.validate()?;
+    let cfg = &cfg.for_flow(common.flow);
     // A file-size limit (ulimit -f) must fail a write (EFBIG, then a paused recording), not
     // kill the logger.
     // SAFETY: setting a signal's disposition to ignore has no preconditions.
