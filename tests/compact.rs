@@ -27,7 +27,9 @@ fn a_default_recording_at_1khz_is_at_most_150_bytes_a_sample_and_verifies_bit_fo
     let sb = Sandbox::new("compactsize");
     for (name, extra) in [("s.mcap", None), ("ros.mcap", Some("--ros"))] {
         let mut args = unpaced_synthetic_run("6");
-        args.extend(["--output", name]);
+        // The level a recording made in flight has: unpaced, the logger would compress at its
+        // faster unpaced level.
+        args.extend(["--output", name, "--compression-level", "6"]);
         args.extend(extra);
         assert_success(&sb.run(&args, WATCHDOG));
     }
