@@ -427,6 +427,13 @@ pub struct Request {
 
 /// Runs `attitude status`: the live view until SIGINT/SIGTERM, or one JSON document.
 pub fn run(common: &CommonConfig, request: Request) -> Result<()> {
+    let shown = show(common, request);
+    // Its node is gone: a run that ended while it watched left its root to it.
+    shared::domain::tidy_run_root(common);
+    shown
+}
+
+fn show(common: &CommonConfig, request: Request) -> Result<()> {
     let mut watcher = Watcher::new(common)?;
     if request.json {
         let start = Instant::now();

@@ -107,7 +107,21 @@ fn status_finds_a_running_run_in_its_own_root() {
     }
     // THEN it sees the services.
     assert!(up, "status never saw the run's services");
+    // AND watching on until the run ends (a status may still have its node in the run's root
+    // as the run stops), nothing of the root is left once the last one is done.
+    let mut child = child;
+    while child.try_wait().expect("try_wait").is_none() {
+        let mut status = sb.command(&["status", "--json", "--interval", "0.2"]);
+        status.env_remove(shared::domain::ROOT_ENV);
+        let _ = status.output().expect("status");
+    }
     assert_success(&wait_output(child, WATCHDOG));
+    assert!(
+        !run_root(&sb.prefix).exists(),
+        "{} left behind: {:?}",
+        run_root(&sb.prefix).display(),
+        entries_naming(&run_root(&sb.prefix), "")
+    );
 }
 
 #[test]

@@ -127,6 +127,24 @@ pub fn run_root(prefix: &str) -> PathBuf {
     PathBuf::from(format!("/tmp/att-{:07x}", hash >> 36))
 }
 
+/// Removes the run root `root` if iceoryx2 left nothing in it but its empty `nodes/` and
+/// `services/`: never another prefix's files, nor a live process's.
+fn remove_if_empty(root: &StdPath) -> std::io::Result<()> {
+    for dir in ["nodes", "services"] {
+        let _ = std::fs::remove_dir(root.join(dir));
+    }
+    std::fs::remove_dir(root)
+}
+
+/// After a monitor (`status`) that looked at a `run` has dropped its node: the run root it
+/// used, if the run has ended meanwhile and the monitor was the last to use it (the run keeps
+/// a root in which a monitor's node still lives). Does nothing while anything is left in it.
+pub fn tidy_run_root(common: &CommonConfig) {
+    if configured_root(common).is_none() {
+        let _ = remove_if_empty(&run_root(&common.prefix));
+    }
+}
+
 /// The directory of the prefix's lock files: the configured root (not the run's own, whose
 /// processes must exclude those of the default root too), else `/dev/shm`, beside the shared
 /// memory that every root's processes of the prefix would share.
@@ -189,17 +207,13 @@ impl Drop for RunRoot {
         let Some(root) = self.common.iceoryx2_root.clone() else {
             return;
         };
+        // What a service stopped while it started, or killed, left behind would keep the root.
         let alive = config(&self.common)
-            .and_then(|c| list_nodes(&self.common.prefix, &c))
+            .and_then(|c| remove_dead_nodes(&self.common.prefix, &c))
             .map(|nodes| nodes.into_iter().filter(|n| n.alive).collect::<Vec<_>>());
         match alive {
             Ok(alive) if alive.is_empty() => {
-                // Only what is empty (iceoryx2's `nodes/` and `services/`, which it leaves
-                // behind, then the root): never another prefix's files.
-                for dir in ["nodes", "services"] {
-                    let _ = std::fs::remove_dir(root.join(dir));
-                }
-                if let Err(e) = std::fs::remove_dir(&root) {
+                if let Err(e) = remove_if_empty(&root) {
                     tracing::warn!(root = %root.display(), "the run's iceoryx2 root is kept: {e}");
                 }
             }
