@@ -16,7 +16,9 @@
 //! assert!(a.rpy_rad.iter().all(|v| v.abs() < 1e-9));
 //! ```
 
-use crate::harness::{Harness, InputLimits};
+use crate::calibration::SensorCalibration;
+use crate::harness::{Harness, InputLimits, WarmOps};
+use crate::warm::WarmState;
 use crate::{keel, keel_v1, mekf, paper};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
@@ -34,6 +36,22 @@ pub trait Filter: Send {
     fn reset(&mut self);
     /// Counters since creation.
     fn counters(&self) -> FilterCounters;
+    /// The state a restart can take over ([`crate::warm`]); `None` for a filter without a
+    /// warm start, or before its first sample.
+    fn warm_state(&self) -> Option<WarmState> {
+        None
+    }
+    /// Starts from `state` at the first sample (it initialises the attitude; the state
+    /// replaces the bias, its covariance, the magnetic reference and the vibration level).
+    /// `false` when the filter has no warm start.
+    fn set_warm_start(&mut self, _state: WarmState) -> bool {
+        false
+    }
+    /// How a saved bias ages for this filter: its random walk ((rad/s)²/s) and the cold
+    /// start's variance ((rad/s)²); `None` without a warm start.
+    fn warm_bias_growth(&self) -> Option<(f64, f64)> {
+        None
+    }
 }
 
 /// What a filter has had to do besides filtering.
@@ -189,13 +207,23 @@ pub struct FilterConfig {
     /// Parameters of the `keel-v1` filter.
     #[serde(rename = "keel-v1")]
     pub keel_v1: keel_v1::Params,
+    /// The sensor calibration applied to every sample before the filter (every filter).
+    pub calibration: SensorCalibration,
 }
+
+/// `keel`'s warm start.
+const KEEL_WARM: WarmOps<keel::Keel> = WarmOps {
+    export: keel::Keel::export_warm_state,
+    import: keel::Keel::import_warm_state,
+    growth: keel::Keel::warm_bias_growth,
+};
 
 impl FilterConfig {
     /// Checks every value of every filter's section, not only the selected one's: a typo in a
     /// configuration is an error before anything starts, whichever filter it belongs to.
     pub fn validate(&self) -> Result<(), FilterError> {
         self.limits.validate()?;
+        self.calibration.validate()?;
         self.paper.validate()?;
         self.mekf.validate()?;
         self.keel.validate()?;
@@ -206,16 +234,24 @@ impl FilterConfig {
     /// Validates the parameters and builds the filter.
     pub fn build(&self) -> Result<Box<dyn Filter>, FilterError> {
         self.limits.validate()?;
+        self.calibration.validate()?;
+        let cal = self.calibration;
         Ok(match self.filter {
-            FilterKind::Paper => Box::new(Harness::new(
-                paper::PaperEstimator::new(self.paper)?,
-                self.limits,
-            )),
-            FilterKind::Mekf => Box::new(Harness::new(mekf::Mekf::new(self.mekf)?, self.limits)),
-            FilterKind::Keel => Box::new(Harness::new(keel::Keel::new(self.keel)?, self.limits)),
-            FilterKind::KeelV1 => {
-                Box::new(Harness::new(keel_v1::Keel::new(self.keel_v1)?, self.limits))
-            }
+            FilterKind::Paper => Box::new(
+                Harness::new(paper::PaperEstimator::new(self.paper)?, self.limits)
+                    .with_calibration(cal),
+            ),
+            FilterKind::Mekf => Box::new(
+                Harness::new(mekf::Mekf::new(self.mekf)?, self.limits).with_calibration(cal),
+            ),
+            FilterKind::Keel => Box::new(
+                Harness::new(keel::Keel::new(self.keel)?, self.limits)
+                    .with_calibration(cal)
+                    .with_warm_start(KEEL_WARM),
+            ),
+            FilterKind::KeelV1 => Box::new(
+                Harness::new(keel_v1::Keel::new(self.keel_v1)?, self.limits).with_calibration(cal),
+            ),
         })
     }
 
@@ -226,7 +262,7 @@ impl FilterConfig {
         let mut out = BTreeMap::new();
         out.insert("filter".to_owned(), self.filter.name().to_owned());
         let tree = serde_json::to_value(self).unwrap_or(Value::Null);
-        for section in ["limits", self.filter.name()] {
+        for section in ["limits", "calibration", self.filter.name()] {
             if let Some(Value::Object(fields)) = tree.get(section) {
                 for (k, v) in fields {
                     out.insert(format!("{section}.{k}"), scalar_text(v));
@@ -271,7 +307,9 @@ impl FilterConfig {
         for key in expected.keys() {
             match values.get(key) {
                 Some(text) => cfg.set(key, text)?,
-                None if key.starts_with("limits.") => {}
+                // Recordings older than the limits or the calibration: the defaults (no
+                // calibration was applied then).
+                None if key.starts_with("limits.") || key.starts_with("calibration.") => {}
                 None => return Err(FilterError::Missing(key.clone())),
             }
         }

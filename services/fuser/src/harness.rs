@@ -30,7 +30,9 @@
 //! assert!(a.rpy_rad.iter().all(|v| v.abs() < 1e-12));
 //! ```
 
+use crate::calibration::SensorCalibration;
 use crate::filter::{Filter, FilterCounters};
+use crate::warm::WarmState;
 use serde::{Deserialize, Serialize};
 use shared::frames::{rpy_from_quat, Quat, V3};
 use shared::{Attitude, AttitudeStatus, ImuSample, SampleFlags};
@@ -228,6 +230,26 @@ impl Clock {
     }
 }
 
+/// How an estimator's warm state goes out and in (for those that have one: `keel`), as plain
+/// functions so that the estimator's own code needs no hook for it.
+#[derive(Debug)]
+pub struct WarmOps<E> {
+    /// The state a restart can take over.
+    pub export: fn(&E) -> WarmState,
+    /// Takes a saved state over, right after the first sample initialised the estimator.
+    pub import: fn(&mut E, &WarmState),
+    /// The bias's random walk ((rad/s)²/s) and the cold start's bias variance ((rad/s)²).
+    pub growth: fn(&E) -> (f64, f64),
+}
+
+impl<E> Clone for WarmOps<E> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<E> Copy for WarmOps<E> {}
+
 /// An [`Estimator`] inside the checks and bookkeeping every filter shares.
 #[derive(Debug, Clone)]
 pub struct Harness<E> {
@@ -237,6 +259,15 @@ pub struct Harness<E> {
     clock: Clock,
     last_seq: Option<u64>,
     counters: FilterCounters,
+    /// Applied to every accepted sample before the estimator sees it.
+    calibration: SensorCalibration,
+    /// Whether `calibration` changes the magnetometer, or the accelerometer and gyro (an
+    /// identity is not applied at all, so the raw bits reach the estimator).
+    calibrate_mag: bool,
+    calibrate_imu: bool,
+    warm_ops: Option<WarmOps<E>>,
+    /// A warm state to take at the first initialisation.
+    warm_pending: Option<WarmState>,
 }
 
 impl<E: Estimator> Harness<E> {
@@ -249,7 +280,26 @@ impl<E: Estimator> Harness<E> {
             clock: Clock::default(),
             last_seq: None,
             counters: FilterCounters::default(),
+            calibration: SensorCalibration::default(),
+            calibrate_mag: false,
+            calibrate_imu: false,
+            warm_ops: None,
+            warm_pending: None,
         }
+    }
+
+    /// The same with `calibration` applied to every sample (validated by the caller).
+    pub fn with_calibration(mut self, calibration: SensorCalibration) -> Self {
+        self.calibrate_mag = !calibration.mag_is_identity();
+        self.calibrate_imu = !calibration.imu_is_identity();
+        self.calibration = calibration;
+        self
+    }
+
+    /// The same with a warm start (see [`crate::warm`]).
+    pub fn with_warm_start(mut self, ops: WarmOps<E>) -> Self {
+        self.warm_ops = Some(ops);
+        self
     }
 
     /// The estimator inside (its state, for inspection and hand-over).
@@ -280,10 +330,33 @@ impl<E: Estimator> Harness<E> {
         // A bad magnetometer value only loses the heading reference for this sample.
         let mag = (sample.has(SampleFlags::MAG) && within(&sample.mag_au, f64::MAX))
             .then_some(sample.mag_au);
-        Some(Input {
-            gyro_radps: sample.gyro_radps,
-            acc_mps2: acc,
-            mag,
+        let c = &self.calibration;
+        Some(if self.calibrate_imu || self.calibrate_mag {
+            // The checks above are on the raw values (physical limits of the sensor); the
+            // calibrated ones are what the estimator works with.
+            Input {
+                gyro_radps: if self.calibrate_imu {
+                    c.gyro(sample.gyro_radps)
+                } else {
+                    sample.gyro_radps
+                },
+                acc_mps2: if self.calibrate_imu {
+                    acc.map(|a| c.acc(a))
+                } else {
+                    acc
+                },
+                mag: if self.calibrate_mag {
+                    mag.map(|m| c.mag(m))
+                } else {
+                    mag
+                },
+            }
+        } else {
+            Input {
+                gyro_radps: sample.gyro_radps,
+                acc_mps2: acc,
+                mag,
+            }
         })
     }
 
@@ -329,6 +402,9 @@ impl<E: Estimator> Filter for Harness<E> {
         let mut dt = 0.0;
         if !self.initialised {
             self.estimator.initialise(&input);
+            if let (Some(w), Some(ops)) = (self.warm_pending.take(), self.warm_ops) {
+                (ops.import)(&mut self.estimator, &w);
+            }
             self.initialised = true;
             self.clock = Clock::default();
             self.clock.step(
@@ -386,6 +462,23 @@ impl<E: Estimator> Filter for Harness<E> {
     fn counters(&self) -> FilterCounters {
         self.counters
     }
+
+    fn warm_state(&self) -> Option<WarmState> {
+        let ops = self.warm_ops?;
+        self.initialised.then(|| (ops.export)(&self.estimator))
+    }
+
+    fn set_warm_start(&mut self, state: WarmState) -> bool {
+        if self.warm_ops.is_none() {
+            return false;
+        }
+        self.warm_pending = Some(state);
+        true
+    }
+
+    fn warm_bias_growth(&self) -> Option<(f64, f64)> {
+        self.warm_ops.map(|ops| (ops.growth)(&self.estimator))
+    }
 }
 
 #[cfg(test)]
@@ -393,6 +486,62 @@ mod tests {
     use crate::filter::{Filter, FilterConfig, FilterKind};
     use proptest::prelude::*;
     use shared::{AttitudeStatus, ImuSample, SampleFlags};
+
+    #[test]
+    fn a_calibration_gives_the_estimates_of_the_samples_calibrated_beforehand() {
+        // GIVEN a calibration of every sensor, and samples with a field.
+        let cal = crate::calibration::SensorCalibration {
+            mag_offset: [0.3, -0.2, 0.1],
+            mag_soft_iron: [[1.1, 0.05, 0.0], [0.05, 0.9, 0.0], [0.0, 0.0, 1.0]],
+            acc_bias: [0.1, -0.1, 0.05],
+            acc_matrix: [[1.01, 0.0, 0.0], [0.0, 0.99, 0.002], [0.0, 0.0, 1.0]],
+            gyro_bias: [0.01, 0.0, -0.02],
+        };
+        let raw: Vec<ImuSample> = (0..400)
+            .map(|k| {
+                let mut s = turning(k, k * PERIOD_NS);
+                s.mag_au = [0.4, 0.2 + k as f64 * 1e-4, -0.8];
+                s.flags |= SampleFlags::MAG;
+                s
+            })
+            .collect();
+        let calibrated: Vec<ImuSample> = raw
+            .iter()
+            .map(|s| ImuSample {
+                gyro_radps: cal.gyro(s.gyro_radps),
+                acc_mps2: cal.acc(s.acc_mps2),
+                mag_au: cal.mag(s.mag_au),
+                ..*s
+            })
+            .collect();
+        for filter in FilterKind::ALL {
+            let with = FilterConfig {
+                filter,
+                calibration: cal,
+                ..FilterConfig::default()
+            };
+            let without = FilterConfig {
+                filter,
+                ..FilterConfig::default()
+            };
+            let (mut a, mut b) = (with.build().unwrap(), without.build().unwrap());
+            for (r, c) in raw.iter().zip(&calibrated) {
+                // THEN bit for bit the same estimates.
+                assert_eq!(a.step(r), b.step(c), "{}", filter.name());
+            }
+        }
+    }
+
+    #[test]
+    fn an_identity_calibration_passes_the_raw_bits_through() {
+        let mut s = turning(0, 0);
+        s.gyro_radps = [-0.0, 0.0, -0.0];
+        let cfg = FilterConfig::default();
+        let mut f = cfg.build().unwrap();
+        let mut g =
+            crate::harness::Harness::new(crate::keel::Keel::new(cfg.keel).unwrap(), cfg.limits);
+        assert_eq!(f.step(&s), g.step(&s));
+    }
 
     /// A sample `k` periods of 10 ms into a turn about the vertical at `YAW_RATE_RADPS`, level,
     /// stamped `t_ns` by the device.

@@ -13,10 +13,13 @@
 //! - [`baselines`]: accelerometer-only and gyro-only solutions the paper compares against;
 //! - [`eval`]: attitude errors against a reference;
 //! - [`compare`]: bit-for-bit comparison of attitudes (`attitude verify`);
+//! - [`calibration`]: the sensor calibration applied to every sample before the filter;
+//! - [`warm`]: the warm start's state file (saved, checked, taken);
 //! - [`service`]: the event-driven fuser process.
 
 pub mod allan;
 pub mod baselines;
+pub mod calibration;
 pub mod compare;
 pub mod error_state;
 pub mod eval;
@@ -28,6 +31,7 @@ pub mod keel_v1;
 pub mod mekf;
 pub mod paper;
 pub mod service;
+pub mod warm;
 
 /// Runs `filter` over `samples` offline, exactly as the service does (no IPC): the same code,
 /// so the same bits.

@@ -34,6 +34,8 @@ pub struct Config {
     /// Parameters of the `keel-v1` filter (`[fuser.keel-v1]`).
     #[serde(rename = "keel-v1")]
     pub keel_v1: crate::keel_v1::Params,
+    /// The sensor calibration applied before the filter (`[fuser.calibration]`).
+    pub calibration: crate::calibration::SensorCalibration,
     /// Before subscribing to samples, wait until this many subscribers listen to `Attitude`
     /// (so that none of the first estimates is lost). Default 0: don't wait.
     pub wait_for_subscribers: usize,
@@ -56,6 +58,7 @@ impl Config {
             mekf: self.mekf,
             keel: self.keel,
             keel_v1: self.keel_v1,
+            calibration: self.calibration,
         }
     }
 
@@ -67,6 +70,7 @@ impl Config {
         self.mekf = f.mekf;
         self.keel = f.keel;
         self.keel_v1 = f.keel_v1;
+        self.calibration = f.calibration;
     }
 }
 
@@ -80,6 +84,7 @@ impl Default for Config {
             mekf: f.mekf,
             keel: f.keel,
             keel_v1: f.keel_v1,
+            calibration: f.calibration,
             wait_for_subscribers: 0,
             wait_timeout_s: 10.0,
             realtime: RealtimeConfig::default(),

@@ -125,3 +125,20 @@ impl HeadingMonitor {
         AttitudeStatus::HEADING_OBSERVED
     }
 }
+
+/// The learnt reference out and back in, for a warm start (`keel::warm`).
+impl HeadingMonitor {
+    /// The learnt reference: the field's norm (unit of the samples) and dip (rad), if any.
+    pub fn reference(&self) -> Option<(f64, f64)> {
+        self.reference.map(|r| (r.norm, r.dip_rad))
+    }
+
+    /// A monitor that starts from a reference learnt before: the first field is checked
+    /// against it instead of becoming it.
+    pub fn with_reference(norm: f64, dip_rad: f64) -> Self {
+        Self {
+            reference: Some(Reference { norm, dip_rad }),
+            ..Self::default()
+        }
+    }
+}

@@ -34,6 +34,7 @@
 pub mod heading;
 pub mod lowpass;
 pub mod rest;
+pub mod warm;
 
 use crate::error_state::{tilt_residual, ErrorState, BIAS};
 use crate::filter::{non_negative, positive, ParamError};
