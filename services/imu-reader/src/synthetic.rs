@@ -91,6 +91,14 @@ pub enum Profile {
     LongTurns,
     /// At rest with known gyro and accelerometer noise, for `attitude tune` (100 Hz, 1 h).
     Static,
+    /// Magnetometer calibration by hand: full rolls at every pitch, hard iron 30 % of the
+    /// field, soft iron ±15 % (52 s), for `attitude calibrate mag`.
+    MagCalibration,
+    /// `mag-turns` with the magnetometer of `mag-calibration` (40 s): its heading test.
+    MagDistorted,
+    /// The six-position test and four poses between, 5 s still each; accelerometer bias
+    /// 0.2 m/s² and scale error 1 % per axis (70 s), for `attitude calibrate imu`.
+    SixPosition,
 }
 
 impl Profile {
@@ -115,6 +123,9 @@ impl Profile {
             Profile::LongHover => "long-hover",
             Profile::LongTurns => "long-turns",
             Profile::Static => "static",
+            Profile::MagCalibration => "mag-calibration",
+            Profile::MagDistorted => "mag-distorted",
+            Profile::SixPosition => "six-position",
         }
     }
 
@@ -155,6 +166,9 @@ impl Profile {
             Profile::VibrationStart => vibration_start(),
             Profile::LongHover => long_hover(),
             Profile::LongTurns => long_turns(),
+            Profile::MagCalibration => mag_calibration(),
+            Profile::MagDistorted => mag_distorted(),
+            Profile::SixPosition => six_position(),
             Profile::Static => {
                 let (gyro, acc) = static_noise();
                 static_recording(gyro, acc)

@@ -751,6 +751,117 @@ pub fn mag_disturbed() -> ScenarioSpec {
     s
 }
 
+/// The hard iron of the calibration profiles: (0.2, −0.15, 0.16) a.u., 30 % of the unit field.
+pub const CALIBRATION_HARD_IRON_AU: V3 = [0.2, -0.15, 0.16];
+
+/// The soft iron of the calibration profiles: ±15 % on x and y (eigenvalues 0.84, 1.0, 1.16),
+/// symmetric, with cross terms of a few per cent.
+pub const CALIBRATION_SOFT_IRON: [[f64; 3]; 3] =
+    [[1.15, 0.05, -0.03], [0.05, 0.85, 0.04], [-0.03, 0.04, 1.0]];
+
+/// The magnetometer of the calibration profiles: Earth's field as in [`MagModel::default`],
+/// distorted by [`CALIBRATION_HARD_IRON_AU`] and [`CALIBRATION_SOFT_IRON`].
+pub fn distorted_mag() -> MagModel {
+    MagModel {
+        hard_iron_au: CALIBRATION_HARD_IRON_AU,
+        soft_iron: CALIBRATION_SOFT_IRON,
+        ..MagModel::default()
+    }
+}
+
+/// A magnetometer calibration by hand: the vehicle rolled through a full turn at every pitch
+/// from −90° to +90° in steps of 30°, then yawed level, so the field is seen from every
+/// direction; hard and soft iron of known values ([`distorted_mag`]), motors off.
+pub fn mag_calibration() -> ScenarioSpec {
+    let mut s = base(
+        "mag-calibration: full rolls at every pitch from −90° to +90° (30° steps), a level yaw \
+         turn; magnetometer with hard iron 30 % of the field and soft iron ±15 %",
+        52.0,
+        [0.0, -90.0, 0.0],
+    );
+    s.rate_hz = 100.0;
+    s.mag = Some(distorted_mag());
+    let mut rotation = vec![hold(1.0)];
+    for step in 0..7 {
+        if step > 0 {
+            rotation.push(smooth(1.5, Frame::Body, Y, 30.0));
+        }
+        rotation.push(smooth(5.0, Frame::Body, X, 360.0));
+    }
+    rotation.push(smooth(1.5, Frame::Body, Y, -90.0));
+    rotation.push(smooth(5.0, Frame::World, Z, 360.0));
+    rotation.push(hold(1.0));
+    s.rotation = rotation;
+    s
+}
+
+/// `mag-turns` with the magnetometer of [`mag_calibration`]: the heading test of a
+/// calibration (fuse it with and without the fitted `[fuser.calibration]`).
+pub fn mag_distorted() -> ScenarioSpec {
+    let mut s = mag_turns();
+    s.description = format!(
+        "mag-distorted: {} (hard iron 30 %, soft iron ±15 %)",
+        s.description.trim_start_matches("mag-turns: ")
+    );
+    s.mag = Some(distorted_mag());
+    s
+}
+
+/// The accelerometer bias of [`six_position`], m/s².
+pub const SIX_POSITION_ACC_BIAS: V3 = [0.2, -0.2, 0.2];
+/// Its scale errors (the sensor reads (1 + e)·the truth).
+pub const SIX_POSITION_ACC_SCALE: V3 = [0.01, -0.01, 0.01];
+/// Its gyro bias, rad/s.
+pub const SIX_POSITION_GYRO_BIAS: V3 = [0.02, -0.03, 0.01];
+
+/// The six-position test and four poses between the faces, 5 s still each: an accelerometer
+/// with the biases [`SIX_POSITION_ACC_BIAS`] and scale errors [`SIX_POSITION_ACC_SCALE`], a gyro
+/// with the bias [`SIX_POSITION_GYRO_BIAS`], no vibration (100 Hz, 70 s).
+pub fn six_position() -> ScenarioSpec {
+    let mut s = base(
+        "six-position: each axis up and down, then four poses between, 5 s still each; \
+         accelerometer bias 0.2 m/s² and scale error 1 % per axis",
+        70.0,
+        [0.0, 0.0, 30.0],
+    );
+    s.rate_hz = 100.0;
+    s.acc = SensorModel {
+        noise_density: 150e-6 * G,
+        bias: SIX_POSITION_ACC_BIAS,
+        scale_error: SIX_POSITION_ACC_SCALE,
+        ..Default::default()
+    };
+    s.gyro = SensorModel {
+        noise_density: hobby_gyro().noise_density,
+        bias: SIX_POSITION_GYRO_BIAS,
+        ..Default::default()
+    };
+    let still = || hold(5.0);
+    s.rotation = vec![
+        still(),
+        smooth(2.0, Frame::Body, X, 90.0),
+        still(),
+        smooth(2.0, Frame::Body, X, 90.0),
+        still(),
+        smooth(2.0, Frame::Body, X, 90.0),
+        still(),
+        smooth(2.0, Frame::Body, X, 90.0),
+        smooth(2.0, Frame::Body, Y, 90.0),
+        still(),
+        smooth(3.0, Frame::Body, Y, 180.0),
+        still(),
+        smooth(2.0, Frame::Body, Y, -45.0),
+        still(),
+        smooth(2.0, Frame::Body, X, 45.0),
+        still(),
+        smooth(2.0, Frame::Body, Y, -60.0),
+        still(),
+        smooth(2.0, Frame::Body, X, -100.0),
+        still(),
+    ];
+    s
+}
+
 /// The static recording's default noise: an MTi-class gyro (white 1e-4 rad/s/√Hz, bias
 /// instability 5e-5 rad/s, rate random walk 1e-6 rad/s/√s) and accelerometer (white 1e-3
 /// m/s²/√Hz, bias instability 2e-4 m/s², random walk 1e-5 m/s²/√s), flicker between 0.5 s

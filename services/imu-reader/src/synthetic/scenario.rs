@@ -267,12 +267,12 @@ impl ScenarioSynth {
         let mut gyro = [0.0; 3];
         let mut acc = [0.0; 3];
         for i in 0..3 {
-            gyro[i] = truth.rate_radps[i]
+            gyro[i] = truth.rate_radps[i] * (1.0 + self.spec.gyro.scale_error[i])
                 + gyro_bias[i]
                 + gyro_tone[i]
                 + draw(&mut s.gyro_white, gyro_white)
                 + draw(&mut s.vibration, gyro_broad);
-            acc[i] = truth.specific_force_mps2[i]
+            acc[i] = truth.specific_force_mps2[i] * (1.0 + self.spec.acc.scale_error[i])
                 + acc_bias[i]
                 + acc_tone[i]
                 + draw(&mut s.acc_white, acc_white)
@@ -283,7 +283,8 @@ impl ScenarioSynth {
         if let Some(mag) = &self.spec.mag {
             let (d_world, d_body) = mag.disturbance_at(t);
             let world: V3 = std::array::from_fn(|i| mag.field_enu_au[i] + d_world[i]);
-            let body = rotate(conj(truth.q), world);
+            let thrust = (truth.specific_force_mps2[2] / self.spec.gravity_mps2).max(0.0);
+            let body = mag.distort(rotate(conj(truth.q), world), thrust);
             for i in 0..3 {
                 mag_au[i] = body[i] + d_body[i] + draw(&mut s.mag, mag.noise_std_au);
             }
@@ -443,6 +444,54 @@ mod tests {
             assert_eq!(a.sample.gyro_radps, b.sample.gyro_radps);
             assert_eq!(a.sample.acc_mps2, b.sample.acc_mps2);
             assert!(b.sample.has(SampleFlags::MAG) && !a.sample.has(SampleFlags::MAG));
+        }
+    }
+
+    #[test]
+    fn the_field_is_distorted_by_the_known_soft_and_hard_iron_and_the_motors_follow_the_thrust() {
+        use super::super::catalog::{
+            mag_calibration, CALIBRATION_HARD_IRON_AU, CALIBRATION_SOFT_IRON,
+        };
+        // GIVEN the calibration profile without noise, and the same with motors.
+        let clean = noise_free(mag_calibration(), 50.0);
+        let mut motors = clean.clone();
+        let k = [0.0, 0.0, 0.1];
+        if let Some(m) = &mut motors.mag {
+            m.motor_current_au = k;
+        }
+        let mut undistorted = clean.clone();
+        undistorted.mag = Some(MagModel {
+            noise_std_au: 0.0,
+            ..MagModel::default()
+        });
+        let a: Vec<_> = generator(clean, 1).collect();
+        let b: Vec<_> = generator(motors, 1).collect();
+        let u: Vec<_> = generator(undistorted, 1).collect();
+        for ((a, b), u) in a.iter().zip(&b).zip(&u) {
+            let (m, raw) = (u.sample.mag_au, a.sample.mag_au);
+            let s = &CALIBRATION_SOFT_IRON;
+            for i in 0..3 {
+                // THEN raw = S·m + o, and the motors add k·(f_z/g) on top.
+                let expected =
+                    s[i][0] * m[0] + s[i][1] * m[1] + s[i][2] * m[2] + CALIBRATION_HARD_IRON_AU[i];
+                assert!((raw[i] - expected).abs() < 1e-12);
+                let thrust = (a.sample.acc_mps2[2] / 9.80665).max(0.0);
+                assert!((b.sample.mag_au[i] - raw[i] - k[i] * thrust).abs() < 1e-12);
+            }
+            assert_eq!(a.sample.gyro_radps, u.sample.gyro_radps);
+        }
+    }
+
+    #[test]
+    fn a_scale_error_multiplies_the_truth() {
+        let mut spec = noise_free(super::super::catalog::six_position(), 50.0);
+        let truth: Vec<_> = generator(spec.clone(), 1).collect();
+        spec.acc.scale_error = [0.01, -0.02, 0.03];
+        let scaled: Vec<_> = generator(spec, 1).collect();
+        for (t, s) in truth.iter().zip(&scaled) {
+            for (i, e) in [0.01, -0.02, 0.03].iter().enumerate() {
+                assert!((s.sample.acc_mps2[i] - t.sample.acc_mps2[i] * (1.0 + e)).abs() < 1e-12);
+            }
         }
     }
 

@@ -45,6 +45,9 @@ pub struct SensorModel {
     pub bias_instability_tau_s: [f64; 2],
     /// Bias random walk K, unit/√s (gyro: rate random walk). Default 0.
     pub random_walk: f64,
+    /// Scale error per body axis, a fraction: the sensor reads (1 + e)·the truth. Default 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub scale_error: V3,
 }
 
 impl Default for SensorModel {
@@ -58,6 +61,7 @@ impl Default for SensorModel {
             bias_instability: 0.0,
             bias_instability_tau_s: [1.0, 1000.0],
             random_walk: 0.0,
+            scale_error: [0.0; 3],
         }
     }
 }
@@ -76,6 +80,16 @@ impl SensorModel {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{name}.{key} = {v} must be finite and ≥ 0"));
             }
+        }
+        if !self
+            .scale_error
+            .iter()
+            .all(|e| e.is_finite() && e.abs() <= 0.5)
+        {
+            return Err(format!(
+                "{name}.scale_error = {:?} must be finite, each from −0.5 to 0.5",
+                self.scale_error
+            ));
         }
         if !self.bias.iter().all(|b| b.is_finite()) {
             return Err(format!("{name}.bias = {:?} must be finite", self.bias));
@@ -344,6 +358,28 @@ pub struct MagModel {
     pub noise_std_au: f64,
     /// Disturbances. Default none.
     pub disturbances: Vec<MagDisturbance>,
+    /// Hard iron: a field fixed in the body (the vehicle's magnets and steel), added after the
+    /// soft iron, a.u. Default [0, 0, 0].
+    #[serde(skip_serializing_if = "is_zero")]
+    pub hard_iron_au: V3,
+    /// Soft iron: the matrix (row-major) that the vehicle's metal multiplies the outside field
+    /// by, in the body frame. Default the identity.
+    #[serde(skip_serializing_if = "is_identity")]
+    pub soft_iron: [[f64; 3]; 3],
+    /// The motors' currents: a body-frame field proportional to the thrust, a.u. at the thrust
+    /// of a hover (the specific force along body z, over g; 0 in free fall). Default [0, 0, 0].
+    #[serde(skip_serializing_if = "is_zero")]
+    pub motor_current_au: V3,
+}
+
+const IDENTITY: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+
+fn is_zero(v: &V3) -> bool {
+    *v == [0.0; 3]
+}
+
+fn is_identity(m: &[[f64; 3]; 3]) -> bool {
+    *m == IDENTITY
 }
 
 impl Default for MagModel {
@@ -353,6 +389,9 @@ impl Default for MagModel {
             field_enu_au: [0.0, inc.cos(), -inc.sin()],
             noise_std_au: 0.005,
             disturbances: Vec::new(),
+            hard_iron_au: [0.0; 3],
+            soft_iron: IDENTITY,
+            motor_current_au: [0.0; 3],
         }
     }
 }
@@ -365,6 +404,17 @@ impl MagModel {
             && self.noise_std_au >= 0.0)
         {
             return Err("mag: field_enu_au must be finite and noise_std_au finite and ≥ 0".into());
+        }
+        let distortion = self
+            .hard_iron_au
+            .iter()
+            .chain(self.soft_iron.as_flattened())
+            .chain(&self.motor_current_au);
+        if !distortion.clone().all(|v| v.is_finite() && v.abs() <= 1e6) {
+            return Err(
+                "mag: hard_iron_au, soft_iron and motor_current_au must be finite (|value| ≤ 1e6)"
+                    .into(),
+            );
         }
         for (i, d) in self.disturbances.iter().enumerate() {
             let ok = d.start_s.is_finite()
@@ -380,6 +430,26 @@ impl MagModel {
             }
         }
         Ok(())
+    }
+
+    /// The field the sensor reads of `body` (the outside field in the body frame, a.u.) at a
+    /// thrust of `thrust` hovers: soft iron, hard iron and the motors' currents.
+    pub fn distort(&self, body: V3, thrust: f64) -> V3 {
+        if self.hard_iron_au == [0.0; 3]
+            && self.soft_iron == IDENTITY
+            && self.motor_current_au == [0.0; 3]
+        {
+            // Bit for bit the field as before the distortion existed.
+            return body;
+        }
+        let m = &self.soft_iron;
+        std::array::from_fn(|i| {
+            m[i][0] * body[0]
+                + m[i][1] * body[1]
+                + m[i][2] * body[2]
+                + self.hard_iron_au[i]
+                + self.motor_current_au[i] * thrust
+        })
     }
 
     /// The disturbance fields at `t`: (world frame, body frame), a.u.
