@@ -1,7 +1,8 @@
 //! `attitude`: the attitude-estimation pipeline in one binary: `run` starts the whole pipeline;
 //! `imu-reader`, `fuser`, `logger` and `mavlink` run one service each (for systemd, or by
 //! hand); `fuse`,
-//! `verify`, `eval`, `plot`, `tune`, `import` and `export` work on recordings offline; `bench`
+//! `verify`, `eval`, `plot`, `tune`, `calibrate`, `import` and `export` work on recordings
+//! offline; `bench`
 //! measures the filters' speed; `synth` writes synthetic data sets to files; `config` prints
 //! the documented configuration or checks a file.
 
@@ -291,6 +292,18 @@ enum Command {
         /// Print JSON (for scripts) instead of a table.
         #[arg(long)]
         json: bool,
+    },
+    /// Calibrate a sensor from a recording: the magnetometer's hard and soft iron (`mag`), the
+    /// accelerometer's bias, scale and misalignment and the gyro's bias (`imu`).
+    ///
+    /// Prints the fit, how far the recording supports it (coverage, residual before and after)
+    /// and the `[fuser.calibration]` section to use; `--write FILE` puts it into a
+    /// configuration file, keeping the rest of it. The fuser applies it to every raw sample
+    /// before the filter, live and offline; the recording keeps the raw values and records
+    /// the calibration with the filter, so `verify` reproduces the run.
+    Calibrate {
+        #[command(subcommand)]
+        what: offline::calibrate::What,
     },
     /// Each filter's in-memory throughput on one thread (samples/s, ns per step, share of a
     /// core at 2 kHz).
@@ -797,6 +810,7 @@ fn execute(
             }
         }
         Command::Tune { file, plot, json } => offline::tune::run(&file, plot.as_deref(), json)?,
+        Command::Calibrate { what } => offline::calibrate::run(&what)?,
         Command::Bench {
             filters,
             samples,

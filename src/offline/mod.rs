@@ -1,5 +1,5 @@
-//! Offline tools on recordings: `fuse`, `verify`, `eval`, `plot`, `tune`, `import csv`,
-//! `export`; `bench`, which runs the filters on a motion made in memory; and `synth`, which
+//! Offline tools on recordings: `fuse`, `verify`, `eval`, `plot`, `tune`, `calibrate`,
+//! `import csv`, `export`; `bench`, which runs the filters on a motion made in memory; and `synth`, which
 //! writes synthetic data sets.
 //!
 //! Everything here streams: an MCAP file is read chunk by chunk by the logger's linear,
@@ -12,6 +12,7 @@
 
 pub mod allan_plot;
 pub mod bench;
+pub mod calibrate;
 pub mod convert;
 pub mod eval;
 pub mod fuse;
