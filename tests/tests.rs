@@ -2,6 +2,7 @@
 //! iceoryx2 prefix and temporary directory, and reads the real MCAP files back.
 
 mod absurd_input;
+mod calibrate;
 mod clock;
 mod compact;
 mod config;
