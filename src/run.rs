@@ -429,6 +429,20 @@ fn check_waits(cfg: &FileConfig) -> Result<(), shared::config::ConfigError> {
         3600.0,
         period,
     )?;
+    seconds(
+        "fuser.state_save_period_s",
+        cfg.fuser.state_save_period_s,
+        1.0,
+        86_400.0,
+        "1 to 86400 s",
+    )?;
+    seconds(
+        "fuser.state_max_age_s",
+        cfg.fuser.state_max_age_s,
+        1.0,
+        MAX_SECONDS,
+        "1 to 31622400 s (a year)",
+    )?;
     let m = &cfg.reader.mavlink;
     if let Some(d) = m.duration_s {
         seconds(

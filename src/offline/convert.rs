@@ -121,7 +121,7 @@ impl Completion {
         };
         let filter = if metadata.contains_key("fuser") {
             filter_config(&head, &FilterChoice::default())
-                .and_then(|(cfg, _)| cfg.build().map_err(anyhow::Error::from))
+                .and_then(|(cfg, _)| super::build_recorded_filter(&cfg, metadata))
         } else {
             Err(anyhow::anyhow!(
                 "the recording does not say which filter made it"

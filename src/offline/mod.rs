@@ -169,6 +169,28 @@ pub fn filter_config(
     Ok((cfg, source))
 }
 
+/// Builds `cfg`'s filter to re-run a recording whose metadata is `metadata`: a run that the
+/// live fuser warm-started (`warm.*` in its `fuser` record) starts from the same state.
+pub fn build_recorded_filter(
+    cfg: &FilterConfig,
+    metadata: &std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>,
+) -> Result<Box<dyn fuser::filter::Filter>> {
+    let mut filter = cfg.build().context("invalid filter configuration")?;
+    let warm = match metadata.get("fuser") {
+        Some(values) => fuser::warm::WarmState::from_entries(values).map_err(anyhow::Error::msg)?,
+        None => None,
+    };
+    if let Some(w) = warm {
+        if !filter.set_warm_start(w) {
+            bail!(
+                "the recording was warm-started, and filter {} has no warm start",
+                filter.name()
+            );
+        }
+    }
+    Ok(filter)
+}
+
 /// One line describing a filter configuration: its name and every parameter.
 pub fn describe(cfg: &FilterConfig) -> String {
     let section = format!("{}.", cfg.filter.name());

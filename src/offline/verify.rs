@@ -62,7 +62,18 @@ pub fn run(path: &Path, overrides: &FilterChoice, allow_damaged: bool) -> Result
         );
     }
     let (cfg, source) = filter_config(&head, overrides)?;
-    let filter = cfg.build().context("invalid filter configuration")?;
+    let filter = super::build_recorded_filter(&cfg, &head.metadata)
+        .with_context(|| format!("{}", path.display()))?;
+    if let Some(w) = head
+        .metadata
+        .get("fuser")
+        .and_then(|v| fuser::warm::WarmState::from_entries(v).ok().flatten())
+    {
+        println!(
+            "warm start   gyro bias [{:.6}, {:.6}, {:.6}] rad/s (as recorded)",
+            w.gyro_bias_radps[0], w.gyro_bias_radps[1], w.gyro_bias_radps[2]
+        );
+    }
     let mut reproducer = Reproducer::new(filter);
 
     let mut c = Comparison::default();

@@ -46,7 +46,24 @@ pub struct Config {
     pub health_period_s: f64,
     /// Real-time scheduling (`[fuser.realtime]`): SCHED_FIFO priority and CPUs.
     pub realtime: RealtimeConfig,
+    /// Warm start: the file the filter's state (gyro bias and its uncertainty, magnetic
+    /// reference, vibration level) is saved to at stop and every `state_save_period_s`, and
+    /// taken from at start when it is of the same device and recent enough (see
+    /// [`crate::warm`]). `$STATE_DIRECTORY` is the service's state directory that systemd sets
+    /// (`/var/lib/NAME` of the units); without it, or with "", no warm start. Default
+    /// `$STATE_DIRECTORY/fuser.state`.
+    pub state_file: String,
+    /// Period of the saves while running, s. Default 60; range 1–86400.
+    pub state_save_period_s: f64,
+    /// Oldest state taken, s. Default 604800 (a week); range 1–31622400 (a year).
+    pub state_max_age_s: f64,
 }
+
+/// The default `[fuser] state_file`.
+pub const DEFAULT_STATE_FILE: &str = "$STATE_DIRECTORY/fuser.state";
+
+/// The variable systemd sets to the service's state directory.
+const STATE_DIRECTORY: &str = "$STATE_DIRECTORY";
 
 impl Config {
     /// The filter selection and parameters.
@@ -89,8 +106,36 @@ impl Default for Config {
             wait_timeout_s: 10.0,
             realtime: RealtimeConfig::default(),
             health_period_s: 1.0,
+            state_file: DEFAULT_STATE_FILE.to_owned(),
+            state_save_period_s: 60.0,
+            state_max_age_s: 604_800.0,
         }
     }
+}
+
+impl Config {
+    /// The state file, `$STATE_DIRECTORY` replaced (systemd may list several directories,
+    /// colon-separated: the first is taken); `None` for no warm start.
+    pub fn state_path(&self) -> Option<std::path::PathBuf> {
+        state_path_with(
+            &self.state_file,
+            std::env::var("STATE_DIRECTORY").ok().as_deref(),
+        )
+    }
+}
+
+fn state_path_with(configured: &str, state_directory: Option<&str>) -> Option<std::path::PathBuf> {
+    if configured.is_empty() {
+        return None;
+    }
+    if !configured.contains(STATE_DIRECTORY) {
+        return Some(configured.into());
+    }
+    let dir = state_directory?
+        .split(':')
+        .next()
+        .filter(|d| !d.is_empty())?;
+    Some(configured.replace(STATE_DIRECTORY, dir).into())
 }
 
 /// Command-line overrides of [`Config`].
@@ -203,6 +248,12 @@ struct Runner {
     resets_seen: (u64, u64),
     /// Attitudes of this drain not yet sent: one wake-up for a burst of samples.
     held: Vec<Attitude>,
+    /// The warm start, when `[fuser] state_file` names one.
+    keeper: Option<crate::warm::Keeper>,
+    /// The session records, read for the source's identity (with a warm start only).
+    sessions_in: Option<ipc::Inbox<SessionInfo>>,
+    /// The warm state taken at the first sample, still to be published in the session record.
+    warm_taken: Option<crate::warm::WarmState>,
 }
 
 /// Most attitudes sent with one wake-up (far below the subscribers' queues).
@@ -210,6 +261,13 @@ const BURST: usize = 64;
 
 impl Runner {
     fn process(&mut self, sample: &ImuSample, out: &ipc::Outbox<Attitude>) -> Result<(), IpcError> {
+        if self.keeper.as_ref().is_some_and(|k| k.undecided()) {
+            let device = self.reader_identity();
+            if let Some(k) = &mut self.keeper {
+                self.warm_taken =
+                    k.decide(device, self.filter.as_mut(), shared::time::realtime_ns());
+            }
+        }
         self.seq.observe(sample.seq);
         let mut attitude = self.filter.step(sample);
         if attitude.status & AttitudeStatus::NEW_SESSION != 0 {
@@ -233,6 +291,29 @@ impl Runner {
         self.health.samples_in += 1;
         self.health.samples_out += 1;
         Ok(())
+    }
+
+    /// The source's identity from the latest imu-reader session record, waiting a little for
+    /// it: the reader publishes it before its first sample, but it reaches this subscriber
+    /// only once it connects to the reader.
+    fn reader_identity(&mut self) -> Option<String> {
+        let inbox = self.sessions_in.as_ref()?;
+        let deadline = std::time::Instant::now() + Duration::from_millis(300);
+        let mut identity = None;
+        loop {
+            let _ = inbox.try_drain(|s| {
+                if s.role == ProcessRole::ImuReader as u32 {
+                    if let Ok(serde_json::Value::Object(m)) = serde_json::from_str(s.text()) {
+                        identity = crate::warm::device_identity(&m);
+                    }
+                }
+                Ok::<(), ()>(())
+            });
+            if identity.is_some() || std::time::Instant::now() >= deadline {
+                return identity;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
     }
 
     /// Logs a reset: a new time base (the device time jumped) or a diverged state. A clock
@@ -299,6 +380,16 @@ pub fn session_json(cfg: &Config) -> String {
     serde_json::Value::Object(crate::filter::session_object(&cfg.filter_config())).to_string()
 }
 
+/// The session description after a warm start: [`session_json`] and the state the filter
+/// started from (`warm.*`), so that `verify` starts from it too.
+pub fn warm_session_json(cfg: &Config, warm: &crate::warm::WarmState) -> String {
+    let mut obj = crate::filter::session_object(&cfg.filter_config());
+    for (k, v) in warm.entries() {
+        obj.insert(k, serde_json::Value::String(v));
+    }
+    serde_json::Value::Object(obj).to_string()
+}
+
 /// The filter selection and parameters a [`session_json`] record describes (as the logger
 /// stores it: one string per entry); the exact inverse, bit for bit, of what was written.
 pub fn filter_config_from_session(
@@ -333,6 +424,18 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     // connections. A run shorter than one health period would otherwise never deliver it, and
     // the recording would not say which filter made it (so `attitude verify` could not rebuild it).
     session_out.update_connections()?;
+    let keeper = cfg.state_path().map(|path| {
+        crate::warm::Keeper::new(
+            path,
+            filter.name(),
+            cfg.state_max_age_s,
+            cfg.state_save_period_s,
+        )
+    });
+    let sessions_in = match keeper {
+        Some(_) => Some(pipeline.polled_subscriber::<SessionInfo>(Topic::Session)?),
+        None => None,
+    };
     let samples_in = pipeline.subscriber::<ImuSample>(Topic::Imu)?;
     cfg.realtime.apply()?;
     if cfg.realtime.is_set() {
@@ -353,6 +456,9 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         status_seen: 0,
         resets_seen: (0, 0),
         held: Vec::with_capacity(BURST),
+        keeper,
+        sessions_in,
+        warm_taken: None,
     });
     let waitset = ipc::waitset()?;
     let on_sample = samples_in.attach(&waitset)?.ok_or_else(|| {
@@ -380,6 +486,15 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         if let Err(e) = drained.and_then(|()| r.flush(&attitude_out)) {
             failure.get_or_insert(e);
         }
+        if let Some(warm) = r.warm_taken.take() {
+            // The filter started from a saved state: the recording must say which.
+            if let Some(info) = SessionInfo::new(ProcessRole::Fuser, &warm_session_json(cfg, &warm))
+            {
+                if let Err(e) = session_out.publish(info) {
+                    failure.get_or_insert(e);
+                }
+            }
+        }
     };
     let outcome = ipc::wait_and_process(&waitset, |id| {
         if id.has_event_from(&on_sample) || id.has_event_from(&on_attach) {
@@ -391,6 +506,12 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             }
         }
         if id.has_event_from(&on_tick) {
+            let mut r = runner.borrow_mut();
+            let Runner { keeper, filter, .. } = &mut *r;
+            if let Some(k) = keeper {
+                k.save_if_due(filter.as_ref(), false, shared::time::realtime_ns());
+            }
+            drop(r);
             let h = runner.borrow_mut().report(false, samples_in.take_deepest());
             if let Err(e) = health_out
                 .publish(h)
@@ -407,6 +528,13 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     });
     // Whatever ended the loop (a signal, mostly), what is already queued still gets fused.
     drain(&mut failure);
+    {
+        let mut r = runner.borrow_mut();
+        let Runner { keeper, filter, .. } = &mut *r;
+        if let Some(k) = keeper {
+            k.save_if_due(filter.as_ref(), true, shared::time::realtime_ns());
+        }
+    }
     session_out.update_connections()?;
     let final_health = runner.borrow_mut().report(true, samples_in.take_deepest());
     health_out.publish(final_health)?;
@@ -429,6 +557,30 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_state_file_is_under_systemds_state_directory_or_none() {
+        let d = DEFAULT_STATE_FILE;
+        assert_eq!(
+            state_path_with(d, Some("/var/lib/attitude")),
+            Some("/var/lib/attitude/fuser.state".into())
+        );
+        assert_eq!(
+            state_path_with(d, Some("/var/lib/a:/var/lib/b")),
+            Some("/var/lib/a/fuser.state".into())
+        );
+        assert_eq!(
+            state_path_with(d, None),
+            None,
+            "not under systemd: no warm start"
+        );
+        assert_eq!(state_path_with(d, Some("")), None);
+        assert_eq!(state_path_with("", Some("/var/lib/attitude")), None);
+        assert_eq!(
+            state_path_with("/tmp/f.state", None),
+            Some("/tmp/f.state".into())
+        );
+    }
 
     /// What the logger stores: every entry of the JSON object as a string.
     fn as_metadata(json: &str) -> std::collections::BTreeMap<String, String> {

@@ -400,6 +400,167 @@ fn damaged_utf8() -> Refused {
     Refused::Damaged("not UTF-8 text".into())
 }
 
+/// The source's identity in an imu-reader session record: an MTi's serial number (device
+/// id), an autopilot's system, a replayed file, the synthetic profile.
+pub fn device_identity(record: &serde_json::Map<String, serde_json::Value>) -> Option<String> {
+    let get = |k: &str| record.get(k).and_then(|v| v.as_str());
+    if let Some(id) = get("device_id") {
+        return Some(format!("mti:{id}"));
+    }
+    let source = get("source")?;
+    Some(match source {
+        "synthetic" => format!("synthetic:{}", get("profile").unwrap_or("?")),
+        "mavlink" => format!("mavlink:{}", get("autopilot").unwrap_or("?")),
+        "replay" => format!("replay:{}", get("replay.path").unwrap_or("?")),
+        other => format!("source:{other}"),
+    })
+}
+
+/// The fuser's warm start while it runs: the state loaded at start, the decision at the first
+/// sample (the device is known only then, from the reader's session record), the saves.
+#[derive(Debug)]
+pub struct Keeper {
+    path: PathBuf,
+    loaded: Option<Result<StateFile, Refused>>,
+    filter: String,
+    max_age_s: f64,
+    period: std::time::Duration,
+    device: Option<String>,
+    last_save: Option<std::time::Instant>,
+    decided: bool,
+    told_unknown: bool,
+}
+
+impl Keeper {
+    /// Loads `path` (a missing or refused file is kept as the reason, told at the decision).
+    pub fn new(path: PathBuf, filter: &str, max_age_s: f64, save_period_s: f64) -> Self {
+        let loaded = Some(StateFile::load(&path));
+        Self {
+            path,
+            loaded,
+            filter: filter.to_owned(),
+            max_age_s,
+            period: std::time::Duration::from_secs_f64(save_period_s.clamp(1.0, 86_400.0)),
+            device: None,
+            last_save: None,
+            decided: false,
+            told_unknown: false,
+        }
+    }
+
+    /// Whether the decision is still to be made.
+    pub fn undecided(&self) -> bool {
+        !self.decided
+    }
+
+    /// At the first sample: takes the loaded state into `filter` when it is of `device` and
+    /// recent enough, aged by the time since it was saved. Returns the state taken (for the
+    /// session record, so that `verify` starts from it too); every refusal is logged with its
+    /// reason, and the filter starts cold.
+    pub fn decide(
+        &mut self,
+        device: Option<String>,
+        filter: &mut dyn crate::filter::Filter,
+        now_unix_ns: u64,
+    ) -> Option<WarmState> {
+        self.decided = true;
+        self.device = device;
+        let path = self.path.display().to_string();
+        let file = match self.loaded.take()? {
+            Ok(f) => f,
+            Err(Refused::Missing(_)) => {
+                tracing::info!(state_file = path, "no saved filter state: a cold start");
+                return None;
+            }
+            Err(why) => {
+                tracing::warn!(
+                    state_file = path,
+                    "saved filter state refused, a cold start: {why}"
+                );
+                return None;
+            }
+        };
+        let age_s = match file.take(
+            self.device.as_deref(),
+            &self.filter,
+            now_unix_ns,
+            self.max_age_s,
+        ) {
+            Ok(age) => age,
+            Err(why) => {
+                tracing::warn!(
+                    state_file = path,
+                    "saved filter state refused, a cold start: {why}"
+                );
+                return None;
+            }
+        };
+        let Some((rate, max_var)) = filter.warm_bias_growth() else {
+            tracing::warn!(
+                state_file = path,
+                filter = filter.name(),
+                "this filter has no warm start: a cold start"
+            );
+            return None;
+        };
+        let state = file.state.aged(age_s, rate, max_var);
+        if !filter.set_warm_start(state) {
+            return None;
+        }
+        tracing::info!(
+            state_file = path,
+            device = file.device,
+            age_s,
+            bias_radps = ?state.gyro_bias_radps,
+            "warm start from the saved filter state"
+        );
+        Some(state)
+    }
+
+    /// Saves the filter's state when a period has passed since the last save (or `now` is
+    /// true: the stop), atomically. Nothing is saved before the device is known.
+    pub fn save_if_due(&mut self, filter: &dyn crate::filter::Filter, now: bool, unix_ns: u64) {
+        if !self.decided {
+            return;
+        }
+        if !now && self.last_save.is_some_and(|t| t.elapsed() < self.period) {
+            return;
+        }
+        if self.last_save.is_none() && !now {
+            // The first save waits a period: the state right after the start says little.
+            self.last_save = Some(std::time::Instant::now());
+            return;
+        }
+        self.last_save = Some(std::time::Instant::now());
+        let Some(device) = self.device.clone() else {
+            if !self.told_unknown {
+                self.told_unknown = true;
+                tracing::warn!(
+                    "the source's identity is unknown (no imu-reader session record): the \
+                     filter state is not saved"
+                );
+            }
+            return;
+        };
+        let Some(state) = filter.warm_state() else {
+            return;
+        };
+        if state.implausible().is_some() {
+            // A state no start would take is not worth a write (and must not replace a good one).
+            return;
+        }
+        let file = StateFile {
+            device,
+            filter: self.filter.clone(),
+            saved_unix_ns: unix_ns,
+            state,
+        };
+        if let Err(e) = file.save(&self.path) {
+            tracing::warn!(state_file = %self.path.display(), "cannot save the filter state: {e}");
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -505,6 +666,56 @@ mod tests {
         let m: std::collections::BTreeMap<String, String> = s.entries().into_iter().collect();
         assert_eq!(WarmState::from_entries(&m), Ok(Some(s)));
         assert_eq!(WarmState::from_entries(&Default::default()), Ok(None));
+    }
+
+    /// The child of [`a_save_killed_at_any_moment_leaves_the_old_file_or_the_new_one`]: saves
+    /// in a loop until killed.
+    const SAVE_LOOP_ENV: &str = "FUSER_WARM_SAVE_LOOP";
+
+    #[test]
+    fn a_save_killed_at_any_moment_leaves_the_old_file_or_the_new_one() {
+        if let Ok(path) = std::env::var(SAVE_LOOP_ENV) {
+            let mut f = file();
+            for k in 0.. {
+                f.saved_unix_ns = 1_766_000_000_000_000_000 + k;
+                f.state.gyro_bias_radps[0] = (k % 1000) as f64 * 1e-4;
+                let _ = f.save(Path::new(&path));
+            }
+            return;
+        }
+        // GIVEN a process saving the state over and over, SIGKILLed at a different moment in
+        // each round (this process's own test binary, running only this test as the child).
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("fuser.state");
+        let exe = std::env::current_exe().unwrap();
+        let mut whole = 0;
+        for round in 0..30u64 {
+            let mut child = std::process::Command::new(&exe)
+                .args([
+                    "--exact",
+                    "warm::tests::a_save_killed_at_any_moment_leaves_the_old_file_or_the_new_one",
+                    "--test-threads=1",
+                ])
+                .env(SAVE_LOOP_ENV, &path)
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .unwrap();
+            std::thread::sleep(std::time::Duration::from_millis(20 + (round * 37) % 90));
+            child.kill().unwrap();
+            child.wait().unwrap();
+            // THEN the file is missing (killed before the first rename) or whole, never a
+            // part of one that a start would take or would have to guess at.
+            match StateFile::load(&path) {
+                Ok(f) => {
+                    assert_eq!(f.device, "mti:0380ABCD");
+                    whole += 1;
+                }
+                Err(Refused::Missing(_)) => {}
+                Err(e) => panic!("round {round}: {e}"),
+            }
+        }
+        assert!(whole > 0, "no round got as far as a save");
     }
 
     proptest! {
