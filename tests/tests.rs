@@ -24,3 +24,4 @@ mod synth;
 mod tune_bench;
 mod units;
 mod util;
+mod warm_start;
