@@ -318,7 +318,8 @@ pub fn render(opts: &UnitOptions) -> Vec<(String, String)> {
         );
         let _ = writeln!(u, "KillSignal=SIGTERM");
         let _ = writeln!(u, "TimeoutStopSec=30");
-        // A relative `logger.output` lands in /var/lib/NAME (made for the user), not in /.
+        // A relative `logger.output` lands in /var/lib/NAME (made for the user), not in /; the
+        // fuser's state file too (`[fuser] state_file`: systemd sets $STATE_DIRECTORY from this).
         let _ = writeln!(u, "StateDirectory={}", opts.runtime_directory);
         let _ = writeln!(u, "WorkingDirectory=/var/lib/{}", opts.runtime_directory);
         hardening(&mut u, s, opts.realtime && s.realtime, &opts.needs);
