@@ -186,7 +186,8 @@ pub fn fit(points: &[V3], opts: &FitOptions) -> Result<EllipsoidFit, FitError> {
     semi.sort_by(f64::total_cmp);
     // No magnetometer's soft iron stretches one axis ten times another: such a shape is a fit
     // of too narrow a set of directions, not of a sensor.
-    if !(semi[2] / semi[0] <= MAX_AXIS_RATIO) {
+    let ratio = semi[2] / semi[0];
+    if ratio.is_nan() || ratio > MAX_AXIS_RATIO {
         return Err(FitError::NotAnEllipsoid(
             "its axes differ by more than a factor 10",
         ));
@@ -546,8 +547,8 @@ mod tests {
             let o = [ox * unit, oy * unit, oz * unit];
             let pts = distorted(&fibonacci_sphere(600), unit, &s, o, 0.0, 1);
             let f = fit(&pts, &FitOptions::default()).unwrap();
-            for k in 0..3 {
-                prop_assert!((f.offset[k] - o[k]).abs() < 1e-6 * unit, "{f:?}");
+            for (got, want) in f.offset.iter().zip(o) {
+                prop_assert!((got - want).abs() < 1e-6 * unit, "{f:?}");
             }
             prop_assert!(soft_iron_error(&f.soft_iron, &s) < 1e-6);
             // det W = 1, W symmetric.

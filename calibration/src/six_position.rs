@@ -329,11 +329,11 @@ pub fn calibrate(poses: &[Pose], o: &Options) -> Result<ImuCalibration, Calibrat
             "the fit did not converge".into(),
         ));
     }
-    for i in 0..3 {
-        if !(0.5..=2.0).contains(&c[i][i]) {
+    for (i, row) in c.iter().enumerate() {
+        if !(0.5..=2.0).contains(&row[i]) {
             return Err(CalibrationError::Implausible(format!(
                 "the scale of axis {i} came out {} (more than a factor 2 off): are the poses really at rest?",
-                1.0 / c[i][i]
+                1.0 / row[i]
             )));
         }
     }
@@ -348,8 +348,8 @@ pub fn calibrate(poses: &[Pose], o: &Options) -> Result<ImuCalibration, Calibrat
     let total: usize = poses.iter().map(|p| p.samples).sum();
     let mut gyro_bias = [0.0; 3];
     for p in poses {
-        for j in 0..3 {
-            gyro_bias[j] += p.gyro_mean[j] * p.samples as f64 / total.max(1) as f64;
+        for (b, m) in gyro_bias.iter_mut().zip(p.gyro_mean) {
+            *b += m * p.samples as f64 / total.max(1) as f64;
         }
     }
     Ok(ImuCalibration {

@@ -106,11 +106,8 @@ mod tests {
             first.step(&sample(k, 1e9));
         }
         let saved = first.warm_state().unwrap();
-        for i in 0..3 {
-            assert!(
-                (saved.gyro_bias_radps[i] - BIAS[i]).abs() < 2e-3,
-                "{saved:?}"
-            );
+        for (got, want) in saved.gyro_bias_radps.iter().zip(BIAS) {
+            assert!((got - want).abs() < 2e-3, "{saved:?}");
         }
         // WHEN a new one starts in motion from it, and another cold.
         let mut warm = cfg.build().unwrap();
