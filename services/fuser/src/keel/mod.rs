@@ -56,8 +56,8 @@ pub struct Params {
     /// cover timing and scale errors). Valid: > 0.
     pub gyro_noise_density: f64,
     /// Gyro scale and misalignment error, as a fraction of the rate: uncertainty that grows
-    /// with the rotation speed (and so shortens the accelerometer average). Default 0.0075.
-    /// Valid: ≥ 0.
+    /// with the rotation speed (and so shortens the accelerometer average). Default 0.02 (a
+    /// MEMS gyro's sensitivity tolerance is 1–3 %). Valid: ≥ 0.
     pub gyro_scale_error: f64,
     /// Gyro bias instability, rad/s: how far the bias wanders over `bias_time_constant_s`.
     /// Default 1e-3 (0.057 °/s: a MEMS gyro's bias drifts with its temperature, and a filter
@@ -71,13 +71,19 @@ pub struct Params {
     /// Accelerometer white noise (velocity random walk), m/s²/√Hz. Default 2e-3. Valid: > 0.
     pub acc_noise_density: f64,
     /// Shortest time constant of the world-frame average of the accelerometer that gives the
-    /// tilt, s. Longer stops more of a vehicle's own acceleration, shorter follows the gyro's
-    /// errors (bias, scale at high rates) sooner: the filter chooses between this and
-    /// `acc_time_constant_max_s` at every sample, as the ratio of the two says (the
-    /// accelerometer's disturbance power against the gyro's error growth, from the bias σ,
-    /// the rate and `gyro_scale_error`). Also the length of the warm-up. Default 2.
-    /// Valid: > 0.
+    /// tilt while the accelerometer shows more than its own noise, s. Longer stops more of a
+    /// vehicle's own acceleration, shorter follows the gyro's errors (bias, scale at high
+    /// rates) sooner: the filter chooses between this and `acc_time_constant_max_s` at every
+    /// sample, as the ratio of the two says (the accelerometer's disturbance power against
+    /// the gyro's error growth, from the bias σ, the rate and `gyro_scale_error`). Also the
+    /// longest warm-up. Default 2. Valid: > 0.
     pub acc_time_constant_s: f64,
+    /// Shortest time constant of all, s, taken only while the accelerometer shows nothing but
+    /// its own white noise (`acc_noise_density`; a vehicle at rest, a sensor turned in place):
+    /// then nothing but noise needs averaging out, and the two sensors' noise alone decide.
+    /// The first sample that departs from the average by more than that noise allows ends it
+    /// at once. Default 0.05. Valid: > 0, ≤ `acc_time_constant_s`.
+    pub acc_time_constant_min_s: f64,
     /// Longest time constant of that average, s; also the one it takes while its norm departs
     /// from g by more than 5 % (a sustained acceleration: a banked turn reads g/cos(bank), a
     /// dash adds its own). Default 6. Valid: ≥ `acc_time_constant_s`.
@@ -144,12 +150,13 @@ impl Default for Params {
     fn default() -> Self {
         Self {
             gyro_noise_density: 1e-3,
-            gyro_scale_error: 0.0075,
+            gyro_scale_error: 0.02,
             gyro_bias_instability: 1e-3,
             bias_time_constant_s: 100.0,
             initial_bias_sigma: 0.1,
             acc_noise_density: 2e-3,
             acc_time_constant_s: 2.0,
+            acc_time_constant_min_s: 0.05,
             acc_time_constant_max_s: 6.0,
             motion_bias_noise_density: 0.01,
             vibration_time_constant_s: 0.5,
@@ -184,6 +191,14 @@ impl Params {
         positive("keel.acc_noise_density", self.acc_noise_density)?;
         positive("keel.acc_time_constant_s", self.acc_time_constant_s)?;
         positive("keel.acc_time_constant_max_s", self.acc_time_constant_max_s)?;
+        positive("keel.acc_time_constant_min_s", self.acc_time_constant_min_s)?;
+        if self.acc_time_constant_min_s > self.acc_time_constant_s {
+            return Err(ParamError {
+                key: "keel.acc_time_constant_min_s",
+                value: self.acc_time_constant_min_s,
+                requirement: "must be ≤ keel.acc_time_constant_s",
+            });
+        }
         if self.acc_time_constant_max_s < self.acc_time_constant_s {
             return Err(ParamError {
                 key: "keel.acc_time_constant_max_s",
@@ -255,6 +270,14 @@ const BIAS_ERROR_DRIFT_S: f64 = 1.0;
 const TAU_SMOOTHING_S: f64 = 2.0;
 /// ... and a longer one, s.
 const TAU_LENGTHENING_S: f64 = 1.0;
+/// ... and a shorter one while the accelerometer is clean, s: the power that says so is
+/// itself an average over `vibration_time_constant_s`, and only noise remains to weigh.
+const TAU_SHORTENING_CLEAN_S: f64 = 0.25;
+/// The departure's power density is measured twice: sample by sample (white) and after a
+/// low-pass of this time constant, s, whose output's power times twice it is the density
+/// below its cut-off: a vehicle's own motion (seconds) has far more there than its white
+/// share says.
+const LOW_FREQUENCY_S: f64 = 0.5;
 /// Time constant of the rotation-rate power the time constant is chosen on, s.
 const RATE_POWER_TIME_CONSTANT_S: f64 = 1.0;
 /// A step length within this fraction of the last one reuses its coefficients: device clocks
@@ -273,6 +296,19 @@ fn sustained_acceleration(norm: f64) -> bool {
 /// The largest departure from the average a sample is taken in with, in g (see its use).
 const IMPACT_DEPARTURE_G: f64 = 3.0;
 
+/// The accelerometer shows only its own noise while the departure's power stays within this
+/// factor of what `acc_noise_density` gives (the power is itself a noisy average of a
+/// chi-square variable, and the sensor's noise is known only roughly).
+const CLEAN_POWER_FACTOR: f64 = 10.0;
+/// ... and while the power of its norm's departure (one axis of the noise) stays within this
+/// factor of the noise's: the estimate's own errors do not enter it, so it can be strict.
+const CLEAN_NORM_FACTOR: f64 = 2.0;
+/// While the accelerometer is clean, a sample departing from the average by more than this
+/// many of its noise's standard deviations (all axes together) is a disturbance beginning:
+/// it is taken in at that distance, and the time constant returns to the disturbed floor at
+/// once rather than over seconds.
+const CLEAN_DEPARTURE_SIGMAS: f64 = 5.0;
+
 /// Values derived once from [`Params`], never written by an update.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Coeffs {
@@ -290,6 +326,12 @@ struct Coeffs {
     heading: HeadingTolerances,
     /// Number of time-constant levels.
     tau_levels: usize,
+    /// The level of `acc_time_constant_s`, the shortest while the accelerometer shows more
+    /// than its noise (a fraction of a level).
+    disturbed_floor_level: f64,
+    /// The vibration power (m/s², squared, summed over the axes) up to which the
+    /// accelerometer shows only its own noise, at a step of one second: divide by `dt`.
+    clean_power_s: f64,
     /// The time constant of each level, s.
     taus: [f64; TAU_LEVELS],
 }
@@ -307,11 +349,9 @@ impl Coeffs {
                 acc_mps2: p.rest_acc_threshold_mps2,
                 min_s: p.rest_min_s,
             },
-            tau_levels: ((p.acc_time_constant_max_s / p.acc_time_constant_s).log2()
-                * TAU_LEVELS_PER_DOUBLING)
-                .ceil()
-                .clamp(0.0, (TAU_LEVELS - 1) as f64) as usize
-                + 1,
+            tau_levels: level_of(p, p.acc_time_constant_max_s).ceil() as usize + 1,
+            disturbed_floor_level: level_of(p, p.acc_time_constant_s),
+            clean_power_s: CLEAN_POWER_FACTOR * 3.0 * p.acc_noise_density.powi(2),
             taus: std::array::from_fn(|level| tau_of_level(p, level)),
             heading: HeadingTolerances {
                 norm_fraction: p.mag_norm_tolerance,
@@ -343,6 +383,9 @@ struct Gains {
     rate_power: f64,
     tau_level: f64,
     tau_level_up: f64,
+    tau_level_clean: f64,
+    body_mean: f64,
+    slow: f64,
     vibration: f64,
     rest: RestGains,
     heading: HeadingGains,
@@ -373,6 +416,9 @@ impl Gains {
                 rate_power: lowpass_gain(dt, RATE_POWER_TIME_CONSTANT_S),
                 tau_level: lowpass_gain(dt, TAU_SMOOTHING_S),
                 tau_level_up: lowpass_gain(dt, TAU_LENGTHENING_S),
+                tau_level_clean: lowpass_gain(dt, TAU_SHORTENING_CLEAN_S),
+                slow: lowpass_gain(dt, LOW_FREQUENCY_S),
+                body_mean: lowpass_gain(dt, p.acc_time_constant_s),
                 vibration: lowpass_gain(dt, p.vibration_time_constant_s),
                 rest: RestGains {
                     mean: lowpass_gain(dt, p.rest_time_constant_s),
@@ -405,6 +451,9 @@ const NO_GAINS: Gains = Gains {
     rate_power: 0.0,
     tau_level: 0.0,
     tau_level_up: 0.0,
+    tau_level_clean: 0.0,
+    slow: 0.0,
+    body_mean: 0.0,
     vibration: 0.0,
     rest: RestGains {
         mean: 0.0,
@@ -419,8 +468,14 @@ const NO_GAINS: Gains = Gains {
 
 /// The time constant of a level, s.
 fn tau_of_level(p: &Params, level: usize) -> f64 {
-    (p.acc_time_constant_s * (level as f64 / TAU_LEVELS_PER_DOUBLING).exp2())
+    (p.acc_time_constant_min_s * (level as f64 / TAU_LEVELS_PER_DOUBLING).exp2())
         .min(p.acc_time_constant_max_s)
+}
+
+/// The level (fractional) of a time constant `tau` s, within the levels there are.
+fn level_of(p: &Params, tau: f64) -> f64 {
+    ((tau / p.acc_time_constant_min_s).log2() * TAU_LEVELS_PER_DOUBLING)
+        .clamp(0.0, (TAU_LEVELS - 1) as f64)
 }
 
 /// The accelerometer side of `keel`: the averaged gravity and what the bias observation in
@@ -429,32 +484,53 @@ fn tau_of_level(p: &Params, level: usize) -> f64 {
 struct Averages {
     /// World-frame specific force (in the estimate's world frame), m/s².
     gravity: LowPass<3>,
-    /// The attitude's rotation matrix (body → world, column-major), averaged alike: the
-    /// corrections reveal the bias through it.
-    rotation: LowPass<9>,
-    /// The world-frame bias estimate R·b (x, y), rad/s, averaged alike.
-    rotated_bias: LowPass<2>,
+    /// What the bias observation in motion needs, averaged alike, in one filter: the first
+    /// two rows of the attitude's rotation matrix (body → world; the corrections reveal the
+    /// bias through them), then the world-frame bias estimate R·b (x, y), rad/s.
+    bias_view: LowPass<8>,
     /// Power of the specific force's departure from its average, (m/s²)².
     vibration_power: f64,
+    /// Power of the specific force's norm's departure from the average's, (m/s²)²: what the
+    /// attitude estimate cannot touch (a rotation keeps the norm), so it tells a clean
+    /// accelerometer from a disturbed one whatever the estimate's error.
+    norm_power: f64,
+    /// The specific force in the body frame, averaged over `acc_time_constant_s`, m/s²: a
+    /// turn's centripetal force is constant there, and shows in its norm (above g) even when
+    /// the world-frame average hides it (the force turns with the heading, and averages out
+    /// in the world). Vibration averages out of it; rotation only shortens it.
+    body_mean: Vector3<f64>,
+    /// The departure low-passed over `LOW_FREQUENCY_S`, m/s²: what of it an average over
+    /// seconds does not stop as it stops white noise.
+    slow_departure: Vector3<f64>,
+    /// Its power, (m/s²)².
+    slow_power: f64,
     /// Power of the bias-corrected rotation rate, (rad/s)².
     rate_power: f64,
+
     /// The level the time constant is heading for, smoothed (a fraction of a level); the
     /// level in use is the nearest one.
     tau_level_smooth: f64,
     /// Seconds the averages have run since their warm-up.
     running_s: f64,
+    /// Whether the accelerometer showed only its own noise at the last sample.
+    clean: bool,
 }
 
 impl Averages {
-    fn new() -> Self {
+    /// Averages that have seen nothing, starting at the time-constant level `level`.
+    fn new(level: f64) -> Self {
         Self {
             gravity: LowPass::new(),
-            rotation: LowPass::new(),
-            rotated_bias: LowPass::new(),
+            bias_view: LowPass::new(),
             vibration_power: 0.0,
+            norm_power: 0.0,
+            body_mean: Vector3::zeros(),
+            slow_departure: Vector3::zeros(),
+            slow_power: 0.0,
             rate_power: 0.0,
-            tau_level_smooth: 0.0,
+            tau_level_smooth: level,
             running_s: 0.0,
+            clean: false,
         }
     }
 }
@@ -478,10 +554,11 @@ impl Keel {
     /// The filter before its first sample.
     pub fn new(params: Params) -> Result<Self, ParamError> {
         params.validate()?;
+        let coeffs = Coeffs::new(&params);
         Ok(Self {
-            coeffs: Coeffs::new(&params),
+            coeffs,
             state: ErrorState::unknown(params.initial_bias_sigma),
-            averages: Averages::new(),
+            averages: Averages::new(coeffs.disturbed_floor_level),
             rest: None,
             heading: HeadingMonitor::default(),
             gains: NO_GAINS,
@@ -517,12 +594,19 @@ impl Keel {
 
     fn correct_tilt(&mut self, gyro: [f64; 3], acc: [f64; 3], dt: f64, gains: &Gains) -> u32 {
         let (w, a) = (Vector3::from(gyro), Vector3::from(acc));
-        let warm_up_s = self.params.acc_time_constant_s;
         let level =
             (self.averages.tau_level_smooth.round() as usize).min(self.coeffs.tau_levels - 1);
         let tau = self.coeffs.taus[level];
+        // The warm-up lasts the time constant in use when it ends: on clean data the level
+        // comes down from the disturbed floor within a second, else it lasts that floor.
+        let warm_up_s = tau;
         let average = self.average_coeffs[level];
         let average = &average;
+        let clean_power = if dt > 0.0 {
+            self.coeffs.clean_power_s / dt
+        } else {
+            f64::INFINITY
+        };
         let avg = &mut self.averages;
         // The attitude's rotation, once per sample: the tilt correction below turns it by a
         // fraction of a milliradian, far less than the averages it feeds can tell.
@@ -530,14 +614,23 @@ impl Keel {
         let f_world = r * a;
         // An impact (tens of g for milliseconds) would throw the average further in one sample
         // than a second of hand motion: what departs from the average by more than
-        // IMPACT_DEPARTURE_G is taken in at that distance.
+        // IMPACT_DEPARTURE_G is taken in at that distance; while the accelerometer is clean,
+        // by more than its noise allows, and that ends the clean state at once.
+        let mut disturbance_began = false;
         let input = if avg.gravity.is_running() {
             let previous = avg.gravity.output();
             let departure = f_world - previous;
-            let limit = IMPACT_DEPARTURE_G * STANDARD_GRAVITY_MPS2;
-            let n = departure.norm();
-            if n > limit {
-                previous + departure * (limit / n)
+            let n2 = departure.norm_squared();
+            let clean_limit2 =
+                CLEAN_DEPARTURE_SIGMAS * CLEAN_DEPARTURE_SIGMAS * clean_power / CLEAN_POWER_FACTOR;
+            let limit2 = if avg.clean && n2 > clean_limit2 {
+                disturbance_began = true;
+                clean_limit2
+            } else {
+                (IMPACT_DEPARTURE_G * STANDARD_GRAVITY_MPS2).powi(2)
+            };
+            if n2 > limit2 {
+                previous + departure * (limit2 / n2).sqrt()
             } else {
                 f_world
             }
@@ -545,11 +638,23 @@ impl Keel {
             f_world
         };
         let mean = avg.gravity.step(input, average, dt, warm_up_s);
-        let departure = (f_world - mean).norm_squared();
+        let departure_vector = f_world - mean;
+        avg.slow_departure += (departure_vector - avg.slow_departure) * gains.slow;
+        avg.slow_power += (avg.slow_departure.norm_squared() - avg.slow_power) * gains.vibration;
+        let departure = departure_vector.norm_squared();
         avg.vibration_power += (departure - avg.vibration_power) * gains.vibration;
         let vibration_power = avg.vibration_power;
-        let mut status = 0;
         let mean_norm = mean.norm();
+        let a_norm = a.norm();
+        avg.body_mean += (a - avg.body_mean) * gains.body_mean;
+        let sustained = sustained_acceleration(mean_norm);
+        let turning = sustained
+            || avg.body_mean.norm_squared()
+                > (STANDARD_GRAVITY_MPS2 * (1.0 + SUSTAINED_ACCELERATION_FRACTION)).powi(2);
+        let norm_departure = a_norm - mean_norm;
+        avg.norm_power += (norm_departure * norm_departure - avg.norm_power) * gains.vibration;
+        let norm_power = avg.norm_power;
+        let mut status = 0;
         if vibration_power > self.params.disturbed_threshold_mps2.powi(2)
             || (mean_norm / STANDARD_GRAVITY_MPS2 - 1.0).abs() > DISTURBED_NORM_FRACTION
         {
@@ -561,23 +666,32 @@ impl Keel {
         };
         // The tilt's variance: the average's noise, and the drift that the horizontal bias's
         // uncertainty causes over the time the average looks back.
-        let power = (vibration_power * dt).max(self.coeffs.acc_psd);
+        let power = (vibration_power * dt)
+            .max(2.0 * LOW_FREQUENCY_S * self.averages.slow_power)
+            .max(self.coeffs.acc_psd);
         let bias_var = self.horizontal_bias_var(&r);
         let tilt_var = AVERAGE_VARIANCE_PER_POWER * power / (tau * mean_norm * mean_norm)
             + bias_var * tau * tau;
         self.state.set_tilt(residual, tilt_var);
 
-        let rb = r * self.state.bias;
+        let b = self.state.bias;
+        let (rx, ry) = (r.row(0), r.row(1));
         let avg = &mut self.averages;
-        let r_mean = avg.rotation.step(
-            SVector::<f64, 9>::from_column_slice(r.as_slice()),
+        let view = avg.bias_view.step(
+            SVector::<f64, 8>::from([
+                rx[0],
+                rx[1],
+                rx[2],
+                ry[0],
+                ry[1],
+                ry[2],
+                rx.dot(&b.transpose()),
+                ry.dot(&b.transpose()),
+            ]),
             average,
             dt,
             warm_up_s,
         );
-        let rb_mean = avg
-            .rotated_bias
-            .step(Vector2::new(rb.x, rb.y), average, dt, warm_up_s);
         let rate = (w - self.state.bias).norm_squared();
         avg.rate_power += (rate - avg.rate_power) * gains.rate_power;
         if avg.gravity.is_running() {
@@ -588,11 +702,21 @@ impl Keel {
         let settled = avg.running_s >= tau;
         // The time constant follows its target over seconds, not sample by sample: the
         // disturbance power it is chosen on is itself noisy.
-        let target = self.tau_level_for(power, mean_norm, bias_var);
+        let clean = !disturbance_began
+            && norm_power <= clean_power * (CLEAN_NORM_FACTOR / (3.0 * CLEAN_POWER_FACTOR))
+            && vibration_power <= clean_power
+            && !sustained;
+        let target = self.tau_level_for(power, mean_norm, bias_var, clean, sustained);
         let avg = &mut self.averages;
+        avg.clean = clean;
+        if disturbance_began {
+            avg.tau_level_smooth = avg.tau_level_smooth.max(self.coeffs.disturbed_floor_level);
+        }
         // Quick to look back longer (a disturbance has begun), slow to shorten again.
         let gain = if target > avg.tau_level_smooth {
             gains.tau_level_up
+        } else if clean {
+            gains.tau_level_clean
         } else {
             gains.tau_level
         };
@@ -609,13 +733,14 @@ impl Keel {
             let noise = (self.coeffs.gyro_var_rate + self.coeffs.rest_bias_psd) / dt + spread;
             self.state.apply_bias_observation(mean.into(), noise);
             status |= AttitudeStatus::AT_REST;
-        } else if dt > 0.0 && settled && gains.motion_bias_var.is_finite() {
+        } else if dt > 0.0 && settled && gains.motion_bias_var.is_finite() && !turning {
+            // (Not while the average is more than gravity: in a banked turn or a dash its
+            // direction is off by the vehicle's own acceleration, and its corrections would
+            // be learnt as a bias that then tilts the estimate after the turn.)
             // A bias error b̃ turns the estimate by −R·b̃ per second, and the average asks for
             // that turn back: −residual/dt + R·b̂ ≈ R·b, both averaged as the tilt is.
-            let y = -residual / dt + rb_mean;
-            let h = Matrix2x3::new(
-                r_mean[0], r_mean[3], r_mean[6], r_mean[1], r_mean[4], r_mean[7],
-            );
+            let y = -residual / dt + Vector2::new(view[6], view[7]);
+            let h = Matrix2x3::new(view[0], view[1], view[2], view[3], view[4], view[5]);
             self.state.apply_bias_rows(y, &h, gains.motion_bias_var);
         }
         status
@@ -636,21 +761,32 @@ impl Keel {
     /// filter that weighs the accelerometer's disturbance PSD (`power`, (m/s²)²/Hz, seen
     /// against |g|) against the gyro's error growth (noise, scale error at the current rate,
     /// bias σ), √(R/Q), within the configured range.
-    fn tau_level_for(&self, power: f64, gravity_norm: f64, bias_var: f64) -> f64 {
+    fn tau_level_for(
+        &self,
+        power: f64,
+        gravity_norm: f64,
+        bias_var: f64,
+        clean: bool,
+        sustained: bool,
+    ) -> f64 {
         let r = power / (gravity_norm * gravity_norm);
         let q = self.coeffs.gyro_var_rate
             + self.params.gyro_scale_error.powi(2) * self.averages.rate_power * SCALE_ERROR_DRIFT_S
             + bias_var * BIAS_ERROR_DRIFT_S;
-        let tau = if sustained_acceleration(gravity_norm) {
+        let tau = if sustained {
             self.params.acc_time_constant_max_s
         } else {
             (r / q).sqrt()
         };
+        let floor = if clean {
+            0.0
+        } else {
+            self.coeffs.disturbed_floor_level
+        };
         if !tau.is_finite() {
-            return 0.0;
+            return floor;
         }
-        ((tau / self.params.acc_time_constant_s).log2() * TAU_LEVELS_PER_DOUBLING)
-            .clamp(0.0, (self.coeffs.tau_levels - 1) as f64)
+        level_of(&self.params, tau).clamp(floor, (self.coeffs.tau_levels - 1) as f64)
     }
 }
 
@@ -665,7 +801,7 @@ impl Estimator for Keel {
 
     fn initialise(&mut self, input: &Input) {
         self.state = ErrorState::from_first_sample(input.acc_mps2, self.params.initial_bias_sigma);
-        self.averages = Averages::new();
+        self.averages = Averages::new(self.coeffs.disturbed_floor_level);
         self.rest = None;
         self.heading = HeadingMonitor::default();
     }
@@ -722,7 +858,7 @@ impl Estimator for Keel {
 
     fn reset(&mut self) {
         self.state = ErrorState::unknown(self.params.initial_bias_sigma);
-        self.averages = Averages::new();
+        self.averages = Averages::new(self.coeffs.disturbed_floor_level);
         self.rest = None;
         self.heading = HeadingMonitor::default();
     }
