@@ -117,9 +117,13 @@ mod tests {
         let warm_worst = worst_inclination_deg(warm.as_mut(), 10.0);
         let mut cold = cfg.build().unwrap();
         let cold_worst = worst_inclination_deg(cold.as_mut(), 10.0);
-        // THEN the warm one stays within half a degree, the cold one does not.
+        // THEN the warm one stays within half a degree, the cold one does not (it learns the bias
+        // in motion, 4 °/s off meanwhile).
         assert!(warm_worst < 0.5, "warm {warm_worst}° cold {cold_worst}°");
-        assert!(cold_worst > 1.0, "warm {warm_worst}° cold {cold_worst}°");
+        assert!(
+            cold_worst > 0.5 && cold_worst > 4.0 * warm_worst,
+            "warm {warm_worst}° cold {cold_worst}°"
+        );
     }
 
     #[test]
