@@ -147,6 +147,7 @@ fn with_the_calibration_keels_heading_is_within_1_2_times_of_an_undistorted_fiel
     // from the raw samples it keeps.
     let out = sb.run(&["verify", "calibrated.mcap"], WATCHDOG);
     assert_success(&out);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("calibration  magnetometer"));
     let rec = sb.read_recording("calibrated.mcap");
     let fuser = &rec.metadata["fuser"];
     assert!(

@@ -121,6 +121,20 @@ pub fn run(path: &Path, overrides: &FilterChoice, allow_damaged: bool) -> Result
         describe(&cfg),
         super::fuse::origin(&source, overrides)
     );
+    let cal = &cfg.calibration;
+    if !cal.mag_is_identity() || !cal.imu_is_identity() {
+        let mut applied = Vec::new();
+        if !cal.mag_is_identity() {
+            applied.push("magnetometer (hard and soft iron)");
+        }
+        if !cal.imu_is_identity() {
+            applied.push("accelerometer and gyro");
+        }
+        println!(
+            "calibration  {} applied to the raw samples (fuser.calibration)",
+            applied.join(", ")
+        );
+    }
     if let Some(n) = &truncated {
         println!("truncated    {n}");
     }
