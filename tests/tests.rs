@@ -2,6 +2,7 @@
 //! iceoryx2 prefix and temporary directory, and reads the real MCAP files back.
 
 mod absurd_input;
+mod calibrate;
 mod clock;
 mod compact;
 mod config;
@@ -24,3 +25,4 @@ mod synth;
 mod tune_bench;
 mod units;
 mod util;
+mod warm_start;

@@ -1,5 +1,5 @@
-//! Offline tools on recordings: `fuse`, `verify`, `eval`, `plot`, `tune`, `import csv`,
-//! `export`; `bench`, which runs the filters on a motion made in memory; and `synth`, which
+//! Offline tools on recordings: `fuse`, `verify`, `eval`, `plot`, `tune`, `calibrate`,
+//! `import csv`, `export`; `bench`, which runs the filters on a motion made in memory; and `synth`, which
 //! writes synthetic data sets.
 //!
 //! Everything here streams: an MCAP file is read chunk by chunk by the logger's linear,
@@ -12,6 +12,7 @@
 
 pub mod allan_plot;
 pub mod bench;
+pub mod calibrate;
 pub mod convert;
 pub mod eval;
 pub mod fuse;
@@ -166,6 +167,28 @@ pub fn filter_config(
         .apply_to_filter(&mut cfg)
         .context("the filter options")?;
     Ok((cfg, source))
+}
+
+/// Builds `cfg`'s filter to re-run a recording whose metadata is `metadata`: a run that the
+/// live fuser warm-started (`warm.*` in its `fuser` record) starts from the same state.
+pub fn build_recorded_filter(
+    cfg: &FilterConfig,
+    metadata: &std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>,
+) -> Result<Box<dyn fuser::filter::Filter>> {
+    let mut filter = cfg.build().context("invalid filter configuration")?;
+    let warm = match metadata.get("fuser") {
+        Some(values) => fuser::warm::WarmState::from_entries(values).map_err(anyhow::Error::msg)?,
+        None => None,
+    };
+    if let Some(w) = warm {
+        if !filter.set_warm_start(w) {
+            bail!(
+                "the recording was warm-started, and filter {} has no warm start",
+                filter.name()
+            );
+        }
+    }
+    Ok(filter)
 }
 
 /// One line describing a filter configuration: its name and every parameter.
