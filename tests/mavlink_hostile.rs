@@ -318,8 +318,7 @@ fn column(header: &[&str], name: &str) -> usize {
 }
 
 #[test]
-fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_1_degree_2_s_on()
-{
+fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_1_degree_2_s_on() {
     let test = "an_autopilot_that_reboots_3_s_in_is_a_new_session";
     let Some(python) = pymavlink_or_skip(test) else {
         return;

@@ -13,8 +13,11 @@ fn assert_contiguous(seqs: impl Iterator<Item = u64>) -> u64 {
     n
 }
 
-fn offline(samples: &[ImuSample]) -> Vec<Attitude> {
-    let mut f = fuser::filter::FilterConfig::default()
+/// What the filter the recording names, with the parameters it records, computes offline
+/// (`run` gives keel the paper profiles' noise, so not the defaults).
+fn offline(rec: &recording::Recording, samples: &[ImuSample]) -> Vec<Attitude> {
+    let mut f = fuser::filter::FilterConfig::from_entries(&rec.metadata["fuser"])
+        .expect("filter config")
         .build()
         .expect("filter");
     fuser::fuse_offline(f.as_mut(), samples)
@@ -48,7 +51,7 @@ fn run_at_1khz_records_every_sample_with_its_attitude_bit_for_bit() {
         .is_some_and(|&n| (149..=151).contains(&n)));
     assert_eq!(rec.counts.get("/imu/data"), None);
     // AND the attitude stream is bit for bit what the same filter computes offline.
-    let again = offline(&rec.samples);
+    let again = offline(&rec, &rec.samples);
     for (i, (live, off)) in rec.attitudes.iter().zip(&again).enumerate() {
         assert!(same_attitude(live, off), "first mismatch at sample {i}");
     }
@@ -101,7 +104,7 @@ fn run_at_2khz_with_the_default_filter_loses_no_sample_and_verifies() {
     assert_eq!(rec.metadata["fuser"]["filter"], "keel");
     assert_eq!(assert_contiguous(rec.attitudes.iter().map(|a| a.seq)), 6000);
     // AND the live attitudes are what the same filter computes offline, bit for bit.
-    let again = offline(&rec.samples);
+    let again = offline(&rec, &rec.samples);
     for (i, (live, off)) in rec.attitudes.iter().zip(&again).enumerate() {
         assert!(same_attitude(live, off), "first mismatch at sample {i}");
     }
@@ -267,4 +270,39 @@ fn an_out_of_range_rate_is_refused_and_named() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("rate_hz"), "{err}");
+}
+
+#[test]
+fn on_a_paper_profile_run_gives_keel_and_paper_the_profiles_noise_unless_told_otherwise() {
+    // GIVEN the paper's simulation 1 (σ² = 5e-4 for both sensors, 100 Hz)
+    let sb = Sandbox::new("papernoise");
+    let base = [
+        "run",
+        "--profile",
+        "paper-sim1",
+        "--duration",
+        "1",
+        "--flow",
+        "as-fast-as-possible",
+        "--as-fast-as-possible",
+    ];
+    // WHEN it runs with the defaults, and again with keel's accelerometer noise given
+    let (_, rec) = sb.run_recording(&base, "a.mcap", WATCHDOG);
+    let mut told = base.to_vec();
+    told.extend(["-P", "keel.acc_noise_density=0.01"]);
+    let (_, told_rec) = sb.run_recording(&told, "b.mcap", WATCHDOG);
+    // THEN both filters got the profile's figures (keel's per √Hz: σ/√100 = 0.002236), and
+    // a value given on the command line wins.
+    let value = |rec: &recording::Recording, key: &str| -> f64 {
+        rec.metadata["fuser"][key].parse().expect(key)
+    };
+    assert!((value(&rec, "paper.acc_noise_var") - 5e-4).abs() < 1e-12);
+    for key in ["keel.acc_noise_density", "keel.gyro_noise_density"] {
+        assert!(
+            (value(&rec, key) - 0.05f64.sqrt() / 100.0).abs() < 1e-9,
+            "{key}"
+        );
+    }
+    assert_eq!(value(&told_rec, "keel.acc_noise_density"), 0.01);
+    assert!((value(&told_rec, "keel.gyro_noise_density") - 0.05f64.sqrt() / 100.0).abs() < 1e-9);
 }

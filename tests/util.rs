@@ -103,10 +103,20 @@ pub fn synthetic_run(duration: &str) -> Vec<&str> {
 }
 
 /// [`synthetic_run`] unpaced and with back-pressure (`--flow as-fast-as-possible`: nothing
-/// lost): the run most tests record their input with.
+/// lost): the run most tests record their input with. keel at its default noise figures (on
+/// the paper's profiles `run` would give it the profile's), so that what the tests fuse
+/// offline from an export, a replay or a configuration file is the live filter.
 pub fn unpaced_synthetic_run(duration: &str) -> Vec<&str> {
     let mut args = synthetic_run(duration);
-    args.extend(["--flow", "as-fast-as-possible", "--as-fast-as-possible"]);
+    args.extend([
+        "--flow",
+        "as-fast-as-possible",
+        "--as-fast-as-possible",
+        "-P",
+        "keel.acc_noise_density=0.002",
+        "-P",
+        "keel.gyro_noise_density=0.001",
+    ]);
     args
 }
 

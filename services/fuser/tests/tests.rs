@@ -2,5 +2,6 @@
 //! properties over random input, and the paper's simulations reproduced.
 
 mod filter_properties;
+mod keel_on_the_paper_simulations;
 mod paper_simulations;
 mod sustained_motion;
