@@ -106,7 +106,11 @@ pub struct ProcessStatus {
     /// Inputs rejected, total (fuser; reader: IMU messages of a MAVLink sender that is not the
     /// autopilot).
     pub rejected: Option<u64>,
-    /// The clock sync of the samples' measurement times (imu-reader).
+    /// MAVLink frames refused for want of a valid signature (with signing configured), when
+    /// there were any.
+    pub auth_rejected: Option<u64>,
+    /// The clock sync of the samples' measurement times (imu-reader), or of the autopilot's
+    /// clock (the MAVLink output: autopilot minus host, round trip halves as the jitter).
     pub clock: Option<ClockStatus>,
 }
 
@@ -123,8 +127,12 @@ pub struct ClockStatus {
     pub jitter_p50_us: f64,
     /// Its 99th percentile, µs.
     pub jitter_p99_us: f64,
-    /// Times the fit started over (new sessions, time jumps, delay steps).
+    /// Times the fit started over (new sessions, time jumps, delay steps; the MAVLink output:
+    /// the autopilot's clock seen anew).
     pub restarts: u64,
+    /// MAVLink output: messages stamped in device time because the autopilot's clock was not
+    /// known yet.
+    pub unsynced_out: u64,
 }
 
 impl ClockStatus {
@@ -140,13 +148,19 @@ impl ClockStatus {
             jitter_p50_us: round(h.clock_jitter_p50_ns as f64 / 1e3, 1),
             jitter_p99_us: round(h.clock_jitter_p99_ns as f64 / 1e3, 1),
             restarts: h.clock_restarts,
+            unsynced_out: h.clock_unsynced_out,
         })
     }
 
     /// One line for the table's foot: `imu-reader clock: skew +100.000 ppm, …`.
     pub fn line(&self, name: &str) -> String {
+        let unsynced = if self.unsynced_out > 0 {
+            format!(", {} sent unsynced", self.unsynced_out)
+        } else {
+            String::new()
+        };
         format!(
-            "{name} clock: skew {:+.3} ppm, offset {:.6} s, delay jitter p50 {:.1} µs p99 {:.1} µs, {} (restarts {})\n",
+            "{name} clock: skew {:+.3} ppm, offset {:.6} s, delay jitter p50 {:.1} µs p99 {:.1} µs, {} (restarts {}{unsynced})\n",
             self.skew_ppm,
             self.offset_s,
             self.jitter_p50_us,
@@ -180,6 +194,7 @@ impl ProcessStatus {
             filter_flags: Vec::new(),
             resets: None,
             rejected: None,
+            auth_rejected: None,
             clock: None,
         }
     }
@@ -378,6 +393,9 @@ fn fill_from_reports(row: &mut ProcessStatus, r: &Reports) {
     if is_reader {
         // The reader's rejected inputs: a MAVLink stranger's IMU messages.
         row.rejected = Some(h.rejected);
+    }
+    if h.auth_rejected > 0 {
+        row.auth_rejected = Some(h.auth_rejected);
     }
 }
 

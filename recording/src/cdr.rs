@@ -875,6 +875,7 @@ pub fn decode_health(bytes: &[u8]) -> Result<Health, CdrError> {
     h.rss_bytes = optional("rss_bytes")?;
     h.queue_depth = optional("queue_depth")?;
     h.time_jumps = optional("time_jumps")?;
+    h.auth_rejected = optional("auth_rejected")?;
     h.filter_status = if has("filter_status") {
         get32("filter_status")?
     } else {
@@ -901,6 +902,7 @@ pub fn decode_health(bytes: &[u8]) -> Result<Health, CdrError> {
         h.clock_jitter_p50_ns = get("clock_jitter_p50_ns")?;
         h.clock_jitter_p99_ns = get("clock_jitter_p99_ns")?;
         h.clock_restarts = get("clock_restarts")?;
+        h.clock_unsynced_out = optional("clock_unsynced_out")?;
     }
     Ok(h)
 }
@@ -923,6 +925,7 @@ fn clock_values(h: &Health) -> Vec<KeyValue> {
         ("clock_jitter_p50_ns", h.clock_jitter_p50_ns.to_string()),
         ("clock_jitter_p99_ns", h.clock_jitter_p99_ns.to_string()),
         ("clock_restarts", h.clock_restarts.to_string()),
+        ("clock_unsynced_out", h.clock_unsynced_out.to_string()),
     ]
     .into_iter()
     .map(|(k, v)| KeyValue {
@@ -1024,16 +1027,17 @@ mod tests {
         }
 
         #[test]
-        fn health_round_trips_exactly(c in any::<[u64; 19]>(), role in any::<u32>(), pid in any::<u32>(), fin in 0u32..2, filter_status in any::<u32>(),
-            clock in proptest::option::of((1u64..3, any::<i64>(), any::<i64>(), any::<[u64; 3]>()))) {
-            let (clock_sync, skew, offset, k) = clock.unwrap_or((0, 0, 0, [0; 3]));
+        fn health_round_trips_exactly(c in any::<[u64; 20]>(), role in any::<u32>(), pid in any::<u32>(), fin in 0u32..2, filter_status in any::<u32>(),
+            clock in proptest::option::of((1u64..3, any::<i64>(), any::<i64>(), any::<[u64; 4]>()))) {
+            let (clock_sync, skew, offset, k) = clock.unwrap_or((0, 0, 0, [0; 4]));
             let h = Health { t_host_ns: c[0], role, pid, samples_in: c[1], samples_out: c[2], gaps: c[3],
                 lost_samples: c[4], rejected: c[5], frames: c[6], checksum_errors: c[7], resyncs: c[8],
                 overruns: c[9], reconnects: c[10], resets: c[11], time_jumps: c[18], latency_p50_ns: c[12],
                 latency_p99_ns: c[13], latency_max_ns: c[14], cpu_time_ns: c[15], rss_bytes: c[16],
                 queue_depth: c[17], final_report: fin, filter_status, clock_sync,
                 clock_skew_ppb: skew, clock_offset_ns: offset, clock_jitter_p50_ns: k[0],
-                clock_jitter_p99_ns: k[1], clock_restarts: k[2] };
+                clock_jitter_p99_ns: k[1], clock_restarts: k[2], clock_unsynced_out: k[3],
+                auth_rejected: c[19] };
             prop_assert_eq!(decode_health(&encode_health(&h, None, "host").unwrap()).unwrap(), h);
         }
 

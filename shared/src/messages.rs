@@ -313,8 +313,14 @@ pub struct Health {
     /// 99th percentile of the same, ns.
     pub clock_jitter_p99_ns: u64,
     /// Times the fit started over since the process started (new sessions, time jumps, delay
-    /// steps).
+    /// steps; the MAVLink output: the autopilot's clock seen anew, as after its reboot).
     pub clock_restarts: u64,
+    /// MAVLink output: messages sent before the autopilot's clock was known, so stamped in
+    /// device time instead of the autopilot's (0 for the other processes).
+    pub clock_unsynced_out: u64,
+    /// MAVLink (output and the reader's source) with signing configured: frames refused for
+    /// want of a valid signature (unsigned, MAVLink 1, signed with another key, replayed).
+    pub auth_rejected: u64,
 }
 
 /// Values of [`Health::clock_sync`].
@@ -363,6 +369,8 @@ impl Health {
             clock_jitter_p50_ns: 0,
             clock_jitter_p99_ns: 0,
             clock_restarts: 0,
+            clock_unsynced_out: 0,
+            auth_rejected: 0,
         }
     }
 
@@ -375,7 +383,7 @@ impl Health {
     }
 
     /// The counters as (name, value) pairs, in a fixed order (used for `/diagnostics`).
-    pub fn counters(&self) -> [(&'static str, u64); 20] {
+    pub fn counters(&self) -> [(&'static str, u64); 21] {
         [
             ("samples_in", self.samples_in),
             ("samples_out", self.samples_out),
@@ -397,6 +405,7 @@ impl Health {
             ("queue_depth", self.queue_depth),
             ("filter_status", u64::from(self.filter_status)),
             ("time_jumps", self.time_jumps),
+            ("auth_rejected", self.auth_rejected),
         ]
     }
 }

@@ -244,7 +244,7 @@ impl<'s> State<'s> {
         match message {
             Ok(Message::Sample(s)) => self.rec.samples.push(s),
             Ok(Message::Attitude(a)) => self.push_attitude(a),
-            Ok(Message::Health(h)) => self.rec.health.push(h),
+            Ok(Message::Health(h)) => self.rec.health.push(*h),
             Err(source) => {
                 return Err(ReadError::Decode {
                     path: self.rec.path.clone(),

@@ -30,7 +30,8 @@ pub(super) enum Decoder {
 pub(super) enum Message {
     Sample(ImuSample),
     Attitude(Attitude),
-    Health(Health),
+    // Boxed: a report is rare (one a second per process) and twice the size of a sample.
+    Health(Box<Health>),
 }
 
 impl Decoder {
@@ -54,7 +55,7 @@ impl Decoder {
             Self::Sample => Message::Sample(cdr::decode_imu_sample(data)?),
             Self::Attitude => Message::Attitude(cdr::decode_attitude_detail(data)?),
             Self::Estimate => Message::Attitude(cdr::decode_attitude_estimate(data)?),
-            Self::Health => Message::Health(cdr::decode_health(data)?),
+            Self::Health => Message::Health(Box::new(cdr::decode_health(data)?)),
         })
     }
 }

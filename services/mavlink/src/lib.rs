@@ -11,6 +11,7 @@
 //!   sender's sequence, and the `MAV_CMD_SET_MESSAGE_INTERVAL` request;
 //! - [`peer`]: whom a `udpin` link sends to (never a datagram's mere sender);
 //! - [`autopilot`]: which sender is the autopilot, strangers counted, a reboot seen;
+//! - [`timesync`]: `TIMESYNC` with the autopilot and the estimate of its clock;
 //! - [`service`]: the `attitude mavlink` process.
 //!
 //! Frames: MAVLink is body FRD and world NED, the pipeline body FLU and world ENU; the one
@@ -23,6 +24,7 @@ pub mod link;
 pub mod outbound;
 pub mod peer;
 pub mod service;
+pub mod timesync;
 pub mod url;
 
 /// The MAVLink dialect every message here is of.

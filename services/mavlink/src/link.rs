@@ -397,7 +397,9 @@ impl Link {
         n > 0
     }
 
-    fn raw_fd(&self) -> Option<RawFd> {
+    /// The socket's or port's descriptor (none while a stream is down; a stream that
+    /// reconnects has another).
+    pub fn raw_fd(&self) -> Option<RawFd> {
         match &self.kind {
             Kind::Udp { socket, .. } => Some(socket.as_raw_fd()),
             Kind::Stream { io, .. } => io.as_ref().map(|s| s.as_raw_fd()),

@@ -6,14 +6,14 @@
 //! use shared::Attitude;
 //! // Level, nose to the east (the pipeline's identity): MAVLink yaw +90°.
 //! let att = Attitude { t_device_ns: 1_500_000_000, ..Attitude::default() };
-//! let MavMessage::ATTITUDE_QUATERNION(m) = attitude_quaternion(&att, Rates::unknown()) else { unreachable!() };
+//! let MavMessage::ATTITUDE_QUATERNION(m) = attitude_quaternion(&att, Rates::unknown(), att.t_device_ns) else { unreachable!() };
 //! assert_eq!(m.time_boot_ms, 1500);
 //! assert!((m.q1 - m.q4).abs() < 1e-7 && (m.q1 - 0.5f32.sqrt()).abs() < 1e-7);
 //! ```
 
 use crate::dialect::{
     MavAutopilot, MavEstimatorType, MavFrame, MavMessage, MavModeFlag, MavState, MavType,
-    ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA, HEARTBEAT_DATA, ODOMETRY_DATA,
+    ATTITUDE_DATA, ATTITUDE_QUATERNION_DATA, HEARTBEAT_DATA, ODOMETRY_DATA, SYSTEM_TIME_DATA,
 };
 use shared::frames::{
     flu_to_frd, quat_flu_enu_to_frd_ned, rpy_from_quat, rpy_variances_from_world_error, V3,
@@ -37,9 +37,9 @@ impl Rates {
     }
 }
 
-/// Device time as MAVLink's `time_boot_ms` (it wraps after 49.7 days, as a u32 of ms does).
-pub fn time_boot_ms(t_device_ns: u64) -> u32 {
-    (t_device_ns / 1_000_000) as u32
+/// A time (ns) as MAVLink's `time_boot_ms` (it wraps after 49.7 days, as a u32 of ms does).
+pub fn time_boot_ms(t_ns: u64) -> u32 {
+    (t_ns / 1_000_000) as u32
 }
 
 /// The attitude (body FRD → NED) as f32, scalar first.
@@ -48,11 +48,12 @@ fn q_ned(att: &Attitude) -> [f32; 4] {
     [q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32]
 }
 
-/// `ATTITUDE_QUATERNION` (#61): the attitude body FRD → NED and the body rates.
-pub fn attitude_quaternion(att: &Attitude, rates: Rates) -> MavMessage {
+/// `ATTITUDE_QUATERNION` (#61): the attitude body FRD → NED and the body rates, stamped `t_ns`
+/// (the service's time base: see [`crate::service::TimeBase`]).
+pub fn attitude_quaternion(att: &Attitude, rates: Rates, t_ns: u64) -> MavMessage {
     let [q1, q2, q3, q4] = q_ned(att);
     MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
-        time_boot_ms: time_boot_ms(att.t_device_ns),
+        time_boot_ms: time_boot_ms(t_ns),
         q1,
         q2,
         q3,
@@ -65,11 +66,12 @@ pub fn attitude_quaternion(att: &Attitude, rates: Rates) -> MavMessage {
     })
 }
 
-/// `ATTITUDE` (#30): roll, pitch, yaw (MAVLink's: yaw from north, clockwise) and the rates.
-pub fn attitude(att: &Attitude, rates: Rates) -> MavMessage {
+/// `ATTITUDE` (#30): roll, pitch, yaw (MAVLink's: yaw from north, clockwise) and the rates,
+/// stamped `t_ns`.
+pub fn attitude(att: &Attitude, rates: Rates, t_ns: u64) -> MavMessage {
     let rpy = rpy_from_quat(quat_flu_enu_to_frd_ned(att.q));
     MavMessage::ATTITUDE(ATTITUDE_DATA {
-        time_boot_ms: time_boot_ms(att.t_device_ns),
+        time_boot_ms: time_boot_ms(t_ns),
         roll: rpy[0] as f32,
         pitch: rpy[1] as f32,
         yaw: rpy[2] as f32,
@@ -99,7 +101,8 @@ fn triangle_index(r: usize, c: usize) -> usize {
 ///   external-vision input and drops anything else.
 /// - `quality`: −1 (failed) for an estimate from a rejected sample or a reset, 0 (unknown)
 ///   otherwise.
-pub fn odometry(att: &Attitude, rates: Rates, reset_counter: u8) -> MavMessage {
+/// - `time_usec`: `t_ns` in µs.
+pub fn odometry(att: &Attitude, rates: Rates, reset_counter: u8, t_ns: u64) -> MavMessage {
     let var = rpy_variances_from_world_error(
         att.q,
         [
@@ -121,7 +124,7 @@ pub fn odometry(att: &Attitude, rates: Rates, reset_counter: u8) -> MavMessage {
     velocity_covariance[0] = f32::NAN;
     let failed = att.status & (AttitudeStatus::REJECTED_INPUT | AttitudeStatus::RESET) != 0;
     MavMessage::ODOMETRY(ODOMETRY_DATA {
-        time_usec: att.t_device_ns / 1000,
+        time_usec: t_ns / 1000,
         frame_id: MavFrame::MAV_FRAME_LOCAL_FRD,
         child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
         x: f32::NAN,
@@ -185,6 +188,25 @@ pub fn heartbeat(kind: HeartbeatType) -> MavMessage {
         base_mode: MavModeFlag::empty(),
         system_status: MavState::MAV_STATE_ACTIVE,
         mavlink_version: 3,
+    })
+}
+
+/// 2020-01-01 00:00 UTC, Unix µs: a realtime clock before it has not been set.
+const UNIX_TIME_PLAUSIBLE_US: u64 = 1_577_836_800_000_000;
+
+/// `SYSTEM_TIME` (#2): our Unix time (`realtime_ns`, 0 when the host's clock has plainly not
+/// been set: an autopilot without GPS sets its clock from this) and our time since boot
+/// (`monotonic_ns`, the host's `CLOCK_MONOTONIC`). MAVLink asks a companion computer with a
+/// Unix time to send it, at 1 Hz here with the heartbeat.
+pub fn system_time(realtime_ns: u64, monotonic_ns: u64) -> MavMessage {
+    let unix_us = realtime_ns / 1000;
+    MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+        time_unix_usec: if unix_us >= UNIX_TIME_PLAUSIBLE_US {
+            unix_us
+        } else {
+            0
+        },
+        time_boot_ms: time_boot_ms(monotonic_ns),
     })
 }
 
@@ -328,17 +350,17 @@ mod tests {
     fn known_attitudes_read_as_mavlink_defines_them() {
         // Nose up 30° (the pipeline's pitch −30°, facing north): MAVLink pitch +30°.
         assert!(close(
-            euler(attitude(&at([0.0, -30.0, 90.0]), Rates::unknown())),
+            euler(attitude(&at([0.0, -30.0, 90.0]), Rates::unknown(), 0)),
             [0.0, 30.0, 0.0]
         ));
         // Right side down 20°, facing north: roll +20°.
         assert!(close(
-            euler(attitude(&at([20.0, 0.0, 90.0]), Rates::unknown())),
+            euler(attitude(&at([20.0, 0.0, 90.0]), Rates::unknown(), 0)),
             [20.0, 0.0, 0.0]
         ));
         // Nose to the east: yaw +90°.
         assert!(close(
-            euler(attitude(&at([0.0, 0.0, 0.0]), Rates::unknown())),
+            euler(attitude(&at([0.0, 0.0, 0.0]), Rates::unknown(), 0)),
             [0.0, 0.0, 90.0]
         ));
     }
@@ -360,7 +382,7 @@ mod tests {
             covariance_diag: [1e-4, 2e-4, 3e-4, 0.0, 0.0, 0.0],
             ..at([0.0, 0.0, 0.0])
         };
-        let MavMessage::ODOMETRY(o) = odometry(&att, Rates::unknown(), 3) else {
+        let MavMessage::ODOMETRY(o) = odometry(&att, Rates::unknown(), 3, 0) else {
             panic!()
         };
         assert!(o.pose_covariance[..15].iter().all(|v| v.is_nan()));

@@ -9,19 +9,37 @@
 //! Health (`/diagnostics`, `attitude/mavlink`): `samples_in` attitudes received, `samples_out`
 //! `ATTITUDE_QUATERNION`s sent, `gaps`/`lost_samples` jumps in the attitudes' `seq`,
 //! `frames` MAVLink frames sent, `overruns` frames dropped, `reconnects` of a TCP or serial
-//! link, `latency_*` from the sample being read to its `ATTITUDE_QUATERNION` being sent.
+//! link, `latency_*` from the sample being read to its `ATTITUDE_QUATERNION` being sent;
+//! `clock_*` the autopilot's clock from `TIMESYNC` (offset autopilot − host, skew, half the round
+//! trips as the jitter, restarts after a reboot, `clock_unsynced_out` messages stamped before it
+//! was known).
+//!
+//! Time (`[mavlink] time_base`, [`TimeBase`]): every message is stamped with its sample's
+//! measurement time on the host's clock (`ImuSample::t_host_measured_ns`, joined to the attitude
+//! by `seq`), either as it is (`host`) or mapped onto the autopilot's clock through the
+//! [`crate::timesync`] estimate (`autopilot`, once synchronised; before, device time as before,
+//! counted). The link's socket or port is attached to the wait set, so that a `TIMESYNC` is
+//! stamped when it arrives rather than at the next poll: half a 20 ms poll would be the
+//! error otherwise.
 
 use crate::codec::{Decoder, Encoder, Frame};
+use crate::dialect::{MavAutopilot, MavMessage};
 use crate::link::{Link, LinkError};
 use crate::outbound::{self, Decimator, HeartbeatType, Rate, Rates};
 use crate::peer::{PeerChoice, Prefer};
+use crate::timesync::{Handled, Outcome, TimeSync};
 use crate::url::LinkUrl;
+use iceoryx2_bb_posix::file_descriptor::{FileDescriptor, FileDescriptorBased};
+use iceoryx2_bb_posix::file_descriptor_set::SynchronousMultiplexing;
 use serde::{Deserialize, Serialize};
 use shared::ipc::{self, Inbox, IpcError, Outbox, Pipeline, Topic};
 use shared::latency::LatencyWindow;
 use shared::seq::SeqTracker;
-use shared::time::monotonic_ns;
-use shared::{Attitude, AttitudeStatus, CommonConfig, Health, ImuSample, ProcessRole, SessionInfo};
+use shared::time::{monotonic_ns, realtime_ns};
+use shared::{
+    Attitude, AttitudeStatus, ClockSyncReport, CommonConfig, Health, ImuSample, ProcessRole,
+    SessionInfo,
+};
 use std::cell::RefCell;
 use std::time::Duration;
 
@@ -30,8 +48,24 @@ use std::time::Duration;
 const LINK_PERIOD: Duration = Duration::from_millis(20);
 /// Heartbeats go out at 1 Hz, as MAVLink asks.
 const HEARTBEAT_PERIOD: Duration = Duration::from_secs(1);
-/// Recent samples kept to find the gyro rates of an attitude by `seq`.
+/// Recent samples kept to find the gyro rates and measurement time of an attitude by `seq`.
 const RATE_RING: usize = 256;
+
+/// What the messages' `time_boot_ms` and `time_usec` are counted in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum TimeBase {
+    /// `host` for PX4 (as its HEARTBEAT says), `autopilot` for any other autopilot (ArduPilot);
+    /// device time until the autopilot is heard (the default).
+    #[default]
+    Auto,
+    /// The autopilot's clock, through `TIMESYNC` (device time, counted, until synchronised).
+    Autopilot,
+    /// The host's `CLOCK_MONOTONIC`, the clock our `TIMESYNC` replies carry: PX4 maps a
+    /// companion's `ODOMETRY.time_usec` onto its own clock itself, through the `TIMESYNC` it
+    /// runs with us, and would move a stamp already in its time by the offset once more.
+    Host,
+}
 
 /// `[mavlink]` in the TOML file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -62,6 +96,13 @@ pub struct Config {
     /// `udpin`: the ground station's system id, the one that may take the link over. Default
     /// 255 (QGroundControl's, Mission Planner's).
     pub gcs_system_id: u8,
+    /// Run `TIMESYNC` with the autopilot: answer its requests, send ours. Default true.
+    pub timesync: bool,
+    /// Our `TIMESYNC` requests' period once synchronised, s (10 Hz before). Default 1.
+    pub timesync_period_s: f64,
+    /// What the messages' times are counted in: `auto` (default), `autopilot` or `host`
+    /// ([`TimeBase`]).
+    pub time_base: TimeBase,
 }
 
 impl Default for Config {
@@ -77,6 +118,9 @@ impl Default for Config {
             health_period_s: 1.0,
             peer: None,
             gcs_system_id: 255,
+            timesync: true,
+            timesync_period_s: 1.0,
+            time_base: TimeBase::default(),
         }
     }
 }
@@ -99,6 +143,22 @@ impl Config {
             3600.0,
             "0.01 to 3600 seconds",
         )?;
+        shared::config::seconds(
+            "mavlink.timesync_period_s",
+            self.timesync_period_s,
+            0.1,
+            60.0,
+            "0.1 to 60 seconds",
+        )?;
+        if !self.timesync && self.time_base != TimeBase::Host {
+            // The autopilot's clock is known only through TIMESYNC.
+            return Err(shared::config::ConfigError::OutOfRange {
+                key: "mavlink.time_base",
+                value: format!("{:?} with mavlink.timesync = false", self.time_base).to_lowercase(),
+                expected: "\"host\" when mavlink.timesync = false (the autopilot's clock is \
+                           known only through TIMESYNC)",
+            });
+        }
         Ok(())
     }
 }
@@ -205,9 +265,27 @@ pub struct RunReport {
     pub dropped: u64,
 }
 
+/// A link's descriptor as the wait set takes it (not owned: the link closes it).
+#[derive(Debug)]
+struct LinkFd(FileDescriptor);
+
+impl LinkFd {
+    fn new(fd: std::os::fd::RawFd) -> Option<Self> {
+        FileDescriptor::non_owning_new(fd).map(Self)
+    }
+}
+
+impl FileDescriptorBased for LinkFd {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.0
+    }
+}
+
+impl SynchronousMultiplexing for LinkFd {}
+
 /// The session record: process, version, link and what goes out.
 fn session_json(cfg: &Config, url: &LinkUrl) -> String {
-    let mut messages = vec!["HEARTBEAT", "ATTITUDE_QUATERNION"];
+    let mut messages = vec!["HEARTBEAT", "SYSTEM_TIME", "ATTITUDE_QUATERNION"];
     if cfg.attitude {
         messages.push("ATTITUDE");
     }
@@ -223,6 +301,8 @@ fn session_json(cfg: &Config, url: &LinkUrl) -> String {
         "component_id": cfg.component_id.to_string(),
         "heartbeat": format!("{:?}", cfg.heartbeat),
         "messages": messages.join(","),
+        "timesync": cfg.timesync.to_string(),
+        "time_base": format!("{:?}", cfg.time_base).to_lowercase(),
         "frames": "body FRD, world NED",
     })
     .to_string()
@@ -238,12 +318,20 @@ struct Sender {
     /// A udpin link's peer.
     peer: Option<PeerChoice>,
     decimator: Decimator,
-    rates: Box<[(u64, [f64; 3])]>,
+    /// Recent samples by `seq`: (seq, gyro, measurement time on the host's clock).
+    rates: Box<[(u64, [f64; 3], u64)]>,
     seq: SeqTracker,
     latency: LatencyWindow,
     received: u64,
     sent: u64,
     resets: u8,
+    timesync: Option<TimeSync>,
+    /// What the autopilot's HEARTBEAT says it is (for [`TimeBase::Auto`]).
+    autopilot: Option<MavAutopilot>,
+    /// Messages sent stamped in device time for want of the autopilot's clock.
+    unsynced_out: u64,
+    /// Whether the last attitude sent was stamped in the autopilot's time (for the log).
+    was_synced: bool,
 }
 
 impl Sender {
@@ -262,12 +350,22 @@ impl Sender {
             incoming: Decoder::default(),
             peer,
             decimator: Decimator::default(),
-            rates: vec![(u64::MAX, [0.0; 3]); RATE_RING].into_boxed_slice(),
+            rates: vec![(u64::MAX, [0.0; 3], 0); RATE_RING].into_boxed_slice(),
             seq: SeqTracker::default(),
             latency: LatencyWindow::new(),
             received: 0,
             sent: 0,
             resets: 0,
+            timesync: cfg.timesync.then(|| {
+                TimeSync::new(
+                    cfg.system_id,
+                    cfg.component_id,
+                    (cfg.timesync_period_s * 1e9) as u64,
+                )
+            }),
+            autopilot: None,
+            unsynced_out: 0,
+            was_synced: false,
         }
     }
 
@@ -277,12 +375,53 @@ impl Sender {
     }
 
     fn remember_sample(&mut self, s: &ImuSample) {
-        self.rates[(s.seq % RATE_RING as u64) as usize] = (s.seq, s.gyro_radps);
+        self.rates[(s.seq % RATE_RING as u64) as usize] =
+            (s.seq, s.gyro_radps, s.t_host_measured_ns);
     }
 
-    fn rates_of(&self, seq: u64) -> Option<Rates> {
-        let (s, gyro) = self.rates[(seq % RATE_RING as u64) as usize];
-        (s == seq).then(|| Rates::from_gyro_flu(gyro))
+    /// The gyro rates and the measurement time (host, 0 = unknown) of sample `seq`.
+    fn sample_of(&self, seq: u64) -> Option<(Rates, u64)> {
+        let (s, gyro, measured) = self.rates[(seq % RATE_RING as u64) as usize];
+        (s == seq).then(|| (Rates::from_gyro_flu(gyro), measured))
+    }
+
+    /// The time base in use now ([`TimeBase::Auto`] resolved by the autopilot's HEARTBEAT;
+    /// `None`: not known yet).
+    fn time_base(&self) -> Option<TimeBase> {
+        match self.cfg.time_base {
+            TimeBase::Auto => self.autopilot.map(|kind| {
+                if kind == MavAutopilot::MAV_AUTOPILOT_PX4 {
+                    TimeBase::Host
+                } else {
+                    TimeBase::Autopilot
+                }
+            }),
+            base => Some(base),
+        }
+    }
+
+    /// The stamp of attitude `a` (ns, in the time base: module docs), and whether it is in the
+    /// chosen base (false: device time, the base not known yet).
+    fn stamp(&self, a: &Attitude, measured_ns: u64) -> (u64, bool) {
+        // The measurement time; a sample no longer in the ring (or from a source without one)
+        // was at least read at t_host_read_ns.
+        let host_ns = if measured_ns != 0 {
+            measured_ns
+        } else {
+            a.t_host_read_ns
+        };
+        match self.time_base() {
+            Some(TimeBase::Host) => (host_ns, true),
+            Some(TimeBase::Autopilot) => match self
+                .timesync
+                .as_ref()
+                .and_then(|t| t.estimator().to_remote_ns(host_ns))
+            {
+                Some(t) => (t, true),
+                None => (a.t_device_ns, false),
+            },
+            _ => (a.t_device_ns, false),
+        }
     }
 
     /// One attitude in: decimated, then out as the configured messages.
@@ -295,26 +434,92 @@ impl Sender {
         if !self.decimator.due(self.cfg.rate, a.t_device_ns) {
             return Ok(());
         }
-        let rates = match self.rates_of(a.seq) {
+        let (rates, measured_ns) = match self.sample_of(a.seq) {
             Some(r) => r,
             None => {
                 // Its sample may have been published after the samples were last drained.
                 self.drain_samples(samples)?;
-                self.rates_of(a.seq).unwrap_or_else(Rates::unknown)
+                self.sample_of(a.seq).unwrap_or((Rates::unknown(), 0))
             }
         };
-        if self.send(&outbound::attitude_quaternion(a, rates)) {
+        let (t_ns, synced) = self.stamp(a, measured_ns);
+        if synced != self.was_synced {
+            self.was_synced = synced;
+            if synced {
+                tracing::info!(
+                    base = ?self.time_base(),
+                    unsynced_before = self.unsynced_out,
+                    "MAVLink times now in the {:?} time base",
+                    self.time_base().unwrap_or_default()
+                );
+            } else {
+                tracing::warn!("the autopilot's clock is lost (a reboot?): device time until it is synchronised again");
+            }
+        }
+        let mut unsynced = 0;
+        if self.send(&outbound::attitude_quaternion(a, rates, t_ns)) {
             self.sent += 1;
+            unsynced += 1;
             self.latency
                 .record(monotonic_ns().saturating_sub(a.t_host_read_ns));
         }
-        if self.cfg.attitude {
-            self.send(&outbound::attitude(a, rates));
+        if self.cfg.attitude && self.send(&outbound::attitude(a, rates, t_ns)) {
+            unsynced += 1;
         }
-        if self.cfg.odometry {
-            self.send(&outbound::odometry(a, rates, self.resets));
+        if self.cfg.odometry && self.send(&outbound::odometry(a, rates, self.resets, t_ns)) {
+            unsynced += 1;
+        }
+        if !synced {
+            self.unsynced_out += unsynced;
         }
         Ok(())
+    }
+
+    /// Sends a `TIMESYNC` request when one is due; its `ts1` is taken right before it goes.
+    fn timesync_tick(&mut self) {
+        let Some(ts) = self.timesync.as_mut() else {
+            return;
+        };
+        if let Some(request) = ts.request_due(monotonic_ns()) {
+            self.send(&request);
+        }
+    }
+
+    /// The heartbeat, and `SYSTEM_TIME` with it.
+    fn heartbeat(&mut self, heartbeat: &crate::dialect::MavMessage) {
+        self.send(heartbeat);
+        self.send(&outbound::system_time(realtime_ns(), monotonic_ns()));
+    }
+
+    /// What a frame from the link asks of us: a `TIMESYNC` to answer or take, the autopilot's
+    /// HEARTBEAT (what it is, for [`TimeBase::Auto`]).
+    fn on_frame(&mut self, frame: &Frame, read_ns: u64) {
+        match &frame.message {
+            Some(MavMessage::TIMESYNC(m)) => {
+                let Some(ts) = self.timesync.as_mut() else {
+                    return;
+                };
+                match ts.on_timesync(frame.system_id, frame.component_id, m, read_ns) {
+                    Handled::Reply(reply) => {
+                        self.send(&MavMessage::TIMESYNC(reply));
+                    }
+                    Handled::Took(Outcome::Restarted(why)) => tracing::warn!(
+                        ?why,
+                        "the autopilot's clock started anew (a reboot?): synchronising again"
+                    ),
+                    Handled::Took(_) | Handled::Ignored => {}
+                }
+            }
+            Some(MavMessage::HEARTBEAT(h))
+                if frame.system_id == self.cfg.system_id
+                    && frame.component_id == crate::timesync::AUTOPILOT_COMPONENT
+                    && self.autopilot != Some(h.autopilot) =>
+            {
+                tracing::info!(autopilot = ?h.autopilot, "the autopilot is heard");
+                self.autopilot = Some(h.autopilot);
+            }
+            _ => {}
+        }
     }
 
     fn drain_samples(&mut self, samples: &Inbox<ImuSample>) -> Result<(), IpcError> {
@@ -327,12 +532,17 @@ impl Sender {
         let mut buf = [0u8; 2048];
         for _ in 0..64 {
             let n = self.link.recv(&mut buf);
+            // When the bytes were read: a TIMESYNC's time (the link wakes us as they arrive).
+            let read_ns = monotonic_ns();
             if n == 0 {
                 break;
             }
             self.incoming.push(&buf[..n]);
             let frames: Vec<Frame> = std::iter::from_fn(|| self.incoming.next_frame()).collect();
             self.choose_peer(&frames);
+            for frame in &frames {
+                self.on_frame(frame, read_ns);
+            }
         }
     }
 
@@ -368,6 +578,22 @@ impl Sender {
         h.latency_p99_ns = lat.p99_ns;
         h.latency_max_ns = lat.max_ns;
         h.final_report = u32::from(final_report);
+        if let Some(ts) = &self.timesync {
+            let est = ts.estimator();
+            let now = monotonic_ns();
+            h.clock_sync = if est.synced() {
+                ClockSyncReport::CONVERGED
+            } else {
+                ClockSyncReport::CONVERGING
+            };
+            h.clock_offset_ns = est.offset_ns(now).unwrap_or(0);
+            h.clock_skew_ppb = est.skew_ppb().unwrap_or(0);
+            let (p50, p99) = est.rtt_percentiles_ns();
+            h.clock_jitter_p50_ns = p50 / 2;
+            h.clock_jitter_p99_ns = p99 / 2;
+            h.clock_restarts = est.restarts();
+            h.clock_unsynced_out = self.unsynced_out;
+        }
         h
     }
 }
@@ -423,7 +649,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         .attach_interval(LINK_PERIOD)
         .map_err(|e| IpcError::waitset("attach the link timer", e))?;
     let heartbeat = outbound::heartbeat(cfg.heartbeat);
-    sender.borrow_mut().send(&heartbeat);
+    sender.borrow_mut().heartbeat(&heartbeat);
 
     let mut failure: Option<IpcError> = None;
     let drain = |failure: &mut Option<IpcError>| {
@@ -437,31 +663,54 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             failure.get_or_insert(e);
         }
     };
-    let outcome = ipc::wait_and_process(&waitset, |id| {
-        if id.has_event_from(&on_attitude) || id.has_event_from(&on_link) {
-            drain(&mut failure);
-        }
-        if id.has_event_from(&on_link) {
-            sender.borrow_mut().service_link();
-        }
-        if id.has_event_from(&on_heartbeat) {
-            sender.borrow_mut().send(&heartbeat);
-        }
-        if id.has_event_from(&on_health) {
-            let h = sender.borrow_mut().health(false);
-            if let Err(e) = health_out
-                .publish(h)
-                .and_then(|_| session_out.update_connections())
-            {
-                failure.get_or_insert(e);
+    let outcome = loop {
+        // The link's descriptor wakes us when bytes arrive (a TIMESYNC is stamped then, not at
+        // the next poll); a stream that reconnects has a new one, attached anew.
+        let fd = sender.borrow().link.raw_fd();
+        let link_fd = fd.and_then(LinkFd::new);
+        let on_readable = link_fd
+            .as_ref()
+            .map(|f| waitset.attach_notification(f))
+            .transpose()
+            .map_err(|e| IpcError::waitset("attach the link", Box::new(e)))?;
+        let mut fd_changed = false;
+        let outcome = ipc::wait_and_process(&waitset, |id| {
+            let readable = on_readable.as_ref().is_some_and(|g| id.has_event_from(g));
+            let tick = id.has_event_from(&on_link);
+            if readable || tick {
+                sender.borrow_mut().service_link();
             }
+            if id.has_event_from(&on_attitude) || tick {
+                drain(&mut failure);
+            }
+            if tick {
+                let mut s = sender.borrow_mut();
+                s.timesync_tick();
+                fd_changed = s.link.raw_fd() != fd;
+            }
+            if id.has_event_from(&on_heartbeat) {
+                sender.borrow_mut().heartbeat(&heartbeat);
+            }
+            if id.has_event_from(&on_health) {
+                let h = sender.borrow_mut().health(false);
+                if let Err(e) = health_out
+                    .publish(h)
+                    .and_then(|_| session_out.update_connections())
+                {
+                    failure.get_or_insert(e);
+                }
+            }
+            if failure.is_some() || fd_changed {
+                iceoryx2::prelude::CallbackProgression::Stop
+            } else {
+                iceoryx2::prelude::CallbackProgression::Continue
+            }
+        });
+        drop(on_readable);
+        if !(fd_changed && failure.is_none() && outcome.is_ok()) {
+            break outcome;
         }
-        if failure.is_some() {
-            iceoryx2::prelude::CallbackProgression::Stop
-        } else {
-            iceoryx2::prelude::CallbackProgression::Continue
-        }
-    });
+    };
     // What is already queued still goes out.
     drain(&mut failure);
     sender.borrow_mut().link.flush();
