@@ -318,7 +318,12 @@ mod tests {
     fn every_commented_out_example_in_the_documented_file_is_valid_when_uncommented() {
         let lines: Vec<&str> = DEFAULT_TOML.lines().collect();
         let keys = key_lines();
-        let examples: Vec<&KeyLine> = keys.iter().filter(|k| k.commented_out).collect();
+        // A signing key's example names a file this machine does not have (its check reads
+        // it); `attitude_mavlink::signing` tests the check on real files.
+        let examples: Vec<&KeyLine> = keys
+            .iter()
+            .filter(|k| k.commented_out && !k.path.ends_with(".signing_key"))
+            .collect();
         assert!(!examples.is_empty());
         for example in examples {
             // The example replaces the key's set line, if it has one.

@@ -450,6 +450,10 @@ fn check_waits(cfg: &FileConfig) -> Result<(), shared::config::ConfigError> {
         60.0,
         "0.01 to 60 s",
     )?;
+    attitude_mavlink::signing::check_signing_key(
+        "reader.mavlink.signing_key",
+        m.signing_key.as_deref(),
+    )?;
     if m.system_id == 0 {
         return Err(ConfigError::OutOfRange {
             key: "reader.mavlink.system_id",

@@ -202,7 +202,13 @@ struct Sender {
     hardware_id: String,
     last_link_check_ns: u64,
     zenoh_enabled: bool,
+    /// The realtime stamps of the latest samples by `seq` (a ring): an attitude, which follows
+    /// its sample, is stamped with its sample's measurement time.
+    measured: Box<[(u64, u64)]>,
 }
+
+/// How many samples back an attitude finds its sample's stamp (as the recorder's).
+const MEASURED_RING: usize = 1024;
 
 const ATTITUDE_GROUP: usize = 0;
 const IMU_GROUP: usize = 1;
@@ -239,6 +245,29 @@ impl Sender {
             .is_some_and(|f| channels.iter().any(|&c| f.wants(c)))
     }
 
+    /// The stamp of the standard ROS messages of sample `s` (what a ROS 2 user's other topics
+    /// use, as the recorder's): its measurement time on the host's realtime clock, moved from
+    /// the monotonic one by their difference now; device time for a sample without one.
+    /// Noted for its attitude.
+    fn sample_stamp_ns(&mut self, s: &ImuSample) -> u64 {
+        let stamp = cdr::measured_realtime_ns(s, shared::time::realtime_minus_monotonic_ns());
+        if let (Some(stamp), Some(slot)) =
+            (stamp, self.measured.get_mut(s.seq as usize % MEASURED_RING))
+        {
+            *slot = (s.seq, stamp);
+        }
+        stamp.unwrap_or(s.t_device_ns)
+    }
+
+    /// The stamp of attitude `a`'s standard ROS messages: its sample's when that was seen
+    /// lately (a sample dropped on the way leaves device time).
+    fn attitude_stamp_ns(&self, a: &Attitude) -> u64 {
+        match self.measured.get(a.seq as usize % MEASURED_RING) {
+            Some(&(seq, stamp)) if seq == a.seq => stamp,
+            _ => a.t_device_ns,
+        }
+    }
+
     fn send_attitude(&mut self, a: &Attitude) {
         const CHANNELS: [Channel; 4] = [
             Channel::Attitude,
@@ -253,7 +282,7 @@ impl Sender {
         if zenoh.is_none() && !self.fox_wants(&CHANNELS) {
             return;
         }
-        let msgs = match cdr::encode_attitude(a) {
+        let msgs = match cdr::encode_attitude_at(a, self.attitude_stamp_ns(a)) {
             Ok(m) => m,
             Err(e) => return self.encode_failed("an attitude", &e),
         };
@@ -280,6 +309,8 @@ impl Sender {
             Channel::ImuReference,
             Channel::ImuMag,
         ];
+        // Every sample, sent or not, so that its attitude finds its stamp.
+        let stamp = self.sample_stamp_ns(s);
         let zenoh = self
             .zenoh
             .get()
@@ -287,7 +318,7 @@ impl Sender {
         if zenoh.is_none() && !self.fox_wants(&CHANNELS) {
             return;
         }
-        let msgs = match cdr::encode_imu(s) {
+        let msgs = match cdr::encode_imu_at(s, stamp) {
             Ok(m) => m,
             Err(e) => return self.encode_failed("a sample", &e),
         };
@@ -475,6 +506,7 @@ pub fn run(common: &CommonConfig, cfg: &BridgeConfig) -> Result<BridgeReport, Er
         foxglove,
         zenoh: Arc::clone(&zenoh),
         attitude_limit: RateLimiter::new(rates.attitude.period_ns()),
+        measured: vec![(u64::MAX, 0); MEASURED_RING].into_boxed_slice(),
         imu_limit: RateLimiter::new(rates.imu.period_ns()),
         diagnostics_rate: rates.diagnostics,
         diagnostics_limits: BTreeMap::new(),
@@ -521,6 +553,8 @@ struct IpcSide<'a> {
     shared: &'a Shared,
     imu_seq: SeqTracker,
     attitude_seq: SeqTracker,
+    /// The attitudes of one drain, held until the samples are drained after them (reused).
+    attitudes: Vec<Attitude>,
 }
 
 impl IpcSide<'_> {
@@ -543,6 +577,20 @@ impl IpcSide<'_> {
                     }
                 })
                 .map_err(ipc("receive session records"))?;
+            // Attitudes first, samples second, queued samples first: a sample is published
+            // before its attitude, so every attitude taken here has its sample taken after it
+            // (the other way round, a sample published between the two drains would follow
+            // its attitude, which would find no measurement time for its stamp).
+            let attitude_seq = &mut self.attitude_seq;
+            let attitudes = &mut self.attitudes;
+            attitudes.clear();
+            inboxes
+                .attitude
+                .drain(|a| {
+                    attitude_seq.observe(a.seq);
+                    attitudes.push(*a);
+                })
+                .map_err(ipc("receive attitudes"))?;
             let imu_seq = &mut self.imu_seq;
             inboxes
                 .imu
@@ -552,17 +600,11 @@ impl IpcSide<'_> {
                     taken += 1;
                 })
                 .map_err(ipc("receive samples"))?;
-            let attitude_seq = &mut self.attitude_seq;
-            let mut last = None;
-            inboxes
-                .attitude
-                .drain(|a| {
-                    attitude_seq.observe(a.seq);
-                    shared.queue.push(Item::Attitude(*a));
-                    last = Some(*a);
-                    taken += 1;
-                })
-                .map_err(ipc("receive attitudes"))?;
+            let last = self.attitudes.last().copied();
+            for a in &self.attitudes {
+                shared.queue.push(Item::Attitude(*a));
+                taken += 1;
+            }
             if let Some(a) = &last {
                 book.attitude(a);
             }
@@ -641,6 +683,7 @@ fn ipc_loop(common: &CommonConfig, shared: &Shared) -> Result<BridgeReport, Erro
     let mut side = IpcSide {
         shared,
         imu_seq: SeqTracker::default(),
+        attitudes: Vec::new(),
         attitude_seq: SeqTracker::default(),
     };
     let mut last_health = monotonic_ns();

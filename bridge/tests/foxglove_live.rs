@@ -95,8 +95,20 @@ fn a_foxglove_client_subscribed_to_attitude_gets_the_recordings_values() {
     );
 
     let rec = sb.read_recording("vehicle.mcap");
-    let by_time: BTreeMap<u64, [f64; 4]> =
-        rec.attitudes.iter().map(|a| (a.t_device_ns, a.q)).collect();
+    // Each payload is a recorded attitude (found by its quaternion), stamped with its sample's
+    // measurement time on the host's realtime clock (within 50 ms: NTP may slew the clock
+    // between the bridge and now), not device time.
+    let measured: BTreeMap<u64, u64> = rec
+        .samples
+        .iter()
+        .map(|s| (s.seq, s.t_host_measured_ns))
+        .collect();
+    let by_q: BTreeMap<[u64; 4], u64> = rec
+        .attitudes
+        .iter()
+        .map(|a| (a.q.map(f64::to_bits), a.seq))
+        .collect();
+    let realtime_minus_monotonic = shared::time::realtime_minus_monotonic_ns();
     assert!(
         seen.payloads.len() * 2 > rec.attitudes.len(),
         "{} of {} attitudes reached the client",
@@ -111,10 +123,16 @@ fn a_foxglove_client_subscribed_to_attitude_gets_the_recordings_values() {
             m.quaternion.y,
             m.quaternion.z,
         ];
-        assert_eq!(
-            by_time.get(&m.header.stamp.to_ns()),
-            Some(&q),
-            "the recorded attitude"
+        let seq = by_q
+            .get(&q.map(f64::to_bits))
+            .expect("the recorded attitude");
+        let want = measured[seq]
+            .checked_add_signed(realtime_minus_monotonic)
+            .expect("a measurement time");
+        let stamp = m.header.stamp.to_ns();
+        assert!(
+            stamp.abs_diff(want) < 50_000_000,
+            "seq {seq}: {stamp} vs {want}"
         );
     }
 }

@@ -25,7 +25,13 @@ fn a_zenoh_subscriber_receives_every_attitude_of_the_recording_in_full_mode() {
     let detail_key = format!("attitude/{vehicle}/attitude/detail");
     let quat_key = format!("attitude/{vehicle}/attitude");
     let sample_key = format!("attitude/{vehicle}/imu/sample");
-    let listener = Listener::new(&[detail_key.clone(), quat_key.clone(), sample_key.clone()]);
+    let imu_key = format!("attitude/{vehicle}/imu/data");
+    let listener = Listener::new(&[
+        detail_key.clone(),
+        quat_key.clone(),
+        sample_key.clone(),
+        imu_key.clone(),
+    ]);
     let config = format!(
         "[pipeline]\nprefix = \"{}\"\n{}",
         sb.prefix,
@@ -62,6 +68,22 @@ fn a_zenoh_subscriber_receives_every_attitude_of_the_recording_in_full_mode() {
         "the same attitudes, bit for bit, in order"
     );
 
+    // The standard ROS messages are stamped with the sample's measurement time on the host's
+    // realtime clock (what a ROS 2 user's other topics use); device time stays in the
+    // project's messages.
+    let realtime_minus_monotonic = shared::time::realtime_minus_monotonic_ns();
+    let measured: BTreeMap<u64, u64> = rec
+        .samples
+        .iter()
+        .map(|s| (s.seq, s.t_host_measured_ns))
+        .collect();
+    let realtime_of = |seq: u64| {
+        let m = measured[&seq];
+        assert_ne!(m, 0, "sample {seq} has a measurement time");
+        m.checked_add_signed(realtime_minus_monotonic).unwrap()
+    };
+    // Within 50 ms: the realtime clock may be slewed by NTP between the bridge and now.
+    let near = |stamp: u64, want: u64| stamp.abs_diff(want) < 50_000_000;
     let quats = listener.payloads(&quat_key);
     assert_eq!(quats.len(), rec.attitudes.len());
     for (bytes, a) in quats.iter().zip(&rec.attitudes) {
@@ -75,7 +97,16 @@ fn a_zenoh_subscriber_receives_every_attitude_of_the_recording_in_full_mode() {
             ],
             a.q
         );
-        assert_eq!(q.header.stamp.to_ns(), a.t_device_ns);
+        let stamp = q.header.stamp.to_ns();
+        assert!(near(stamp, realtime_of(a.seq)), "seq {}: {stamp}", a.seq);
+        assert!(stamp > 1_577_836_800_000_000_000, "on the realtime clock");
+    }
+    let imu = listener.payloads(&imu_key);
+    assert_eq!(imu.len(), rec.samples.len());
+    for (bytes, s) in imu.iter().zip(&rec.samples) {
+        let m = cdr::decode_imu(bytes).expect("an Imu");
+        let stamp = m.header.stamp.to_ns();
+        assert!(near(stamp, realtime_of(s.seq)), "seq {}: {stamp}", s.seq);
     }
     let samples: Vec<shared::ImuSample> = listener
         .payloads(&sample_key)

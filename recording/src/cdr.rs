@@ -422,12 +422,20 @@ fn covariance(valid: bool) -> [f64; 9] {
     c
 }
 
-/// Encodes one sample into every channel it belongs on.
+/// Encodes one sample into every channel it belongs on, the standard ROS messages stamped
+/// with device time.
 pub fn encode_imu(s: &ImuSample) -> Result<ImuMessages, CdrError> {
+    encode_imu_at(s, s.t_device_ns)
+}
+
+/// [`encode_imu`] with the standard ROS messages (`/imu/data`, `/imu/reference`, `/imu/mag`)
+/// stamped `stamp_ns` (the live convention: [`measured_realtime_ns`]); `/imu/sample` keeps
+/// every time in its own fields, its header device time.
+pub fn encode_imu_at(s: &ImuSample, stamp_ns: u64) -> Result<ImuMessages, CdrError> {
     Ok(ImuMessages {
-        imu: encode_imu_data(s)?,
-        reference: encode_imu_reference(s)?,
-        mag: encode_imu_mag(s)?,
+        imu: encode_imu_data_at(s, stamp_ns)?,
+        reference: encode_imu_reference_at(s, stamp_ns)?,
+        mag: encode_imu_mag_at(s, stamp_ns)?,
         sample: encode_imu_sample(s)?,
     })
 }
@@ -615,11 +623,19 @@ pub struct AttitudeMessages {
     pub detail: Vec<u8>,
 }
 
-/// Encodes one attitude into its four channels.
+/// Encodes one attitude into its four channels, the standard ROS messages stamped with device
+/// time.
 pub fn encode_attitude(a: &Attitude) -> Result<AttitudeMessages, CdrError> {
+    encode_attitude_at(a, a.t_device_ns)
+}
+
+/// [`encode_attitude`] with the standard ROS messages (`/attitude`, `/attitude/pose`) stamped
+/// `stamp_ns` (live: its sample's measurement time on the realtime clock); the project's
+/// estimate and detail keep device time.
+pub fn encode_attitude_at(a: &Attitude, stamp_ns: u64) -> Result<AttitudeMessages, CdrError> {
     Ok(AttitudeMessages {
-        quaternion: encode_attitude_quaternion(a)?,
-        pose: encode_attitude_pose(a)?,
+        quaternion: encode_attitude_quaternion_at(a, stamp_ns)?,
+        pose: encode_attitude_pose_at(a, stamp_ns)?,
         estimate: encode_attitude_estimate(a)?,
         detail: encode_attitude_detail(a)?,
     })

@@ -84,6 +84,10 @@ pub struct MavlinkConfig {
     pub duration_s: Option<f64>,
     /// How long to wait for the autopilot's answer to a command before asking again, s.
     pub response_timeout_s: f64,
+    /// MAVLink 2 signing: the key file (the 32-byte secret as 64 hex digits or 32 bytes). With
+    /// it our heartbeats and commands go signed and only validly signed frames are heard: an
+    /// impostor with the autopilot's ids but not the key is refused and counted. Default: none.
+    pub signing_key: Option<std::path::PathBuf>,
 }
 
 impl Default for MavlinkConfig {
@@ -98,6 +102,7 @@ impl Default for MavlinkConfig {
             component_id: 191,
             duration_s: None,
             response_timeout_s: 1.0,
+            signing_key: None,
         }
     }
 }
@@ -114,6 +119,9 @@ pub enum MavlinkError {
     /// The link could not be opened.
     #[error(transparent)]
     Link(#[from] LinkError),
+    /// The signing key file cannot be used.
+    #[error(transparent)]
+    Key(#[from] attitude_mavlink::signing::KeyError),
 }
 
 /// Where the rate request stands.
@@ -172,6 +180,8 @@ impl MavlinkSource {
                 return Err(MavlinkError::BadRate(hz));
             }
         }
+        let (signer, verifier) =
+            attitude_mavlink::signing::load_signing(cfg.signing_key.as_deref())?;
         let link = Link::open(&url)?;
         let autopilot = Autopilot::new(cfg.system_id, cfg.autopilot_component_id);
         let peer = link.is_udp_in().then(|| {
@@ -184,9 +194,9 @@ impl MavlinkSource {
             cfg: cfg.clone(),
             url,
             link,
-            decoder: Decoder::default(),
+            decoder: Decoder::with_signing(verifier),
             stream: ImuStream::new(cfg.imu_id),
-            encoder: Encoder::new(cfg.system_id, cfg.component_id),
+            encoder: Encoder::new(cfg.system_id, cfg.component_id).with_signing(signer),
             queue: VecDeque::new(),
             new_session: false,
             started: false,
@@ -451,6 +461,7 @@ impl Source for MavlinkSource {
         health.frames = d.frames;
         health.checksum_errors = d.checksum_errors;
         health.resyncs = d.resyncs;
+        health.auth_rejected = d.auth_rejected;
         // A rebooted autopilot is a source that came back, as a serial port that did.
         health.reconnects = self.link.counters().reconnects + self.autopilot.reboots();
         health.rejected = self.autopilot.ignored();

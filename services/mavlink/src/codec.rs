@@ -20,6 +20,7 @@
 //! ```
 
 use crate::dialect::MavMessage;
+use crate::signing::{Signer, Verdict, Verifier};
 use mavlink::{calculate_crc, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message};
 
 /// Writes one sender's frames (MAVLink 2), numbering them.
@@ -29,6 +30,9 @@ pub struct Encoder {
     component_id: u8,
     sequence: u8,
     raw: MAVLinkV2MessageRaw,
+    /// With signing configured: every frame signed ([`crate::signing`]).
+    signer: Option<Signer>,
+    signed: Vec<u8>,
 }
 
 impl Encoder {
@@ -39,7 +43,15 @@ impl Encoder {
             component_id,
             sequence: 0,
             raw: MAVLinkV2MessageRaw::new(),
+            signer: None,
+            signed: Vec::new(),
         }
+    }
+
+    /// Signs every frame from now on.
+    pub fn with_signing(mut self, signer: Option<Signer>) -> Self {
+        self.signer = signer;
+        self
     }
 
     /// The frame of `msg`, with the next sequence number.
@@ -52,7 +64,15 @@ impl Encoder {
         self.sequence = self.sequence.wrapping_add(1);
         self.raw = MAVLinkV2MessageRaw::new();
         self.raw.serialize_message(header, msg);
-        self.raw.raw_bytes()
+        match &mut self.signer {
+            Some(signer) => {
+                self.signed.clear();
+                self.signed.extend_from_slice(self.raw.raw_bytes());
+                signer.sign(&mut self.signed, MavMessage::extra_crc(msg.message_id()));
+                &self.signed
+            }
+            None => self.raw.raw_bytes(),
+        }
     }
 
     /// The system id frames go out with.
@@ -96,6 +116,8 @@ pub struct DecodeCounters {
     pub bytes_skipped: u64,
     /// Frames of messages the dialect does not know.
     pub unknown_messages: u64,
+    /// With signing configured: frames refused (unsigned, MAVLink 1, another key, replayed).
+    pub auth_rejected: u64,
 }
 
 /// Finds frames in a byte stream.
@@ -103,6 +125,8 @@ pub struct DecodeCounters {
 pub struct Decoder {
     buf: Vec<u8>,
     counters: DecodeCounters,
+    /// With signing configured: only validly signed frames pass ([`crate::signing`]).
+    verifier: Option<Verifier>,
 }
 
 const STX_V1: u8 = 0xFE;
@@ -111,6 +135,14 @@ const STX_V2: u8 = 0xFD;
 const IFLAG_SIGNED: u8 = 0x01;
 
 impl Decoder {
+    /// A decoder that passes only frames signed with the verifier's key (none: every frame).
+    pub fn with_signing(verifier: Option<Verifier>) -> Self {
+        Self {
+            verifier,
+            ..Self::default()
+        }
+    }
+
     /// Appends received bytes.
     pub fn push(&mut self, bytes: &[u8]) {
         self.buf.extend_from_slice(bytes);
@@ -199,6 +231,15 @@ impl Decoder {
                 self.counters.unknown_messages += 1;
                 None
             };
+            if let Some(verifier) = &mut self.verifier {
+                if verifier.check(&self.buf[..total]) != Verdict::Valid {
+                    // A whole frame, but not from someone with the key: it never counts as
+                    // heard (no peer moves for it, no sample or TIMESYNC is taken from it).
+                    self.counters.auth_rejected += 1;
+                    self.buf.drain(..total);
+                    continue;
+                }
+            }
             self.buf.drain(..total);
             self.counters.frames += 1;
             return Some(Frame {

@@ -11,6 +11,7 @@
 //!   sender's sequence, and the `MAV_CMD_SET_MESSAGE_INTERVAL` request;
 //! - [`peer`]: whom a `udpin` link sends to (never a datagram's mere sender);
 //! - [`autopilot`]: which sender is the autopilot, strangers counted, a reboot seen;
+//! - [`signing`]: MAVLink 2 message signing (a key file; signed out, only valid signatures in);
 //! - [`timesync`]: `TIMESYNC` with the autopilot and the estimate of its clock;
 //! - [`service`]: the `attitude mavlink` process.
 //!
@@ -24,6 +25,7 @@ pub mod link;
 pub mod outbound;
 pub mod peer;
 pub mod service;
+pub mod signing;
 pub mod timesync;
 pub mod url;
 

@@ -103,6 +103,10 @@ pub struct Config {
     /// What the messages' times are counted in: `auto` (default), `autopilot` or `host`
     /// ([`TimeBase`]).
     pub time_base: TimeBase,
+    /// MAVLink 2 signing: the key file (the 32-byte secret as 64 hex digits or 32 bytes;
+    /// [`crate::signing`]). With it every frame goes signed and only validly signed frames
+    /// are heard. Default: none.
+    pub signing_key: Option<std::path::PathBuf>,
 }
 
 impl Default for Config {
@@ -121,6 +125,7 @@ impl Default for Config {
             timesync: true,
             timesync_period_s: 1.0,
             time_base: TimeBase::default(),
+            signing_key: None,
         }
     }
 }
@@ -150,6 +155,7 @@ impl Config {
             60.0,
             "0.1 to 60 seconds",
         )?;
+        crate::signing::check_signing_key("mavlink.signing_key", self.signing_key.as_deref())?;
         if !self.timesync && self.time_base != TimeBase::Host {
             // The autopilot's clock is known only through TIMESYNC.
             return Err(shared::config::ConfigError::OutOfRange {
@@ -241,13 +247,16 @@ pub enum Error {
     /// An IPC failure.
     #[error(transparent)]
     Ipc(#[from] IpcError),
+    /// The signing key file cannot be used.
+    #[error(transparent)]
+    Key(#[from] crate::signing::KeyError),
 }
 
 impl Error {
     /// The exit code (`shared::exit`): a missing URL is bad usage.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Self::NoUrl | Self::PeerNotUdpIn { .. } => shared::exit::USAGE,
+            Self::NoUrl | Self::PeerNotUdpIn { .. } | Self::Key(_) => shared::exit::USAGE,
             Self::Link(_) => shared::exit::FAILURE,
             Self::Ipc(_) => shared::exit::IPC,
         }
@@ -303,6 +312,7 @@ fn session_json(cfg: &Config, url: &LinkUrl) -> String {
         "messages": messages.join(","),
         "timesync": cfg.timesync.to_string(),
         "time_base": format!("{:?}", cfg.time_base).to_lowercase(),
+        "signing": cfg.signing_key.is_some().to_string(),
         "frames": "body FRD, world NED",
     })
     .to_string()
@@ -335,7 +345,14 @@ struct Sender {
 }
 
 impl Sender {
-    fn new(cfg: &Config, link: Link) -> Self {
+    fn new(
+        cfg: &Config,
+        link: Link,
+        (signer, verifier): (
+            Option<crate::signing::Signer>,
+            Option<crate::signing::Verifier>,
+        ),
+    ) -> Self {
         let peer = link
             .is_udp_in()
             .then(|| PeerChoice::new(cfg.peer, Prefer::FirstThenSystem(cfg.gcs_system_id)));
@@ -346,8 +363,8 @@ impl Sender {
         Self {
             cfg: cfg.clone(),
             link,
-            encoder: Encoder::new(cfg.system_id, cfg.component_id),
-            incoming: Decoder::default(),
+            encoder: Encoder::new(cfg.system_id, cfg.component_id).with_signing(signer),
+            incoming: Decoder::with_signing(verifier),
             peer,
             decimator: Decimator::default(),
             rates: vec![(u64::MAX, [0.0; 3], 0); RATE_RING].into_boxed_slice(),
@@ -574,6 +591,7 @@ impl Sender {
         h.reconnects = link.reconnects;
         h.checksum_errors = incoming.checksum_errors;
         h.resyncs = incoming.resyncs;
+        h.auth_rejected = incoming.auth_rejected;
         h.latency_p50_ns = lat.p50_ns;
         h.latency_p99_ns = lat.p99_ns;
         h.latency_max_ns = lat.max_ns;
@@ -609,6 +627,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             });
         }
     }
+    let signing = crate::signing::load_signing(cfg.signing_key.as_deref())?;
     let link = Link::open(&url)?;
     let pipeline = Pipeline::open(ProcessRole::Mavlink, common)?;
     let health_out: Outbox<Health> = pipeline.publisher(Topic::Health)?;
@@ -631,7 +650,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         attitudes.name()
     );
 
-    let sender = RefCell::new(Sender::new(cfg, link));
+    let sender = RefCell::new(Sender::new(cfg, link, signing));
     let waitset = ipc::waitset()?;
     let on_attitude = attitudes.attach(&waitset)?.ok_or_else(|| {
         IpcError::waitset(
