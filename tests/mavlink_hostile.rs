@@ -17,7 +17,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 /// Starts a pymavlink script of `tests/python` with `args`.
-fn start_script(python: &Path, script: &str, args: &[String]) -> Child {
+pub(crate) fn start_script(python: &Path, script: &str, args: &[String]) -> Child {
     Command::new(python)
         .arg(python_dir().join(script))
         .args(args)
@@ -29,7 +29,7 @@ fn start_script(python: &Path, script: &str, args: &[String]) -> Child {
 }
 
 /// Waits for the script's `READY` line.
-fn wait_ready(child: &mut Child) {
+pub(crate) fn wait_ready(child: &mut Child) {
     let mut line = String::new();
     BufReader::new(child.stdout.take().expect("stdout"))
         .read_line(&mut line)
@@ -38,7 +38,7 @@ fn wait_ready(child: &mut Child) {
 }
 
 /// Waits for a script to finish successfully; gives the JSON it wrote to `out`.
-fn finished(child: Child, out: &Path) -> Value {
+pub(crate) fn finished(child: Child, out: &Path) -> Value {
     let output = wait_output(child, WATCHDOG);
     assert!(
         output.status.success(),
@@ -49,7 +49,7 @@ fn finished(child: Child, out: &Path) -> Value {
     serde_json::from_str(&fs::read_to_string(out).expect("the script's JSON")).unwrap()
 }
 
-fn final_health(health: &[Health], role: ProcessRole) -> Health {
+pub(crate) fn final_health(health: &[Health], role: ProcessRole) -> Health {
     *health
         .iter()
         .rev()
@@ -57,7 +57,7 @@ fn final_health(health: &[Health], role: ProcessRole) -> Health {
         .unwrap_or_else(|| panic!("no final report of {role:?}"))
 }
 
-fn s(text: impl ToString) -> String {
+pub(crate) fn s(text: impl ToString) -> String {
     text.to_string()
 }
 
@@ -82,7 +82,13 @@ fn start_reader_run(sb: &Sandbox, port: u16) -> Child {
 }
 
 /// The pymavlink flight controller streaming `csv` to `port` (with `extra` options).
-fn start_autopilot(python: &Path, port: u16, csv: &Path, out: &Path, extra: &[&str]) -> Child {
+pub(crate) fn start_autopilot(
+    python: &Path,
+    port: u16,
+    csv: &Path,
+    out: &Path,
+    extra: &[&str],
+) -> Child {
     let mut args = vec![s("--to"), s(port), s("--rate"), s(200), s("--csv")];
     args.push(csv.display().to_string());
     args.extend([s("--out"), out.display().to_string()]);
@@ -90,7 +96,7 @@ fn start_autopilot(python: &Path, port: u16, csv: &Path, out: &Path, extra: &[&s
     start_script(python, "mavlink_fc.py", &args)
 }
 
-fn synth_csv(sb: &Sandbox, profile: &str, seconds: &str) {
+pub(crate) fn synth_csv(sb: &Sandbox, profile: &str, seconds: &str) {
     let out = sb.run(
         &[
             "synth",

@@ -10,6 +10,7 @@ mod hostile;
 mod hostile_inputs;
 mod mavlink;
 mod mavlink_hostile;
+mod mavlink_signing;
 mod mavlink_timesync;
 mod mti;
 mod offline;

@@ -23,6 +23,18 @@ import argparse, csv, json, socket, struct, sys, time
 from pymavlink.dialects.v20 import common as mavlink
 
 
+def sign_with(mav, key_hex, verify=None):
+    """MAVLink 2 signing with the 64-hex-digit key: `mav` signs what it sends (timestamps from
+    now, 10 µs since 2015), `verify` (a parser) takes only frames signed with the key."""
+    key = bytes.fromhex(key_hex)
+    mav.signing.secret_key = key
+    mav.signing.link_id = 0
+    mav.signing.timestamp = int((time.time() - 1420070400) * 100000)
+    mav.signing.sign_outgoing = True
+    if verify is not None:
+        verify.signing.secret_key = key
+
+
 def f32(x):
     return struct.unpack("<f", struct.pack("<f", x))[0]
 
@@ -45,6 +57,7 @@ def main():
     ap.add_argument("--timeout", type=float, default=60.0)
     ap.add_argument("--reboot-at", type=float, default=-1.0)
     ap.add_argument("--boot-pause", type=float, default=0.5)
+    ap.add_argument("--key", default=None, help="sign and verify with this key (64 hex digits)")
     a = ap.parse_args()
 
     rows = list(csv.DictReader(open(a.csv)))
@@ -58,6 +71,8 @@ def main():
     sock, mav = power_on()
     parser = mavlink.MAVLink(None)
     parser.robust_parsing = True
+    if a.key:
+        sign_with(mav, a.key, verify=parser)
     commands, heard_from = [], set()
 
     def heartbeat():
@@ -108,6 +123,8 @@ def main():
             time.sleep(due - now)
         if i == boot_row and reboot_row >= 0:
             sock, mav = power_on()
+            if a.key:
+                sign_with(mav, a.key)
             boot = 1
             heartbeat()
             next_heartbeat = time.monotonic() + 1.0

@@ -16,6 +16,18 @@ import argparse, json, os, random, socket, sys, time
 from pymavlink.dialects.v20 import common as mavlink
 
 
+def sign_with(mav, key_hex, verify=None):
+    """MAVLink 2 signing with the 64-hex-digit key: `mav` signs what it sends (timestamps from
+    now, 10 µs since 2015), `verify` (a parser) takes only frames signed with the key."""
+    key = bytes.fromhex(key_hex)
+    mav.signing.secret_key = key
+    mav.signing.link_id = 0
+    mav.signing.timestamp = int((time.time() - 1420070400) * 100000)
+    mav.signing.sign_outgoing = True
+    if verify is not None:
+        verify.signing.secret_key = key
+
+
 class Out:
     def __init__(self, sock, to):
         self.sock, self.to = sock, to
@@ -33,6 +45,7 @@ def main():
     ap.add_argument("--rate", type=float, default=50.0)
     ap.add_argument("--garbage", action="store_true")
     ap.add_argument("--imu", action="store_true")
+    ap.add_argument("--key", default=None, help="sign with this (wrong) key, 64 hex digits")
     a = ap.parse_args()
 
     to = ("127.0.0.1", a.to)
@@ -42,6 +55,8 @@ def main():
     mav = mavlink.MAVLink(Out(sock, to), srcSystem=a.sysid, srcComponent=1)
     parser = mavlink.MAVLink(None)
     parser.robust_parsing = True
+    if a.key:
+        sign_with(mav, a.key)
     print("READY", flush=True)
     rng = random.Random(7)
     heard, datagrams, sent = [], 0, 0
