@@ -42,11 +42,13 @@ impl ApClock {
     }
 }
 
-/// What one run gave: the autopilot's JSON, the recording, the output's final report.
+/// What one run gave: the autopilot's JSON, the recording, the output's final report, and
+/// the `mavlink` row's clock in `attitude status --json` once it showed it converged.
 struct Flight {
     heard: Value,
     rec: recording::Recording,
     health: Health,
+    status_clock: Value,
 }
 
 /// `attitude run` (synthetic IMU at 200 Hz for `seconds`, every attitude as ATTITUDE_QUATERNION,
@@ -87,8 +89,19 @@ fn fly(test: &str, python: &Path, seconds: u32, fc_args: &[&str]) -> Flight {
         "--mavlink-rate",
         "full",
         "--mavlink-odometry",
+        "-o",
+        "s.mcap",
     ];
-    let (_, rec) = sb.run_recording(&args, "s.mcap", WATCHDOG);
+    let run = sb.spawn(&args);
+    let status = crate::status::wait_for_status(&sb, WATCHDOG, |s| {
+        s["processes"]
+            .as_array()
+            .and_then(|p| p.iter().find(|p| p["name"] == "mavlink"))
+            .is_some_and(|m| m["clock"]["converged"] == true)
+    });
+    let status_clock = crate::status::row(&status, "mavlink")["clock"].clone();
+    assert_success(&wait_output(run, WATCHDOG));
+    let rec = sb.read_recording("s.mcap");
     let fc_out = wait_output(fc, WATCHDOG);
     assert!(
         fc_out.status.success(),
@@ -102,7 +115,12 @@ fn fly(test: &str, python: &Path, seconds: u32, fc_args: &[&str]) -> Flight {
         .rev()
         .find(|h| h.role == ProcessRole::Mavlink as u32 && h.final_report == 1)
         .expect("the MAVLink output's final report");
-    Flight { heard, rec, health }
+    Flight {
+        heard,
+        rec,
+        health,
+        status_clock,
+    }
 }
 
 /// The f32 bits of an attitude's quaternion as MAVLink sends it (FRD/NED, scalar first).
@@ -248,6 +266,12 @@ fn odometry_is_stamped_in_an_ardupilot_clock_offset_123_s_and_50_ppm_fast_within
     );
     assert!(h.clock_unsynced_out < 300, "{}", h.clock_unsynced_out);
     assert_eq!(h.clock_restarts, 0);
+    // AND `status` showed it while running: the offset, a skew, half the round trips
+    let c = &f.status_clock;
+    let offset_s = c["offset_s"].as_f64().expect("offset");
+    assert!((offset_s - 123.456).abs() < 0.01, "{c:#}");
+    assert!(c["skew_ppm"].as_f64().expect("skew").abs() < 1000.0, "{c:#}");
+    assert!(c["jitter_p99_us"].as_f64().expect("jitter") > 0.0, "{c:#}");
 }
 
 #[test]
