@@ -270,7 +270,10 @@ fn odometry_is_stamped_in_an_ardupilot_clock_offset_123_s_and_50_ppm_fast_within
     let c = &f.status_clock;
     let offset_s = c["offset_s"].as_f64().expect("offset");
     assert!((offset_s - 123.456).abs() < 0.01, "{c:#}");
-    assert!(c["skew_ppm"].as_f64().expect("skew").abs() < 1000.0, "{c:#}");
+    assert!(
+        c["skew_ppm"].as_f64().expect("skew").abs() < 1000.0,
+        "{c:#}"
+    );
     assert!(c["jitter_p99_us"].as_f64().expect("jitter") > 0.0, "{c:#}");
 }
 
