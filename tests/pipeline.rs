@@ -287,10 +287,10 @@ fn on_a_paper_profile_run_gives_keel_and_paper_the_profiles_noise_unless_told_ot
         "--as-fast-as-possible",
     ];
     // WHEN it runs with the defaults, and again with keel's accelerometer noise given
-    let (_, rec) = sb.run_recording(&base, "a.mcap", WATCHDOG);
+    let (_, rec) = sb.run_recording(&base, "a.mcap", Duration::from_secs(120));
     let mut told = base.to_vec();
     told.extend(["-P", "keel.acc_noise_density=0.01"]);
-    let (_, told_rec) = sb.run_recording(&told, "b.mcap", WATCHDOG);
+    let (_, told_rec) = sb.run_recording(&told, "b.mcap", Duration::from_secs(120));
     // THEN both filters got the profile's figures (keel's per √Hz: σ/√100 = 0.002236), and
     // a value given on the command line wins.
     let value = |rec: &recording::Recording, key: &str| -> f64 {
