@@ -291,12 +291,15 @@ fn on_a_paper_profile_run_gives_keel_and_paper_the_profiles_noise_unless_told_ot
     let mut told = base.to_vec();
     told.extend(["-P", "keel.acc_noise_density=0.01"]);
     let (_, told_rec) = sb.run_recording(&told, "b.mcap", Duration::from_secs(120));
+    let mut paper = base.to_vec();
+    paper.extend(["--filter", "paper"]);
+    let (_, paper_rec) = sb.run_recording(&paper, "c.mcap", Duration::from_secs(120));
     // THEN both filters got the profile's figures (keel's per √Hz: σ/√100 = 0.002236), and
     // a value given on the command line wins.
     let value = |rec: &recording::Recording, key: &str| -> f64 {
         rec.metadata["fuser"][key].parse().expect(key)
     };
-    assert!((value(&rec, "paper.acc_noise_var") - 5e-4).abs() < 1e-12);
+    assert!((value(&paper_rec, "paper.acc_noise_var") - 5e-4).abs() < 1e-12);
     for key in ["keel.acc_noise_density", "keel.gyro_noise_density"] {
         assert!(
             (value(&rec, key) - 0.05f64.sqrt() / 100.0).abs() < 1e-9,

@@ -75,7 +75,7 @@ fn a_second_run_on_a_prefix_in_use_is_refused_and_the_first_records_cleanly() {
             "--rate",
             "500",
             "--duration",
-            "4",
+            "10",
             "-o",
             "first.mcap",
         ])
@@ -84,7 +84,9 @@ fn a_second_run_on_a_prefix_in_use_is_refused_and_the_first_records_cleanly() {
         .spawn()
         .expect("spawn run");
     let first_pid = first.id();
-    // WHEN a second starts 2 s later, as in the report that found two mixed recordings.
+    // WHEN a second starts once the first's reader is up, as in the report that found two
+    // mixed recordings (the first lasts 10 s: on a loaded machine its reader can take
+    // seconds to report, and a first run that ended before would leave nothing to refuse).
     wait_for_status(&sb, Duration::from_secs(20), |s| {
         row(s, "imu-reader")["state"] == "up"
     });
@@ -111,7 +113,7 @@ fn a_second_run_on_a_prefix_in_use_is_refused_and_the_first_records_cleanly() {
     // AND the first's recording is complete and clean.
     let first = wait_output(first, STOP);
     assert_success(&first);
-    assert_clean(&sb, "first.mcap", 2000);
+    assert_clean(&sb, "first.mcap", 5000);
 }
 
 #[test]
