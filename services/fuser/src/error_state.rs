@@ -310,13 +310,18 @@ impl ErrorState {
         self.bias += Vector3::new(dx[3], dx[4], dx[5]);
     }
 
-    /// Whether every value is finite, every variance non-negative and the attitude variance
-    /// below `max_attitude_var` rad².
+    /// Whether the state and the covariance's diagonal are finite, every variance non-negative
+    /// and the attitude variance below `max_attitude_var` rad².
     pub fn is_healthy(&self, max_attitude_var: f64) -> bool {
-        // A sum is finite only when every term is (∞ − ∞ is NaN): one pass, no branches.
-        (self.q.coords.sum() + self.bias.sum() + self.p.sum()).is_finite()
-            && (0..6).all(|i| self.p[(i, i)] >= 0.0)
-            && (0..3).all(|i| self.p[(i, i)] <= max_attitude_var)
+        // Of the covariance, the diagonal: a non-finite entry off it reaches the state or the
+        // diagonal at the next step (every correction's gain is a column of P, the tilt's
+        // observation reads the attitude block, the prediction mixes the bias blocks into
+        // the attitude's), and all 36 were a twentieth of a step. A sum is finite only when
+        // every term is (∞ − ∞ is NaN).
+        let d: [f64; 6] = std::array::from_fn(|i| self.p[(i, i)]);
+        (self.q.coords.sum() + self.bias.sum() + d.iter().sum::<f64>()).is_finite()
+            && d.iter().all(|&v| v >= 0.0)
+            && d[..3].iter().all(|&v| v <= max_attitude_var)
     }
 
     /// `q` as (w, x, y, z).

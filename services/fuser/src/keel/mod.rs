@@ -326,6 +326,8 @@ struct Coeffs {
     heading: HeadingTolerances,
     /// Number of time-constant levels.
     tau_levels: usize,
+    /// `acc_time_constant_min_s`², s².
+    tau_min_squared: f64,
     /// The level of `acc_time_constant_s`, the shortest while the accelerometer shows more
     /// than its noise (a fraction of a level).
     disturbed_floor_level: f64,
@@ -351,6 +353,7 @@ impl Coeffs {
             },
             tau_levels: level_of(p, p.acc_time_constant_max_s).ceil() as usize + 1,
             disturbed_floor_level: level_of(p, p.acc_time_constant_s),
+            tau_min_squared: p.acc_time_constant_min_s.powi(2),
             clean_power_s: CLEAN_POWER_FACTOR * 3.0 * p.acc_noise_density.powi(2),
             taus: std::array::from_fn(|level| tau_of_level(p, level)),
             heading: HeadingTolerances {
@@ -773,21 +776,36 @@ impl Keel {
         let q = self.coeffs.gyro_var_rate
             + self.params.gyro_scale_error.powi(2) * self.averages.rate_power * SCALE_ERROR_DRIFT_S
             + bias_var * BIAS_ERROR_DRIFT_S;
-        let tau = if sustained {
-            self.params.acc_time_constant_max_s
-        } else {
-            (r / q).sqrt()
-        };
         let floor = if clean {
             0.0
         } else {
             self.coeffs.disturbed_floor_level
         };
-        if !tau.is_finite() {
+        let top = (self.coeffs.tau_levels - 1) as f64;
+        if sustained {
+            return top;
+        }
+        // τ = √(r/q), as a level: 8·log2(τ/τ_min) = 4·log2(r/(q·τ_min²)).
+        let ratio = r / (q * self.coeffs.tau_min_squared);
+        if !(ratio.is_finite() && ratio > 0.0) {
             return floor;
         }
-        level_of(&self.params, tau).clamp(floor, (self.coeffs.tau_levels - 1) as f64)
+        (0.5 * TAU_LEVELS_PER_DOUBLING * fast_log2(ratio)).clamp(floor, top)
     }
+}
+
+/// log2 of a positive, finite `x`, to within 2e-5 (a ten-thousandth of a time-constant
+/// level, which is smoothed over seconds and then rounded): the exponent, and a series for the
+/// mantissa m ∈ [1, 2), ln m = 2·atanh((m − 1)/(m + 1)), taken to t⁷ (t ≤ 1/3). libm's `log2`
+/// was 3 % of a step.
+fn fast_log2(x: f64) -> f64 {
+    const MANTISSA: u64 = (1 << 52) - 1;
+    let bits = x.to_bits();
+    let exponent = ((bits >> 52) & 0x7ff) as f64 - 1023.0;
+    let m = f64::from_bits((bits & MANTISSA) | 1f64.to_bits());
+    let t = (m - 1.0) / (m + 1.0);
+    let t2 = t * t;
+    exponent + t * (2.0 / std::f64::consts::LN_2) * (1.0 + t2 * (1.0 / 3.0 + t2 * (0.2 + t2 / 7.0)))
 }
 
 impl Estimator for Keel {
@@ -927,6 +945,18 @@ mod tests {
         assert_ne!(last.status & AttitudeStatus::AT_REST, 0);
         let up = inclination_between(last.q, sample(0, q, bias, Vector3::zeros()).reference_q);
         assert!(up.to_degrees() < 0.1, "{}°", up.to_degrees());
+    }
+
+    #[test]
+    fn fast_log2_is_within_2e_5_of_log2() {
+        let mut x = 1e-300;
+        while x < 1e300 {
+            for f in [1.0, 1.1, 1.5, 1.9, 1.999] {
+                let v = x * f;
+                assert!((fast_log2(v) - v.log2()).abs() < 2e-5, "{v}");
+            }
+            x *= 7.3;
+        }
     }
 
     #[test]
