@@ -5,21 +5,28 @@
 //!   seconds the mean specific force of a vehicle whose velocity stays bounded is gravity:
 //!   vibration, a hand's motion and a hover's wobble average out, and rotation does not smear
 //!   the average because every sample is first turned into the estimate's world frame by the
-//!   gyro-propagated attitude ([`lowpass`]: second order, time constant `acc_time_constant_s`;
-//!   the average is turned with every correction, so it lives in an almost-inertial frame).
-//!   The tilt is that average's, at every sample: no disturbance ever switches it off.
-//!   `vibration_mps2` and `ACC_DISTURBED` describe the data (the departure of the
-//!   world-frame specific force from its average); they decide nothing.
+//!   gyro-propagated attitude ([`lowpass`]: second order; the average is turned with every
+//!   correction, so it lives in an almost-inertial frame). The tilt is that average's, at every
+//!   sample: no disturbance ever switches it off. Its time constant is chosen per sample,
+//!   √(R/Q): the accelerometer's disturbance power (white, and below `LOW_FREQUENCY_S`, where a
+//!   vehicle's own motion has most of it) against the gyro's error growth, between
+//!   `acc_time_constant_s` and `acc_time_constant_max_s`; down to `acc_time_constant_min_s`
+//!   while the accelerometer is *clean* (only its own noise, by its norm and its departure),
+//!   which the first sample departing beyond that noise ends. `vibration_mps2` and
+//!   `ACC_DISTURBED` describe the data (the departure of the world-frame specific force from
+//!   its average); they decide nothing.
 //! - **Bias learning in motion and at rest, with no clip.** The gyro biases are Kalman states
 //!   whose initial σ covers turn-on biases of several °/s. In motion, the corrections the
 //!   averaged gravity keeps asking for are the drift that a bias error causes, seen through the
 //!   attitude's (averaged) rotation: an observation of the two horizontal axes of the bias in
-//!   the world frame, with a noise that holds the bias σ at `motion_bias_sigma`. At rest
+//!   the world frame (not while the body-frame mean specific force is above g: in a turn the
+//!   average's direction is off by the centripetal force). At rest
 //!   ([`rest`]: gyro and accelerometer steady for `rest_min_s`), the gyro itself observes all
 //!   three axes.
-//! - **Initialisation from the mean of the first samples**: for its first
-//!   `acc_time_constant_s` the average is the plain mean of what has been seen, so a first
-//!   sample far off (vibration present from the start) weighs no more than the others.
+//! - **Initialisation from the mean of the first samples**: until it has seen the time
+//!   constant in use (2 s, less on clean data) the average is the plain mean of what has been
+//!   seen, so a first sample far off (vibration present from the start) weighs no more than the
+//!   others.
 //! - **Magnetometer heading with disturbance rejection** ([`heading`]) when the samples carry a
 //!   field.
 //!
