@@ -338,9 +338,9 @@ struct Coeffs {
     /// The level of `acc_time_constant_s`, the shortest while the accelerometer shows more
     /// than its noise (a fraction of a level).
     disturbed_floor_level: f64,
-    /// The vibration power (m/s², squared, summed over the axes) up to which the
-    /// accelerometer shows only its own noise, at a step of one second: divide by `dt`.
-    clean_power_s: f64,
+    /// The power of the accelerometer's own noise (m/s², squared, summed over the axes) at a
+    /// step of one second: divide by `dt` for a sample's.
+    noise_power_s: f64,
     /// The time constant of each level, s.
     taus: [f64; TAU_LEVELS],
 }
@@ -361,7 +361,7 @@ impl Coeffs {
             tau_levels: level_of(p, p.acc_time_constant_max_s).ceil() as usize + 1,
             disturbed_floor_level: level_of(p, p.acc_time_constant_s),
             tau_min_squared: p.acc_time_constant_min_s.powi(2),
-            clean_power_s: CLEAN_POWER_FACTOR * 3.0 * p.acc_noise_density.powi(2),
+            noise_power_s: 3.0 * p.acc_noise_density.powi(2),
             taus: std::array::from_fn(|level| tau_of_level(p, level)),
             heading: HeadingTolerances {
                 norm_fraction: p.mag_norm_tolerance,
@@ -612,8 +612,8 @@ impl Keel {
         let warm_up_s = tau;
         let average = self.average_coeffs[level];
         let average = &average;
-        let clean_power = if dt > 0.0 {
-            self.coeffs.clean_power_s / dt
+        let noise_power = if dt > 0.0 {
+            self.coeffs.noise_power_s / dt
         } else {
             f64::INFINITY
         };
@@ -631,8 +631,7 @@ impl Keel {
             let previous = avg.gravity.output();
             let departure = f_world - previous;
             let n2 = departure.norm_squared();
-            let clean_limit2 =
-                CLEAN_DEPARTURE_SIGMAS * CLEAN_DEPARTURE_SIGMAS * clean_power / CLEAN_POWER_FACTOR;
+            let clean_limit2 = CLEAN_DEPARTURE_SIGMAS * CLEAN_DEPARTURE_SIGMAS * noise_power;
             let limit2 = if avg.clean && n2 > clean_limit2 {
                 disturbance_began = true;
                 clean_limit2
@@ -713,8 +712,8 @@ impl Keel {
         // The time constant follows its target over seconds, not sample by sample: the
         // disturbance power it is chosen on is itself noisy.
         let clean = !disturbance_began
-            && norm_power <= clean_power * (CLEAN_NORM_FACTOR / (3.0 * CLEAN_POWER_FACTOR))
-            && vibration_power <= clean_power
+            && norm_power <= CLEAN_NORM_FACTOR * noise_power / 3.0
+            && vibration_power <= CLEAN_POWER_FACTOR * noise_power
             && !sustained;
         let target = self.tau_level_for(power, mean_norm, bias_var, clean, sustained);
         let avg = &mut self.averages;
