@@ -19,7 +19,7 @@
 use crate::calibration::SensorCalibration;
 use crate::harness::{Harness, InputLimits, WarmOps};
 use crate::warm::WarmState;
-use crate::{keel, keel_v1, mekf, paper};
+use crate::{keel, keel_v1, mekf, multirotor, paper};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use shared::{Attitude, AttitudeStatus, ImuSample};
@@ -89,15 +89,20 @@ pub enum FilterKind {
     /// The default until 2026-12-22 (recorded then as `keel`): kept to reproduce the
     /// recordings made with it. In sustained motion it stops using the accelerometer.
     KeelV1,
+    /// For a multirotor in flight: rotor drag in the accelerometer model, with body-velocity
+    /// and drag-coefficient states, so that banked turns and dashes held for seconds keep their
+    /// tilt. Wrong for a hand-held sensor, a ground vehicle or a fixed-wing; no magnetometer.
+    Multirotor,
 }
 
 impl FilterKind {
     /// Every filter.
-    pub const ALL: [FilterKind; 4] = [
+    pub const ALL: [FilterKind; 5] = [
         FilterKind::Paper,
         FilterKind::Mekf,
         FilterKind::Keel,
         FilterKind::KeelV1,
+        FilterKind::Multirotor,
     ];
 
     /// The configuration name.
@@ -107,6 +112,7 @@ impl FilterKind {
             FilterKind::Mekf => "mekf",
             FilterKind::Keel => "keel",
             FilterKind::KeelV1 => "keel-v1",
+            FilterKind::Multirotor => "multirotor",
         }
     }
 
@@ -207,6 +213,8 @@ pub struct FilterConfig {
     /// Parameters of the `keel-v1` filter.
     #[serde(rename = "keel-v1")]
     pub keel_v1: keel_v1::Params,
+    /// Parameters of the `multirotor` filter.
+    pub multirotor: multirotor::Params,
     /// The sensor calibration applied to every sample before the filter (every filter).
     pub calibration: SensorCalibration,
 }
@@ -228,6 +236,7 @@ impl FilterConfig {
         self.mekf.validate()?;
         self.keel.validate()?;
         self.keel_v1.validate()?;
+        self.multirotor.validate()?;
         Ok(())
     }
 
@@ -251,6 +260,10 @@ impl FilterConfig {
             ),
             FilterKind::KeelV1 => Box::new(
                 Harness::new(keel_v1::Keel::new(self.keel_v1)?, self.limits).with_calibration(cal),
+            ),
+            FilterKind::Multirotor => Box::new(
+                Harness::new(multirotor::Multirotor::new(self.multirotor)?, self.limits)
+                    .with_calibration(cal),
             ),
         })
     }
@@ -525,6 +538,7 @@ mod tests {
                 FilterKind::Mekf => expected.mekf = cfg.mekf,
                 FilterKind::Keel => expected.keel = cfg.keel,
                 FilterKind::KeelV1 => expected.keel_v1 = cfg.keel_v1,
+                FilterKind::Multirotor => expected.multirotor = cfg.multirotor,
             }
             assert_eq!(back, expected);
         }

@@ -29,6 +29,7 @@ pub mod harness;
 pub mod keel;
 pub mod keel_v1;
 pub mod mekf;
+pub mod multirotor;
 pub mod paper;
 pub mod service;
 pub mod warm;

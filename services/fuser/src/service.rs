@@ -34,6 +34,8 @@ pub struct Config {
     /// Parameters of the `keel-v1` filter (`[fuser.keel-v1]`).
     #[serde(rename = "keel-v1")]
     pub keel_v1: crate::keel_v1::Params,
+    /// Parameters of the `multirotor` filter (`[fuser.multirotor]`).
+    pub multirotor: crate::multirotor::Params,
     /// The sensor calibration applied before the filter (`[fuser.calibration]`).
     pub calibration: crate::calibration::SensorCalibration,
     /// Before subscribing to samples, wait until this many subscribers listen to `Attitude`
@@ -75,6 +77,7 @@ impl Config {
             mekf: self.mekf,
             keel: self.keel,
             keel_v1: self.keel_v1,
+            multirotor: self.multirotor,
             calibration: self.calibration,
         }
     }
@@ -87,6 +90,7 @@ impl Config {
         self.mekf = f.mekf;
         self.keel = f.keel;
         self.keel_v1 = f.keel_v1;
+        self.multirotor = f.multirotor;
         self.calibration = f.calibration;
     }
 }
@@ -101,6 +105,7 @@ impl Default for Config {
             mekf: f.mekf,
             keel: f.keel,
             keel_v1: f.keel_v1,
+            multirotor: f.multirotor,
             calibration: f.calibration,
             wait_for_subscribers: 0,
             wait_timeout_s: 10.0,

@@ -3,5 +3,6 @@
 
 mod filter_properties;
 mod keel_on_the_paper_simulations;
+mod multirotor_drag_model;
 mod paper_simulations;
 mod sustained_motion;
