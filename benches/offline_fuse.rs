@@ -12,10 +12,10 @@
 
 use attitude::offline::{fuse, ConfigSource, FilterChoice};
 use fuser::filter::FilterConfig;
-use imu_reader::synthetic::{Profile, Synthetic, SyntheticConfig};
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
+use synthetic::{Profile, Synthetic, SyntheticConfig};
 
 const RUNS: usize = 5;
 

@@ -30,7 +30,7 @@ const DEFAULT_MTI_DURATION_S: f64 = 10.0;
 /// and so do `keel`'s noise densities (the same figures per √Hz), so that the two filters
 /// are compared on equal terms.
 pub fn match_paper_noise_to_profile(cfg: &mut FileConfig, fuser: &fuser::service::Args) {
-    use imu_reader::synthetic::Profile;
+    use synthetic::Profile;
     let synthetic = &cfg.reader.synthetic;
     let is_paper = matches!(synthetic.profile, Profile::PaperSim1 | Profile::PaperSim2);
     if cfg.reader.source != SourceKind::Synthetic || !is_paper {
@@ -416,7 +416,7 @@ fn validate_before_start(cfg: &FileConfig) -> Result<()> {
         .map_err(|e| anyhow::Error::from(e).context("[reader]"))?;
     match cfg.reader.source {
         SourceKind::Synthetic => {
-            imu_reader::synthetic::Generator::new(&cfg.reader.synthetic)?;
+            synthetic::Generator::new(&cfg.reader.synthetic)?;
         }
         SourceKind::Mti | SourceKind::Replay(_) => {}
         SourceKind::Mavlink(ref url) => {
@@ -503,7 +503,7 @@ fn check_waits(cfg: &FileConfig) -> Result<(), shared::config::ConfigError> {
         60.0,
         "0.01 to 60 s",
     )?;
-    attitude_mavlink::signing::check_signing_key(
+    mavlink_wire::signing::check_signing_key(
         "reader.mavlink.signing_key",
         m.signing_key.as_deref(),
     )?;

@@ -18,8 +18,8 @@
 //! unit at most 2.0 (the test checks ≤ 3.0).
 
 use anyhow::{bail, Context, Result};
-use attitude_mavlink::url::LinkUrl;
 use imu_reader::source::SourceKind;
+use mavlink_wire::url::LinkUrl;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 

@@ -2,12 +2,12 @@
 //! calibration applied by the fuser (`fuse`, `verify`).
 
 use crate::util::{assert_success, Sandbox};
-use imu_reader::synthetic::catalog::{
+use std::io::Write;
+use std::time::Duration;
+use synthetic::catalog::{
     CALIBRATION_HARD_IRON_AU, CALIBRATION_SOFT_IRON, SIX_POSITION_ACC_BIAS, SIX_POSITION_ACC_SCALE,
     SIX_POSITION_GYRO_BIAS,
 };
-use std::io::Write;
-use std::time::Duration;
 
 const WATCHDOG: Duration = Duration::from_secs(300);
 

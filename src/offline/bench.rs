@@ -12,12 +12,12 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use fuser::filter::{FilterConfig, FilterKind};
-use imu_reader::synthetic::{Axis, MotionSpec, Profile, Sinusoid, Synthetic, SyntheticConfig};
 use serde::Serialize;
 use shared::ImuSample;
 use std::fmt::Write as _;
 use std::hint::black_box;
 use std::time::Instant;
+use synthetic::{Axis, MotionSpec, Profile, Sinusoid, Synthetic, SyntheticConfig};
 
 /// Rate of the motion, Hz.
 const MOTION_RATE_HZ: f64 = 1000.0;

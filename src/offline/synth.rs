@@ -12,11 +12,11 @@ use super::fuse::offline_options;
 use super::Format;
 use anyhow::{bail, Context, Result};
 use imu_reader::source::describe_synthetic;
-use imu_reader::synthetic::{Generator, Profile, SyntheticConfig, TruthSample};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use synthetic::{Generator, Profile, SyntheticConfig, TruthSample};
 
 /// The rates a set is written at, Hz.
 pub const SET_RATES_HZ: [f64; 3] = [100.0, 400.0, 1000.0];
@@ -148,7 +148,7 @@ pub fn run(req: &Request, base: &SyntheticConfig) -> Result<()> {
         (Some(_), Some(_)) => bail!("give --set or --profile, not both"),
     };
     for r in &req.rates_hz {
-        if !(r.is_finite() && *r > 0.0 && *r <= imu_reader::synthetic::MAX_RATE_HZ) {
+        if !(r.is_finite() && *r > 0.0 && *r <= synthetic::MAX_RATE_HZ) {
             bail!("--rate {r} is out of range: 0 < rate ≤ 2000 Hz");
         }
     }

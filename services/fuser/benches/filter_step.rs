@@ -3,8 +3,8 @@
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use fuser::filter::FilterConfig;
-use imu_reader::synthetic::{Synthetic, SyntheticConfig};
 use std::hint::black_box;
+use synthetic::{Synthetic, SyntheticConfig};
 
 fn filter_step(c: &mut Criterion) {
     let cfg = SyntheticConfig {

@@ -2,8 +2,8 @@
 //! run` gives it, the default filter is at least as good as the paper's.
 
 use fuser::filter::{FilterConfig, FilterKind};
-use imu_reader::synthetic::{Generator, Profile, SyntheticConfig};
 use shared::frames::inclination_between;
+use synthetic::{Generator, Profile, SyntheticConfig};
 
 /// Inclination RMSE (degrees) of `filter` over the profile's 10 s, the filter given the
 /// profile's noise (the figures per sample for `paper`, per √Hz for `keel`).

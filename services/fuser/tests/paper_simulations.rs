@@ -6,7 +6,7 @@ use fuser::baselines::{accelerometer_rpy, GyroIntegrator};
 use fuser::eval::{AttitudeErrors, ErrorSeries};
 use fuser::filter::{FilterConfig, FilterKind};
 use fuser::paper::Params;
-use imu_reader::synthetic::{Profile, Synthetic, SyntheticConfig};
+use synthetic::{Profile, Synthetic, SyntheticConfig};
 
 struct Outcome {
     filter: AttitudeErrors,

@@ -2,8 +2,8 @@
 //! not grow with time, and vibration present from the first sample does not throw it off.
 
 use fuser::filter::FilterConfig;
-use imu_reader::synthetic::{Generator, Profile, SyntheticConfig};
 use shared::frames::inclination_between;
+use synthetic::{Generator, Profile, SyntheticConfig};
 
 /// Inclination RMSE (degrees) per `window_s` of the profile at `rate_hz`, with the default
 /// filter.

@@ -1,6 +1,7 @@
 //! The imu-reader: sources of IMU samples and the service that publishes them.
 //!
-//! - [`synthetic`]: the paper's simulations and a general motion/noise generator;
+//! - [`source`]'s synthetic IMU: the `synthetic` crate (the paper's simulations and a general
+//!   motion/noise generator), which the fuser's tests and `attitude synth` use too;
 //! - [`mti`]: an Xsens MTi on a serial port (device session, decode, emulator, `import xbus`);
 //! - [`replay`]: a recording's samples, at 1×, N× or full speed;
 //! - [`mavlink`]: a flight controller's IMU over MAVLink (`HIGHRES_IMU`, `SCALED_IMU`, `RAW_IMU`);
@@ -14,4 +15,7 @@ pub mod mti;
 pub mod replay;
 pub mod service;
 pub mod source;
-pub mod synthetic;
+
+/// The synthetic generator, under its old path (`imu_reader::synthetic`) for the command line's
+/// parsing until its users name the `synthetic` crate themselves.
+pub use ::synthetic;

@@ -2,14 +2,14 @@
 //!
 //! Reads `HIGHRES_IMU` (or `SCALED_IMU`/`RAW_IMU` where that is all the autopilot streams),
 //! converts it to body FLU and SI units, takes device time from the message, and counts a gap
-//! in the autopilot's sequence numbers as lost samples (`attitude_mavlink::inbound`). It sends
+//! in the autopilot's sequence numbers as lost samples (`mavlink_wire::inbound`). It sends
 //! a `HEARTBEAT` every second (so that the autopilot knows a companion is there and, on UDP,
 //! where to send), and with `rate_hz` asks the autopilot for that rate
 //! (`MAV_CMD_SET_MESSAGE_INTERVAL`) and reads back the interval it applied
 //! (`MAV_CMD_GET_MESSAGE_INTERVAL` → `MESSAGE_INTERVAL`), once the autopilot has been heard and
 //! the pipeline is ready to take samples.
 //!
-//! Only the configured autopilot is listened to (`attitude_mavlink::autopilot`): IMU messages of
+//! Only the configured autopilot is listened to (`mavlink_wire::autopilot`): IMU messages of
 //! any other sender are counted (`rejected` of the reader on `/diagnostics` and in `status`) and
 //! the sender named once in the log; on `udpin` the heartbeats and commands go to the address
 //! the autopilot's valid frames come from, never to a datagram's mere sender. An autopilot that
@@ -17,14 +17,14 @@
 //! record.
 
 use crate::source::{Next, Pacing, Source, SourceError};
-use attitude_mavlink::autopilot::Autopilot;
-use attitude_mavlink::codec::{Decoder, Encoder, Frame};
-use attitude_mavlink::dialect::{MavCmd, MavMessage, MavResult};
-use attitude_mavlink::inbound::{self, ImuMessage, ImuStream};
-use attitude_mavlink::link::{Link, LinkError};
-use attitude_mavlink::outbound::{heartbeat, HeartbeatType};
-use attitude_mavlink::peer::{PeerChoice, Prefer};
-use attitude_mavlink::url::LinkUrl;
+use mavlink_wire::autopilot::Autopilot;
+use mavlink_wire::codec::{Decoder, Encoder, Frame};
+use mavlink_wire::dialect::{MavCmd, MavMessage, MavResult};
+use mavlink_wire::inbound::{self, ImuMessage, ImuStream};
+use mavlink_wire::link::{Link, LinkError};
+use mavlink_wire::outbound::{heartbeat, HeartbeatType};
+use mavlink_wire::peer::{PeerChoice, Prefer};
+use mavlink_wire::url::LinkUrl;
 use serde::{Deserialize, Serialize};
 use shared::time::monotonic_ns;
 use shared::{Health, ImuSample};
@@ -121,7 +121,7 @@ pub enum MavlinkError {
     Link(#[from] LinkError),
     /// The signing key file cannot be used.
     #[error(transparent)]
-    Key(#[from] attitude_mavlink::signing::KeyError),
+    Key(#[from] mavlink_wire::signing::KeyError),
 }
 
 /// Where the rate request stands.
@@ -180,8 +180,7 @@ impl MavlinkSource {
                 return Err(MavlinkError::BadRate(hz));
             }
         }
-        let (signer, verifier) =
-            attitude_mavlink::signing::load_signing(cfg.signing_key.as_deref())?;
+        let (signer, verifier) = mavlink_wire::signing::load_signing(cfg.signing_key.as_deref())?;
         let link = Link::open(&url)?;
         let autopilot = Autopilot::new(cfg.system_id, cfg.autopilot_component_id);
         let peer = link.is_udp_in().then(|| {

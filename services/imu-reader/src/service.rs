@@ -6,7 +6,6 @@ use crate::mavlink::{MavlinkConfig, MavlinkSource};
 use crate::mti::{MtiConfig, MtiSource};
 use crate::replay::{ReplayConfig, ReplaySource, Speed};
 use crate::source::{Next, Pacing, Source, SourceError, SourceKind, SyntheticSource};
-use crate::synthetic::{Profile, SyntheticConfig};
 use serde::{Deserialize, Serialize};
 use shared::clock_sync::ClockSyncConfig;
 use shared::ipc::{IpcError, Outbox, Pipeline, Topic};
@@ -15,6 +14,7 @@ use shared::time::{monotonic_ns, sleep_until_monotonic_ns};
 use shared::units::parse_duration;
 use shared::{CommonConfig, FlowMode, Health, ImuSample, ProcessRole, SessionInfo};
 use std::time::{Duration, Instant};
+use synthetic::{Profile, SyntheticConfig};
 
 /// How long to let subscribers attach before streaming as fast as possible.
 const ATTACH_GRACE: Duration = Duration::from_millis(300);

@@ -3,12 +3,12 @@
 //! sources apart.
 
 use crate::replay::ReplayError;
-use crate::synthetic::{Generator, GeneratorError, SyntheticConfig};
-use attitude_mavlink::url::{LinkUrl, UrlError};
+use mavlink_wire::url::{LinkUrl, UrlError};
 use shared::{Health, ImuSample};
 use std::fmt;
 use std::path::PathBuf;
 use std::str::FromStr;
+use synthetic::{Generator, GeneratorError, SyntheticConfig};
 
 /// How the service should time a source's samples.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -17,20 +17,20 @@
 //! Time (`[mavlink] time_base`, [`TimeBase`]): every message is stamped with its sample's
 //! measurement time on the host's clock (`ImuSample::t_host_measured_ns`, joined to the attitude
 //! by `seq`), either as it is (`host`) or mapped onto the autopilot's clock through the
-//! [`crate::timesync`] estimate (`autopilot`, once synchronised; before, device time as before,
+//! [`mavlink_wire::timesync`] estimate (`autopilot`, once synchronised; before, device time as before,
 //! counted). The link's socket or port is attached to the wait set, so that a `TIMESYNC` is
 //! stamped when it arrives rather than at the next poll: half a 20 ms poll would be the
 //! error otherwise.
 
-use crate::codec::{Decoder, Encoder, Frame};
-use crate::dialect::{MavAutopilot, MavMessage};
-use crate::link::{Link, LinkError};
-use crate::outbound::{self, Decimator, HeartbeatType, Rate, Rates};
-use crate::peer::{PeerChoice, Prefer};
-use crate::timesync::{Handled, Outcome, TimeSync};
-use crate::url::LinkUrl;
 use iceoryx2_bb_posix::file_descriptor::{FileDescriptor, FileDescriptorBased};
 use iceoryx2_bb_posix::file_descriptor_set::SynchronousMultiplexing;
+use mavlink_wire::codec::{Decoder, Encoder, Frame};
+use mavlink_wire::dialect::{MavAutopilot, MavMessage};
+use mavlink_wire::link::{Link, LinkError};
+use mavlink_wire::outbound::{self, Decimator, HeartbeatType, Rate, Rates};
+use mavlink_wire::peer::{PeerChoice, Prefer};
+use mavlink_wire::timesync::{Handled, Outcome, TimeSync};
+use mavlink_wire::url::LinkUrl;
 use serde::{Deserialize, Serialize};
 use shared::ipc::{self, Inbox, IpcError, Outbox, Pipeline, Topic};
 use shared::latency::LatencyWindow;
@@ -91,7 +91,7 @@ pub struct Config {
     pub odometry: bool,
     /// Health report period, s. Default 1.
     pub health_period_s: f64,
-    /// `udpin` only: the one peer to send to. Default: none (see [`crate::peer`]).
+    /// `udpin` only: the one peer to send to. Default: none (see [`mavlink_wire::peer`]).
     pub peer: Option<std::net::SocketAddr>,
     /// `udpin`: the ground station's system id, the one that may take the link over. Default
     /// 255 (QGroundControl's, Mission Planner's).
@@ -104,7 +104,7 @@ pub struct Config {
     /// ([`TimeBase`]).
     pub time_base: TimeBase,
     /// MAVLink 2 signing: the key file (the 32-byte secret as 64 hex digits or 32 bytes;
-    /// [`crate::signing`]). With it every frame goes signed and only validly signed frames
+    /// [`mavlink_wire::signing`]). With it every frame goes signed and only validly signed frames
     /// are heard. Default: none.
     pub signing_key: Option<std::path::PathBuf>,
 }
@@ -155,7 +155,10 @@ impl Config {
             60.0,
             "0.1 to 60 seconds",
         )?;
-        crate::signing::check_signing_key("mavlink.signing_key", self.signing_key.as_deref())?;
+        mavlink_wire::signing::check_signing_key(
+            "mavlink.signing_key",
+            self.signing_key.as_deref(),
+        )?;
         if !self.timesync && self.time_base != TimeBase::Host {
             // The autopilot's clock is known only through TIMESYNC.
             return Err(shared::config::ConfigError::OutOfRange {
@@ -249,7 +252,7 @@ pub enum Error {
     Ipc(#[from] IpcError),
     /// The signing key file cannot be used.
     #[error(transparent)]
-    Key(#[from] crate::signing::KeyError),
+    Key(#[from] mavlink_wire::signing::KeyError),
 }
 
 impl Error {
@@ -349,8 +352,8 @@ impl Sender {
         cfg: &Config,
         link: Link,
         (signer, verifier): (
-            Option<crate::signing::Signer>,
-            Option<crate::signing::Verifier>,
+            Option<mavlink_wire::signing::Signer>,
+            Option<mavlink_wire::signing::Verifier>,
         ),
     ) -> Self {
         let peer = link
@@ -386,7 +389,7 @@ impl Sender {
         }
     }
 
-    fn send(&mut self, msg: &crate::dialect::MavMessage) -> bool {
+    fn send(&mut self, msg: &mavlink_wire::dialect::MavMessage) -> bool {
         let frame = self.encoder.encode(msg);
         self.link.send(frame)
     }
@@ -503,7 +506,7 @@ impl Sender {
     }
 
     /// The heartbeat, and `SYSTEM_TIME` with it.
-    fn heartbeat(&mut self, heartbeat: &crate::dialect::MavMessage) {
+    fn heartbeat(&mut self, heartbeat: &mavlink_wire::dialect::MavMessage) {
         self.send(heartbeat);
         self.send(&outbound::system_time(realtime_ns(), monotonic_ns()));
     }
@@ -529,7 +532,7 @@ impl Sender {
             }
             Some(MavMessage::HEARTBEAT(h))
                 if frame.system_id == self.cfg.system_id
-                    && frame.component_id == crate::timesync::AUTOPILOT_COMPONENT
+                    && frame.component_id == mavlink_wire::timesync::AUTOPILOT_COMPONENT
                     && self.autopilot != Some(h.autopilot) =>
             {
                 tracing::info!(autopilot = ?h.autopilot, "the autopilot is heard");
@@ -563,7 +566,7 @@ impl Sender {
         }
     }
 
-    /// A udpin link: whether the datagram just read moves the peer ([`crate::peer`]).
+    /// A udpin link: whether the datagram just read moves the peer ([`mavlink_wire::peer`]).
     fn choose_peer(&mut self, frames: &[Frame]) {
         let (Some(choice), Some(from)) = (self.peer.as_mut(), self.link.last_sender()) else {
             return;
@@ -627,7 +630,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
             });
         }
     }
-    let signing = crate::signing::load_signing(cfg.signing_key.as_deref())?;
+    let signing = mavlink_wire::signing::load_signing(cfg.signing_key.as_deref())?;
     let link = Link::open(&url)?;
     let pipeline = Pipeline::open(ProcessRole::Mavlink, common)?;
     let health_out: Outbox<Health> = pipeline.publisher(Topic::Health)?;

@@ -13,9 +13,9 @@
 //! missing).
 //!
 //! ```
-//! use attitude_mavlink::inbound::ImuStream;
-//! use attitude_mavlink::codec::{Decoder, Encoder};
-//! use attitude_mavlink::dialect::{MavMessage, HIGHRES_IMU_DATA};
+//! use mavlink_wire::inbound::ImuStream;
+//! use mavlink_wire::codec::{Decoder, Encoder};
+//! use mavlink_wire::dialect::{MavMessage, HIGHRES_IMU_DATA};
 //! let mut fc = Encoder::new(1, 1);
 //! let imu = |t| MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA { time_usec: t, zacc: -9.8, ..Default::default() });
 //! let mut dec = Decoder::default();

@@ -12,7 +12,7 @@
 //!   station's system id for the attitude output, the autopilot's for the reader's source).
 //!
 //! ```
-//! use attitude_mavlink::peer::{PeerChoice, Prefer, Seen};
+//! use mavlink_wire::peer::{PeerChoice, Prefer, Seen};
 //! let gcs = "10.0.0.2:14550".parse().unwrap();
 //! let stranger = "10.0.0.66:4000".parse().unwrap();
 //! let mut choice = PeerChoice::new(None, Prefer::FirstThenSystem(255));

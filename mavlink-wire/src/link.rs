@@ -8,11 +8,11 @@
 //! sends nowhere until its user chooses the peer ([`crate::peer`]) from what it received.
 //!
 //! ```no_run
-//! use attitude_mavlink::link::Link;
+//! use mavlink_wire::link::Link;
 //! let mut link = Link::open(&"udpout:127.0.0.1:14550".parse().unwrap())?;
 //! link.send(&[0xFD, 0, 0, 0, 0, 1, 1, 0, 0, 0, 0x12, 0x34]);
 //! assert_eq!(link.counters().frames_sent + link.counters().frames_dropped, 1);
-//! # Ok::<(), attitude_mavlink::link::LinkError>(())
+//! # Ok::<(), mavlink_wire::link::LinkError>(())
 //! ```
 
 use crate::url::LinkUrl;

@@ -17,9 +17,9 @@
 //! - or its sequence number started again from 0 (not a wrap from 255) and its time went back.
 //!
 //! ```
-//! use attitude_mavlink::autopilot::Autopilot;
-//! use attitude_mavlink::codec::{Decoder, Encoder};
-//! use attitude_mavlink::dialect::{MavMessage, HIGHRES_IMU_DATA};
+//! use mavlink_wire::autopilot::Autopilot;
+//! use mavlink_wire::codec::{Decoder, Encoder};
+//! use mavlink_wire::dialect::{MavMessage, HIGHRES_IMU_DATA};
 //! use std::time::Instant;
 //! let mut ap = Autopilot::new(1, 1);
 //! let mut stranger = Encoder::new(77, 1);

@@ -8,8 +8,8 @@
 //! counts.
 //!
 //! ```
-//! use attitude_mavlink::codec::{Decoder, Encoder};
-//! use attitude_mavlink::dialect::{MavMessage, HEARTBEAT_DATA};
+//! use mavlink_wire::codec::{Decoder, Encoder};
+//! use mavlink_wire::dialect::{MavMessage, HEARTBEAT_DATA};
 //! let mut enc = Encoder::new(1, 191);
 //! let bytes = enc.encode(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())).to_vec();
 //! let mut dec = Decoder::default();

@@ -17,7 +17,7 @@
 //! or as exactly 32 raw bytes: `openssl rand -hex 32 > mavlink.key && chmod 600 mavlink.key`.
 //!
 //! ```
-//! use attitude_mavlink::signing::{SigningKey, Signer, Verifier, Verdict};
+//! use mavlink_wire::signing::{SigningKey, Signer, Verifier, Verdict};
 //! let key = SigningKey::from_bytes([7; 32]);
 //! let mut signer = Signer::new(key.clone(), 1);
 //! let mut frame = vec![0xFD, 0, 0, 0, 0, 1, 1, 0, 0, 0, 0x12, 0x34];

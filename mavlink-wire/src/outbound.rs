@@ -1,8 +1,8 @@
 //! The pipeline's attitude as MAVLink messages, in MAVLink's frames (body FRD, world NED).
 //!
 //! ```
-//! use attitude_mavlink::outbound::{attitude_quaternion, Rates};
-//! use attitude_mavlink::dialect::MavMessage;
+//! use mavlink_wire::outbound::{attitude_quaternion, Rates};
+//! use mavlink_wire::dialect::MavMessage;
 //! use shared::Attitude;
 //! // Level, nose to the east (the pipeline's identity): MAVLink yaw +90°.
 //! let att = Attitude { t_device_ns: 1_500_000_000, ..Attitude::default() };
@@ -49,7 +49,7 @@ fn q_ned(att: &Attitude) -> [f32; 4] {
 }
 
 /// `ATTITUDE_QUATERNION` (#61): the attitude body FRD → NED and the body rates, stamped `t_ns`
-/// (the service's time base: see [`crate::service::TimeBase`]).
+/// (the sender's time base: `attitude-mavlink`'s `TimeBase` says which).
 pub fn attitude_quaternion(att: &Attitude, rates: Rates, t_ns: u64) -> MavMessage {
     let [q1, q2, q3, q4] = q_ned(att);
     MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
@@ -146,17 +146,7 @@ pub fn odometry(att: &Attitude, rates: Rates, reset_counter: u8, t_ns: u64) -> M
 }
 
 /// What the heartbeat says this system is.
-#[derive(
-    Debug,
-    Clone,
-    Copy,
-    PartialEq,
-    Eq,
-    Default,
-    serde::Serialize,
-    serde::Deserialize,
-    clap::ValueEnum,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum HeartbeatType {
     /// `MAV_TYPE_ONBOARD_CONTROLLER` with `MAV_AUTOPILOT_INVALID`: a companion computer beside

@@ -28,7 +28,7 @@
 //! [`OffsetEstimator::uncertainty_ns`] gives its bound, half the largest RTT the fit used.
 //!
 //! ```
-//! use attitude_mavlink::timesync::{Exchange, OffsetEstimator};
+//! use mavlink_wire::timesync::{Exchange, OffsetEstimator};
 //! let mut est = OffsetEstimator::default();
 //! // An autopilot 123.456 s ahead of the host, 200 µs each way.
 //! for i in 0..10u64 {

@@ -1,7 +1,7 @@
 //! Where a MAVLink link goes, written as MAVProxy and QGroundControl users write it.
 //!
 //! ```
-//! use attitude_mavlink::url::LinkUrl;
+//! use mavlink_wire::url::LinkUrl;
 //! let url: LinkUrl = "udpout:127.0.0.1:14550".parse().unwrap();
 //! assert_eq!(url, LinkUrl::UdpOut { host: "127.0.0.1".into(), port: 14550 });
 //! let fc: LinkUrl = "serial:/dev/ttyAMA0:921600".parse().unwrap();

@@ -11,7 +11,7 @@
 //! eq. 10.
 //!
 //! ```
-//! use imu_reader::synthetic::{Profile, Synthetic, SyntheticConfig};
+//! use synthetic::{Profile, Synthetic, SyntheticConfig};
 //! let cfg = SyntheticConfig { profile: Profile::PaperSim1, duration_s: 1.0, ..Default::default() };
 //! let samples: Vec<_> = Synthetic::new(&cfg).unwrap().collect();
 //! assert_eq!(samples.len(), 100);
@@ -26,7 +26,7 @@
 //! takes one from `[reader.synthetic.scenario]`. [`Generator`] runs either kind.
 //!
 //! ```
-//! use imu_reader::synthetic::{Generator, Profile, SyntheticConfig};
+//! use synthetic::{Generator, Profile, SyntheticConfig};
 //! let cfg = SyntheticConfig { profile: Profile::Flips, duration_s: 0.5, ..Default::default() };
 //! let samples: Vec<_> = Generator::new(&cfg).unwrap().collect();
 //! assert_eq!(samples.len(), 200); // the scenario's 400 Hz
