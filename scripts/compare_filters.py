@@ -655,7 +655,7 @@ def bench_vqf_core(samples: int, runs: int, source: Recording, batch: int = 100_
 # ---------------------------------------------------------------------------------------
 
 # The paper profiles' gyro bias, body axes, rad/s: π/540 on each of the paper's axes, whose
-# z is −body y (services/imu-reader/src/synthetic.rs, `MotionSpec::paper`).
+# z is −body y (synthetic/src/lib.rs, `MotionSpec::paper`).
 PAPER_BIAS_RADPS = (math.pi / 540.0, -math.pi / 540.0, math.pi / 540.0)
 PAPER_SIMS = [("paper-sim1", 100), ("paper-sim2", 100), ("paper-sim2", 400), ("paper-sim2", 1000)]
 
