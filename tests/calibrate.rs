@@ -1,7 +1,7 @@
 //! `attitude calibrate mag|imu` on synthetic recordings of known distortion, and the
 //! calibration applied by the fuser (`fuse`, `verify`).
 
-use crate::util::{assert_success, Sandbox};
+use crate::util::{assert_success, AttitudeSandbox, Sandbox};
 use std::io::Write;
 use std::time::Duration;
 use synthetic::catalog::{

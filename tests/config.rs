@@ -1,7 +1,7 @@
 //! `attitude config default` and `attitude config check`: the documented file, and a check
 //! that refuses what `run` would refuse while starting and writing nothing.
 
-use crate::util::{assert_success, Sandbox};
+use crate::util::{assert_success, AttitudeSandbox, Sandbox};
 use attitude::config::FileConfig;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

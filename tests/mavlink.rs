@@ -2,167 +2,15 @@
 //! to `--mavlink` and as a flight controller that streams `HIGHRES_IMU` into
 //! `--source mavlink:…`.
 //!
-//! The tests set pymavlink up themselves: on first use a virtual environment under the target
-//! dir with the versions pinned in `tests/python/requirements-mavlink.txt` (never the system
-//! Python). Where that cannot be done (no network, no `venv` module) each test prints one line
-//! saying it was skipped and passes, unless `ATTITUDE_REQUIRE_PYMAVLINK=1` (set by `.ci/run`)
-//! makes that a failure.
+//! pymavlink is set up as `tests/pymavlink.rs` says.
 
+use crate::pymavlink::*;
 use crate::util::*;
 use serde_json::Value;
 use shared::frames::{quat_flu_enu_to_frd_ned, quat_frd_ned_to_flu_enu, rpy_from_quat};
-use shared::{Attitude, Health, ProcessRole};
-use std::fs::{self, File};
-use std::io::{BufRead, BufReader, Write as _};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::OnceLock;
-use std::time::Duration;
-
-/// Set to `1` to fail, rather than skip, when pymavlink cannot be set up.
-const REQUIRE_PYMAVLINK: &str = "ATTITUDE_REQUIRE_PYMAVLINK";
-pub(crate) const WATCHDOG: Duration = Duration::from_secs(180);
-
-pub(crate) fn python_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python")
-}
-
-/// FNV-1a of the pinned versions: the environment's name changes when they do.
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
-    })
-}
-
-fn step(what: &str, command: &mut Command) -> Result<(), String> {
-    let out = command.output().map_err(|e| format!("{what}: {e}"))?;
-    if out.status.success() {
-        return Ok(());
-    }
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    let last = stderr
-        .lines()
-        .rev()
-        .find(|l| !l.trim().is_empty())
-        .unwrap_or("");
-    Err(format!("{what} failed ({}): {}", out.status, last.trim()))
-}
-
-fn set_up_venv() -> Result<PathBuf, String> {
-    let requirements = python_dir().join("requirements-mavlink.txt");
-    let pinned = fs::read(&requirements).map_err(|e| format!("{}: {e}", requirements.display()))?;
-    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
-    let venv = tmp.join(format!("pymavlink-{:016x}", fnv1a(&pinned)));
-    let python = venv.join("bin/python");
-    let ready = venv.join("ready");
-    fs::create_dir_all(tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
-    let lock = File::create(venv.with_extension("lock")).map_err(|e| e.to_string())?;
-    lock.lock()
-        .map_err(|e| format!("cannot lock {}: {e}", venv.display()))?;
-    if ready.exists() {
-        return Ok(python);
-    }
-    if venv.exists() {
-        fs::remove_dir_all(&venv).map_err(|e| format!("{}: {e}", venv.display()))?;
-    }
-    step(
-        "python3 -m venv",
-        Command::new("python3").arg("-m").arg("venv").arg(&venv),
-    )?;
-    step(
-        "pip install",
-        Command::new(&python)
-            .args([
-                "-m",
-                "pip",
-                "install",
-                "--quiet",
-                "--disable-pip-version-check",
-            ])
-            .args(["--no-input", "--retries", "1", "--timeout", "20", "-r"])
-            .arg(&requirements),
-    )?;
-    step(
-        "import pymavlink",
-        Command::new(&python).args(["-c", "from pymavlink.dialects.v20 import common"]),
-    )?;
-    fs::write(&ready, &pinned).map_err(|e| format!("{}: {e}", ready.display()))?;
-    Ok(python)
-}
-
-/// pymavlink's interpreter, or `None` after one line saying `test` is skipped.
-pub(crate) fn pymavlink_or_skip(test: &str) -> Option<&'static Path> {
-    static PYTHON: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-    match PYTHON.get_or_init(set_up_venv) {
-        Ok(python) => Some(python),
-        Err(why) if std::env::var(REQUIRE_PYMAVLINK).as_deref() == Ok("1") => {
-            panic!("{REQUIRE_PYMAVLINK}=1 but pymavlink is unavailable: {why}")
-        }
-        Err(why) => {
-            let _ = writeln!(
-                std::io::stderr(),
-                "SKIPPED {test}: pymavlink is unavailable ({why})"
-            );
-            None
-        }
-    }
-}
-
-/// Starts the pymavlink ground station (`--udp` or `--tcp`) writing to `out`; gives its port.
-fn listen(python: &Path, transport: &str, out: &Path) -> (Child, u16) {
-    let mut child = Command::new(python)
-        .arg(python_dir().join("mavlink_listen.py"))
-        .args([transport, "--out"])
-        .arg(out)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .spawn()
-        .expect("start the pymavlink listener");
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().expect("stdout"))
-        .read_line(&mut line)
-        .expect("the listener's port");
-    let port = line
-        .trim()
-        .strip_prefix("PORT ")
-        .and_then(|p| p.parse().ok())
-        .unwrap_or_else(|| panic!("the listener said {line:?}"));
-    (child, port)
-}
-
-fn heard(listener: Child, out: &Path) -> Value {
-    let status = wait_output(listener, WATCHDOG).status;
-    assert!(status.success(), "the pymavlink listener failed: {status}");
-    serde_json::from_str(&fs::read_to_string(out).expect("the listener's JSON")).unwrap()
-}
-
-pub(crate) fn of_type<'a>(heard: &'a Value, kind: &str) -> Vec<&'a Value> {
-    heard["messages"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|m| m["mavpackettype"] == kind)
-        .collect()
-}
-
-pub(crate) fn num(v: &Value) -> f64 {
-    v.as_f64().unwrap_or_else(|| panic!("{v} is not a number"))
-}
-
-/// The MAVLink output's last health report in a recording.
-fn mavlink_health(health: &[Health]) -> Health {
-    *health
-        .iter()
-        .rev()
-        .find(|h| h.role == ProcessRole::Mavlink as u32 && h.final_report == 1)
-        .expect("the MAVLink output's final report in /diagnostics")
-}
-
-/// A free UDP port on loopback (for a `udpin:` the test starts).
-pub(crate) fn free_udp_port() -> u16 {
-    let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    s.local_addr().unwrap().port()
-}
+use shared::{Attitude, ProcessRole};
+use std::fs;
+use std::path::Path;
 
 #[test]
 fn a_pymavlink_listener_gets_every_attitude_of_a_1_khz_pipeline_sent_in_full() {
@@ -179,7 +27,7 @@ fn a_pymavlink_listener_gets_every_attitude_of_a_1_khz_pipeline_sent_in_full() {
     let mut args = synthetic_run("4");
     args.extend(["--mavlink", &url, "--mavlink-rate", "full"]);
     let (_, rec) = sb.run_recording(&args, "s.mcap", WATCHDOG);
-    let heard = heard(listener, &out);
+    let heard = finished(listener, &out);
 
     // THEN it decoded every ATTITUDE_QUATERNION (no bad CRC), one per recorded attitude, and
     // each is the recorded attitude in FRD/NED to float32 precision, sample for sample
@@ -229,7 +77,7 @@ fn a_pymavlink_listener_gets_every_attitude_of_a_1_khz_pipeline_sent_in_full() {
     );
 
     // AND /diagnostics says the same: all sent, none dropped
-    let h = mavlink_health(&rec.health);
+    let h = final_health(&rec.health, ProcessRole::Mavlink);
     assert_eq!((h.samples_in, h.samples_out, h.overruns), (4000, 4000, 0));
     assert!(h.latency_p50_ns > 0);
 }
@@ -247,7 +95,7 @@ fn at_the_default_rate_a_1_khz_pipeline_sends_50_attitudes_a_second() {
     let mut args = synthetic_run("4");
     args.extend(["--mavlink", &url]);
     let (_, rec) = sb.run_recording(&args, "s.mcap", WATCHDOG);
-    let heard = heard(listener, &out);
+    let heard = finished(listener, &out);
 
     let quaternions = of_type(&heard, "ATTITUDE_QUATERNION");
     assert_eq!(heard["bad_data"], 0);
@@ -303,38 +151,10 @@ fn fly(
     extra: &[&str],
 ) -> (Value, recording::Recording) {
     let port = free_udp_port();
-    let source = format!("mavlink:udpin:127.0.0.1:{port}");
-    let mut args = vec![
-        "run",
-        "--source",
-        &source,
-        "--rate",
-        "200",
-        "--duration",
-        "120",
-    ];
-    args.extend(["-o", "s.mcap"]);
-    args.extend(extra);
-    let run = sb
-        .command(&args)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn attitude run");
+    let run = start_reader_run(sb, port, extra);
     let sent_path = sb.path("sent.json");
-    let fc = Command::new(python)
-        .arg(python_dir().join("mavlink_fc.py"))
-        .args(["--to", &port.to_string(), "--rate", "200"])
-        .arg("--csv")
-        .arg(csv)
-        .arg("--out")
-        .arg(&sent_path)
-        .args(["--drop", &drop.to_string()])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start the pymavlink flight controller");
+    let drop = drop.to_string();
+    let fc = start_autopilot(python, port, csv, &sent_path, &["--drop", &drop]);
     let fc_out = wait_output(fc, WATCHDOG);
     signal(&run, SIGTERM);
     let run_out = wait_output(run, WATCHDOG);
@@ -344,8 +164,7 @@ fn fly(
         String::from_utf8_lossy(&fc_out.stderr)
     );
     assert_success(&run_out);
-    let sent = serde_json::from_str(&fs::read_to_string(&sent_path).unwrap()).unwrap();
-    (sent, sb.read_recording("s.mcap"))
+    (read_json(&sent_path), sb.read_recording("s.mcap"))
 }
 
 #[test]
@@ -356,23 +175,8 @@ fn pymavlink_posing_as_a_flight_controller_feeds_the_pipeline_its_imu() {
     };
     // GIVEN a recording at 200 Hz, streamed as HIGHRES_IMU with message 150 lost on the way
     let sb = Sandbox::new("mavlinkin");
-    let csv = sb.path("rec.csv");
-    let synth = sb.run(
-        &[
-            "synth",
-            "--profile",
-            "paper-sim2",
-            "--rate",
-            "200",
-            "--duration",
-            "3",
-            "-o",
-            "rec.csv",
-        ],
-        WATCHDOG,
-    );
-    assert_success(&synth);
-    let (sent, rec) = fly(&sb, python, &csv, 150, &[]);
+    synth_csv(&sb, "paper-sim2", "3");
+    let (sent, rec) = fly(&sb, python, &sb.path("rec.csv"), 150, &[]);
 
     // THEN the reader asked for 200 Hz and said who it is
     let commands = sent["commands"].as_array().unwrap();
@@ -392,11 +196,7 @@ fn pymavlink_posing_as_a_flight_controller_feeds_the_pipeline_its_imu() {
         commands.iter().any(|c| c["command"] == 510),
         "GET_MESSAGE_INTERVAL"
     );
-    assert!(sent["heard_from"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .any(|h| h[0] == 1 && h[1] == 191 && h[2] == "HEARTBEAT"));
+    assert!(heard_our_heartbeat(&sent));
 
     // AND every sample sent was recorded, converted from FRD to FLU, device time from time_usec
     let sent = sent["sent"].as_array().unwrap();
@@ -418,12 +218,7 @@ fn pymavlink_posing_as_a_flight_controller_feeds_the_pipeline_its_imu() {
         .map(|(i, w)| (i + 1, w[1].seq - w[0].seq))
         .collect();
     assert_eq!(jumps, [(150, 2)]);
-    let reader = rec
-        .health
-        .iter()
-        .rev()
-        .find(|h| h.role == ProcessRole::ImuReader as u32 && h.final_report == 1)
-        .expect("the reader's final report");
+    let reader = final_health(&rec.health, ProcessRole::ImuReader);
     assert_eq!((reader.gaps, reader.lost_samples), (1, 1));
     assert_eq!(reader.checksum_errors, 0);
 }
@@ -446,7 +241,7 @@ fn round_trip(test: &str, acc_flu: [f64; 3]) -> Option<[f64; 3]> {
         -1,
         &["--mavlink", &url, "--mavlink-rate", "full"],
     );
-    let heard = heard(listener, &out);
+    let heard = finished(listener, &out);
     assert_eq!(rec.samples.len(), 300);
     let last = of_type(&heard, "ATTITUDE")
         .last()

@@ -1,118 +1,17 @@
 //! The MAVLink link in a hostile world, against pymavlink playing the autopilot, a stranger on
-//! the network and two ground stations (set up as `tests/mavlink.rs` says): a stranger's IMU
+//! the network and two ground stations (set up as `tests/pymavlink.rs` says): a stranger's IMU
 //! is not taken for the autopilot's, a stranger's datagrams (garbage or valid) never take the
 //! attitude stream away from the ground station, and an autopilot that reboots is a new session
 //! the filter starts over from.
 
-use crate::mavlink::{free_udp_port, num, pymavlink_or_skip, python_dir, WATCHDOG};
+use crate::pymavlink::*;
 use crate::status::{row, status_json};
 use crate::util::*;
 use serde_json::Value;
 use shared::frames::inclination_between;
-use shared::{AttitudeStatus, Health, ProcessRole};
+use shared::{AttitudeStatus, ProcessRole};
 use std::fs;
-use std::io::{BufRead, BufReader};
-use std::path::Path;
-use std::process::{Child, Command, Stdio};
 use std::time::Duration;
-
-/// Starts a pymavlink script of `tests/python` with `args`.
-pub(crate) fn start_script(python: &Path, script: &str, args: &[String]) -> Child {
-    Command::new(python)
-        .arg(python_dir().join(script))
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("start {script}: {e}"))
-}
-
-/// Waits for the script's `READY` line.
-pub(crate) fn wait_ready(child: &mut Child) {
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().expect("stdout"))
-        .read_line(&mut line)
-        .expect("READY");
-    assert_eq!(line.trim(), "READY", "the script said {line:?}");
-}
-
-/// Waits for a script to finish successfully; gives the JSON it wrote to `out`.
-pub(crate) fn finished(child: Child, out: &Path) -> Value {
-    let output = wait_output(child, WATCHDOG);
-    assert!(
-        output.status.success(),
-        "{}: {}",
-        out.display(),
-        String::from_utf8_lossy(&output.stderr)
-    );
-    serde_json::from_str(&fs::read_to_string(out).expect("the script's JSON")).unwrap()
-}
-
-pub(crate) fn final_health(health: &[Health], role: ProcessRole) -> Health {
-    *health
-        .iter()
-        .rev()
-        .find(|h| h.role == role as u32 && h.final_report == 1)
-        .unwrap_or_else(|| panic!("no final report of {role:?}"))
-}
-
-pub(crate) fn s(text: impl ToString) -> String {
-    text.to_string()
-}
-
-/// `attitude run` reading `--source mavlink:udpin:127.0.0.1:PORT` at 200 Hz into `s.mcap`.
-fn start_reader_run(sb: &Sandbox, port: u16) -> Child {
-    let source = format!("mavlink:udpin:127.0.0.1:{port}");
-    sb.command(&[
-        "run",
-        "--source",
-        &source,
-        "--rate",
-        "200",
-        "--duration",
-        "120",
-        "-o",
-        "s.mcap",
-    ])
-    .stdout(Stdio::null())
-    .stderr(Stdio::piped())
-    .spawn()
-    .expect("spawn attitude run")
-}
-
-/// The pymavlink flight controller streaming `csv` to `port` (with `extra` options).
-pub(crate) fn start_autopilot(
-    python: &Path,
-    port: u16,
-    csv: &Path,
-    out: &Path,
-    extra: &[&str],
-) -> Child {
-    let mut args = vec![s("--to"), s(port), s("--rate"), s(200), s("--csv")];
-    args.push(csv.display().to_string());
-    args.extend([s("--out"), out.display().to_string()]);
-    args.extend(extra.iter().map(s));
-    start_script(python, "mavlink_fc.py", &args)
-}
-
-pub(crate) fn synth_csv(sb: &Sandbox, profile: &str, seconds: &str) {
-    let out = sb.run(
-        &[
-            "synth",
-            "--profile",
-            profile,
-            "--rate",
-            "200",
-            "--duration",
-            seconds,
-            "-o",
-            "rec.csv",
-        ],
-        WATCHDOG,
-    );
-    assert_success(&out);
-}
 
 #[test]
 fn a_stranger_s_imu_heard_first_is_ignored_named_once_and_shown_in_status() {
@@ -123,25 +22,17 @@ fn a_stranger_s_imu_heard_first_is_ignored_named_once_and_shown_in_status() {
     let sb = Sandbox::new("mavstranger");
     synth_csv(&sb, "paper-sim2", "3");
     let port = free_udp_port();
-    let run = start_reader_run(&sb, port);
+    let run = start_reader_run(&sb, port, &[]);
     // GIVEN a stranger (system 77, claiming to be a PX4 autopilot) streaming HIGHRES_IMU,
     // HEARTBEAT and garbage into the reader's port a second before the autopilot speaks
-    let stranger_out = sb.path("stranger.json");
-    let mut stranger = start_script(
+    let (stranger, stranger_out) = start_sender(
         python,
-        "mavlink_stranger.py",
-        &[
-            s("--to"),
-            s(port),
-            s("--out"),
-            stranger_out.display().to_string(),
-            s("--imu"),
-            s("--garbage"),
-            s("--duration"),
-            s(7),
-        ],
+        Sender::Stranger,
+        &sb,
+        port,
+        "stranger.json",
+        &[s("--imu"), s("--garbage"), s("--duration"), s(7)],
     );
-    wait_ready(&mut stranger);
     std::thread::sleep(Duration::from_secs(1));
     let sent_path = sb.path("sent.json");
     let fc = start_autopilot(python, port, &sb.path("rec.csv"), &sent_path, &[]);
@@ -155,23 +46,10 @@ fn a_stranger_s_imu_heard_first_is_ignored_named_once_and_shown_in_status() {
     );
     let sent = finished(fc, &sent_path);
     let heard_by_stranger = finished(stranger, &stranger_out);
-    signal(&run, SIGTERM);
-    let run_out = wait_output(run, WATCHDOG);
-    assert_success(&run_out);
-    let rec = sb.read_recording("s.mcap");
+    let (run_out, rec) = stop_run(&sb, run);
 
     // THEN every sample recorded is the autopilot's, and every one it sent was recorded
-    let sent = sent["sent"].as_array().unwrap();
-    assert_eq!(rec.samples.len(), sent.len());
-    for (sample, m) in rec.samples.iter().zip(sent) {
-        let acc: Vec<f64> = m["acc"].as_array().unwrap().iter().map(num).collect();
-        assert_eq!(
-            sample.acc_mps2,
-            [acc[0], -acc[1], -acc[2]],
-            "row {}",
-            m["row"]
-        );
-    }
+    assert_recorded_as_sent(&rec.samples, &sent);
     // AND the stranger's IMU messages were counted, its name said once with the fix
     let reader = final_health(&rec.health, ProcessRole::ImuReader);
     let stranger_imu = num(&heard_by_stranger["sent"]) as u64;
@@ -184,7 +62,7 @@ fn a_stranger_s_imu_heard_first_is_ignored_named_once_and_shown_in_status() {
         "fault-matrix: stranger's IMU first: {} of {} autopilot samples recorded, {} stranger \
          messages rejected of {stranger_imu} sent",
         rec.samples.len(),
-        sent.len(),
+        sent["sent"].as_array().map_or(0, Vec::len),
         reader.rejected
     );
     let stderr = String::from_utf8_lossy(&run_out.stderr);
@@ -192,17 +70,7 @@ fn a_stranger_s_imu_heard_first_is_ignored_named_once_and_shown_in_status() {
     assert_eq!(stderr.matches(named).count(), 1, "{stderr}");
     // AND our heartbeats and commands went to the autopilot, none to the stranger
     assert_eq!(heard_by_stranger["heard"].as_array().unwrap().len(), 0);
-    assert!(sent_to_autopilot_has_our_heartbeat(&sb));
-}
-
-fn sent_to_autopilot_has_our_heartbeat(sb: &Sandbox) -> bool {
-    let sent: Value =
-        serde_json::from_str(&fs::read_to_string(sb.path("sent.json")).unwrap()).unwrap();
-    sent["heard_from"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .any(|h| h[0] == 1 && h[1] == 191 && h[2] == "HEARTBEAT")
+    assert!(heard_our_heartbeat(&sent));
 }
 
 /// Arrival times (CLOCK_MONOTONIC s) of the `ATTITUDE_QUATERNION`s a ground station got.
@@ -230,44 +98,27 @@ fn garbage_and_a_stranger_never_take_the_attitude_stream_from_the_ground_station
     let run = sb.spawn(&args);
     std::thread::sleep(Duration::from_secs(1));
     let gcs = |name: &str, speak: u32, duration: u32| {
-        let out = sb.path(name);
-        let mut child = start_script(
+        start_sender(
             python,
-            "mavlink_gcs.py",
-            &[
-                s("--to"),
-                s(port),
-                s("--out"),
-                out.display().to_string(),
-                s("--speak"),
-                s(speak),
-                s("--duration"),
-                s(duration),
-            ],
-        );
-        wait_ready(&mut child);
-        (child, out)
+            Sender::GroundStation,
+            &sb,
+            port,
+            name,
+            &[s("--speak"), s(speak), s("--duration"), s(duration)],
+        )
     };
     // GIVEN a ground station (system 255) that spoke first and keeps speaking for 4 s
     let (first, first_out) = gcs("first.json", 4, 9);
     std::thread::sleep(Duration::from_millis(1500));
     // WHEN a stranger sends garbage and valid MAVLink from system 77 at 50 Hz for 2 s
-    let stranger_out = sb.path("stranger.json");
-    let mut stranger = start_script(
+    let (stranger, stranger_out) = start_sender(
         python,
-        "mavlink_stranger.py",
-        &[
-            s("--to"),
-            s(port),
-            s("--out"),
-            stranger_out.display().to_string(),
-            s("--garbage"),
-            s("--imu"),
-            s("--duration"),
-            s(2),
-        ],
+        Sender::Stranger,
+        &sb,
+        port,
+        "stranger.json",
+        &[s("--garbage"), s("--imu"), s("--duration"), s(2)],
     );
-    wait_ready(&mut stranger);
     let stranger = finished(stranger, &stranger_out);
     // AND THEN another ground station (system 255 too) speaks from another port, after the
     // first fell silent
@@ -334,7 +185,7 @@ fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_
     let sb = Sandbox::new("mavreboot");
     synth_csv(&sb, "paper-sim1", "8");
     let port = free_udp_port();
-    let run = start_reader_run(&sb, port);
+    let run = start_reader_run(&sb, port, &[]);
     let sent_path = sb.path("sent.json");
     let fc = start_autopilot(
         python,
@@ -344,10 +195,7 @@ fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_
         &["--reboot-at", "3", "--boot-pause", "0.5"],
     );
     let sent = finished(fc, &sent_path);
-    signal(&run, SIGTERM);
-    let run_out = wait_output(run, WATCHDOG);
-    assert_success(&run_out);
-    let rec = sb.read_recording("s.mcap");
+    let (_, rec) = stop_run(&sb, run);
     let sent = sent["sent"].as_array().unwrap();
     let after_reboot: Vec<&Value> = sent.iter().filter(|m| m["boot"] == 1).collect();
     assert!(

@@ -1,17 +1,13 @@
 //! MAVLink 2 message signing against pymavlink with the key set up on its side (as
-//! `tests/mavlink.rs` sets pymavlink up): a ground station with the key hears our attitude
+//! `tests/pymavlink.rs` sets pymavlink up): a ground station with the key hears our attitude
 //! signed, a stranger with another key (posing as the ground station) neither takes the stream
 //! nor is heard; an autopilot with the key feeds the reader while an impostor with the
 //! autopilot's ids but no key is refused and counted.
 
-use crate::mavlink::{free_udp_port, num, pymavlink_or_skip, WATCHDOG};
-use crate::mavlink_hostile::{
-    final_health, finished, s, start_autopilot, start_script, synth_csv, wait_ready,
-};
+use crate::pymavlink::*;
 use crate::util::*;
 use shared::ProcessRole;
 use std::os::unix::fs::PermissionsExt;
-use std::process::Stdio;
 use std::time::Duration;
 
 const KEY: &str = "6b65792d6f662d7468652d76656869636c652d666f722d7468652d7465737473";
@@ -48,15 +44,13 @@ fn a_signed_output_is_heard_by_the_keyed_ground_station_and_a_wrong_key_is_ignor
     args.extend(["--mavlink", &url, "--config", &config, "-o", "s.mcap"]);
     let run = sb.spawn(&args);
     std::thread::sleep(Duration::from_secs(1));
-    let gcs_out = sb.path("gcs.json");
-    let mut gcs = start_script(
+    let (gcs, gcs_out) = start_sender(
         python,
-        "mavlink_gcs.py",
+        Sender::GroundStation,
+        &sb,
+        port,
+        "gcs.json",
         &[
-            s("--to"),
-            s(port),
-            s("--out"),
-            gcs_out.display().to_string(),
             s("--key"),
             s(KEY),
             s("--speak"),
@@ -65,19 +59,16 @@ fn a_signed_output_is_heard_by_the_keyed_ground_station_and_a_wrong_key_is_ignor
             s(6),
         ],
     );
-    wait_ready(&mut gcs);
     std::thread::sleep(Duration::from_millis(1000));
     // WHEN a stranger signing with another key, as system 255 (the ground station's id), sends
     // heartbeats and garbage at 50 Hz for 2 s
-    let stranger_out = sb.path("stranger.json");
-    let mut stranger = start_script(
+    let (stranger, stranger_out) = start_sender(
         python,
-        "mavlink_stranger.py",
+        Sender::Stranger,
+        &sb,
+        port,
+        "stranger.json",
         &[
-            s("--to"),
-            s(port),
-            s("--out"),
-            stranger_out.display().to_string(),
             s("--sysid"),
             s(255),
             s("--key"),
@@ -87,13 +78,9 @@ fn a_signed_output_is_heard_by_the_keyed_ground_station_and_a_wrong_key_is_ignor
             s(2),
         ],
     );
-    wait_ready(&mut stranger);
     let stranger_heard = finished(stranger, &stranger_out);
     let heard = finished(gcs, &gcs_out);
-    signal(&run, SIGTERM);
-    let run_out = wait_output(run, WATCHDOG);
-    assert_success(&run_out);
-    let rec = sb.read_recording("s.mcap");
+    let (_, rec) = stop_run(&sb, run);
 
     // THEN the ground station heard the attitude all along, every frame validly signed
     let attitudes = heard["messages"]
@@ -127,67 +114,27 @@ fn a_signed_reader_takes_the_keyed_autopilot_and_refuses_an_impostor_with_its_id
     synth_csv(&sb, "paper-sim2", "3");
     let config = signed_config(&sb, "reader.mavlink");
     let port = free_udp_port();
-    let source = format!("mavlink:udpin:127.0.0.1:{port}");
-    let run = sb
-        .command(&[
-            "run",
-            "--source",
-            &source,
-            "--rate",
-            "200",
-            "--duration",
-            "120",
-            "--config",
-            &config,
-            "-o",
-            "s.mcap",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn attitude run");
+    let run = start_reader_run(&sb, port, &["--config", &config]);
     // GIVEN an impostor with the autopilot's ids (system 1, component 1) but no key, streaming
     // HIGHRES_IMU first, and the autopilot with the key
-    let impostor_out = sb.path("impostor.json");
-    let mut impostor = start_script(
+    let (impostor, impostor_out) = start_sender(
         python,
-        "mavlink_stranger.py",
-        &[
-            s("--to"),
-            s(port),
-            s("--out"),
-            impostor_out.display().to_string(),
-            s("--sysid"),
-            s(1),
-            s("--imu"),
-            s("--duration"),
-            s(6),
-        ],
+        Sender::Stranger,
+        &sb,
+        port,
+        "impostor.json",
+        &[s("--sysid"), s(1), s("--imu"), s("--duration"), s(6)],
     );
-    wait_ready(&mut impostor);
     std::thread::sleep(Duration::from_millis(500));
     let sent_path = sb.path("sent.json");
     let csv = sb.path("rec.csv");
     let fc = start_autopilot(python, port, &csv, &sent_path, &["--key", KEY]);
     let sent = finished(fc, &sent_path);
     let impostor_heard = finished(impostor, &impostor_out);
-    signal(&run, SIGTERM);
-    let run_out = wait_output(run, WATCHDOG);
-    assert_success(&run_out);
-    let rec = sb.read_recording("s.mcap");
+    let (_, rec) = stop_run(&sb, run);
 
     // THEN every sample recorded is the autopilot's, every one it sent
-    let sent_rows = sent["sent"].as_array().unwrap();
-    assert_eq!(rec.samples.len(), sent_rows.len());
-    for (sample, m) in rec.samples.iter().zip(sent_rows) {
-        let acc: Vec<f64> = m["acc"].as_array().unwrap().iter().map(num).collect();
-        assert_eq!(
-            sample.acc_mps2,
-            [acc[0], -acc[1], -acc[2]],
-            "row {}",
-            m["row"]
-        );
-    }
+    assert_recorded_as_sent(&rec.samples, &sent);
     // AND the impostor's frames were refused, counted
     let reader = final_health(&rec.health, ProcessRole::ImuReader);
     let impostor_sent = num(&impostor_heard["sent"]) as u64;
@@ -198,17 +145,13 @@ fn a_signed_reader_takes_the_keyed_autopilot_and_refuses_an_impostor_with_its_id
     );
     // AND our heartbeats reached the autopilot signed (its parser takes nothing else), none
     // went to the impostor
-    assert!(sent["heard_from"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .any(|h| h[0] == 1 && h[1] == 191 && h[2] == "HEARTBEAT"));
+    assert!(heard_our_heartbeat(&sent));
     assert_eq!(impostor_heard["heard"].as_array().unwrap().len(), 0);
     eprintln!(
         "fault-matrix: signed reader: {} of {} autopilot samples recorded, {} impostor frames \
          refused",
         rec.samples.len(),
-        sent_rows.len(),
+        sent["sent"].as_array().map_or(0, Vec::len),
         reader.auth_rejected
     );
 }

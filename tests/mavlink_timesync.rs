@@ -1,19 +1,17 @@
 //! The MAVLink output in the flight controller's time, against pymavlink playing an autopilot
 //! whose clock is 123.456 s ahead of the host's and runs 50 ppm fast (set up as
-//! `tests/mavlink.rs` says): `TIMESYNC` both ways, `ODOMETRY.time_usec` and
+//! `tests/pymavlink.rs` says): `TIMESYNC` both ways, `ODOMETRY.time_usec` and
 //! `ATTITUDE_QUATERNION.time_boot_ms` on the autopilot's clock (ArduPilot) or on the host's for
 //! PX4 to map itself, `SYSTEM_TIME`, and a reboot of the autopilot.
 
-use crate::mavlink::{num, pymavlink_or_skip, python_dir, WATCHDOG};
+use crate::pymavlink::*;
 use crate::util::*;
 use serde_json::Value;
 use shared::frames::quat_flu_enu_to_frd_ned;
 use shared::{ClockSyncReport, Health, ProcessRole};
 use std::collections::HashMap;
-use std::fs;
-use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Command, Stdio};
+use test_support::python::wait_port;
 
 /// The autopilot's clock as `mavlink_timesync_fc.py` runs it, at host time `h_ns`.
 struct ApClock {
@@ -56,26 +54,11 @@ struct Flight {
 fn fly(test: &str, python: &Path, seconds: u32, fc_args: &[&str]) -> Flight {
     let sb = Sandbox::new(test);
     let out = sb.path("heard.json");
-    let mut fc = Command::new(python)
-        .arg(python_dir().join("mavlink_timesync_fc.py"))
-        .arg("--out")
-        .arg(&out)
-        .args(["--duration", &(seconds + 5).to_string()])
-        .args(fc_args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start the pymavlink autopilot");
-    let mut line = String::new();
-    BufReader::new(fc.stdout.take().expect("stdout"))
-        .read_line(&mut line)
-        .expect("the autopilot's port");
-    let port: u16 = line
-        .trim()
-        .strip_prefix("PORT ")
-        .and_then(|p| p.parse().ok())
-        .unwrap_or_else(|| panic!("the autopilot said {line:?}"));
+    let mut args = vec![s("--out"), out.display().to_string()];
+    args.extend([s("--duration"), s(seconds + 5)]);
+    args.extend(fc_args.iter().map(s));
+    let mut fc = start_script(python, "mavlink_timesync_fc.py", &args);
+    let port = wait_port(&mut fc);
     let url = format!("udpout:127.0.0.1:{port}");
     let duration = seconds.to_string();
     let args = [
@@ -102,19 +85,8 @@ fn fly(test: &str, python: &Path, seconds: u32, fc_args: &[&str]) -> Flight {
     let status_clock = crate::status::row(&status, "mavlink")["clock"].clone();
     assert_success(&wait_output(run, WATCHDOG));
     let rec = sb.read_recording("s.mcap");
-    let fc_out = wait_output(fc, WATCHDOG);
-    assert!(
-        fc_out.status.success(),
-        "the pymavlink autopilot failed: {}",
-        String::from_utf8_lossy(&fc_out.stderr)
-    );
-    let heard: Value = serde_json::from_str(&fs::read_to_string(&out).unwrap()).unwrap();
-    let health = *rec
-        .health
-        .iter()
-        .rev()
-        .find(|h| h.role == ProcessRole::Mavlink as u32 && h.final_report == 1)
-        .expect("the MAVLink output's final report");
+    let heard = finished(fc, &out);
+    let health = final_health(&rec.health, ProcessRole::Mavlink);
     Flight {
         heard,
         rec,

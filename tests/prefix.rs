@@ -11,6 +11,9 @@ use std::process::{Output, Stdio};
 use std::time::Duration;
 
 const STOP: Duration = Duration::from_secs(60);
+/// Set to `1` (`.ci/run` does: CI runs as root) to fail, rather than skip, where a test needs
+/// root.
+const REQUIRE_ROOT_TESTS: &str = "ATTITUDE_REQUIRE_ROOT_TESTS";
 
 /// A recording with every sample once, in order, and one attitude for each.
 fn assert_clean(sb: &Sandbox, name: &str, samples: usize) {
@@ -412,7 +415,11 @@ fn a_node_counter_filled_with_ff_while_the_prefix_is_in_use_gives_an_error_namin
 fn a_node_counter_that_another_user_owns_is_refused_naming_the_file_and_the_owner() {
     // SAFETY: geteuid(2) cannot fail.
     if unsafe { libc::geteuid() } != 0 {
-        eprintln!("SKIPPED: only root can give a file to another user");
+        skip(
+            REQUIRE_ROOT_TESTS,
+            "a_node_counter_that_another_user_owns_is_refused",
+            "only root can give a file to another user",
+        );
         return;
     }
     let sb = Sandbox::new("foreign");

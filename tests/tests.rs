@@ -18,6 +18,7 @@ mod offline;
 mod operations;
 mod pipeline;
 mod prefix;
+mod pymavlink;
 mod recording_safety;
 mod replay;
 mod services;

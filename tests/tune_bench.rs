@@ -1,7 +1,7 @@
 //! `attitude tune` on synthetic static recordings of known noise, and `attitude bench`'s
 //! report, both through the real binary.
 
-use crate::util::{assert_success, Sandbox};
+use crate::util::{assert_success, AttitudeSandbox, Sandbox};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};

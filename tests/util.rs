@@ -1,66 +1,42 @@
-//! Helpers for tests that run the real binary.
+//! Helpers for tests that run the real binary: the workspace's test support (sandboxes,
+//! processes under a watchdog, free ports) and `attitude` run in a sandbox.
 
 use recording::Recording;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Output, Stdio};
-use std::sync::atomic::{AtomicU32, Ordering};
-use std::time::{Duration, Instant};
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::Duration;
+pub use test_support::*;
 
-static COUNTER: AtomicU32 = AtomicU32::new(0);
-
-/// A test's own directory and iceoryx2 prefix.
-pub struct Sandbox {
-    pub dir: tempfile::TempDir,
-    pub prefix: String,
+/// `attitude` in a test's sandbox, on the sandbox's own iceoryx2 prefix.
+pub trait AttitudeSandbox {
+    /// `attitude ARGS… --prefix PREFIX`, run in the sandbox directory.
+    fn command(&self, args: &[&str]) -> Command;
+    /// Runs to completion under a watchdog.
+    fn run(&self, args: &[&str], watchdog: Duration) -> Output;
+    /// Runs `attitude ARGS… -o OUTPUT` under a watchdog; it must succeed. Gives its output and
+    /// the recording it wrote (OUTPUT is a name in the sandbox).
+    fn run_recording(&self, args: &[&str], output: &str, watchdog: Duration)
+        -> (Output, Recording);
+    /// Reads back the recording `name` in the sandbox.
+    fn read_recording(&self, name: &str) -> Recording;
+    /// Starts `attitude ARGS…` with its stdout and stderr kept, for [`wait_output`].
+    fn spawn_captured(&self, args: &[&str]) -> Child;
+    /// Starts `attitude ARGS…` with its stderr kept and its stdout dropped.
+    fn spawn(&self, args: &[&str]) -> Child;
 }
 
-impl Sandbox {
-    pub fn new(test: &str) -> Self {
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let short: String = test
-            .chars()
-            .filter(|c| c.is_ascii_alphanumeric())
-            .take(16)
-            .collect();
-        Self {
-            dir: tempfile::Builder::new()
-                .prefix(&format!("attitude-{short}-"))
-                .tempdir()
-                .expect("temp dir"),
-            prefix: format!("t{}-{n}-{short}", std::process::id()),
-        }
-    }
-
-    pub fn path(&self, name: &str) -> PathBuf {
-        self.dir.path().join(name)
-    }
-
-    /// `attitude ARGS… --prefix PREFIX`, run in the sandbox directory.
-    pub fn command(&self, args: &[&str]) -> Command {
-        let mut c = Command::new(env!("CARGO_BIN_EXE_attitude"));
-        c.args(args)
-            .arg("--prefix")
-            .arg(&self.prefix)
-            .current_dir(self.dir.path())
-            .env("RUST_LOG", "warn")
-            .stdin(Stdio::null());
+impl AttitudeSandbox for Sandbox {
+    fn command(&self, args: &[&str]) -> Command {
+        let mut c = self.command_of(Path::new(env!("CARGO_BIN_EXE_attitude")), args);
+        c.arg("--prefix").arg(&self.prefix).env("RUST_LOG", "warn");
         c
     }
 
-    /// Runs to completion under a watchdog.
-    pub fn run(&self, args: &[&str], watchdog: Duration) -> Output {
-        let child = self
-            .command(args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn attitude");
-        wait_output(child, watchdog)
+    fn run(&self, args: &[&str], watchdog: Duration) -> Output {
+        wait_output(self.spawn_captured(args), watchdog)
     }
 
-    /// Runs `attitude ARGS… -o OUTPUT` under a watchdog; it must succeed. Gives its output
-    /// and the recording it wrote (OUTPUT is a name in the sandbox).
-    pub fn run_recording(
+    fn run_recording(
         &self,
         args: &[&str],
         output: &str,
@@ -73,13 +49,11 @@ impl Sandbox {
         (out, self.read_recording(output))
     }
 
-    /// Reads back the recording `name` in the sandbox.
-    pub fn read_recording(&self, name: &str) -> Recording {
+    fn read_recording(&self, name: &str) -> Recording {
         recording::read_recording(&self.path(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
     }
 
-    /// Starts `attitude ARGS…` with its stdout and stderr kept, for [`wait_output`].
-    pub fn spawn_captured(&self, args: &[&str]) -> Child {
+    fn spawn_captured(&self, args: &[&str]) -> Child {
         self.command(args)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -87,7 +61,7 @@ impl Sandbox {
             .expect("spawn attitude")
     }
 
-    pub fn spawn(&self, args: &[&str]) -> Child {
+    fn spawn(&self, args: &[&str]) -> Child {
         self.command(args)
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
@@ -95,7 +69,6 @@ impl Sandbox {
             .expect("spawn attitude")
     }
 }
-
 /// `attitude run` on the synthetic IMU at 1 kHz for `duration` s, in real time. Further
 /// options go after it.
 pub fn synthetic_run(duration: &str) -> Vec<&str> {
@@ -138,63 +111,6 @@ pub fn attitude_difference(
         recording::estimate::with_detail_of(recorded, full)
     };
     fuser::compare::first_difference(&recorded, full)
-}
-
-/// Waits for `child`'s output; kills it and panics if the watchdog expires.
-pub fn wait_output(mut child: Child, watchdog: Duration) -> Output {
-    let start = Instant::now();
-    loop {
-        if child.try_wait().expect("try_wait").is_some() {
-            return child.wait_with_output().expect("output");
-        }
-        if start.elapsed() > watchdog {
-            let _ = child.kill();
-            let out = child.wait_with_output().expect("output");
-            panic!(
-                "watchdog: process still running after {watchdog:?}\nstderr:\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-pub fn signal(child: &Child, sig: i32) {
-    // SAFETY: kill(2) on our own child's pid.
-    unsafe { libc::kill(child.id() as libc::pid_t, sig) };
-}
-
-pub const SIGTERM: i32 = libc::SIGTERM;
-pub const SIGKILL: i32 = libc::SIGKILL;
-
-/// Waits for a child to exit under a watchdog.
-pub fn wait_status(child: &mut Child, watchdog: Duration) -> ExitStatus {
-    let start = Instant::now();
-    loop {
-        if let Some(s) = child.try_wait().expect("try_wait") {
-            return s;
-        }
-        if start.elapsed() > watchdog {
-            let _ = child.kill();
-            panic!("watchdog: process still running after {watchdog:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-pub fn assert_success(out: &Output) {
-    assert!(
-        out.status.success(),
-        "exit {:?}\nstdout:\n{}\nstderr:\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
-pub fn read_json(path: &Path) -> serde_json::Value {
-    let text = std::fs::read_to_string(path).expect("summary json");
-    serde_json::from_str(&text).expect("valid json")
 }
 
 /// Records a 1 kHz stream through the three services started alone (logger to `output`), and

@@ -2,7 +2,7 @@
 //! state the last one saved, when it is of the same device; anything else is refused with a
 //! warning and a cold start; `verify` reproduces a warm-started recording.
 
-use crate::util::{assert_success, Sandbox};
+use crate::util::{assert_success, AttitudeSandbox, Sandbox};
 use shared::frames::inclination_between;
 use std::time::Duration;
 

@@ -73,7 +73,7 @@ fn foxglove_client(port: u16, topic: &str, give_up: Duration) -> Seen {
 #[test]
 fn a_foxglove_client_subscribed_to_attitude_gets_the_recordings_values() {
     let sb = Sandbox::new("foxglove");
-    let port = free_port();
+    let port = free_tcp_port();
     let config = format!(
         "[pipeline]\nprefix = \"{}\"\n[bridge]\nvehicle = \"fox1\"\n[bridge.foxglove]\n\
          listen = \"127.0.0.1:{port}\"\n[bridge.zenoh]\nenabled = false\n",

@@ -15,13 +15,6 @@ fn vehicle_config(prefix: &str, vehicle: &str, router: &str) -> String {
     )
 }
 
-fn start_router(sb: &Sandbox, endpoint: &str) -> Child {
-    let (router, lines) = sb.spawn_bridge(&["router", "--listen", endpoint]);
-    wait_for_line(&lines, "routing on", WATCHDOG);
-    drain(lines);
-    router
-}
-
 /// A ground logger of `vehicle`, through `attitude logger --source zenoh` (which hands over to
 /// `attitude-bridge logger`), once subscribed.
 fn start_ground_logger(
@@ -41,20 +34,7 @@ fn start_ground_logger(
         "-o",
         output,
     ]);
-    let stderr = child.stderr.take().expect("stderr");
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        use std::io::BufRead;
-        for line in std::io::BufReader::new(stderr)
-            .lines()
-            .map_while(Result::ok)
-        {
-            eprintln!("[ground logger] {line}");
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
+    let rx = lines_of(child.stderr.take().expect("stderr"), "ground logger");
     wait_for_line(&rx, "subscribed to attitude/", WATCHDOG);
     (child, rx)
 }
@@ -62,8 +42,8 @@ fn start_ground_logger(
 #[test]
 fn two_vehicles_are_recorded_on_the_ground_at_once_each_complete_in_its_own_file() {
     let sb = Sandbox::new("twovehicles");
-    let router = format!("tcp/127.0.0.1:{}", free_port());
-    let router_proc = start_router(&sb, &router);
+    let router = format!("tcp/127.0.0.1:{}", free_tcp_port());
+    let router_proc = start_router(&sb, &router, &[]);
     let (ga, la) = start_ground_logger(&sb, "alpha", &router, "ground-alpha.mcap");
     let (gb, lb) = start_ground_logger(&sb, "bravo", &router, "ground-bravo.mcap");
     drain(la);
@@ -81,9 +61,9 @@ fn two_vehicles_are_recorded_on_the_ground_at_once_each_complete_in_its_own_file
     assert_success(&wait_output(a, WATCHDOG));
     assert_success(&wait_output(b, WATCHDOG));
     std::thread::sleep(Duration::from_millis(1000));
-    stop(ga);
-    stop(gb);
-    stop(router_proc);
+    stop(ga, WATCHDOG);
+    stop(gb, WATCHDOG);
+    stop(router_proc, WATCHDOG);
 
     for v in ["alpha", "bravo"] {
         let vehicle = sb.read_recording(&format!("{v}.mcap"));
@@ -120,8 +100,8 @@ fn two_vehicles_are_recorded_on_the_ground_at_once_each_complete_in_its_own_file
 fn a_router_killed_and_restarted_mid_run_leaves_one_counted_gap_on_the_ground_and_none_on_the_vehicle(
 ) {
     let sb = Sandbox::new("routerrestart");
-    let router = format!("tcp/127.0.0.1:{}", free_port());
-    let router_proc = start_router(&sb, &router);
+    let router = format!("tcp/127.0.0.1:{}", free_tcp_port());
+    let router_proc = start_router(&sb, &router, &[]);
     let (ground, lines) = start_ground_logger(&sb, "charlie", &router, "ground.mcap");
     drain(lines);
     sb.write("v.toml", &vehicle_config(&sb.prefix, "charlie", &router));
@@ -131,11 +111,11 @@ fn a_router_killed_and_restarted_mid_run_leaves_one_counted_gap_on_the_ground_an
     let mut router_proc = router_proc;
     let _ = router_proc.wait();
     std::thread::sleep(Duration::from_secs(1));
-    let router_again = start_router(&sb, &router);
+    let router_again = start_router(&sb, &router, &[]);
     assert_success(&wait_output(run, WATCHDOG));
     std::thread::sleep(Duration::from_millis(1000));
-    stop(ground);
-    stop(router_again);
+    stop(ground, WATCHDOG);
+    stop(router_again, WATCHDOG);
 
     let vehicle = sb.read_recording("vehicle.mcap");
     let mut v_seq = SeqTracker::default();
@@ -179,8 +159,8 @@ fn a_router_killed_and_restarted_mid_run_leaves_one_counted_gap_on_the_ground_an
 #[test]
 fn a_vehicle_pipeline_restarted_with_a_new_setup_leaves_the_new_setup_in_the_ground_recording() {
     let sb = Sandbox::new("restartsetup");
-    let router = format!("tcp/127.0.0.1:{}", free_port());
-    let router_proc = start_router(&sb, &router);
+    let router = format!("tcp/127.0.0.1:{}", free_tcp_port());
+    let router_proc = start_router(&sb, &router, &[]);
     let (ground, lines) = start_ground_logger(&sb, "echo", &router, "ground.mcap");
     drain(lines);
     let base = vehicle_config(&sb.prefix, "echo", &router);
@@ -192,8 +172,8 @@ fn a_vehicle_pipeline_restarted_with_a_new_setup_leaves_the_new_setup_in_the_gro
     assert_success(&sb.attitude(&run_args("first.toml", "3", "first.mcap")));
     assert_success(&sb.attitude(&run_args("second.toml", "3", "second.mcap")));
     std::thread::sleep(Duration::from_millis(1000));
-    stop(ground);
-    stop(router_proc);
+    stop(ground, WATCHDOG);
+    stop(router_proc, WATCHDOG);
 
     let first = sb.read_recording("first.mcap");
     let second = sb.read_recording("second.mcap");

@@ -6,7 +6,7 @@ use std::time::Duration;
 #[test]
 fn remote_status_shows_the_vehicles_rate_gaps_and_latency_and_lists_the_vehicles() {
     let sb = Sandbox::new("statusremote");
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let endpoint = format!("tcp/127.0.0.1:{}", free_tcp_port());
     let config = format!(
         "[pipeline]\nprefix = \"{}\"\n[bridge]\nvehicle = \"delta\"\n[bridge.foxglove]\nenabled = false\n\
          [bridge.zenoh]\nmode = \"peer\"\nlisten = [\"{endpoint}\"]\n",

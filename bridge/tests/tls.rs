@@ -113,18 +113,12 @@ fn a_vehicle_is_recorded_on_the_ground_over_mutual_tls_and_an_impostor_gets_noth
         "[bridge.zenoh]\nmulticast_scouting = false\n",
     );
 
-    let router = format!("tls/127.0.0.1:{}", free_port());
-    let (router_proc, lines) = sb.spawn_bridge(&[
-        "router",
-        "--config",
-        "ground.toml",
-        "--zenoh-config",
-        "ground.json5",
-        "--listen",
+    let router = format!("tls/127.0.0.1:{}", free_tcp_port());
+    let router_proc = start_router(
+        &sb,
         &router,
-    ]);
-    wait_for_line(&lines, "routing on", WATCHDOG);
-    drain(lines);
+        &["--config", "ground.toml", "--zenoh-config", "ground.json5"],
+    );
     let logger = |config: &str, output: &str| {
         sb.spawn_bridge(&[
             "logger",
@@ -179,9 +173,9 @@ fn a_vehicle_is_recorded_on_the_ground_over_mutual_tls_and_an_impostor_gets_noth
     let refused = status("impostor.json5");
     assert_success(&wait_output(run, WATCHDOG));
     std::thread::sleep(Duration::from_millis(1000));
-    stop(ground);
-    stop(impostor);
-    stop(router_proc);
+    stop(ground, WATCHDOG);
+    stop(impostor, WATCHDOG);
+    stop(router_proc, WATCHDOG);
 
     assert_success(&seen);
     let text = String::from_utf8_lossy(&seen.stdout);

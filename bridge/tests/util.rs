@@ -1,16 +1,14 @@
-//! Helpers: sandboxes, the binaries, free ports, a Zenoh listener of the test's own.
+//! Helpers: the workspace's test support (sandboxes, processes under a watchdog, free ports),
+//! the binaries in a sandbox, the ground router, a Zenoh listener of the test's own.
 
 use recording::Recording;
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::sync::atomic::{AtomicU32, Ordering};
+use std::process::{Child, Output, Stdio};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
+pub use test_support::*;
 use zenoh::Wait;
-
-static COUNTER: AtomicU32 = AtomicU32::new(0);
 
 pub const WATCHDOG: Duration = Duration::from_secs(120);
 
@@ -30,167 +28,54 @@ pub fn attitude_exe() -> PathBuf {
     p
 }
 
-/// A test's own directory, iceoryx2 prefix and vehicle name.
-pub struct Sandbox {
-    pub dir: tempfile::TempDir,
-    pub prefix: String,
+/// The binaries in a test's sandbox; their configuration files name the sandbox's prefix.
+pub trait BridgeSandbox {
+    /// `attitude ARGS…`, to completion under the watchdog.
+    fn attitude(&self, args: &[&str]) -> Output;
+    /// `attitude ARGS…` in the background.
+    fn spawn_attitude(&self, args: &[&str]) -> Child;
+    /// `attitude-bridge ARGS…` in the background; its stderr lines go to the returned channel.
+    fn spawn_bridge(&self, args: &[&str]) -> (Child, mpsc::Receiver<String>);
+    fn read_recording(&self, name: &str) -> Recording;
 }
 
-impl Sandbox {
-    pub fn new(test: &str) -> Self {
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let short: String = test
-            .chars()
-            .filter(|c| c.is_ascii_alphanumeric())
-            .take(12)
-            .collect();
-        Self {
-            dir: tempfile::Builder::new()
-                .prefix(&format!("bridge-{short}-"))
-                .tempdir()
-                .expect("temp dir"),
-            prefix: format!("b{}-{n}-{short}", std::process::id()),
-        }
+impl BridgeSandbox for Sandbox {
+    fn attitude(&self, args: &[&str]) -> Output {
+        wait_output(self.spawn_attitude(args), WATCHDOG)
     }
 
-    pub fn path(&self, name: &str) -> PathBuf {
-        self.dir.path().join(name)
+    fn spawn_attitude(&self, args: &[&str]) -> Child {
+        spawn(self, &attitude_exe(), args)
     }
 
-    pub fn write(&self, name: &str, text: &str) -> PathBuf {
-        let p = self.path(name);
-        std::fs::write(&p, text).expect("write file");
-        p
-    }
-
-    fn command(&self, exe: &Path, args: &[&str]) -> Command {
-        let mut c = Command::new(exe);
-        c.args(args)
-            .current_dir(self.dir.path())
-            .stdin(Stdio::null());
-        c
-    }
-
-    /// `attitude ARGS…`, to completion under the watchdog.
-    pub fn attitude(&self, args: &[&str]) -> Output {
-        let child = self
-            .command(&attitude_exe(), args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn attitude");
-        wait_output(child, WATCHDOG)
-    }
-
-    /// `attitude ARGS…` in the background.
-    pub fn spawn_attitude(&self, args: &[&str]) -> Child {
-        self.command(&attitude_exe(), args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn attitude")
-    }
-
-    /// `attitude-bridge ARGS…` in the background; its stderr lines go to the returned channel.
-    pub fn spawn_bridge(&self, args: &[&str]) -> (Child, mpsc::Receiver<String>) {
-        let mut child = self
-            .command(&bridge_exe(), args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn attitude-bridge");
+    fn spawn_bridge(&self, args: &[&str]) -> (Child, mpsc::Receiver<String>) {
+        let mut child = spawn(self, &bridge_exe(), args);
         let stderr = child.stderr.take().expect("stderr");
-        let (tx, rx) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                eprintln!("[child] {line}");
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-        (child, rx)
+        (child, lines_of(stderr, "child"))
     }
 
-    pub fn read_recording(&self, name: &str) -> Recording {
+    fn read_recording(&self, name: &str) -> Recording {
         recording::read_recording(&self.path(name)).unwrap_or_else(|e| panic!("{name}: {e}"))
     }
 }
 
-/// Waits until a line containing `needle` arrives; panics after `timeout`.
-pub fn wait_for_line(rx: &mpsc::Receiver<String>, needle: &str, timeout: Duration) {
-    let start = Instant::now();
-    while start.elapsed() < timeout {
-        if let Ok(line) = rx.recv_timeout(Duration::from_millis(100)) {
-            if line.contains(needle) {
-                return;
-            }
-        }
-    }
-    panic!("no line with {needle:?} within {timeout:?}");
+fn spawn(sb: &Sandbox, exe: &Path, args: &[&str]) -> Child {
+    sb.command_of(exe, args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("spawn {}: {e}", exe.display()))
 }
 
-/// Keeps reading a child's stderr so it never blocks on a full pipe.
-pub fn drain(rx: mpsc::Receiver<String>) {
-    std::thread::spawn(move || while rx.recv().is_ok() {});
-}
-
-pub fn wait_output(mut child: Child, watchdog: Duration) -> Output {
-    let start = Instant::now();
-    loop {
-        if child.try_wait().expect("try_wait").is_some() {
-            return child.wait_with_output().expect("output");
-        }
-        if start.elapsed() > watchdog {
-            let _ = child.kill();
-            let out = child.wait_with_output().expect("output");
-            panic!(
-                "watchdog: still running after {watchdog:?}\nstderr:\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-pub fn assert_success(out: &Output) {
-    assert!(
-        out.status.success(),
-        "exit {:?}\nstdout:\n{}\nstderr:\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
-pub fn signal(child: &Child, sig: i32) {
-    // SAFETY: kill(2) on our own child's pid.
-    unsafe { libc::kill(child.id() as libc::pid_t, sig) };
-}
-
-/// Stops a child with SIGTERM and waits for it to succeed.
-pub fn stop(mut child: Child) {
-    signal(&child, libc::SIGTERM);
-    let start = Instant::now();
-    loop {
-        if let Some(s) = child.try_wait().expect("try_wait") {
-            assert!(s.success(), "child exited with {s}");
-            return;
-        }
-        if start.elapsed() > WATCHDOG {
-            let _ = child.kill();
-            panic!("watchdog: child did not stop");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// A TCP port free on loopback now.
-pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("a free port")
+/// A ground router (`attitude-bridge router`) listening on `endpoint`, with `options` of its
+/// own, once it routes.
+pub fn start_router(sb: &Sandbox, endpoint: &str, options: &[&str]) -> Child {
+    let mut args = vec!["router", "--listen", endpoint];
+    args.extend(options);
+    let (router, lines) = sb.spawn_bridge(&args);
+    wait_for_line(&lines, "routing on", WATCHDOG);
+    drain(lines);
+    router
 }
 
 /// `attitude run` on the synthetic IMU at 1 kHz for `seconds`, recording to `output`, with
@@ -225,7 +110,7 @@ pub struct Listener {
 
 impl Listener {
     pub fn new(keys: &[String]) -> Self {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let endpoint = format!("tcp/127.0.0.1:{}", free_tcp_port());
         let mut config = zenoh::Config::default();
         config.insert_json5("mode", "\"peer\"").unwrap();
         config

@@ -1,118 +1,36 @@
 //! An independent reader (Python `mcap` + `mcap-ros2-support`) decodes every channel of a
 //! recording.
 //!
-//! The tests set the reader up themselves: on first use they create a virtual environment
-//! under the target dir and install the pinned packages of `tests/python/requirements.txt`
-//! there (never into the system Python). Where that cannot be done (no network, no `venv`
-//! module) each test prints one line saying it was skipped and passes, unless
+//! The tests set the reader up themselves ([`test_support::python`]): on first use a virtual
+//! environment under the target dir with the pinned packages of `tests/python/requirements.txt`
+//! (never the system Python). Where that cannot be done (no network, no `venv` module) each
+//! test prints one line saying it was skipped and passes, unless
 //! `ATTITUDE_REQUIRE_PYTHON_READER=1` (set by `.ci/run`) makes that a failure.
 
 use crate::common::*;
 use serde_json::Value;
-use std::fs::{self, File};
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::sync::OnceLock;
+use test_support::python::Venv;
 
-/// Set to `1` to fail, rather than skip, when the independent reader cannot be set up.
-const REQUIRE_READER: &str = "ATTITUDE_REQUIRE_PYTHON_READER";
+static READER: Venv = Venv {
+    name: "python-reader",
+    requirements: concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/requirements.txt"),
+    import_check: "import mcap.reader, mcap_ros2.decoder",
+    target_tmp_dir: env!("CARGO_TARGET_TMPDIR"),
+    require_var: "ATTITUDE_REQUIRE_PYTHON_READER",
+    what: "the independent Python reader",
+    ready: OnceLock::new(),
+};
 
 fn tests_python_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python")
 }
 
-/// The Python interpreter of the reader's virtual environment, or why there is none. Set up
-/// once per test binary; a file lock keeps parallel test binaries from building it twice.
-fn reader_python() -> &'static Result<PathBuf, String> {
-    static PYTHON: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-    PYTHON.get_or_init(set_up_reader_venv)
-}
-
-/// FNV-1a: a name for the environment that changes when the pinned versions do (stable
-/// across Rust versions, unlike `DefaultHasher`).
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
-    })
-}
-
-fn set_up_reader_venv() -> Result<PathBuf, String> {
-    let requirements = tests_python_dir().join("requirements.txt");
-    let pinned = fs::read(&requirements).map_err(|e| format!("{}: {e}", requirements.display()))?;
-    // CARGO_TARGET_TMPDIR is `<target dir>/tmp`, wherever CARGO_TARGET_DIR puts the target dir.
-    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
-    let venv = tmp.join(format!("python-reader-{:016x}", fnv1a(&pinned)));
-    let python = venv.join("bin/python");
-    let ready = venv.join("ready");
-    fs::create_dir_all(tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
-    let lock = File::create(venv.with_extension("lock")).map_err(|e| e.to_string())?;
-    lock.lock()
-        .map_err(|e| format!("cannot lock {}: {e}", venv.display()))?;
-    if ready.exists() {
-        return Ok(python);
-    }
-    // A half-made environment (an earlier run interrupted or offline) is started over.
-    if venv.exists() {
-        fs::remove_dir_all(&venv).map_err(|e| format!("{}: {e}", venv.display()))?;
-    }
-    run_step(
-        "python3 -m venv",
-        Command::new("python3").arg("-m").arg("venv").arg(&venv),
-    )?;
-    run_step(
-        "pip install",
-        Command::new(&python)
-            .args([
-                "-m",
-                "pip",
-                "install",
-                "--quiet",
-                "--disable-pip-version-check",
-            ])
-            .args(["--no-input", "--retries", "1", "--timeout", "20", "-r"])
-            .arg(&requirements),
-    )?;
-    run_step(
-        "import mcap",
-        Command::new(&python).args(["-c", "import mcap.reader, mcap_ros2.decoder"]),
-    )?;
-    fs::write(&ready, &pinned).map_err(|e| format!("{}: {e}", ready.display()))?;
-    Ok(python)
-}
-
-/// Runs one set-up step; on failure, says which and the last line it printed.
-fn run_step(what: &str, command: &mut Command) -> Result<Output, String> {
-    let out = command.output().map_err(|e| format!("{what}: {e}"))?;
-    if out.status.success() {
-        return Ok(out);
-    }
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    let last = stderr
-        .lines()
-        .rev()
-        .find(|l| !l.trim().is_empty())
-        .unwrap_or("");
-    Err(format!("{what} failed ({}): {}", out.status, last.trim()))
-}
-
-/// The reader's interpreter, or `None` after printing one line saying `test` is skipped
-/// (a panic instead when [`REQUIRE_READER`] is `1`).
+/// The reader's interpreter, or `None` after printing one line saying `test` is skipped.
 fn reader_or_skip(test: &str) -> Option<&'static Path> {
-    match reader_python() {
-        Ok(python) => Some(python),
-        Err(why) if std::env::var(REQUIRE_READER).as_deref() == Ok("1") => {
-            panic!("{REQUIRE_READER}=1 but the independent Python reader is unavailable: {why}")
-        }
-        Err(why) => {
-            // Straight to stderr: the test harness captures `eprintln!` of passing tests.
-            let _ = writeln!(
-                std::io::stderr(),
-                "SKIPPED {test}: the independent Python reader is unavailable ({why})"
-            );
-            None
-        }
-    }
+    READER.interpreter_or_skip(test)
 }
 
 fn python_summary(python: &Path, path: &Path) -> Value {

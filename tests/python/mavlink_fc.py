@@ -18,33 +18,14 @@ unmeasured), then from a new UDP port, its sequence numbers from 0 and `time_use
 reboot (its time since boot), streaming at once (as PX4 does on an onboard link) and
 answering commands again. Each sent row says which boot (`boot` 0 or 1) it came from.
 """
-import argparse, csv, json, socket, struct, sys, time
+import argparse, csv, struct, sys, time
 
-from pymavlink.dialects.v20 import common as mavlink
-
-
-def sign_with(mav, key_hex, verify=None):
-    """MAVLink 2 signing with the 64-hex-digit key: `mav` signs what it sends (timestamps from
-    now, 10 µs since 2015), `verify` (a parser) takes only frames signed with the key."""
-    key = bytes.fromhex(key_hex)
-    mav.signing.secret_key = key
-    mav.signing.link_id = 0
-    mav.signing.timestamp = int((time.time() - 1420070400) * 100000)
-    mav.signing.sign_outgoing = True
-    if verify is not None:
-        verify.signing.secret_key = key
+from mavlink_peer import (heartbeat as send_heartbeat, mavlink, parser, sender, sign_with,
+                          udp_socket, write_json)
 
 
 def f32(x):
     return struct.unpack("<f", struct.pack("<f", x))[0]
-
-
-class Out:
-    def __init__(self, sock, to):
-        self.sock, self.to = sock, to
-
-    def write(self, buf):
-        self.sock.sendto(buf, self.to)
 
 
 def main():
@@ -63,21 +44,17 @@ def main():
     rows = list(csv.DictReader(open(a.csv)))
 
     def power_on():
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        s.setblocking(False)
-        return s, mavlink.MAVLink(Out(s, ("127.0.0.1", a.to)), srcSystem=1, srcComponent=1)
+        s = udp_socket()
+        return s, sender(s, a.to, 1, 1)
 
     sock, mav = power_on()
-    parser = mavlink.MAVLink(None)
-    parser.robust_parsing = True
+    incoming = parser()
     if a.key:
-        sign_with(mav, a.key, verify=parser)
+        sign_with(mav, a.key, verify=incoming)
     commands, heard_from = [], set()
 
     def heartbeat():
-        mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0,
-                           mavlink.MAV_STATE_ACTIVE)
+        send_heartbeat(mav, mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4)
 
     def serve():
         """Answers what the reader sent; True once it asked for a rate."""
@@ -87,7 +64,7 @@ def main():
                 data = sock.recv(65536)
             except (BlockingIOError, ConnectionRefusedError):
                 return asked
-            for m in parser.parse_buffer(data) or []:
+            for m in incoming.parse_buffer(data) or []:
                 heard_from.add((m.get_srcSystem(), m.get_srcComponent(), m.get_type()))
                 if m.get_type() != "COMMAND_LONG":
                     continue
@@ -149,9 +126,8 @@ def main():
         sent.append({"row": i, "time_usec": t_ns // 1000, "acc": acc, "gyr": gyr, "boot": boot})
     time.sleep(0.5)
     serve()
-    with open(a.out, "w") as f:
-        json.dump({"sent": sent, "dropped": a.drop, "commands": commands,
-                   "heard_from": sorted(list(x) for x in heard_from)}, f)
+    write_json(a.out, {"sent": sent, "dropped": a.drop, "commands": commands,
+                       "heard_from": sorted(list(x) for x in heard_from)})
 
 
 if __name__ == "__main__":

@@ -9,9 +9,9 @@ Prints `PORT <n>` on stdout once listening (on 127.0.0.1, a free port). UDP: sto
 the sender closes it. Bytes are taken as fast as they come and decoded afterwards, so a slow
 decoder never loses a datagram; each message keeps the host's CLOCK_MONOTONIC arrival time.
 """
-import argparse, json, socket, sys, time
+import argparse, socket, sys, time
 
-from pymavlink.dialects.v20 import common as mavlink
+from mavlink_peer import parser, udp_socket, write_json
 
 
 def finite_or_text(v):
@@ -36,11 +36,8 @@ def main():
     chunks = []  # (arrival monotonic s, bytes)
     start = time.monotonic()
     if a.udp:
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-        sock.bind(("127.0.0.1", 0))
+        sock = udp_socket(timeout=0.2, big_buffer=True)
         print("PORT", sock.getsockname()[1], flush=True)
-        sock.settimeout(0.2)
         last = None
         while time.monotonic() - start < a.timeout:
             try:
@@ -65,8 +62,7 @@ def main():
                 break
             chunks.append((time.monotonic(), data))
 
-    mav = mavlink.MAVLink(None)
-    mav.robust_parsing = True
+    mav = parser()
     messages, bad = [], 0
     for t, data in chunks:
         for m in mav.parse_buffer(data) or []:
@@ -79,8 +75,7 @@ def main():
             d["sysid"] = m.get_srcSystem()
             d["compid"] = m.get_srcComponent()
             messages.append(d)
-    with open(a.out, "w") as f:
-        json.dump({"bad_data": bad, "messages": messages}, f)
+    write_json(a.out, {"bad_data": bad, "messages": messages})
 
 
 if __name__ == "__main__":

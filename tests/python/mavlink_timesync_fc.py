@@ -18,18 +18,9 @@ Prints `PORT n` once bound. Writes JSON: `h0_ns` (host time its clock's drift co
 (type, host arrival `t_ns`, the fields that matter) and its own exchanges (`sent_ns`,
 `tc1`, `received_ns` on its own clock).
 """
-import argparse, json, socket, sys, time
+import argparse, socket, sys, time
 
-from pymavlink.dialects.v20 import common as mavlink
-
-
-class Out:
-    def __init__(self, sock):
-        self.sock, self.to = sock, None
-
-    def write(self, buf):
-        if self.to is not None:
-            self.sock.sendto(buf, self.to)
+from mavlink_peer import Out, heartbeat, mavlink, parser, udp_socket, write_json
 
 
 def main():
@@ -54,15 +45,11 @@ def main():
             return int((h - reboot_ns) * (1.0 + drift)) + 1_000_000
         return h + offset_ns + int((h - h0) * drift)
 
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-    sock.bind(("127.0.0.1", 0))
-    sock.settimeout(0.01)
+    sock = udp_socket(timeout=0.01, big_buffer=True)
     out = Out(sock)
     kind = mavlink.MAV_AUTOPILOT_PX4 if a.autopilot == "px4" else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     mav = mavlink.MAVLink(out, srcSystem=1, srcComponent=1)
-    parser = mavlink.MAVLink(None)
-    parser.robust_parsing = True
+    incoming = parser()
     print("PORT %d" % sock.getsockname()[1], flush=True)
 
     messages, exchanges, answered = [], [], 0
@@ -72,7 +59,7 @@ def main():
     while time.monotonic_ns() < end:
         now = time.monotonic_ns()
         if out.to is not None and now >= next_beat:
-            mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, kind, 0, 0, mavlink.MAV_STATE_ACTIVE)
+            heartbeat(mav, mavlink.MAV_TYPE_QUADROTOR, kind)
             next_beat += 1_000_000_000
         if out.to is not None and now >= next_request:
             ts1 = clock(time.monotonic_ns())
@@ -85,7 +72,7 @@ def main():
             continue
         t = time.monotonic_ns()
         out.to = sender
-        for m in parser.parse_buffer(data) or []:
+        for m in incoming.parse_buffer(data) or []:
             kind_of = m.get_type()
             if kind_of == "BAD_DATA":
                 continue
@@ -109,10 +96,9 @@ def main():
                     v = getattr(m, field)
                     rec[field] = list(v) if isinstance(v, (list, tuple)) else v
             messages.append(rec)
-    with open(a.out, "w") as f:
-        json.dump({"h0_ns": h0, "offset_ns": offset_ns, "drift_ppm": a.drift_ppm,
-                   "reboot_ns": reboot_ns, "answered": answered, "messages": messages,
-                   "exchanges": exchanges}, f)
+    write_json(a.out, {"h0_ns": h0, "offset_ns": offset_ns, "drift_ppm": a.drift_ppm,
+                       "reboot_ns": reboot_ns, "answered": answered, "messages": messages,
+                       "exchanges": exchanges})
 
 
 if __name__ == "__main__":
