@@ -28,3 +28,22 @@ pub fn skip(require_var: &str, test: &str, why: &str) {
     // Straight to stderr: the test harness captures `eprintln!` of passing tests.
     let _ = writeln!(std::io::stderr(), "SKIPPED {test}: {why}");
 }
+
+#[cfg(test)]
+mod tests {
+    use super::skip;
+
+    // Each test has a variable of its own: the environment is the process's, shared by the
+    // tests that run beside it.
+    #[test]
+    fn a_skip_is_only_a_line_without_its_variable() {
+        skip("TEST_SUPPORT_NEVER_SET", "this_test", "nothing to run on");
+    }
+
+    #[test]
+    #[should_panic(expected = "TEST_SUPPORT_REQUIRED=1 but this_test cannot run: no root")]
+    fn a_skip_is_a_failure_when_its_variable_is_1() {
+        std::env::set_var("TEST_SUPPORT_REQUIRED", "1");
+        skip("TEST_SUPPORT_REQUIRED", "this_test", "no root");
+    }
+}
