@@ -1,13 +1,13 @@
 //! `attitude calibrate mag|imu` on synthetic recordings of known distortion, and the
 //! calibration applied by the fuser (`fuse`, `verify`).
 
-use crate::util::{assert_success, Sandbox};
-use imu_reader::synthetic::catalog::{
+use crate::util::{assert_success, AttitudeSandbox, Sandbox};
+use std::io::Write;
+use std::time::Duration;
+use synthetic::catalog::{
     CALIBRATION_HARD_IRON_AU, CALIBRATION_SOFT_IRON, SIX_POSITION_ACC_BIAS, SIX_POSITION_ACC_SCALE,
     SIX_POSITION_GYRO_BIAS,
 };
-use std::io::Write;
-use std::time::Duration;
 
 const WATCHDOG: Duration = Duration::from_secs(300);
 
