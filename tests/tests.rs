@@ -7,6 +7,7 @@ mod clock;
 mod compact;
 mod config;
 mod damage;
+mod docs;
 mod hostile;
 mod hostile_inputs;
 mod mavlink;

@@ -136,14 +136,14 @@ mod tests {
     }
 
     #[test]
-    fn the_readmes_tls_and_access_control_example_is_a_valid_zenoh_configuration() {
-        let readme = include_str!("../../README.md");
-        let start = readme
+    fn the_documented_tls_and_access_control_example_is_a_valid_zenoh_configuration() {
+        let doc = include_str!("../../docs/off-the-vehicle.md");
+        let start = doc
             .find("```json5\n")
-            .expect("a json5 block in the README")
+            .expect("a json5 block in docs/off-the-vehicle.md")
             + 8;
-        let len = readme[start..].find("```").expect("its end");
-        let config = Config::from_json5(&readme[start..start + len]).expect("valid");
+        let len = doc[start..].find("```").expect("its end");
+        let config = Config::from_json5(&doc[start..start + len]).expect("valid");
         assert_eq!(config.get_json("access_control/enabled").unwrap(), "true");
         assert!(config
             .get_json("transport/link/tls/root_ca_certificate")

@@ -1,4 +1,4 @@
-//! Zenoh's TLS transport end to end (`--features tls`): the README's configuration (mutual
+//! Zenoh's TLS transport end to end (`--features tls`): docs/off-the-vehicle.md's configuration (mutual
 //! TLS and the vehicle's access control) with certificates made here, a vehicle whose bridge
 //! connects to a ground router over `tls/127.0.0.1:PORT`, a ground logger and a remote status
 //! through that router, and an impostor whose certificate no CA of ours signed, who gets
@@ -59,23 +59,23 @@ impl Ca {
     }
 }
 
-/// The README's Zenoh configuration (its first json5 block), with its files in `dir`.
-fn readme_vehicle_config(dir: &Path) -> String {
-    let readme = include_str!("../../README.md");
-    let start = readme
+/// docs/off-the-vehicle.md's Zenoh configuration (its first json5 block), with its files in `dir`.
+fn documented_vehicle_config(dir: &Path) -> String {
+    let doc = include_str!("../../docs/off-the-vehicle.md");
+    let start = doc
         .find("```json5\n")
-        .expect("a json5 block in the README")
+        .expect("a json5 block in docs/off-the-vehicle.md")
         + "```json5\n".len();
-    let len = readme[start..].find("```").expect("its end");
-    let block = &readme[start..start + len];
+    let len = doc[start..].find("```").expect("its end");
+    let block = &doc[start..start + len];
     let d = dir.display();
     for file in ["/etc/attitude/ca.pem", "/etc/attitude/quad1-key.pem"] {
-        assert!(block.contains(file), "the README's example names {file}");
+        assert!(block.contains(file), "the documented example names {file}");
     }
     block.replace("/etc/attitude/", &format!("{d}/"))
 }
 
-/// The ground station's: the same `tls` section with its own certificate, as the README says.
+/// The ground station's: the same `tls` section with its own certificate, as docs/off-the-vehicle.md says.
 fn ground_config(dir: &Path, ca: &str, name: &str) -> String {
     let d = dir.display();
     format!(
@@ -103,7 +103,7 @@ fn a_vehicle_is_recorded_on_the_ground_over_mutual_tls_and_an_impostor_gets_noth
     let rogue = Ca::new("attitude test CA");
     rogue.issue(dir, "impostor", "ground-station");
 
-    sb.write("quad1.json5", &readme_vehicle_config(dir));
+    sb.write("quad1.json5", &documented_vehicle_config(dir));
     sb.write("ground.json5", &ground_config(dir, "ca.pem", "ground"));
     // The impostor trusts the real CA (so it would accept the router) but shows its own cert.
     sb.write("impostor.json5", &ground_config(dir, "ca.pem", "impostor"));
