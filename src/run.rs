@@ -347,6 +347,12 @@ impl std::fmt::Display for UnusableInput {
 
 impl std::error::Error for UnusableInput {}
 
+impl shared::exit::ExitStatus for UnusableInput {
+    fn exit_code(&self) -> Option<u8> {
+        Some(shared::exit::INPUT)
+    }
+}
+
 /// A replay must read a file that exists and that the logger is not about to overwrite.
 fn check_replay_input(cfg: &FileConfig) -> Result<()> {
     if !matches!(cfg.reader.source, SourceKind::Replay(_)) {

@@ -244,6 +244,13 @@ pub struct SessionFailed {
     pub code: u8,
 }
 
+/// A permanent error's own code, else a failure.
+impl shared::exit::ExitStatus for SessionFailed {
+    fn exit_code(&self) -> Option<u8> {
+        Some(self.code)
+    }
+}
+
 impl std::fmt::Display for SessionFailed {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(&self.message)

@@ -487,6 +487,12 @@ pub enum WriteError {
     },
 }
 
+impl shared::exit::ExitStatus for WriteError {
+    fn exit_code(&self) -> Option<u8> {
+        Some(shared::exit::RECORDING)
+    }
+}
+
 /// What was written so far.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct RecorderStats {

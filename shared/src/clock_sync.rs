@@ -105,6 +105,12 @@ pub struct ClockSyncConfigError {
     pub expected: &'static str,
 }
 
+impl crate::exit::ExitStatus for ClockSyncConfigError {
+    fn exit_code(&self) -> Option<u8> {
+        Some(crate::exit::USAGE)
+    }
+}
+
 impl ClockSyncConfig {
     /// Checks every value; the error names the key.
     pub fn validate(&self) -> Result<(), ClockSyncConfigError> {

@@ -126,6 +126,12 @@ pub enum ConfigError {
     },
 }
 
+impl crate::exit::ExitStatus for ConfigError {
+    fn exit_code(&self) -> Option<u8> {
+        Some(crate::exit::USAGE)
+    }
+}
+
 /// The one check of a configured number: finite and within `lo..=hi` (the range the key's line
 /// in `attitude config default` states as `expected`); the error names the key. Every duration
 /// and rate of every section goes through here (or [`seconds`]), so that nothing `config check`

@@ -205,6 +205,12 @@ pub enum IpcError {
     },
 }
 
+impl crate::exit::ExitStatus for IpcError {
+    fn exit_code(&self) -> Option<u8> {
+        Some(crate::exit::IPC)
+    }
+}
+
 impl IpcError {
     /// A WaitSet error: `source` is what failed (an iceoryx2 error, or a message).
     pub fn waitset(what: &'static str, source: impl Into<Iceoryx2Error>) -> Self {

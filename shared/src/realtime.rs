@@ -91,6 +91,13 @@ pub enum RealtimeError {
     },
 }
 
+// Unchanged, it fails the same way again: bad usage, not restarted.
+impl crate::exit::ExitStatus for RealtimeError {
+    fn exit_code(&self) -> Option<u8> {
+        Some(crate::exit::USAGE)
+    }
+}
+
 /// Pins the calling thread to `cpus` (when not empty), then switches it to SCHED_FIFO at
 /// `priority` (when given). Call it once the process is set up, before its data path starts.
 pub fn apply(priority: Option<u8>, cpus: &[usize]) -> Result<(), RealtimeError> {

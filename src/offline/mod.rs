@@ -55,6 +55,12 @@ impl std::fmt::Display for UnknownFormat {
 
 impl std::error::Error for UnknownFormat {}
 
+impl shared::exit::ExitStatus for UnknownFormat {
+    fn exit_code(&self) -> Option<u8> {
+        Some(shared::exit::USAGE)
+    }
+}
+
 impl Format {
     /// The format of `path`, by its extension.
     pub fn of(path: &Path) -> Result<Self> {

@@ -23,6 +23,7 @@ pub mod calibration;
 pub mod compare;
 pub mod error_state;
 pub mod eval;
+pub mod exit;
 pub mod filter;
 pub use shared::frames;
 pub mod harness;

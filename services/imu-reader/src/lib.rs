@@ -9,6 +9,7 @@
 //! - [`service`]: the imu-reader process (seq, host time, pacing, publishing, health).
 
 pub mod clock;
+pub mod exit;
 pub mod mavlink;
 pub mod mti;
 pub mod replay;

@@ -397,15 +397,14 @@ pub enum Error {
     },
 }
 
-impl Error {
-    /// The process exit code for this error ([`shared::exit`]): bad configuration, IPC, or
-    /// the recording could not be written.
-    pub fn exit_code(&self) -> u8 {
-        match self {
+/// Bad configuration, IPC, or the recording could not be written.
+impl shared::exit::ExitStatus for Error {
+    fn exit_code(&self) -> Option<u8> {
+        Some(match self {
             Error::Config { .. } => shared::exit::USAGE,
             Error::Ipc { .. } => shared::exit::IPC,
             Error::Write { .. } => shared::exit::RECORDING,
-        }
+        })
     }
 }
 

@@ -252,14 +252,14 @@ pub enum Error {
     Key(#[from] crate::signing::KeyError),
 }
 
-impl Error {
-    /// The exit code (`shared::exit`): a missing URL is bad usage.
-    pub fn exit_code(&self) -> u8 {
-        match self {
+/// A missing URL is bad usage.
+impl shared::exit::ExitStatus for Error {
+    fn exit_code(&self) -> Option<u8> {
+        Some(match self {
             Self::NoUrl | Self::PeerNotUdpIn { .. } | Self::Key(_) => shared::exit::USAGE,
             Self::Link(_) => shared::exit::FAILURE,
             Self::Ipc(_) => shared::exit::IPC,
-        }
+        })
     }
 }
 
