@@ -439,7 +439,7 @@ pub fn run(common: &CommonConfig, cfg: &BridgeConfig) -> Result<BridgeReport, Er
     // Before any thread starts: the threads started from here on inherit it.
     lower_priority(cfg.nice);
     let vehicle = cfg.vehicle_name(common);
-    let host = hostname();
+    let host = shared::host::hostname();
     let foxglove = if cfg.foxglove.enabled {
         let f = FoxgloveOut::start(&cfg.foxglove, &vehicle)?;
         info!(
@@ -706,18 +706,6 @@ fn ipc_loop(common: &CommonConfig, shared: &Shared) -> Result<BridgeReport, Erro
         attitude_gaps: side.attitude_seq.gaps(),
         ..BridgeReport::default()
     })
-}
-
-/// This machine's host name ("" when unknown).
-pub fn hostname() -> String {
-    let mut buf = [0u8; 256];
-    // SAFETY: `buf` is valid and writable for its length; gethostname writes at most that many.
-    let rc = unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) };
-    if rc != 0 {
-        return String::new();
-    }
-    let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
-    String::from_utf8_lossy(&buf[..end]).into_owned()
 }
 
 /// Makes this thread, and the threads it starts from now on (they inherit it), `nice` steps

@@ -10,6 +10,7 @@ pub mod config;
 pub mod domain;
 pub mod exit;
 pub mod frames;
+pub mod host;
 pub mod ipc;
 pub mod latency;
 pub mod logging;
