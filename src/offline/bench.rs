@@ -1,7 +1,7 @@
 //! `attitude bench [--filter NAME]… [--samples N] [--json]`: each filter's in-memory
 //! throughput on one thread, so that a user sees what a companion computer can afford.
 //!
-//! The motion is made once, in memory, by the synthetic source (`imu_reader::synthetic`, the
+//! The motion is made once, in memory, by the synthetic source (the `synthetic` crate, the
 //! `custom` profile): 1 kHz, several sinusoids on every angle (up to 60° of roll, yaw turning
 //! through ±150°), rotor vibration, white noise and a gyro bias, so that the accelerometer's
 //! size varies as on a flying vehicle and the filters take the branches real data makes them

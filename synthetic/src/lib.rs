@@ -530,6 +530,13 @@ pub enum GeneratorError {
     Scenario(#[from] ScenarioError),
 }
 
+/// A synthetic configuration that cannot be generated is a usage error (exit 2).
+impl shared::exit::ExitStatus for GeneratorError {
+    fn exit_code(&self) -> Option<u8> {
+        Some(shared::exit::USAGE)
+    }
+}
+
 impl Generator {
     /// Builds the generator the profile asks for, for `cfg.duration_s` seconds.
     pub fn new(cfg: &SyntheticConfig) -> Result<Self, GeneratorError> {

@@ -10,12 +10,9 @@
 //! - [`service`]: the imu-reader process (seq, host time, pacing, publishing, health).
 
 pub mod clock;
+pub mod exit;
 pub mod mavlink;
 pub mod mti;
 pub mod replay;
 pub mod service;
 pub mod source;
-
-/// The synthetic generator, under its old path (`imu_reader::synthetic`) for the command line's
-/// parsing until its users name the `synthetic` crate themselves.
-pub use ::synthetic;

@@ -5,7 +5,3 @@
 //! source uses too; no service depends on another.
 
 pub mod service;
-
-/// Where a link goes: `mavlink_wire::url`, under its old path for the command line's parsing
-/// (`attitude mavlink URL`) until its users name `mavlink_wire` themselves.
-pub use mavlink_wire::url;
