@@ -134,7 +134,7 @@ impl FileConfig {
         format!(
             "{source}{} → fuser {}{} → logger {}{split}; prefix {}, flow {}",
             realtime("reader", &reader.realtime),
-            self.fuser.filter.name(),
+            self.fuser.filter.filter.name(),
             realtime("fuser", &self.fuser.realtime),
             logger.output.display(),
             self.pipeline.prefix,
@@ -191,7 +191,7 @@ mod tests {
             .collect::<Vec<_>>()
             .join("\n");
         let cfg: FileConfig = toml::from_str(&text).unwrap();
-        assert_eq!(cfg.fuser.paper.acc_noise_var, 0.01);
+        assert_eq!(cfg.fuser.filter.paper.acc_noise_var, 0.01);
     }
 
     #[test]

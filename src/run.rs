@@ -40,14 +40,14 @@ pub fn match_paper_noise_to_profile(cfg: &mut FileConfig, fuser: &fuser::service
     let set_by_user = |key: &str| fuser.params.iter().any(|p| p.starts_with(key));
     if fuser.acc_noise_var.is_none()
         && !set_by_user("paper.acc_noise_var")
-        && cfg.fuser.paper.acc_noise_var == fuser::paper::Params::default().acc_noise_var
+        && cfg.fuser.filter.paper.acc_noise_var == fuser::paper::Params::default().acc_noise_var
     {
-        cfg.fuser.paper.acc_noise_var = spec.acc_noise_std_mps2.powi(2);
+        cfg.fuser.filter.paper.acc_noise_var = spec.acc_noise_std_mps2.powi(2);
     }
     // A white noise of standard deviation σ per sample at `rate_hz` has the density σ/√rate.
     let per_root_hz = 1.0 / spec.rate_hz.sqrt();
     let keel_defaults = fuser::keel::Params::default();
-    let keel = &mut cfg.fuser.keel;
+    let keel = &mut cfg.fuser.filter.keel;
     if !set_by_user("keel.acc_noise_density")
         && keel.acc_noise_density == keel_defaults.acc_noise_density
     {
@@ -403,7 +403,7 @@ fn validate_before_start(cfg: &FileConfig) -> Result<()> {
     if !cfg.logger.overwrite && first_part.exists() {
         return Err(recording::WriteError::Exists { path: first_part }.into());
     }
-    cfg.fuser.filter_config().validate()?;
+    cfg.fuser.filter.validate()?;
     check_waits(cfg)?;
     // Every section, used or not: a bad value is an error before anything starts, not when
     // the configuration is first used with that source.

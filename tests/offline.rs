@@ -370,7 +370,7 @@ fn write_foreign_schema(path: &Path) {
 /// metadata.
 fn write_recording(path: &Path, recorded: &[ImuSample], fused: &[ImuSample]) {
     let cfg = fuser::service::Config::default();
-    let mut f = cfg.filter_config().build().unwrap();
+    let mut f = cfg.filter.build().unwrap();
     let attitudes = fuser::fuse_offline(f.as_mut(), fused);
     let meta = recording::writer::session_values(&fuser::service::session_json(&cfg));
     let options = recording::RecorderOptions {
@@ -457,8 +457,8 @@ fn streamed_fuse_writes_the_bytes_of_the_phased_one_with_gaps_and_a_truncated_ta
         .filter(|s| !(500..520).contains(&s.seq) && !(2000..2003).contains(&s.seq))
         .collect();
     let mut cfg = fuser::service::Config::default();
-    cfg.paper.acc_noise_var = 0.05;
-    let mut f = cfg.filter_config().build().unwrap();
+    cfg.filter.paper.acc_noise_var = 0.05;
+    let mut f = cfg.filter.build().unwrap();
     let attitudes = fuser::fuse_offline(f.as_mut(), &samples);
     let meta = recording::writer::session_values(&fuser::service::session_json(&cfg));
     let options = recording::RecorderOptions {

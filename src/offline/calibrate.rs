@@ -549,7 +549,7 @@ pub fn write_section(path: &Path, entries: &[(&str, Entry)]) -> Result<()> {
     let cfg: crate::config::FileConfig = toml::from_str(&out)
         .with_context(|| format!("{} would not be a valid configuration", path.display()))?;
     cfg.fuser
-        .filter_config()
+        .filter
         .validate()
         .with_context(|| format!("{} would not be a valid configuration", path.display()))?;
     write_atomically(path, out.as_bytes())
@@ -699,7 +699,7 @@ mod tests {
         );
         assert!(after.contains("output = \"flight.mcap\""));
         let cfg: crate::config::FileConfig = toml::from_str(&after).unwrap();
-        assert_eq!(cfg.fuser.calibration.mag_offset, [0.1, -0.2, 0.3]);
+        assert_eq!(cfg.fuser.filter.calibration.mag_offset, [0.1, -0.2, 0.3]);
         // Again: replaced, not repeated.
         write_section(&path, &entries).unwrap();
         let again = std::fs::read_to_string(&path).unwrap();

@@ -130,7 +130,7 @@ impl FilterChoice {
         config_given: bool,
     ) -> Self {
         FilterChoice {
-            file: config_given.then(|| cfg.fuser.filter_config()),
+            file: config_given.then_some(cfg.fuser.filter),
             options,
         }
     }

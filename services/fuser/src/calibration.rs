@@ -15,7 +15,7 @@
 //! assert_eq!(c.mag([12.0, 1.0, 0.0]), [2.0, 1.0, 0.0]);
 //! ```
 
-use crate::filter::ParamError;
+use crate::params::ParamError;
 use serde::{Deserialize, Serialize};
 use shared::frames::V3;
 

@@ -1,7 +1,7 @@
 //! The `Filter` trait the runner drives, the filters there are, and their configuration.
 //!
 //! Every filter is an [`Estimator`](crate::harness::Estimator) inside the one
-//! [`Harness`](crate::harness::Harness): it turns each [`ImuSample`] into one [`Attitude`], takes
+//! [`Harness`](crate::harness::Harness): it turns each [`ImuSample`](shared::ImuSample) into one [`Attitude`], takes
 //! `dt` from `t_device_ns` (never the host clock, so a replay is deterministic), rejects bad input
 //! at the door, and resets and flags a diverged state; it never panics and never emits NaN.
 //!
@@ -18,59 +18,27 @@
 
 use crate::calibration::SensorCalibration;
 use crate::harness::{Harness, InputLimits, WarmOps};
-use crate::warm::WarmState;
 use crate::{keel, keel_v1, mekf, paper};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
-use shared::{Attitude, AttitudeStatus, ImuSample};
+use shared::{Attitude, AttitudeStatus};
 use std::collections::BTreeMap;
 
-/// One estimator, stepped once per sample.
-pub trait Filter: Send {
-    /// The filter's configuration name (e.g. `keel`).
-    fn name(&self) -> &'static str;
-    /// Consumes one sample and returns the estimate after it (`seq` and times copied from the
-    /// sample; `t_host_publish_ns` is left 0 for the runner to stamp).
-    fn step(&mut self, sample: &ImuSample) -> Attitude;
-    /// Forgets everything, as if no sample had been seen.
-    fn reset(&mut self);
-    /// Counters since creation.
-    fn counters(&self) -> FilterCounters;
-    /// The state a restart can take over ([`crate::warm`]); `None` for a filter without a
-    /// warm start, or before its first sample.
-    fn warm_state(&self) -> Option<WarmState> {
-        None
-    }
-    /// Starts from `state` at the first sample (it initialises the attitude; the state
-    /// replaces the bias, its covariance, the magnetic reference and the vibration level).
-    /// `false` when the filter has no warm start.
-    fn set_warm_start(&mut self, _state: WarmState) -> bool {
-        false
-    }
-    /// How a saved bias ages for this filter: its random walk ((rad/s)²/s) and the cold
-    /// start's variance ((rad/s)²); `None` without a warm start.
-    fn warm_bias_growth(&self) -> Option<(f64, f64)> {
-        None
-    }
-}
-
-/// What a filter has had to do besides filtering.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct FilterCounters {
-    /// Samples rejected at the door (non-finite or absurd values, no gyro).
-    pub rejected: u64,
-    /// Resets after divergence.
-    pub resets: u64,
-    /// Steps whose `dt` exceeded the maximum and was clamped.
-    pub gaps: u64,
-    /// New sessions of the source after the first (its `seq` went back): each one a restart.
-    pub sessions: u64,
-    /// New time bases: the device time jumped forward beyond `limits.max_gap_s`, went back by
-    /// more than a sample period, or stood still for longer than `max_gap_s`.
-    pub time_jumps: u64,
-}
+// The runner's interface and the parameters' error live below the registry (the filters and the
+// harness use them, and must not import the registry); they are re-exported here, where a user
+// of the crate looks for them.
+pub use crate::harness::{Filter, FilterCounters};
+pub use crate::params::ParamError;
 
 /// The filters there are.
+///
+/// A new filter (a module beside `keel`, with its `Params` and an
+/// [`Estimator`](crate::harness::Estimator)) registers here and nowhere else: a variant below,
+/// its name in [`FilterKind::name`] and [`FilterKind::ALL`], its parameters as a field of
+/// [`FilterConfig`] (with its key in [`FilterConfig::KEYS`] and [`FilterConfig::read_value`]),
+/// its check in [`FilterConfig::validate`] and its arm in [`FilterConfig::build`] (the compiler
+/// or this module's tests point at a missing name, `ALL` entry, key or arm). The CLI, the TOML
+/// file, the recorded metadata, `verify` and `attitude bench` then know it without a change.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum FilterKind {
@@ -128,44 +96,6 @@ pub fn heading_observed(attitudes: &[Attitude]) -> bool {
     !attitudes.is_empty() && observed * 2 >= attitudes.len()
 }
 
-/// A parameter out of its range.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{key} = {value} {requirement}")]
-pub struct ParamError {
-    /// The parameter, as `filter.name`.
-    pub key: &'static str,
-    /// Its value.
-    pub value: f64,
-    /// What it must be.
-    pub requirement: &'static str,
-}
-
-/// `Ok` when `value` is finite and > 0.
-pub(crate) fn positive(key: &'static str, value: f64) -> Result<(), ParamError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(ParamError {
-            key,
-            value,
-            requirement: "must be finite and > 0",
-        })
-    }
-}
-
-/// `Ok` when `value` is finite and ≥ 0.
-pub(crate) fn non_negative(key: &'static str, value: f64) -> Result<(), ParamError> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(())
-    } else {
-        Err(ParamError {
-            key,
-            value,
-            requirement: "must be finite and ≥ 0",
-        })
-    }
-}
-
 /// Why a filter configuration cannot be built, changed or read back.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FilterError {
@@ -217,6 +147,43 @@ const KEEL_WARM: WarmOps<keel::Keel> = WarmOps {
     import: keel::Keel::import_warm_state,
     growth: keel::Keel::warm_bias_growth,
 };
+
+impl FilterConfig {
+    /// Its keys in a configuration table, in the order of the fields above (a test keeps them
+    /// equal to what serde writes): the table that holds a `FilterConfig` beside other settings
+    /// (`[fuser]`, [`crate::service::Config`]) reads these with [`FilterConfig::read_value`].
+    pub const KEYS: [&'static str; 7] = [
+        "filter",
+        "limits",
+        "paper",
+        "mekf",
+        "keel",
+        "keel-v1",
+        "calibration",
+    ];
+
+    /// Reads the value of `key` (one of [`FilterConfig::KEYS`]) from `map`, where it stands (so
+    /// that an error is reported at its line).
+    pub fn read_value<'de, A: serde::de::MapAccess<'de>>(
+        &mut self,
+        key: &str,
+        map: &mut A,
+    ) -> Result<(), A::Error> {
+        match key {
+            "filter" => self.filter = map.next_value()?,
+            "limits" => self.limits = map.next_value()?,
+            "paper" => self.paper = map.next_value()?,
+            "mekf" => self.mekf = map.next_value()?,
+            "keel" => self.keel = map.next_value()?,
+            "keel-v1" => self.keel_v1 = map.next_value()?,
+            "calibration" => self.calibration = map.next_value()?,
+            other => {
+                return Err(serde::de::Error::unknown_field(other, &Self::KEYS));
+            }
+        }
+        Ok(())
+    }
+}
 
 impl FilterConfig {
     /// Checks every value of every filter's section, not only the selected one's: a typo in a
@@ -363,7 +330,7 @@ pub fn session_object(cfg: &FilterConfig) -> Map<String, Value> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared::SampleFlags;
+    use shared::{ImuSample, SampleFlags};
 
     fn level_sample(seq: u64, t_ns: u64) -> ImuSample {
         ImuSample {
@@ -596,6 +563,36 @@ mod tests {
         let err = cfg.set("keel.acc_noise_density", "loud").unwrap_err();
         assert!(err.to_string().contains("keel.acc_noise_density"), "{err}");
         assert!(cfg.set("keel", "1").is_err());
+    }
+
+    #[test]
+    fn every_filter_is_in_the_list_of_all() {
+        use clap::ValueEnum;
+        assert_eq!(FilterKind::value_variants(), FilterKind::ALL);
+        for kind in FilterKind::ALL {
+            assert_eq!(FilterKind::from_name(kind.name()), Some(kind));
+        }
+    }
+
+    #[test]
+    fn the_keys_read_one_by_one_are_every_field_serde_writes_in_its_order() {
+        let written = serde_json::to_value(FilterConfig::default()).unwrap();
+        let keys: Vec<&str> = written
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(String::as_str)
+            .collect();
+        let mut expected = FilterConfig::KEYS.to_vec();
+        expected.sort_unstable(); // serde_json's map is sorted
+        assert_eq!(keys, expected);
+        // The text keeps the fields' order (the map above is sorted).
+        let text = serde_json::to_string(&FilterConfig::default()).unwrap();
+        let positions: Vec<usize> = FilterConfig::KEYS
+            .iter()
+            .map(|k| text.find(&format!("\"{k}\":")).unwrap())
+            .collect();
+        assert!(positions.windows(2).all(|w| w[0] < w[1]), "{text}");
     }
 
     #[test]

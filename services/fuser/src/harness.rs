@@ -31,11 +31,57 @@
 //! ```
 
 use crate::calibration::SensorCalibration;
-use crate::filter::{Filter, FilterCounters};
+use crate::params::{positive, ParamError};
 use crate::warm::WarmState;
 use serde::{Deserialize, Serialize};
-use shared::frames::{rpy_from_quat, Quat, V3};
+use shared::frames::{rpy_from_quat, Quat, STANDARD_GRAVITY_MPS2, V3};
 use shared::{Attitude, AttitudeStatus, ImuSample, SampleFlags};
+
+/// One estimator, stepped once per sample: what the runner (the service, the offline tools)
+/// drives. The [`Harness`] is its one implementation, around an [`Estimator`].
+pub trait Filter: Send {
+    /// The filter's configuration name (e.g. `keel`).
+    fn name(&self) -> &'static str;
+    /// Consumes one sample and returns the estimate after it (`seq` and times copied from the
+    /// sample; `t_host_publish_ns` is left 0 for the runner to stamp).
+    fn step(&mut self, sample: &ImuSample) -> Attitude;
+    /// Forgets everything, as if no sample had been seen.
+    fn reset(&mut self);
+    /// Counters since creation.
+    fn counters(&self) -> FilterCounters;
+    /// The state a restart can take over ([`crate::warm`]); `None` for a filter without a
+    /// warm start, or before its first sample.
+    fn warm_state(&self) -> Option<WarmState> {
+        None
+    }
+    /// Starts from `state` at the first sample (it initialises the attitude; the state
+    /// replaces the bias, its covariance, the magnetic reference and the vibration level).
+    /// `false` when the filter has no warm start.
+    fn set_warm_start(&mut self, _state: WarmState) -> bool {
+        false
+    }
+    /// How a saved bias ages for this filter: its random walk ((rad/s)²/s) and the cold
+    /// start's variance ((rad/s)²); `None` without a warm start.
+    fn warm_bias_growth(&self) -> Option<(f64, f64)> {
+        None
+    }
+}
+
+/// What a filter has had to do besides filtering.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FilterCounters {
+    /// Samples rejected at the door (non-finite or absurd values, no gyro).
+    pub rejected: u64,
+    /// Resets after divergence.
+    pub resets: u64,
+    /// Steps whose `dt` exceeded the maximum and was clamped.
+    pub gaps: u64,
+    /// New sessions of the source after the first (its `seq` went back): each one a restart.
+    pub sessions: u64,
+    /// New time bases: the device time jumped forward beyond `limits.max_gap_s`, went back by
+    /// more than a sample period, or stood still for longer than `max_gap_s`.
+    pub time_jumps: u64,
+}
 
 /// The sensor values of one sample that passed the harness's checks.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -126,7 +172,7 @@ impl Default for InputLimits {
     fn default() -> Self {
         Self {
             max_gyro_radps: 35.0,
-            max_acc_mps2: 50.0 * 9.80665,
+            max_acc_mps2: 50.0 * STANDARD_GRAVITY_MPS2,
             max_gap_s: 2.0,
         }
     }
@@ -138,12 +184,12 @@ pub const MAX_GAP_RANGE_S: (f64, f64) = (0.001, 86_400.0);
 
 impl InputLimits {
     /// Checks every value's range; the message names the field.
-    pub fn validate(&self) -> Result<(), crate::filter::ParamError> {
-        crate::filter::positive("limits.max_gyro_radps", self.max_gyro_radps)?;
-        crate::filter::positive("limits.max_acc_mps2", self.max_acc_mps2)?;
+    pub fn validate(&self) -> Result<(), ParamError> {
+        positive("limits.max_gyro_radps", self.max_gyro_radps)?;
+        positive("limits.max_acc_mps2", self.max_acc_mps2)?;
         let (lo, hi) = MAX_GAP_RANGE_S;
         if !(self.max_gap_s >= lo && self.max_gap_s <= hi) {
-            return Err(crate::filter::ParamError {
+            return Err(ParamError {
                 key: "limits.max_gap_s",
                 value: self.max_gap_s,
                 requirement: "must be from 0.001 to 86400 (s)",

@@ -33,11 +33,11 @@
 //! ```
 
 use crate::error_state::{heading_residual, ErrorState, BIAS};
-use crate::filter::{non_negative, positive, ParamError};
 use crate::harness::{Estimate, Estimator, Input};
-use crate::mekf::GRAVITY_MPS2;
+use crate::params::{non_negative, positive, ParamError};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
+use shared::frames::STANDARD_GRAVITY_MPS2;
 use shared::AttitudeStatus;
 
 /// Tuning of `keel` (`[fuser.keel]`). The defaults hold for an MTi and for a hobby-grade MEMS
@@ -374,7 +374,7 @@ impl Keel {
         let Some(inn) = self.state.tilt_innovation(acc) else {
             return AttitudeStatus::NO_ACC_UPDATE;
         };
-        let norm_departure = m.acc_mean.norm() - GRAVITY_MPS2;
+        let norm_departure = m.acc_mean.norm() - STANDARD_GRAVITY_MPS2;
         let disturbance_psd = self.coeffs.disturbance_psd_per_power * m.disturbance_power
             + self.coeffs.norm_psd_per_power * norm_departure * norm_departure;
         let psd = self.coeffs.acc_psd + disturbance_psd;

@@ -1,8 +1,11 @@
 //! The fuser: attitude filters and the service that runs one on every sample as it arrives.
 //!
 //! - [`frames`]: conventions, quaternion and Euler helpers, the paper-axes mapping;
-//! - [`filter`]: the [`filter::Filter`] trait, the filters there are and their configuration;
-//! - [`harness`]: the one harness every filter runs in (timing, input checks, gaps, resets);
+//! - [`filter`]: the registry: the filters there are, their configuration, and how one is built
+//!   (a new filter registers there, see [`filter::FilterKind`]); nothing below imports it;
+//! - [`params`]: what every filter's parameters share (the range error and checks);
+//! - [`harness`]: the [`harness::Filter`] trait the runner drives, and the one harness every
+//!   filter runs in (timing, input checks, gaps, resets);
 //! - [`paper`]: the paper's filter as pure functions (`predict`, `update_acc`);
 //! - [`error_state`]: the error-state quaternion Kalman core of `mekf` and `keel`;
 //! - [`mekf`]: the plain multiplicative quaternion filter;
@@ -15,6 +18,7 @@
 //! - [`compare`]: bit-for-bit comparison of attitudes (`attitude verify`);
 //! - [`calibration`]: the sensor calibration applied to every sample before the filter;
 //! - [`warm`]: the warm start's state file (saved, checked, taken);
+//! - [`keeper`]: the warm start while the service runs (loads, decides, saves);
 //! - [`service`]: the event-driven fuser process.
 
 pub mod allan;
@@ -28,8 +32,10 @@ pub use shared::frames;
 pub mod harness;
 pub mod keel;
 pub mod keel_v1;
+pub mod keeper;
 pub mod mekf;
 pub mod paper;
+pub mod params;
 pub mod service;
 pub mod warm;
 

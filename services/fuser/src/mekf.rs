@@ -12,13 +12,11 @@
 //! ```
 
 use crate::error_state::ErrorState;
-use crate::filter::{non_negative, positive, ParamError};
 use crate::harness::{Estimate, Estimator, Input};
+use crate::params::{non_negative, positive, ParamError};
 use serde::{Deserialize, Serialize};
+use shared::frames::STANDARD_GRAVITY_MPS2;
 use shared::AttitudeStatus;
-
-/// Standard gravity, m/s².
-pub const GRAVITY_MPS2: f64 = shared::frames::STANDARD_GRAVITY_MPS2;
 
 /// Tuning of `mekf` (`[fuser.mekf]`). Noise parameters are densities, so the same values hold at
 /// any sample rate; `attitude tune` measures the first three on a static recording.
@@ -94,8 +92,8 @@ impl Mekf {
     /// The filter before its first sample.
     pub fn new(params: Params) -> Result<Self, ParamError> {
         params.validate()?;
-        let lo = (GRAVITY_MPS2 * (1.0 - params.acc_gate_fraction)).max(0.0);
-        let hi = GRAVITY_MPS2 * (1.0 + params.acc_gate_fraction);
+        let lo = (STANDARD_GRAVITY_MPS2 * (1.0 - params.acc_gate_fraction)).max(0.0);
+        let hi = STANDARD_GRAVITY_MPS2 * (1.0 + params.acc_gate_fraction);
         Ok(Self {
             gyro_var_rate: params.gyro_noise_density.powi(2),
             bias_var_rate: params.gyro_bias_instability.powi(2) / params.bias_time_constant_s,

@@ -17,11 +17,13 @@
 //! assert!(x.angles()[0].abs() < 1e-12);
 //! ```
 
-use crate::filter::{non_negative, positive, ParamError};
 use crate::harness::{Estimate, Estimator, Input};
+use crate::params::{non_negative, positive, ParamError};
 use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector2};
 use serde::{Deserialize, Serialize};
-use shared::frames::{body_to_paper, paper_euler_to_rpy, paper_to_body, quat_from_rpy, wrap_pi};
+use shared::frames::{
+    body_to_paper, paper_euler_to_rpy, paper_to_body, quat_from_rpy, wrap_pi, STANDARD_GRAVITY_MPS2,
+};
 use shared::AttitudeStatus;
 
 type M6 = SMatrix<f64, 6, 6>;
@@ -44,7 +46,7 @@ pub struct Params {
     pub initial_angle_var: f64,
     /// Initial variance of each bias, (rad/s)². Default 0.0005 (the paper's P(0)).
     pub initial_bias_var: f64,
-    /// Gravity magnitude used by H, m/s². Default 9.80665.
+    /// Gravity magnitude used by H, m/s². Default standard gravity, 9.80665.
     pub gravity_mps2: f64,
     /// Longest prediction step, s: a longer `dt` (a gap in the data) is clamped to it and flagged.
     /// Default 0.1.
@@ -68,7 +70,7 @@ impl Default for Params {
             bias_walk_var: 1e-8,
             initial_angle_var: 0.0005,
             initial_bias_var: 0.0005,
-            gravity_mps2: 9.80665,
+            gravity_mps2: STANDARD_GRAVITY_MPS2,
             max_dt_s: 0.1,
             min_cos_pitch: 1e-3,
             acc_gate_fraction: 0.5,

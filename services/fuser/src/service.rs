@@ -3,7 +3,6 @@
 //! `seq`. No sleep-and-poll: between samples it sleeps in a WaitSet.
 
 use crate::filter::{Filter, FilterConfig, FilterError, FilterKind};
-use crate::harness::InputLimits;
 use serde::{Deserialize, Serialize};
 use shared::ipc::{self, IpcError, Pipeline, Topic};
 use shared::latency::LatencyWindow;
@@ -17,25 +16,15 @@ use std::time::Duration;
 /// How often the fuser checks for new publishers to attach to.
 const ATTACH_PERIOD: Duration = Duration::from_millis(50);
 
-/// `[fuser]` in the TOML file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+/// `[fuser]` in the TOML file: the filter configuration (`filter`, `[fuser.limits]`,
+/// `[fuser.<filter>]`, `[fuser.calibration]`, all of them [`FilterConfig`]'s) beside the service's
+/// own settings, in one table. A parameter is set in [`Config::filter`] and read from there: it
+/// is nowhere else.
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Config {
-    /// Filter name: `keel` (default), `mekf` or `paper`.
-    pub filter: FilterKind,
-    /// Physical limits of a sample (`[fuser.limits]`).
-    pub limits: InputLimits,
-    /// Parameters of the `paper` filter (`[fuser.paper]`).
-    pub paper: crate::paper::Params,
-    /// Parameters of the `mekf` filter (`[fuser.mekf]`).
-    pub mekf: crate::mekf::Params,
-    /// Parameters of the `keel` filter (`[fuser.keel]`).
-    pub keel: crate::keel::Params,
-    /// Parameters of the `keel-v1` filter (`[fuser.keel-v1]`).
-    #[serde(rename = "keel-v1")]
-    pub keel_v1: crate::keel_v1::Params,
-    /// The sensor calibration applied before the filter (`[fuser.calibration]`).
-    pub calibration: crate::calibration::SensorCalibration,
+    /// Which filter runs, with every filter's parameters, the limits and the calibration.
+    #[serde(flatten)]
+    pub filter: FilterConfig,
     /// Before subscribing to samples, wait until this many subscribers listen to `Attitude`
     /// (so that none of the first estimates is lost). Default 0: don't wait.
     pub wait_for_subscribers: usize,
@@ -65,43 +54,10 @@ pub const DEFAULT_STATE_FILE: &str = "$STATE_DIRECTORY/fuser.state";
 /// The variable systemd sets to the service's state directory.
 const STATE_DIRECTORY: &str = "$STATE_DIRECTORY";
 
-impl Config {
-    /// The filter selection and parameters.
-    pub fn filter_config(&self) -> FilterConfig {
-        FilterConfig {
-            filter: self.filter,
-            limits: self.limits,
-            paper: self.paper,
-            mekf: self.mekf,
-            keel: self.keel,
-            keel_v1: self.keel_v1,
-            calibration: self.calibration,
-        }
-    }
-
-    /// Replaces the filter selection and parameters.
-    pub fn set_filter_config(&mut self, f: FilterConfig) {
-        self.filter = f.filter;
-        self.limits = f.limits;
-        self.paper = f.paper;
-        self.mekf = f.mekf;
-        self.keel = f.keel;
-        self.keel_v1 = f.keel_v1;
-        self.calibration = f.calibration;
-    }
-}
-
 impl Default for Config {
     fn default() -> Self {
-        let f = FilterConfig::default();
         Self {
-            filter: f.filter,
-            limits: f.limits,
-            paper: f.paper,
-            mekf: f.mekf,
-            keel: f.keel,
-            keel_v1: f.keel_v1,
-            calibration: f.calibration,
+            filter: FilterConfig::default(),
             wait_for_subscribers: 0,
             wait_timeout_s: 10.0,
             realtime: RealtimeConfig::default(),
@@ -110,6 +66,92 @@ impl Default for Config {
             state_save_period_s: 60.0,
             state_max_age_s: 604_800.0,
         }
+    }
+}
+
+/// The keys of `[fuser]` that are the service's own, in the order the table documents them
+/// (after [`FilterConfig::KEYS`]).
+const SERVICE_KEYS: [&str; 7] = [
+    "wait_for_subscribers",
+    "wait_timeout_s",
+    "health_period_s",
+    "realtime",
+    "state_file",
+    "state_save_period_s",
+    "state_max_age_s",
+];
+
+/// Read by hand rather than derived with `flatten`: a flattened part is buffered before it is
+/// read, and TOML then reports a wrong value or an unknown key at the table instead of at its
+/// line, without the keys it expected. Each value here is read where it stands, so the errors
+/// are those of a derived struct, word for word.
+impl<'de> Deserialize<'de> for Config {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        use serde::de::{Error as _, MapAccess, Visitor};
+
+        /// Every key of `[fuser]`, the filter configuration's first.
+        fn all_keys() -> &'static [&'static str] {
+            static KEYS: std::sync::OnceLock<Vec<&'static str>> = std::sync::OnceLock::new();
+            KEYS.get_or_init(|| {
+                FilterConfig::KEYS
+                    .iter()
+                    .chain(&SERVICE_KEYS)
+                    .copied()
+                    .collect()
+            })
+        }
+
+        struct Key(String);
+        impl<'de> Deserialize<'de> for Key {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                struct KeyVisitor;
+                impl Visitor<'_> for KeyVisitor {
+                    type Value = Key;
+                    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                        f.write_str("field identifier")
+                    }
+                    fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Key, E> {
+                        if all_keys().contains(&v) {
+                            Ok(Key(v.to_owned()))
+                        } else {
+                            Err(E::unknown_field(v, all_keys()))
+                        }
+                    }
+                }
+                d.deserialize_identifier(KeyVisitor)
+            }
+        }
+
+        struct ConfigVisitor;
+        impl<'de> Visitor<'de> for ConfigVisitor {
+            type Value = Config;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("struct Config")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Config, A::Error> {
+                let mut cfg = Config::default();
+                let mut seen: Vec<String> = Vec::new();
+                while let Some(Key(key)) = map.next_key::<Key>()? {
+                    if seen.contains(&key) {
+                        return Err(A::Error::custom(format_args!("duplicate field `{key}`")));
+                    }
+                    match key.as_str() {
+                        "wait_for_subscribers" => cfg.wait_for_subscribers = map.next_value()?,
+                        "wait_timeout_s" => cfg.wait_timeout_s = map.next_value()?,
+                        "health_period_s" => cfg.health_period_s = map.next_value()?,
+                        "realtime" => cfg.realtime = map.next_value()?,
+                        "state_file" => cfg.state_file = map.next_value()?,
+                        "state_save_period_s" => cfg.state_save_period_s = map.next_value()?,
+                        "state_max_age_s" => cfg.state_max_age_s = map.next_value()?,
+                        filter_key => cfg.filter.read_value(filter_key, &mut map)?,
+                    }
+                    seen.push(key);
+                }
+                Ok(cfg)
+            }
+        }
+
+        deserializer.deserialize_struct("Config", all_keys(), ConfigVisitor)
     }
 }
 
@@ -170,10 +212,7 @@ pub struct Args {
 impl Args {
     /// Applies the overrides.
     pub fn apply(&self, cfg: &mut Config) -> Result<(), FilterError> {
-        let mut f = cfg.filter_config();
-        self.apply_to_filter(&mut f)?;
-        cfg.set_filter_config(f);
-        Ok(())
+        self.apply_to_filter(&mut cfg.filter)
     }
 
     /// Applies the overrides to a filter selection (offline tools).
@@ -271,7 +310,7 @@ struct Runner {
     /// Attitudes of this drain not yet sent: one wake-up for a burst of samples.
     held: Vec<Attitude>,
     /// The warm start, when `[fuser] state_file` names one.
-    keeper: Option<crate::warm::Keeper>,
+    keeper: Option<crate::keeper::Keeper>,
     /// The session records, read for the source's identity (with a warm start only).
     sessions_in: Option<ipc::Inbox<SessionInfo>>,
     /// The warm state taken at the first sample, still to be published in the session record.
@@ -399,13 +438,13 @@ impl Runner {
 
 /// The session description the fuser publishes (filter and parameters, version), as JSON.
 pub fn session_json(cfg: &Config) -> String {
-    serde_json::Value::Object(crate::filter::session_object(&cfg.filter_config())).to_string()
+    serde_json::Value::Object(crate::filter::session_object(&cfg.filter)).to_string()
 }
 
 /// The session description after a warm start: [`session_json`] and the state the filter
 /// started from (`warm.*`), so that `verify` starts from it too.
 pub fn warm_session_json(cfg: &Config, warm: &crate::warm::WarmState) -> String {
-    let mut obj = crate::filter::session_object(&cfg.filter_config());
+    let mut obj = crate::filter::session_object(&cfg.filter);
     for (k, v) in warm.entries() {
         obj.insert(k, serde_json::Value::String(v));
     }
@@ -422,7 +461,7 @@ pub fn filter_config_from_session(
 
 /// Runs the fuser until SIGINT/SIGTERM, then drains what is queued and stops.
 pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
-    let filter = cfg.filter_config().build()?;
+    let filter = cfg.filter.build()?;
     let pipeline = Pipeline::open(ProcessRole::Fuser, common)?;
     let attitude_out = pipeline.publisher::<Attitude>(Topic::Attitude)?;
     let health_out = pipeline.publisher::<Health>(Topic::Health)?;
@@ -447,7 +486,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     // the recording would not say which filter made it (so `attitude verify` could not rebuild it).
     session_out.update_connections()?;
     let keeper = cfg.state_path().map(|path| {
-        crate::warm::Keeper::new(
+        crate::keeper::Keeper::new(
             path,
             filter.name(),
             cfg.state_max_age_s,
@@ -618,14 +657,14 @@ mod tests {
     #[test]
     fn the_session_record_gives_back_every_parameter_bit_for_bit() {
         let mut cfg = Config::default();
-        cfg.keel.acc_noise_density = 0.1 + 0.2; // not a short decimal
-        cfg.keel.gyro_bias_instability = 1.234_567_890_123_456_7e-9;
-        cfg.keel.max_dt_s = std::f64::consts::PI / 30.0;
+        cfg.filter.keel.acc_noise_density = 0.1 + 0.2; // not a short decimal
+        cfg.filter.keel.gyro_bias_instability = 1.234_567_890_123_456_7e-9;
+        cfg.filter.keel.max_dt_s = std::f64::consts::PI / 30.0;
         let back = filter_config_from_session(&as_metadata(&session_json(&cfg))).unwrap();
-        assert_eq!(back, cfg.filter_config());
+        assert_eq!(back, cfg.filter);
         assert_eq!(
             back.keel.acc_noise_density.to_bits(),
-            cfg.keel.acc_noise_density.to_bits()
+            cfg.filter.keel.acc_noise_density.to_bits()
         );
     }
 

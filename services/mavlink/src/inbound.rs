@@ -30,11 +30,8 @@ use crate::dialect::{
     HighresImuUpdatedFlags, MavCmd, MavMessage, COMMAND_LONG_DATA, HIGHRES_IMU_DATA, RAW_IMU_DATA,
     SCALED_IMU_DATA,
 };
-use shared::frames::frd_to_flu;
+use shared::frames::{frd_to_flu, STANDARD_GRAVITY_MPS2};
 use shared::{ImuSample, SampleFlags};
-
-/// Standard gravity, m/s² per g: what a milli-g is a thousandth of.
-pub const STANDARD_GRAVITY: f64 = 9.806_65;
 
 /// The IMU messages, best first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -265,7 +262,7 @@ fn milli_units(
     temperature_cdeg: i16,
     s: &mut ImuSample,
 ) {
-    s.acc_mps2 = frd_to_flu(scaled(acc.0, acc.1, acc.2, STANDARD_GRAVITY * 1e-3));
+    s.acc_mps2 = frd_to_flu(scaled(acc.0, acc.1, acc.2, STANDARD_GRAVITY_MPS2 * 1e-3));
     s.gyro_radps = frd_to_flu(scaled(gyro.0, gyro.1, gyro.2, 1e-3));
     if mag != (0, 0, 0) {
         s.mag_au = frd_to_flu(scaled(mag.0, mag.1, mag.2, 1e-3));
@@ -393,7 +390,7 @@ mod tests {
         });
         let (s, _) = ImuStream::new(0).on_frame(&frame(&mut fc, msg)).unwrap();
         assert_eq!(s.t_device_ns, 250_000_000);
-        assert!((s.acc_mps2[2] - STANDARD_GRAVITY).abs() < 1e-12);
+        assert!((s.acc_mps2[2] - STANDARD_GRAVITY_MPS2).abs() < 1e-12);
         assert_eq!(s.gyro_radps, [0.1, 0.2, 0.0]);
         assert!(s.has(SampleFlags::MAG) && s.has(SampleFlags::TEMPERATURE));
         assert_eq!(s.mag_au, [0.2, 0.0, -0.4]);

@@ -44,8 +44,8 @@ pub mod rest;
 pub mod warm;
 
 use crate::error_state::{tilt_residual, ErrorState, BIAS};
-use crate::filter::{non_negative, positive, ParamError};
 use crate::harness::{Estimate, Estimator, Input};
+use crate::params::{non_negative, positive, ParamError};
 use heading::{HeadingGains, HeadingMonitor, HeadingTolerances, REFERENCE_MEMORY_PER_REJECTION};
 use lowpass::{LowPass, LowPassCoeffs};
 use nalgebra::{Matrix2x3, Matrix3, SVector, Vector2, Vector3};
