@@ -18,13 +18,18 @@ use crate::harness::Estimate;
 use nalgebra::{Matrix2, Matrix2x3, Matrix3, SMatrix, UnitQuaternion, Vector2, Vector3};
 use shared::frames::{Quat, V3};
 
-/// 6×6 covariance.
-pub type M6 = SMatrix<f64, 6, 6>;
-
+/// Size of the error state: the attitude-error block, then the gyro-bias error block.
+pub const STATE_DIM: usize = 6;
 /// Index of the attitude-error block (δθ, world x, y, z).
 pub const ATT: usize = 0;
 /// Index of the gyro-bias error block (δb, body x, y, z).
 pub const BIAS: usize = 3;
+/// Index of the heading error: δθ about world z, the one attitude error the accelerometer
+/// cannot see (the magnetometer's).
+pub const HEADING: usize = ATT + 2;
+
+/// The covariance of the error state.
+pub type M6 = SMatrix<f64, STATE_DIM, STATE_DIM>;
 
 /// The nominal state and its error covariance.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -169,7 +174,12 @@ impl ErrorState {
         let p = &self.p;
         Some(TiltInnovation {
             residual,
-            predicted_cov: Matrix2::new(p[(0, 0)], p[(0, 1)], p[(1, 0)], p[(1, 1)]),
+            predicted_cov: Matrix2::new(
+                p[(ATT, ATT)],
+                p[(ATT, ATT + 1)],
+                p[(ATT + 1, ATT)],
+                p[(ATT + 1, ATT + 1)],
+            ),
         })
     }
 
@@ -192,7 +202,7 @@ impl ErrorState {
         self.q = exp_rotation(Vector3::new(residual.x, residual.y, 0.0)) * self.q;
         self.q.renormalize_fast();
         for i in ATT..ATT + 2 {
-            for j in 0..6 {
+            for j in 0..STATE_DIM {
                 self.p[(i, j)] = 0.0;
                 self.p[(j, i)] = 0.0;
             }
@@ -234,7 +244,7 @@ impl ErrorState {
     /// [`ErrorState::apply_tilt`] with the inverse innovation covariance already at hand.
     pub fn apply_tilt_with(&mut self, inn: &TiltInnovation, s_inv: &Matrix2<f64>) {
         // H selects δθ_x, δθ_y: P·Hᵀ is the first two columns of P.
-        let pht = self.p.fixed_view::<6, 2>(0, ATT).into_owned();
+        let pht = self.p.fixed_view::<STATE_DIM, 2>(0, ATT).into_owned();
         let k = pht * s_inv;
         let dx = k * inn.residual;
         self.subtract_symmetric(&k, &pht);
@@ -247,18 +257,17 @@ impl ErrorState {
     /// through the covariance's cross terms. With that gain the optimal form of the
     /// covariance update no longer holds, so it is the Joseph form.
     pub fn apply_heading(&mut self, residual_rad: f64, r: f64) {
-        const Z: usize = ATT + 2;
-        let s = self.p[(Z, Z)] + r;
+        let s = self.p[(HEADING, HEADING)] + r;
         if s.is_nan() || s <= 0.0 {
             return;
         }
-        let mut k = self.p.fixed_view::<6, 1>(0, Z).into_owned() / s;
+        let mut k = self.p.fixed_view::<STATE_DIM, 1>(0, HEADING).into_owned() / s;
         k[ATT] = 0.0;
         k[ATT + 1] = 0.0;
         let dx = k * residual_rad;
         // (I − K·H)·P·(I − K·H)ᵀ + K·r·Kᵀ with H = e_zᵀ.
-        let a = self.p - k * self.p.fixed_view::<1, 6>(Z, 0);
-        let a_col = a.fixed_view::<6, 1>(0, Z).into_owned();
+        let a = self.p - k * self.p.fixed_view::<1, STATE_DIM>(HEADING, 0);
+        let a_col = a.fixed_view::<STATE_DIM, 1>(0, HEADING).into_owned();
         self.p = a - a_col * k.transpose() + k * k.transpose() * r;
         self.symmetrise();
         self.inject(&dx.into());
@@ -271,7 +280,7 @@ impl ErrorState {
         let Some(s_inv) = s.try_inverse() else {
             return;
         };
-        let pht = self.p.fixed_view::<6, 3>(0, BIAS).into_owned();
+        let pht = self.p.fixed_view::<STATE_DIM, 3>(0, BIAS).into_owned();
         let k = pht * s_inv;
         let dx = k * (Vector3::from(gyro_radps) - self.bias);
         self.subtract_symmetric(&k, &pht);
@@ -282,11 +291,11 @@ impl ErrorState {
     /// and mirrored, so P stays exactly symmetric at half the cost.
     fn subtract_symmetric<const N: usize>(
         &mut self,
-        k: &SMatrix<f64, 6, N>,
-        pht: &SMatrix<f64, 6, N>,
+        k: &SMatrix<f64, STATE_DIM, N>,
+        pht: &SMatrix<f64, STATE_DIM, N>,
     ) {
-        for i in 0..6 {
-            for j in i..6 {
+        for i in 0..STATE_DIM {
+            for j in i..STATE_DIM {
                 let mut v = 0.0;
                 for n in 0..N {
                     v += k[(i, n)] * pht[(j, n)];
@@ -303,11 +312,11 @@ impl ErrorState {
     }
 
     /// Moves the nominal state by an error estimate and resets the error to zero.
-    fn inject(&mut self, dx: &[f64; 6]) {
-        let dtheta = Vector3::new(dx[0], dx[1], dx[2]);
+    fn inject(&mut self, dx: &[f64; STATE_DIM]) {
+        let dtheta = Vector3::new(dx[ATT], dx[ATT + 1], dx[ATT + 2]);
         self.q = exp_rotation(dtheta) * self.q;
         self.q.renormalize_fast();
-        self.bias += Vector3::new(dx[3], dx[4], dx[5]);
+        self.bias += Vector3::new(dx[BIAS], dx[BIAS + 1], dx[BIAS + 2]);
     }
 
     /// Whether the state and the covariance's diagonal are finite, every variance non-negative
@@ -318,10 +327,10 @@ impl ErrorState {
         // observation reads the attitude block, the prediction mixes the bias blocks into
         // the attitude's), and all 36 were a twentieth of a step. A sum is finite only when
         // every term is (∞ − ∞ is NaN).
-        let d: [f64; 6] = std::array::from_fn(|i| self.p[(i, i)]);
+        let d: [f64; STATE_DIM] = std::array::from_fn(|i| self.p[(i, i)]);
         (self.q.coords.sum() + self.bias.sum() + d.iter().sum::<f64>()).is_finite()
             && d.iter().all(|&v| v >= 0.0)
-            && d[..3].iter().all(|&v| v <= max_attitude_var)
+            && d[ATT..ATT + 3].iter().all(|&v| v <= max_attitude_var)
     }
 
     /// `q` as (w, x, y, z).
@@ -331,7 +340,7 @@ impl ErrorState {
     }
 
     /// The covariance diagonal: attitude error (world x, y, z), then bias (body x, y, z).
-    pub fn covariance_diag(&self) -> [f64; 6] {
+    pub fn covariance_diag(&self) -> [f64; STATE_DIM] {
         std::array::from_fn(|i| self.p[(i, i)])
     }
 
@@ -408,13 +417,17 @@ pub fn level_from_acc(acc_mps2: V3) -> Option<UnitQuaternion<f64>> {
     )
 }
 
+/// A field whose horizontal part is at most this fraction of its norm (within 0.06° of the
+/// vertical) says nothing of the heading: its direction in the horizontal plane is noise.
+const MIN_HORIZONTAL_FIELD_FRACTION: f64 = 1e-3;
+
 /// The heading error of a magnetic field `mag` (body frame) seen through `q`: the rotation
 /// about world z (rad) that would turn the estimate so the field's horizontal part points north
 /// (+y in ENU). `None` when the field is (nearly) vertical.
 pub fn heading_residual(q: &UnitQuaternion<f64>, mag: V3) -> Option<f64> {
     let m = q * Vector3::from(mag);
     let horizontal = (m.x * m.x + m.y * m.y).sqrt();
-    if horizontal.is_nan() || horizontal <= 1e-3 * m.norm() {
+    if horizontal.is_nan() || horizontal <= MIN_HORIZONTAL_FIELD_FRACTION * m.norm() {
         return None;
     }
     // A heading error ε (estimate = Exp(−ε·e_z)·truth) shows north at (sin ε, cos ε).

@@ -32,7 +32,7 @@
 //! # let _ = filter;
 //! ```
 
-use crate::error_state::{heading_residual, ErrorState, BIAS};
+use crate::error_state::{heading_residual, ErrorState, BIAS, HEADING};
 use crate::harness::{Estimate, Estimator, Input};
 use crate::params::{non_negative, positive, ParamError};
 use nalgebra::Vector3;
@@ -259,7 +259,10 @@ impl Gains {
                 } else {
                     1.0
                 },
-                mag_reference: lowpass_gain(dt, 10.0 * p.mag_max_rejection_s.max(1.0)),
+                mag_reference: lowpass_gain(
+                    dt,
+                    REFERENCE_MEMORY_PER_REJECTION * p.mag_max_rejection_s.max(MIN_REJECTION_S),
+                ),
             };
         }
         *self
@@ -273,6 +276,22 @@ const NO_GAINS: Gains = Gains {
     rest_smooth: 0.0,
     mag_reference: 0.0,
 };
+
+/// How much longer than the longest rejection the learnt magnetic reference remembers: a
+/// reference that followed every field within a rejection's time would follow the disturbance.
+const REFERENCE_MEMORY_PER_REJECTION: f64 = 10.0;
+/// The rejection time that memory is reckoned from when `mag_max_rejection_s` is shorter, s:
+/// with no rejection at all the reference must still not follow each sample.
+const MIN_REJECTION_S: f64 = 1.0;
+/// `ACC_DISTURBED` while the disturbance's PSD exceeds the sensor's own noise PSD this many
+/// times: below it the departure is the noise, estimated noisily.
+const DISTURBED_PSD_FACTOR: f64 = 10.0;
+/// How many standard deviations of the bias a rest phase's mean rate may be away from the bias
+/// estimate: beyond that the steadiness is a steady turn, not rest.
+const REST_BIAS_SIGMAS: f64 = 3.0;
+/// The step the first field's variance is reckoned over when it has none (the first sample),
+/// s: a millisecond, not zero, which would make the variance infinite.
+const FIRST_FIELD_MIN_DT_S: f64 = 1e-3;
 
 /// The learnt magnetic reference: norm and dip of the undisturbed field.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -380,7 +399,7 @@ impl Keel {
         let psd = self.coeffs.acc_psd + disturbance_psd;
         let r = psd / dt / norm2;
         let mut status = 0;
-        if disturbance_psd > 10.0 * self.coeffs.acc_psd {
+        if disturbance_psd > DISTURBED_PSD_FACTOR * self.coeffs.acc_psd {
             status |= AttitudeStatus::ACC_DISTURBED;
         }
         let Some(s_inv) = inn.inverse_covariance(r) else {
@@ -430,7 +449,7 @@ impl Keel {
             && (0..3).all(|i| {
                 let sigma = self.state.p[(BIAS + i, BIAS + i)].max(0.0).sqrt();
                 (m.rest_gyro_mean[i] - self.state.bias[i]).abs()
-                    <= p.rest_gyro_threshold_radps + 3.0 * sigma
+                    <= p.rest_gyro_threshold_radps + REST_BIAS_SIGMAS * sigma
             });
         m.rest_s = if steady { m.rest_s + dt } else { 0.0 };
         if m.rest_s < p.rest_min_s || dt <= 0.0 {
@@ -456,8 +475,8 @@ impl Keel {
         let Some(reference) = mon.mag_reference else {
             // The first field: it defines north.
             self.state.rotate_heading(residual);
-            let r = self.coeffs.mag_psd / dt.max(1e-3);
-            self.state.p[(2, 2)] = r;
+            let r = self.coeffs.mag_psd / dt.max(FIRST_FIELD_MIN_DT_S);
+            self.state.p[(HEADING, HEADING)] = r;
             mon.mag_reference = Some(MagReference { norm, dip_rad: dip });
             return AttitudeStatus::HEADING_OBSERVED;
         };
@@ -468,8 +487,8 @@ impl Keel {
         mon.mag_residual_mean += (residual - mon.mag_residual_mean) * gains.disturbance;
         // The mean's variance: the heading's own, plus the noise averaged over the mean's time
         // constant.
-        let mean_var =
-            self.state.p[(2, 2)] + self.coeffs.mag_psd / (2.0 * p.disturbance_time_constant_s);
+        let mean_var = self.state.p[(HEADING, HEADING)]
+            + self.coeffs.mag_psd / (2.0 * p.disturbance_time_constant_s);
         let disturbed = (norm / reference.norm - 1.0).abs() > p.mag_norm_tolerance
             || (dip - reference.dip_rad).abs() > p.mag_dip_tolerance_rad
             || mon.mag_residual_mean.powi(2) > self.coeffs.mag_gate2 * mean_var;
@@ -481,7 +500,7 @@ impl Keel {
             // Disturbed for too long: the field has changed for good. Take it as it is now, with
             // a heading uncertainty that lets the filter follow it.
             mon.mag_reference = Some(MagReference { norm, dip_rad: dip });
-            let p22 = &mut self.state.p[(2, 2)];
+            let p22 = &mut self.state.p[(HEADING, HEADING)];
             *p22 = p22.max(mon.mag_residual_mean.powi(2));
         } else {
             let k = gains.mag_reference;

@@ -8,7 +8,9 @@ use fuser::error_state::ErrorState;
 use fuser::filter::{Filter, FilterConfig, FilterKind};
 use fuser::harness::{Harness, InputLimits};
 use fuser::keel::Keel;
+use fuser::keel_v1;
 use fuser::mekf::Mekf;
+use nalgebra::{UnitQuaternion, Vector3};
 use proptest::prelude::*;
 use shared::{Attitude, ImuSample, SampleFlags};
 
@@ -143,6 +145,85 @@ proptest! {
         for s in samples(&steps) {
             let a = f.step(&s);
             prop_assert!(a.q.iter().chain(&a.rpy_rad).chain(&a.covariance_diag).all(|v| v.is_finite()), "{a:?}");
+        }
+    }
+}
+
+/// `seconds` of a vehicle tilted by `roll`, `pitch` and turning about the vertical at
+/// `yaw_rate` (rad/s), its gyro off by `bias`, sampled at `rate_hz`; a field dipping `dip` rad
+/// towards north appears only after `field_after_s`. Until then the heading's uncertainty grows
+/// with the gyro's, correlated with the bias: a first field that set the heading's variance
+/// alone would leave those correlations behind.
+fn late_field(
+    seconds: f64,
+    rate_hz: f64,
+    (roll, pitch, yaw_rate): (f64, f64, f64),
+    bias: [f64; 3],
+    dip: f64,
+    field_after_s: f64,
+) -> Vec<ImuSample> {
+    let tilt = UnitQuaternion::from_euler_angles(roll, pitch, 0.0);
+    let north = Vector3::new(0.0, dip.cos(), -dip.sin());
+    let rate = tilt.inverse() * Vector3::new(0.0, 0.0, yaw_rate) + Vector3::from(bias);
+    (0..(seconds * rate_hz) as u64)
+        .map(|k| {
+            let t = k as f64 / rate_hz;
+            let q = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw_rate * t) * tilt;
+            let mut s = ImuSample {
+                seq: k,
+                t_device_ns: (t * 1e9) as u64,
+                gyro_radps: rate.into(),
+                acc_mps2: (q.inverse() * Vector3::new(0.0, 0.0, G)).into(),
+                flags: SampleFlags::ACC | SampleFlags::GYRO,
+                ..ImuSample::default()
+            };
+            if t >= field_after_s {
+                s.mag_au = (q.inverse() * north).into();
+                s.flags |= SampleFlags::MAG;
+            }
+            s
+        })
+        .collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+    /// Issue 21, item 5: the first field sets the heading's variance; the rest of its row and
+    /// column must go with it, or P is left indefinite when the field comes late.
+    #[test]
+    fn keel_stays_positive_definite_when_the_field_first_appears_late(
+        field_after_s in 0.0f64..12.0,
+        motion in (-0.6f64..0.6, -0.6f64..0.6, -1.0f64..1.0),
+        bias in [-0.05f64..0.05, -0.05f64..0.05, -0.05f64..0.05],
+        dip in -1.3f64..1.3,
+        mag_noise_density in 0.01f64..1.0,
+        rate_hz in prop_oneof![Just(100.0), Just(400.0)],
+    ) {
+        let params = fuser::keel::Params { mag_noise_density, ..Default::default() };
+        let mut f = Harness::new(Keel::new(params).unwrap(), InputLimits::default());
+        for s in late_field(15.0, rate_hz, motion, bias, dip, field_after_s) {
+            check_attitude(&f.step(&s))?;
+            check_covariance(f.estimator().state())?;
+        }
+    }
+
+    /// The same for `keel-v1`, whose first field sets the variance alone (kept as it is: it
+    /// exists to reproduce its recordings bit for bit).
+    #[test]
+    fn keel_v1_stays_positive_definite_when_the_field_first_appears_late(
+        field_after_s in 0.0f64..12.0,
+        motion in (-0.6f64..0.6, -0.6f64..0.6, -1.0f64..1.0),
+        bias in [-0.05f64..0.05, -0.05f64..0.05, -0.05f64..0.05],
+        dip in -1.3f64..1.3,
+        mag_noise_density in 0.01f64..1.0,
+        rate_hz in prop_oneof![Just(100.0), Just(400.0)],
+    ) {
+        let params = keel_v1::Params { mag_noise_density, ..Default::default() };
+        let mut f = Harness::new(keel_v1::Keel::new(params).unwrap(), InputLimits::default());
+        for s in late_field(15.0, rate_hz, motion, bias, dip, field_after_s) {
+            check_attitude(&f.step(&s))?;
+            check_covariance(f.estimator().state())?;
         }
     }
 }

@@ -2,14 +2,15 @@
 //! field whose norm or dip departs from them, or whose heading disagrees with the gyro, is not
 //! used, for at most `mag_max_rejection_s`, after which the new field becomes the reference.
 
-use crate::error_state::{heading_residual, ErrorState, ATT, INITIAL_HEADING_SIGMA};
+use crate::error_state::{heading_residual, ErrorState, HEADING, INITIAL_HEADING_SIGMA, STATE_DIM};
 use shared::AttitudeStatus;
-
-const YAW: usize = ATT + 2;
 
 /// How much longer than the longest rejection the learnt reference remembers: a reference
 /// that followed every field within a rejection's time would follow the disturbance itself.
 pub const REFERENCE_MEMORY_PER_REJECTION: f64 = 10.0;
+/// The rejection time that memory is reckoned from when `mag_max_rejection_s` is shorter, s:
+/// with no rejection at all the reference must still not follow each sample.
+pub const MIN_REJECTION_FOR_MEMORY_S: f64 = 1.0;
 
 /// The tolerances of [`Params`](super::Params) the monitor uses.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -81,13 +82,13 @@ impl HeadingMonitor {
             // over one step (of at least a millisecond: a first sample has no step before it),
             // and no longer correlated with the tilt or the bias.
             state.rotate_heading(residual);
-            for j in 0..6 {
-                state.p[(YAW, j)] = 0.0;
-                state.p[(j, YAW)] = 0.0;
+            for j in 0..STATE_DIM {
+                state.p[(HEADING, j)] = 0.0;
+                state.p[(j, HEADING)] = 0.0;
             }
             // Never more uncertain than a heading nothing has observed (a noisier one would
             // read as a diverged state).
-            state.p[(YAW, YAW)] =
+            state.p[(HEADING, HEADING)] =
                 (tol.psd / dt_s.max(FIRST_FIELD_MIN_DT_S)).min(INITIAL_HEADING_SIGMA.powi(2));
             self.reference = Some(Reference { norm, dip_rad: dip });
             return AttitudeStatus::HEADING_OBSERVED;
@@ -99,7 +100,8 @@ impl HeadingMonitor {
         self.residual_mean += (residual - self.residual_mean) * gains.residual;
         // The mean's variance: the heading's own, plus the noise averaged over the mean's time
         // constant.
-        let mean_var = state.p[(YAW, YAW)] + tol.sensor_psd / (2.0 * tol.residual_time_constant_s);
+        let mean_var =
+            state.p[(HEADING, HEADING)] + tol.sensor_psd / (2.0 * tol.residual_time_constant_s);
         let disturbed = (norm / reference.norm - 1.0).abs() > tol.norm_fraction
             || (dip - reference.dip_rad).abs() > tol.dip_rad
             || self.residual_mean.powi(2) > tol.gate2 * mean_var;
@@ -111,7 +113,7 @@ impl HeadingMonitor {
             // Disturbed for too long: the field has changed for good. Take it as it is now,
             // with a heading uncertainty that lets the filter follow it.
             self.reference = Some(Reference { norm, dip_rad: dip });
-            let p = &mut state.p[(YAW, YAW)];
+            let p = &mut state.p[(HEADING, HEADING)];
             *p = p.max(self.residual_mean.powi(2));
         } else {
             let k = gains.reference;

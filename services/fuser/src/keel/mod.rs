@@ -46,7 +46,10 @@ pub mod warm;
 use crate::error_state::{tilt_residual, ErrorState, BIAS};
 use crate::harness::{Estimate, Estimator, Input};
 use crate::params::{non_negative, positive, ParamError};
-use heading::{HeadingGains, HeadingMonitor, HeadingTolerances, REFERENCE_MEMORY_PER_REJECTION};
+use heading::{
+    HeadingGains, HeadingMonitor, HeadingTolerances, MIN_REJECTION_FOR_MEMORY_S,
+    REFERENCE_MEMORY_PER_REJECTION,
+};
 use lowpass::{LowPass, LowPassCoeffs};
 use nalgebra::{Matrix2x3, Matrix3, SVector, Vector2, Vector3};
 use rest::{RestDetector, RestGains, RestThresholds};
@@ -315,6 +318,8 @@ const CLEAN_NORM_FACTOR: f64 = 2.0;
 /// it is taken in at that distance, and the time constant returns to the disturbed floor at
 /// once rather than over seconds.
 const CLEAN_DEPARTURE_SIGMAS: f64 = 5.0;
+/// The noise power is summed over the accelerometer's three axes; the norm's departure is one.
+const ACC_AXES: f64 = 3.0;
 
 /// Values derived once from [`Params`], never written by an update.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -361,7 +366,7 @@ impl Coeffs {
             tau_levels: level_of(p, p.acc_time_constant_max_s).ceil() as usize + 1,
             disturbed_floor_level: level_of(p, p.acc_time_constant_s),
             tau_min_squared: p.acc_time_constant_min_s.powi(2),
-            noise_power_s: 3.0 * p.acc_noise_density.powi(2),
+            noise_power_s: ACC_AXES * p.acc_noise_density.powi(2),
             taus: std::array::from_fn(|level| tau_of_level(p, level)),
             heading: HeadingTolerances {
                 norm_fraction: p.mag_norm_tolerance,
@@ -442,7 +447,8 @@ impl Gains {
                     residual: lowpass_gain(dt, p.mag_residual_time_constant_s),
                     reference: lowpass_gain(
                         dt,
-                        REFERENCE_MEMORY_PER_REJECTION * p.mag_max_rejection_s.max(1.0),
+                        REFERENCE_MEMORY_PER_REJECTION
+                            * p.mag_max_rejection_s.max(MIN_REJECTION_FOR_MEMORY_S),
                     ),
                 },
                 motion_bias_var: if dt > 0.0 {
@@ -712,7 +718,7 @@ impl Keel {
         // The time constant follows its target over seconds, not sample by sample: the
         // disturbance power it is chosen on is itself noisy.
         let clean = !disturbance_began
-            && norm_power <= CLEAN_NORM_FACTOR * noise_power / 3.0
+            && norm_power <= CLEAN_NORM_FACTOR * noise_power / ACC_AXES
             && vibration_power <= CLEAN_POWER_FACTOR * noise_power
             && !sustained;
         let target = self.tau_level_for(power, mean_norm, bias_var, clean, sustained);
