@@ -5,17 +5,25 @@
 //! is near g. No gimbal lock and right at any attitude, but it believes the accelerometer
 //! whatever the vehicle does; `keel` is this filter plus everything a vehicle needs.
 //!
+//! Laid out as every filter here is: [`Params`] (tuning, physical units), [`Coeffs`] (derived
+//! once), [`State`], and the steps [`predict`] and [`update_acc`] as functions of the three.
+//!
 //! ```
-//! use fuser::mekf::{Mekf, Params};
-//! let filter = Mekf::new(Params::default()).unwrap();
-//! # let _ = filter;
+//! use fuser::mekf::{predict, update_acc, Coeffs, Params, State};
+//! let p = Params::default();
+//! let c = Coeffs::new(&p);
+//! let x = State::unknown(p.initial_bias_sigma);
+//! let x = predict(&p, &c, &x, [0.0, 0.0, 0.1], 0.01);
+//! let (x, status) = update_acc(&p, &c, &x, [0.0, 0.0, 9.80665], 0.01);
+//! assert_eq!(status, 0);
+//! assert!(x.quat().iter().all(|v| v.is_finite()));
 //! ```
 
 use crate::error_state::ErrorState;
 use crate::harness::{Estimate, Estimator, Input};
 use crate::params::{non_negative, positive, ParamError};
 use serde::{Deserialize, Serialize};
-use shared::frames::STANDARD_GRAVITY_MPS2;
+use shared::frames::{STANDARD_GRAVITY_MPS2, V3};
 use shared::AttitudeStatus;
 
 /// Tuning of `mekf` (`[fuser.mekf]`). Noise parameters are densities, so the same values hold at
@@ -73,32 +81,80 @@ impl Params {
     }
 }
 
-/// The filter's state and its derived coefficients.
+/// Values derived once from [`Params`], never written by a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Coeffs {
+    /// Gyro noise PSD, rad²/s.
+    pub gyro_var_rate: f64,
+    /// Bias random walk, (rad/s)²/s.
+    pub bias_var_rate: f64,
+    /// Accelerometer noise PSD, the sensor's and the unmodelled motion's, (m/s²)²/Hz.
+    pub acc_psd: f64,
+    /// |a|² bounds of the gate, (m/s²)².
+    pub acc_norm2_bounds: (f64, f64),
+}
+
+impl Coeffs {
+    /// Derives the coefficients.
+    pub fn new(p: &Params) -> Self {
+        let lo = (STANDARD_GRAVITY_MPS2 * (1.0 - p.acc_gate_fraction)).max(0.0);
+        let hi = STANDARD_GRAVITY_MPS2 * (1.0 + p.acc_gate_fraction);
+        Self {
+            gyro_var_rate: p.gyro_noise_density.powi(2),
+            bias_var_rate: p.gyro_bias_instability.powi(2) / p.bias_time_constant_s,
+            acc_psd: p.acc_noise_density.powi(2) + p.motion_acc_density.powi(2),
+            acc_norm2_bounds: (lo * lo, hi * hi),
+        }
+    }
+}
+
+/// Everything that changes per sample: the error-state core (orientation, gyro bias and their
+/// covariance).
+pub type State = ErrorState;
+
+/// Gyro prediction over `dt_s` seconds (from `t_device_ns`, never the host clock).
+pub fn predict(_p: &Params, c: &Coeffs, x: &State, gyro_radps: V3, dt_s: f64) -> State {
+    let mut next = *x;
+    next.predict(gyro_radps, dt_s, c.gyro_var_rate, c.bias_var_rate);
+    next
+}
+
+/// Accelerometer correction `dt_s` after the last sample, gated on |a|: the state after it and
+/// [`AttitudeStatus`] bits (`NO_ACC_UPDATE` when the sample was not used).
+pub fn update_acc(_p: &Params, c: &Coeffs, x: &State, acc_mps2: V3, dt_s: f64) -> (State, u32) {
+    let norm2 = acc_mps2[0] * acc_mps2[0] + acc_mps2[1] * acc_mps2[1] + acc_mps2[2] * acc_mps2[2];
+    let (lo, hi) = c.acc_norm2_bounds;
+    if !(norm2 >= lo && norm2 <= hi && norm2 > 0.0 && dt_s > 0.0) {
+        return (*x, AttitudeStatus::NO_ACC_UPDATE);
+    }
+    let Some(inn) = x.tilt_innovation(acc_mps2) else {
+        return (*x, AttitudeStatus::NO_ACC_UPDATE);
+    };
+    // A density over a step of dt is a variance of density²/dt; as an angle, over |a|².
+    let r = c.acc_psd / dt_s / norm2;
+    let mut next = *x;
+    if next.apply_tilt(&inn, r) {
+        (next, 0)
+    } else {
+        (*x, AttitudeStatus::NO_ACC_UPDATE)
+    }
+}
+
+/// The filter: its parameters, their coefficients and the state, stepped by [`predict`] and
+/// [`update_acc`].
 #[derive(Debug, Clone)]
 pub struct Mekf {
     params: Params,
-    /// Gyro noise PSD, rad²/s.
-    gyro_var_rate: f64,
-    /// Bias random walk, (rad/s)²/s.
-    bias_var_rate: f64,
-    /// Accelerometer noise PSD, (m/s²)²/Hz.
-    acc_psd: f64,
-    /// |a|² bounds of the gate, (m/s²)².
-    acc_norm2_bounds: (f64, f64),
-    state: ErrorState,
+    coeffs: Coeffs,
+    state: State,
 }
 
 impl Mekf {
     /// The filter before its first sample.
     pub fn new(params: Params) -> Result<Self, ParamError> {
         params.validate()?;
-        let lo = (STANDARD_GRAVITY_MPS2 * (1.0 - params.acc_gate_fraction)).max(0.0);
-        let hi = STANDARD_GRAVITY_MPS2 * (1.0 + params.acc_gate_fraction);
         Ok(Self {
-            gyro_var_rate: params.gyro_noise_density.powi(2),
-            bias_var_rate: params.gyro_bias_instability.powi(2) / params.bias_time_constant_s,
-            acc_psd: params.acc_noise_density.powi(2) + params.motion_acc_density.powi(2),
-            acc_norm2_bounds: (lo * lo, hi * hi),
+            coeffs: Coeffs::new(&params),
             state: ErrorState::unknown(params.initial_bias_sigma),
             params,
         })
@@ -124,29 +180,16 @@ impl Estimator for Mekf {
     }
 
     fn predict(&mut self, gyro_radps: [f64; 3], dt_s: f64) {
-        self.state
-            .predict(gyro_radps, dt_s, self.gyro_var_rate, self.bias_var_rate);
+        self.state = predict(&self.params, &self.coeffs, &self.state, gyro_radps, dt_s);
     }
 
     fn correct(&mut self, input: &Input, dt_s: f64) -> u32 {
         let Some(acc) = input.acc_mps2 else {
             return AttitudeStatus::NO_ACC_UPDATE;
         };
-        let norm2 = acc[0] * acc[0] + acc[1] * acc[1] + acc[2] * acc[2];
-        let (lo, hi) = self.acc_norm2_bounds;
-        if !(norm2 >= lo && norm2 <= hi && norm2 > 0.0 && dt_s > 0.0) {
-            return AttitudeStatus::NO_ACC_UPDATE;
-        }
-        let Some(inn) = self.state.tilt_innovation(acc) else {
-            return AttitudeStatus::NO_ACC_UPDATE;
-        };
-        // A density over a step of dt is a variance of density²/dt; as an angle, over |a|².
-        let r = self.acc_psd / dt_s / norm2;
-        if self.state.apply_tilt(&inn, r) {
-            0
-        } else {
-            AttitudeStatus::NO_ACC_UPDATE
-        }
+        let (next, status) = update_acc(&self.params, &self.coeffs, &self.state, acc, dt_s);
+        self.state = next;
+        status
     }
 
     fn estimate(&self) -> Estimate {

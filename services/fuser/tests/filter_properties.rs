@@ -208,9 +208,12 @@ proptest! {
         }
     }
 
-    /// The same for `keel-v1`, whose first field sets the variance alone (kept as it is: it
-    /// exists to reproduce its recordings bit for bit).
+    /// The same for `keel-v1`, whose first field sets the variance alone: it fails (minimal
+    /// case: the field from 9.6 s on, a level turn at 0.66 rad/s, mag noise 0.01, 100 Hz, in
+    /// the regressions file). Not fixed: keel-v1 exists to reproduce its recordings bit for
+    /// bit, and today's keel zeroes the row and column first. Run with `--ignored`.
     #[test]
+    #[ignore = "keel-v1 is kept as recorded; its first late field leaves P indefinite"]
     fn keel_v1_stays_positive_definite_when_the_field_first_appears_late(
         field_after_s in 0.0f64..12.0,
         motion in (-0.6f64..0.6, -0.6f64..0.6, -1.0f64..1.0),

@@ -144,3 +144,109 @@ impl HeadingMonitor {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    const DT: f64 = 0.01;
+
+    fn tolerances() -> HeadingTolerances {
+        HeadingTolerances {
+            norm_fraction: 0.1,
+            dip_rad: 0.175,
+            gate2: 25.0,
+            max_rejection_s: 2.0,
+            psd: 0.25,
+            sensor_psd: 0.0025,
+            residual_time_constant_s: 0.5,
+        }
+    }
+
+    fn gains() -> HeadingGains {
+        HeadingGains {
+            residual: 1.0 - (-DT / 0.5f64).exp(),
+            reference: 1.0 - (-DT / 20.0f64).exp(),
+        }
+    }
+
+    /// A field of norm 1 dipping 60° towards north (+y), seen by a level body yawed by `yaw`.
+    fn field(yaw: f64, scale: f64) -> [f64; 3] {
+        let north = Vector3::new(0.0, 0.5, -0.866) * scale;
+        (UnitQuaternion::from_euler_angles(0.0, 0.0, yaw).inverse() * north).into()
+    }
+
+    #[test]
+    fn the_first_field_defines_north_and_leaves_the_heading_uncorrelated() {
+        let mut state = ErrorState::unknown(0.1);
+        // Correlations as a prediction builds them, then the first field.
+        for _ in 0..100 {
+            state.predict([0.0, 0.0, 0.3], DT, 1e-6, 1e-8);
+        }
+        let mut m = HeadingMonitor::default();
+        let status = m.correct(&mut state, field(1.0, 1.0), DT, gains(), &tolerances());
+        assert_eq!(status, AttitudeStatus::HEADING_OBSERVED);
+        let yaw = shared::frames::rpy_from_quat(state.quat())[2];
+        assert!((yaw - 1.0).abs() < 1e-9, "yaw {yaw}");
+        for j in 0..STATE_DIM {
+            if j != HEADING {
+                assert_eq!(state.p[(HEADING, j)], 0.0);
+                assert_eq!(state.p[(j, HEADING)], 0.0);
+            }
+        }
+        assert!(state.p[(HEADING, HEADING)] > 0.0);
+        assert!(state.p.cholesky().is_some());
+        assert!((m.reference().unwrap().0 - 1.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn a_field_of_another_norm_is_rejected_for_at_most_the_longest_rejection() {
+        let tol = tolerances();
+        let mut state = ErrorState::unknown(0.1);
+        let mut m = HeadingMonitor::default();
+        m.correct(&mut state, field(0.0, 1.0), DT, gains(), &tol);
+        // A steel beam doubles the field: rejected, then taken as the new reference.
+        let mut rejected = 0;
+        for _ in 0..300 {
+            let status = m.correct(&mut state, field(0.0, 2.0), DT, gains(), &tol);
+            if status & AttitudeStatus::MAG_DISTURBED != 0 {
+                rejected += 1;
+            }
+        }
+        let longest = (tol.max_rejection_s / DT).round() as i32;
+        assert!(
+            (longest - 1..=longest + 1).contains(&rejected),
+            "{rejected}"
+        );
+        assert!((m.reference().unwrap().0 - 2.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn a_heading_that_disagrees_with_the_gyro_for_a_while_is_a_disturbance() {
+        let tol = tolerances();
+        let mut state = ErrorState::unknown(0.1);
+        let mut m = HeadingMonitor::default();
+        // 30 s of agreement: the heading is known to a few degrees.
+        for _ in 0..3000 {
+            m.correct(&mut state, field(0.0, 1.0), DT, gains(), &tol);
+            state.predict([0.0; 3], DT, 1e-6, 1e-10);
+        }
+        // The same norm and dip, turned by 86°: only the mean innovation shows it.
+        let mut first_disturbed = None;
+        for k in 0..100 {
+            let status = m.correct(&mut state, field(1.5, 1.0), DT, gains(), &tol);
+            if status & AttitudeStatus::MAG_DISTURBED != 0 && first_disturbed.is_none() {
+                first_disturbed = Some(k);
+            }
+            state.predict([0.0; 3], DT, 1e-6, 1e-10);
+        }
+        let k = first_disturbed.expect("never disturbed");
+        let yaw = shared::frames::rpy_from_quat(state.quat())[2];
+        // Within a second, and turned by less than a tenth of the disagreement.
+        assert!(
+            k < 100 && yaw.abs() < 0.15,
+            "disturbed from sample {k}, yaw {yaw}"
+        );
+    }
+}

@@ -30,7 +30,12 @@
 //! - **Magnetometer heading with disturbance rejection** ([`heading`]) when the samples carry a
 //!   field.
 //!
-//! Every parameter has a physical unit and none depends on the sample rate.
+//! Every parameter has a physical unit and none depends on the sample rate. The filter is laid
+//! out as VQF is: [`Params`], the coefficients derived from them once (`Coeffs`) and per step
+//! length (`StepCoeffs`), the state, and the steps; each detector is its own small type with
+//! its own tests: [`vibration`] (the accelerometer's disturbance), [`clean`] (only its noise),
+//! [`turn`] (a sustained acceleration or a turn), [`rest`], [`heading`] (the magnetometer's
+//! disturbances).
 //!
 //! ```
 //! use fuser::keel::{Keel, Params};
@@ -38,14 +43,18 @@
 //! # let _ = filter;
 //! ```
 
+pub mod clean;
 pub mod heading;
 pub mod lowpass;
 pub mod rest;
+pub mod turn;
+pub mod vibration;
 pub mod warm;
 
 use crate::error_state::{tilt_residual, ErrorState, BIAS};
 use crate::harness::{Estimate, Estimator, Input};
 use crate::params::{non_negative, positive, ParamError};
+use clean::{CleanDetector, ACC_AXES};
 use heading::{
     HeadingGains, HeadingMonitor, HeadingTolerances, MIN_REJECTION_FOR_MEMORY_S,
     REFERENCE_MEMORY_PER_REJECTION,
@@ -56,6 +65,8 @@ use rest::{RestDetector, RestGains, RestThresholds};
 use serde::{Deserialize, Serialize};
 use shared::frames::STANDARD_GRAVITY_MPS2;
 use shared::AttitudeStatus;
+use turn::TurnDetector;
+use vibration::{Vibration, LOW_FREQUENCY_S};
 
 /// Tuning of `keel` (`[fuser.keel]`). The defaults hold for an MTi and for a hobby-grade MEMS
 /// IMU alike; `attitude tune` measures the noise terms on a static recording.
@@ -258,10 +269,6 @@ impl Params {
 /// every `dt`, per `D·dt/τ`: its noise bandwidth is π/(2√2) times its cut-off √2/(2πτ).
 const AVERAGE_VARIANCE_PER_POWER: f64 = 0.5;
 
-/// A departure of the averaged specific force's norm from g beyond this fraction marks the
-/// accelerometer disturbed (a sustained acceleration, a turn).
-const DISTURBED_NORM_FRACTION: f64 = 0.1;
-
 /// How many standard deviations of the bias a rest phase's mean rate may be away from the
 /// bias estimate: beyond that the steadiness is a steady turn, not rest.
 const REST_BIAS_SIGMAS: f64 = 3.0;
@@ -283,43 +290,14 @@ const TAU_LENGTHENING_S: f64 = 1.0;
 /// ... and a shorter one while the accelerometer is clean, s: the power that says so is
 /// itself an average over `vibration_time_constant_s`, and only noise remains to weigh.
 const TAU_SHORTENING_CLEAN_S: f64 = 0.25;
-/// The departure's power density is measured twice: sample by sample (white) and after a
-/// low-pass of this time constant, s, whose output's power times twice it is the density
-/// below its cut-off: a vehicle's own motion (seconds) has far more there than its white
-/// share says.
-const LOW_FREQUENCY_S: f64 = 0.5;
 /// Time constant of the rotation-rate power the time constant is chosen on, s.
 const RATE_POWER_TIME_CONSTANT_S: f64 = 1.0;
 /// A step length within this fraction of the last one reuses its coefficients: device clocks
 /// stamp in ticks, so a nominal rate alternates between two neighbouring steps.
 const DT_REUSE_FRACTION: f64 = 1e-3;
 
-/// An average whose norm departs from g by more than this fraction is not gravity alone: a
-/// sustained acceleration (a banked turn reads g/cos(bank), a dash adds its own).
-const SUSTAINED_ACCELERATION_FRACTION: f64 = 0.05;
-
-/// Whether an average of norm `norm` (m/s²) shows a sustained acceleration.
-fn sustained_acceleration(norm: f64) -> bool {
-    (norm / STANDARD_GRAVITY_MPS2 - 1.0).abs() > SUSTAINED_ACCELERATION_FRACTION
-}
-
 /// The largest departure from the average a sample is taken in with, in g (see its use).
 const IMPACT_DEPARTURE_G: f64 = 3.0;
-
-/// The accelerometer shows only its own noise while the departure's power stays within this
-/// factor of what `acc_noise_density` gives (the power is itself a noisy average of a
-/// chi-square variable, and the sensor's noise is known only roughly).
-const CLEAN_POWER_FACTOR: f64 = 10.0;
-/// ... and while the power of its norm's departure (one axis of the noise) stays within this
-/// factor of the noise's: the estimate's own errors do not enter it, so it can be strict.
-const CLEAN_NORM_FACTOR: f64 = 2.0;
-/// While the accelerometer is clean, a sample departing from the average by more than this
-/// many of its noise's standard deviations (all axes together) is a disturbance beginning:
-/// it is taken in at that distance, and the time constant returns to the disturbed floor at
-/// once rather than over seconds.
-const CLEAN_DEPARTURE_SIGMAS: f64 = 5.0;
-/// The noise power is summed over the accelerometer's three axes; the norm's departure is one.
-const ACC_AXES: f64 = 3.0;
 
 /// Values derived once from [`Params`], never written by an update.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -504,32 +482,13 @@ struct Averages {
     /// two rows of the attitude's rotation matrix (body → world; the corrections reveal the
     /// bias through them), then the world-frame bias estimate R·b (x, y), rad/s.
     bias_view: LowPass<8>,
-    /// Power of the specific force's departure from its average, (m/s²)².
-    vibration_power: f64,
-    /// Power of the specific force's norm's departure from the average's, (m/s²)²: what the
-    /// attitude estimate cannot touch (a rotation keeps the norm), so it tells a clean
-    /// accelerometer from a disturbed one whatever the estimate's error.
-    norm_power: f64,
-    /// The specific force in the body frame, averaged over `acc_time_constant_s`, m/s²: a
-    /// turn's centripetal force is constant there, and shows in its norm (above g) even when
-    /// the world-frame average hides it (the force turns with the heading, and averages out
-    /// in the world). Vibration averages out of it; rotation only shortens it.
-    body_mean: Vector3<f64>,
-    /// The departure low-passed over `LOW_FREQUENCY_S`, m/s²: what of it an average over
-    /// seconds does not stop as it stops white noise.
-    slow_departure: Vector3<f64>,
-    /// Its power, (m/s²)².
-    slow_power: f64,
     /// Power of the bias-corrected rotation rate, (rad/s)².
     rate_power: f64,
-
     /// The level the time constant is heading for, smoothed (a fraction of a level); the
     /// level in use is the nearest one.
     tau_level_smooth: f64,
     /// Seconds the averages have run since their warm-up.
     running_s: f64,
-    /// Whether the accelerometer showed only its own noise at the last sample.
-    clean: bool,
 }
 
 impl Averages {
@@ -538,32 +497,80 @@ impl Averages {
         Self {
             gravity: LowPass::new(),
             bias_view: LowPass::new(),
-            vibration_power: 0.0,
-            norm_power: 0.0,
-            body_mean: Vector3::zeros(),
-            slow_departure: Vector3::zeros(),
-            slow_power: 0.0,
             rate_power: 0.0,
             tau_level_smooth: level,
             running_s: 0.0,
-            clean: false,
         }
     }
 }
 
-/// The default filter.
+/// Everything of `keel` that changes per sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct State {
+    /// The error-state core: orientation, gyro bias, their covariance.
+    core: ErrorState,
+    averages: Averages,
+    /// The accelerometer's departure from the average ([`vibration`]).
+    vibration: Vibration,
+    /// Whether the accelerometer shows only its noise ([`clean`]).
+    clean: CleanDetector,
+    /// A sustained acceleration or a turn ([`turn`]).
+    turn: TurnDetector,
+    /// Rest ([`rest`]); `None` until a sample with an accelerometer.
+    rest: Option<RestDetector>,
+    /// The magnetometer's heading and its disturbances ([`heading`]).
+    heading: HeadingMonitor,
+}
+
+impl State {
+    /// The state around `core` before the averages and the detectors have seen a sample,
+    /// the time constant starting at the level `level`.
+    fn new(core: ErrorState, level: f64) -> Self {
+        Self {
+            core,
+            averages: Averages::new(level),
+            vibration: Vibration::default(),
+            clean: CleanDetector::default(),
+            turn: TurnDetector::default(),
+            rest: None,
+            heading: HeadingMonitor::default(),
+        }
+    }
+}
+
+/// What depends on the step length besides the parameters, computed again only when it
+/// changes: the gains, and the average's coefficients per time-constant level (kept apart
+/// from the gains: a copy of them at every sample would cost more than using them).
+#[derive(Debug, Clone)]
+struct StepCoeffs {
+    gains: Gains,
+    average: Box<[LowPassCoeffs; TAU_LEVELS]>,
+}
+
+impl StepCoeffs {
+    fn new() -> Self {
+        Self {
+            gains: NO_GAINS,
+            average: Box::new([LowPassCoeffs::PASS_THROUGH; TAU_LEVELS]),
+        }
+    }
+
+    /// The gains for a step of `dt`, the average's coefficients updated with them.
+    #[inline]
+    fn for_step(&mut self, p: &Params, c: &Coeffs, dt: f64) -> Gains {
+        self.gains.for_step(p, c, dt, &mut self.average)
+    }
+}
+
+/// The default filter, laid out as every filter here is: its [`Params`], the coefficients
+/// derived from them once and those derived per step length, its state, and the steps (the
+/// gyro's prediction, the accelerometer's tilt, the magnetometer's heading).
 #[derive(Debug, Clone)]
 pub struct Keel {
     params: Params,
     coeffs: Coeffs,
-    state: ErrorState,
-    averages: Averages,
-    /// `None` until a sample with an accelerometer.
-    rest: Option<RestDetector>,
-    heading: HeadingMonitor,
-    gains: Gains,
-    /// The average's coefficients per time-constant level, for `gains.dt`.
-    average_coeffs: Box<[LowPassCoeffs; TAU_LEVELS]>,
+    step_coeffs: StepCoeffs,
+    state: State,
 }
 
 impl Keel {
@@ -573,32 +580,32 @@ impl Keel {
         let coeffs = Coeffs::new(&params);
         Ok(Self {
             coeffs,
-            state: ErrorState::unknown(params.initial_bias_sigma),
-            averages: Averages::new(coeffs.disturbed_floor_level),
-            rest: None,
-            heading: HeadingMonitor::default(),
-            gains: NO_GAINS,
-            average_coeffs: Box::new([LowPassCoeffs::PASS_THROUGH; TAU_LEVELS]),
+            step_coeffs: StepCoeffs::new(),
+            state: State::new(
+                ErrorState::unknown(params.initial_bias_sigma),
+                coeffs.disturbed_floor_level,
+            ),
             params,
         })
     }
 
     /// The error-state core (for inspection).
     pub fn state(&self) -> &ErrorState {
-        &self.state
+        &self.state.core
     }
 
     /// The accelerometer disturbance, m/s² RMS.
     pub fn vibration_mps2(&self) -> f64 {
-        self.averages.vibration_power.sqrt()
+        self.state.vibration.rms_mps2()
     }
 
     /// Whether the rest test holds; steps the detector.
     fn at_rest(&mut self, gyro: Vector3<f64>, acc: Vector3<f64>, dt: f64, gains: &Gains) -> bool {
         let rest = self
+            .state
             .rest
             .get_or_insert_with(|| RestDetector::new(gyro, acc));
-        let state = &self.state;
+        let state = &self.state.core;
         let th = self.params.rest_gyro_threshold_radps;
         rest.step(gyro, acc, dt, gains.rest, &self.coeffs.rest, |mean| {
             (0..3).all(|i| {
@@ -611,22 +618,23 @@ impl Keel {
     fn correct_tilt(&mut self, gyro: [f64; 3], acc: [f64; 3], dt: f64, gains: &Gains) -> u32 {
         let (w, a) = (Vector3::from(gyro), Vector3::from(acc));
         let level =
-            (self.averages.tau_level_smooth.round() as usize).min(self.coeffs.tau_levels - 1);
+            (self.state.averages.tau_level_smooth.round() as usize).min(self.coeffs.tau_levels - 1);
         let tau = self.coeffs.taus[level];
         // The warm-up lasts the time constant in use when it ends: on clean data the level
         // comes down from the disturbed floor within a second, else it lasts that floor.
         let warm_up_s = tau;
-        let average = self.average_coeffs[level];
+        let average = self.step_coeffs.average[level];
         let average = &average;
         let noise_power = if dt > 0.0 {
             self.coeffs.noise_power_s / dt
         } else {
             f64::INFINITY
         };
-        let avg = &mut self.averages;
+        let state = &mut self.state;
+        let avg = &mut state.averages;
         // The attitude's rotation, once per sample: the tilt correction below turns it by a
         // fraction of a milliradian, far less than the averages it feeds can tell.
-        let r = self.state.q.to_rotation_matrix().into_inner();
+        let r = state.core.q.to_rotation_matrix().into_inner();
         let f_world = r * a;
         // An impact (tens of g for milliseconds) would throw the average further in one sample
         // than a second of hand motion: what departs from the average by more than
@@ -637,12 +645,12 @@ impl Keel {
             let previous = avg.gravity.output();
             let departure = f_world - previous;
             let n2 = departure.norm_squared();
-            let clean_limit2 = CLEAN_DEPARTURE_SIGMAS * CLEAN_DEPARTURE_SIGMAS * noise_power;
-            let limit2 = if avg.clean && n2 > clean_limit2 {
-                disturbance_began = true;
-                clean_limit2
-            } else {
-                (IMPACT_DEPARTURE_G * STANDARD_GRAVITY_MPS2).powi(2)
+            let limit2 = match state.clean.disturbance_limit2(n2, noise_power) {
+                Some(clean_limit2) => {
+                    disturbance_began = true;
+                    clean_limit2
+                }
+                None => (IMPACT_DEPARTURE_G * STANDARD_GRAVITY_MPS2).powi(2),
             };
             if n2 > limit2 {
                 previous + departure * (limit2 / n2).sqrt()
@@ -653,25 +661,20 @@ impl Keel {
             f_world
         };
         let mean = avg.gravity.step(input, average, dt, warm_up_s);
-        let departure_vector = f_world - mean;
-        avg.slow_departure += (departure_vector - avg.slow_departure) * gains.slow;
-        avg.slow_power += (avg.slow_departure.norm_squared() - avg.slow_power) * gains.vibration;
-        let departure = departure_vector.norm_squared();
-        avg.vibration_power += (departure - avg.vibration_power) * gains.vibration;
-        let vibration_power = avg.vibration_power;
+        state
+            .vibration
+            .step(f_world - mean, gains.slow, gains.vibration);
+        let vibration_power = state.vibration.power();
         let mean_norm = mean.norm();
         let a_norm = a.norm();
-        avg.body_mean += (a - avg.body_mean) * gains.body_mean;
-        let sustained = sustained_acceleration(mean_norm);
-        let turning = sustained
-            || avg.body_mean.norm_squared()
-                > (STANDARD_GRAVITY_MPS2 * (1.0 + SUSTAINED_ACCELERATION_FRACTION)).powi(2);
-        let norm_departure = a_norm - mean_norm;
-        avg.norm_power += (norm_departure * norm_departure - avg.norm_power) * gains.vibration;
-        let norm_power = avg.norm_power;
+        let motion = state.turn.step(a, gains.body_mean, mean_norm);
+        state
+            .clean
+            .observe_norm(a_norm - mean_norm, gains.vibration);
         let mut status = 0;
-        if vibration_power > self.params.disturbed_threshold_mps2.powi(2)
-            || (mean_norm / STANDARD_GRAVITY_MPS2 - 1.0).abs() > DISTURBED_NORM_FRACTION
+        if state
+            .vibration
+            .disturbed(self.params.disturbed_threshold_mps2, mean_norm)
         {
             status |= AttitudeStatus::ACC_DISTURBED;
         }
@@ -681,17 +684,16 @@ impl Keel {
         };
         // The tilt's variance: the average's noise, and the drift that the horizontal bias's
         // uncertainty causes over the time the average looks back.
-        let power = (vibration_power * dt)
-            .max(2.0 * LOW_FREQUENCY_S * self.averages.slow_power)
-            .max(self.coeffs.acc_psd);
+        let power = self.state.vibration.psd(dt, self.coeffs.acc_psd);
         let bias_var = self.horizontal_bias_var(&r);
         let tilt_var = AVERAGE_VARIANCE_PER_POWER * power / (tau * mean_norm * mean_norm)
             + bias_var * tau * tau;
-        self.state.set_tilt(residual, tilt_var);
+        let state = &mut self.state;
+        state.core.set_tilt(residual, tilt_var);
 
-        let b = self.state.bias;
+        let b = state.core.bias;
         let (rx, ry) = (r.row(0), r.row(1));
-        let avg = &mut self.averages;
+        let avg = &mut state.averages;
         let view = avg.bias_view.step(
             SVector::<f64, 8>::from([
                 rx[0],
@@ -707,7 +709,7 @@ impl Keel {
             dt,
             warm_up_s,
         );
-        let rate = (w - self.state.bias).norm_squared();
+        let rate = (w - state.core.bias).norm_squared();
         avg.rate_power += (rate - avg.rate_power) * gains.rate_power;
         if avg.gravity.is_running() {
             avg.running_s += dt;
@@ -717,13 +719,14 @@ impl Keel {
         let settled = avg.running_s >= tau;
         // The time constant follows its target over seconds, not sample by sample: the
         // disturbance power it is chosen on is itself noisy.
-        let clean = !disturbance_began
-            && norm_power <= CLEAN_NORM_FACTOR * noise_power / ACC_AXES
-            && vibration_power <= CLEAN_POWER_FACTOR * noise_power
-            && !sustained;
-        let target = self.tau_level_for(power, mean_norm, bias_var, clean, sustained);
-        let avg = &mut self.averages;
-        avg.clean = clean;
+        let clean = state.clean.decide(
+            disturbance_began,
+            vibration_power,
+            noise_power,
+            motion.sustained,
+        );
+        let target = self.tau_level_for(power, mean_norm, bias_var, clean, motion.sustained);
+        let avg = &mut self.state.averages;
         if disturbance_began {
             avg.tau_level_smooth = avg.tau_level_smooth.max(self.coeffs.disturbed_floor_level);
         }
@@ -741,14 +744,15 @@ impl Keel {
             // starts, the test sees it only after a moment, and the mean has by then taken in
             // far less of it than the sample.
             let (mean, spread) = self
+                .state
                 .rest
                 .as_ref()
                 .map(|r| (r.gyro_mean(), r.gyro_var()))
                 .unwrap_or((w, 0.0));
             let noise = (self.coeffs.gyro_var_rate + self.coeffs.rest_bias_psd) / dt + spread;
-            self.state.apply_bias_observation(mean.into(), noise);
+            self.state.core.apply_bias_observation(mean.into(), noise);
             status |= AttitudeStatus::AT_REST;
-        } else if dt > 0.0 && settled && gains.motion_bias_var.is_finite() && !turning {
+        } else if dt > 0.0 && settled && gains.motion_bias_var.is_finite() && !motion.turning {
             // (Not while the average is more than gravity: in a banked turn or a dash its
             // direction is off by the vehicle's own acceleration, and its corrections would
             // be learnt as a bias that then tilts the estimate after the turn.)
@@ -756,7 +760,9 @@ impl Keel {
             // that turn back: −residual/dt + R·b̂ ≈ R·b, both averaged as the tilt is.
             let y = -residual / dt + Vector2::new(view[6], view[7]);
             let h = Matrix2x3::new(view[0], view[1], view[2], view[3], view[4], view[5]);
-            self.state.apply_bias_rows(y, &h, gains.motion_bias_var);
+            self.state
+                .core
+                .apply_bias_rows(y, &h, gains.motion_bias_var);
         }
         status
     }
@@ -766,7 +772,12 @@ impl Keel {
     /// The variance of the bias about a horizontal world axis (their mean), (rad/s)²: the
     /// part of the bias that tilts the estimate.
     fn horizontal_bias_var(&self, r: &Matrix3<f64>) -> f64 {
-        let p_bb = self.state.p.fixed_view::<3, 3>(BIAS, BIAS).into_owned();
+        let p_bb = self
+            .state
+            .core
+            .p
+            .fixed_view::<3, 3>(BIAS, BIAS)
+            .into_owned();
         // The first two diagonal entries of R·P·Rᵀ, without the rest of it.
         let (x, y) = (r.row(0).transpose(), r.row(1).transpose());
         0.5 * (x.dot(&(p_bb * x)) + y.dot(&(p_bb * y)))
@@ -786,7 +797,9 @@ impl Keel {
     ) -> f64 {
         let r = power / (gravity_norm * gravity_norm);
         let q = self.coeffs.gyro_var_rate
-            + self.params.gyro_scale_error.powi(2) * self.averages.rate_power * SCALE_ERROR_DRIFT_S
+            + self.params.gyro_scale_error.powi(2)
+                * self.state.averages.rate_power
+                * SCALE_ERROR_DRIFT_S
             + bias_var * BIAS_ERROR_DRIFT_S;
         let floor = if clean {
             0.0
@@ -830,39 +843,38 @@ impl Estimator for Keel {
     }
 
     fn initialise(&mut self, input: &Input) {
-        self.state = ErrorState::from_first_sample(input.acc_mps2, self.params.initial_bias_sigma);
-        self.averages = Averages::new(self.coeffs.disturbed_floor_level);
-        self.rest = None;
-        self.heading = HeadingMonitor::default();
+        self.state = State::new(
+            ErrorState::from_first_sample(input.acc_mps2, self.params.initial_bias_sigma),
+            self.coeffs.disturbed_floor_level,
+        );
     }
 
     fn predict(&mut self, gyro_radps: [f64; 3], dt_s: f64) {
-        let rate = Vector3::from(gyro_radps) - self.state.bias;
+        let rate = Vector3::from(gyro_radps) - self.state.core.bias;
         let scale_var = (self.params.gyro_scale_error * rate.norm()).powi(2);
         // A scale error is a rate error that lasts: per step it adds (s·|ω|·dt)², as a white
         // density it would vanish at high rates.
         let gyro_var_rate = self.coeffs.gyro_var_rate + scale_var * dt_s;
         self.state
+            .core
             .predict(gyro_radps, dt_s, gyro_var_rate, self.coeffs.bias_var_rate);
     }
 
     fn correct(&mut self, input: &Input, dt_s: f64) -> u32 {
-        let gains = self
-            .gains
-            .for_step(&self.params, &self.coeffs, dt_s, &mut self.average_coeffs);
-        let before = self.state.q;
+        let gains = self.step_coeffs.for_step(&self.params, &self.coeffs, dt_s);
+        let before = self.state.core.q;
         let mut status = match input.acc_mps2 {
             Some(acc) => self.correct_tilt(input.gyro_radps, acc, dt_s, &gains),
             None => {
-                if let Some(rest) = &mut self.rest {
+                if let Some(rest) = &mut self.state.rest {
                     rest.interrupt();
                 }
                 AttitudeStatus::NO_ACC_UPDATE
             }
         };
         if let (Some(mag), true) = (input.mag, self.params.magnetometer) {
-            status |= self.heading.correct(
-                &mut self.state,
+            status |= self.state.heading.correct(
+                &mut self.state.core,
                 mag,
                 dt_s,
                 gains.heading,
@@ -871,26 +883,26 @@ impl Estimator for Keel {
         }
         // The average lives in the estimate's world frame: every correction turns that frame,
         // and the average with it.
-        let turn = self.state.q * before.inverse();
-        self.averages.gravity.rotate(&turn);
+        let turn = self.state.core.q * before.inverse();
+        self.state.averages.gravity.rotate(&turn);
         status
     }
 
     fn estimate(&self) -> Estimate {
-        let mut e = self.state.estimate();
+        let mut e = self.state.core.estimate();
         e.vibration_mps2 = self.vibration_mps2() as f32;
         e
     }
 
     fn is_healthy(&self) -> bool {
-        self.state.is_sane()
+        self.state.core.is_sane()
     }
 
     fn reset(&mut self) {
-        self.state = ErrorState::unknown(self.params.initial_bias_sigma);
-        self.averages = Averages::new(self.coeffs.disturbed_floor_level);
-        self.rest = None;
-        self.heading = HeadingMonitor::default();
+        self.state = State::new(
+            ErrorState::unknown(self.params.initial_bias_sigma),
+            self.coeffs.disturbed_floor_level,
+        );
     }
 }
 

@@ -11,13 +11,13 @@ impl Keel {
     /// The state a restart can take over: the gyro bias and its covariance block, the learnt
     /// magnetic reference, the vibration level.
     pub fn export_warm_state(&self) -> WarmState {
-        let p = &self.state.p;
-        let (norm, dip) = match self.heading.reference() {
+        let p = &self.state.core.p;
+        let (norm, dip) = match self.state.heading.reference() {
             Some((n, d)) => (Some(n), Some(d)),
             None => (None, None),
         };
         WarmState {
-            gyro_bias_radps: self.state.bias.into(),
+            gyro_bias_radps: self.state.core.bias.into(),
             gyro_bias_cov: std::array::from_fn(|i| {
                 std::array::from_fn(|j| p[(BIAS + i, BIAS + j)])
             }),
@@ -31,18 +31,19 @@ impl Keel {
     /// block (uncorrelated with the attitude, which the first sample set), the magnetic
     /// reference, the vibration level.
     pub fn import_warm_state(&mut self, w: &WarmState) {
-        self.state.bias = w.gyro_bias_radps.into();
+        let core = &mut self.state.core;
+        core.bias = w.gyro_bias_radps.into();
         for i in 0..3 {
             for j in 0..3 {
-                self.state.p[(BIAS + i, BIAS + j)] = w.gyro_bias_cov[i][j];
-                self.state.p[(ATT + i, BIAS + j)] = 0.0;
-                self.state.p[(BIAS + j, ATT + i)] = 0.0;
+                core.p[(BIAS + i, BIAS + j)] = w.gyro_bias_cov[i][j];
+                core.p[(ATT + i, BIAS + j)] = 0.0;
+                core.p[(BIAS + j, ATT + i)] = 0.0;
             }
         }
         if let (Some(n), Some(d)) = (w.mag_norm, w.mag_dip_rad) {
-            self.heading = HeadingMonitor::with_reference(n, d);
+            self.state.heading = HeadingMonitor::with_reference(n, d);
         }
-        self.averages.vibration_power = w.vibration_mps2 * w.vibration_mps2;
+        self.state.vibration.set_rms(w.vibration_mps2);
     }
 
     /// How a saved bias ages: its random walk ((rad/s)²/s, from `gyro_bias_instability` over
