@@ -1,8 +1,10 @@
-//! One filter step (predict + accelerometer update + output) on the paper's simulation 2 at
-//! 100 Hz. The paper quotes under 100 µs a step on a PC; the target here is under 1 µs.
+//! One step of each filter (predict + corrections + attitude output) on the paper's simulation
+//! 2 at 100 Hz, one criterion group per filter by its configuration name (`keel/step`,
+//! `paper/step`, …). The paper quotes under 100 µs a step on a PC; the target here is under
+//! 1 µs.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
-use fuser::filter::FilterConfig;
+use fuser::filter::{FilterConfig, FilterKind};
 use imu_reader::synthetic::{Synthetic, SyntheticConfig};
 use std::hint::black_box;
 
@@ -13,28 +15,36 @@ fn filter_step(c: &mut Criterion) {
         ..Default::default()
     };
     let samples: Vec<_> = Synthetic::new(&cfg).expect("synthetic").collect();
-    c.bench_function("paper filter step", |b| {
-        b.iter_batched_ref(
-            || (FilterConfig::default().build().expect("filter"), 0usize),
-            |(f, i)| {
-                let s = &samples[*i % samples.len()];
-                *i += 1;
-                black_box(f.step(black_box(s)))
-            },
-            BatchSize::NumIterations(1000),
-        )
-    });
-    c.bench_function("paper filter, 1000 samples offline", |b| {
-        b.iter_batched_ref(
-            || FilterConfig::default().build().expect("filter"),
-            |f| {
-                for s in &samples[..1000] {
-                    black_box(f.step(black_box(s)));
-                }
-            },
-            BatchSize::SmallInput,
-        )
-    });
+    for kind in FilterKind::ALL {
+        let filter = FilterConfig {
+            filter: kind,
+            ..FilterConfig::default()
+        };
+        let mut group = c.benchmark_group(kind.name());
+        group.bench_function("step", |b| {
+            b.iter_batched_ref(
+                || (filter.build().expect("filter"), 0usize),
+                |(f, i)| {
+                    let s = &samples[*i % samples.len()];
+                    *i += 1;
+                    black_box(f.step(black_box(s)))
+                },
+                BatchSize::NumIterations(1000),
+            )
+        });
+        group.bench_function("1000 samples offline", |b| {
+            b.iter_batched_ref(
+                || filter.build().expect("filter"),
+                |f| {
+                    for s in &samples[..1000] {
+                        black_box(f.step(black_box(s)));
+                    }
+                },
+                BatchSize::SmallInput,
+            )
+        });
+        group.finish();
+    }
 }
 
 criterion_group!(benches, filter_step);
