@@ -31,8 +31,8 @@
 //! ```
 
 use crate::error_state::{exp_rotation, level_from_acc};
-use crate::filter::{non_negative, positive, ParamError};
 use crate::harness::{Estimate, Estimator, Input};
+use crate::params::{non_negative, positive, ParamError};
 use nalgebra::{Matrix3, SMatrix, SVector, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use shared::frames::STANDARD_GRAVITY_MPS2;
@@ -410,6 +410,21 @@ struct MountSearch {
     acc_sum: Vector3<f64>,
     /// Device time covered so far, s.
     elapsed_s: f64,
+    /// The sensor's attitude meanwhile (body → ENU): levelled from the first sample and turned
+    /// by the gyro, so that the estimate moves from the first sample on.
+    attitude: UnitQuaternion<f64>,
+}
+
+impl MountSearch {
+    fn add(&mut self, acc: Option<Vector3<f64>>) -> u32 {
+        match acc {
+            Some(a) if a.norm_squared() > 0.0 => {
+                self.acc_sum += a;
+                0
+            }
+            _ => AttitudeStatus::NO_ACC_UPDATE,
+        }
+    }
 }
 
 /// The filter: parameters, their coefficients, the state, and the step pending correction.
@@ -589,7 +604,13 @@ impl Estimator for Multirotor {
         self.reset();
         let acc = input.acc_mps2.map(Vector3::from);
         match &mut self.mount_search {
-            Some(search) => search.acc_sum += acc.unwrap_or_else(Vector3::zeros),
+            Some(search) => {
+                search.attitude = input
+                    .acc_mps2
+                    .and_then(level_from_acc)
+                    .unwrap_or_else(UnitQuaternion::identity);
+                search.add(acc);
+            }
             None => self.start(acc),
         }
     }
@@ -602,19 +623,32 @@ impl Estimator for Multirotor {
         let acc = input.acc_mps2.map(Vector3::from);
         let pending = self.pending.take();
         if let Some(search) = &mut self.mount_search {
-            search.acc_sum += acc.unwrap_or_else(Vector3::zeros);
-            search.elapsed_s += pending.map_or(0.0, |(_, dt)| dt);
-            if search.elapsed_s < self.params.mount_average_s {
-                return 0;
+            if let Some((gyro, dt)) = pending {
+                search.attitude *= exp_rotation(gyro * dt);
+                search.attitude.renormalize_fast();
+                search.elapsed_s += dt;
             }
+            let status = search.add(acc);
+            let Some(mount) = (search.elapsed_s >= self.params.mount_average_s)
+                .then(|| level_from_acc(search.acc_sum.into()))
+                .flatten()
+            else {
+                return status;
+            };
             // The vehicle stands on its landing gear: the mean specific force is the thrust
-            // axis. The state starts level in the vehicle frame, the same attitude as the
-            // average's level in the sensor's.
-            let sum = search.acc_sum;
-            self.mount = level_from_acc(sum.into()).unwrap_or_else(UnitQuaternion::identity);
+            // axis, and the vehicle is level about it. Its heading is the one the gyro has
+            // carried since the first sample.
+            let vehicle = search.attitude * mount.inverse();
+            let nose = vehicle * Vector3::x();
+            let heading = nose.y.atan2(nose.x);
+            self.mount = mount;
             self.mount_search = None;
-            self.start(Some(sum));
-            return 0;
+            self.state = State::new(
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), heading),
+                &self.params,
+            );
+            self.last_thrust_mps2 = acc.map_or(STANDARD_GRAVITY_MPS2, |a| (mount * a).z);
+            return status;
         }
         let acc = acc.map(|a| self.mount * a);
         if let Some(a) = acc {
@@ -636,9 +670,7 @@ impl Estimator for Multirotor {
     fn estimate(&self) -> Estimate {
         let s = &self.state;
         let q = match &self.mount_search {
-            Some(search) => {
-                level_from_acc(search.acc_sum.into()).unwrap_or_else(UnitQuaternion::identity)
-            }
+            Some(search) => search.attitude,
             None => s.q * self.mount,
         };
         let c = q.coords; // nalgebra stores (x, y, z, w)
@@ -674,6 +706,7 @@ impl Estimator for Multirotor {
                 self.mount_search = Some(MountSearch {
                     acc_sum: Vector3::zeros(),
                     elapsed_s: 0.0,
+                    attitude: UnitQuaternion::identity(),
                 });
             }
         }
