@@ -55,7 +55,7 @@ pub fn motion_spec() -> MotionSpec {
         gyro_bias_radps: [0.02, -0.015, 0.01],
         vibration_amplitude_mps2: 1.5,
         vibration_frequency_hz: 137.0,
-        gravity_mps2: 9.80665,
+        gravity_mps2: shared::frames::STANDARD_GRAVITY_MPS2,
     }
 }
 

@@ -68,7 +68,7 @@ pub enum What {
         #[arg(long, value_name = "FILE")]
         write: Option<PathBuf>,
         /// Local gravity, m/s² (9.78 at the equator to 9.83 at the poles).
-        #[arg(long, value_name = "MPS2", default_value_t = 9.80665, value_parser = parse_gravity)]
+        #[arg(long, value_name = "MPS2", default_value_t = shared::frames::STANDARD_GRAVITY_MPS2, value_parser = parse_gravity)]
         gravity: f64,
         /// Print JSON (for scripts) instead of a table.
         #[arg(long)]

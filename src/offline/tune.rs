@@ -26,7 +26,7 @@ const ACC_TILT_LIMIT_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
 /// along gravity, m/s².
 const ACC_NORM_LIMIT_MPS2: f64 = 0.3;
 /// Standard gravity, m/s².
-const G: f64 = 9.80665;
+const G: f64 = shared::frames::STANDARD_GRAVITY_MPS2;
 /// Device-time jitter worth a note: the 5–95 % spread of the interval, as a share of its
 /// median.
 const JITTER_NOTE_SHARE: f64 = 0.10;

@@ -15,7 +15,7 @@ use super::scenario::ScenarioSpec;
 use super::sensor::{MagDisturbance, MagModel, SensorModel, Tone, Vibration};
 use shared::frames::V3;
 
-const G: f64 = 9.80665;
+const G: f64 = shared::frames::STANDARD_GRAVITY_MPS2;
 const X: V3 = [1.0, 0.0, 0.0];
 const Y: V3 = [0.0, 1.0, 0.0];
 const Z: V3 = [0.0, 0.0, 1.0];

@@ -245,7 +245,7 @@ impl Default for MotionSpec {
             gyro_bias_radps: [0.0; 3],
             vibration_amplitude_mps2: 0.0,
             vibration_frequency_hz: 80.0,
-            gravity_mps2: 9.80665,
+            gravity_mps2: shared::frames::STANDARD_GRAVITY_MPS2,
         }
     }
 }
@@ -276,7 +276,7 @@ impl MotionSpec {
             gyro_bias_radps: [b, -b, b],
             vibration_amplitude_mps2: 0.0,
             vibration_frequency_hz: 80.0,
-            gravity_mps2: 9.80665,
+            gravity_mps2: shared::frames::STANDARD_GRAVITY_MPS2,
         }
     }
 }

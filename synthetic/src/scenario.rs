@@ -70,7 +70,7 @@ impl Default for ScenarioSpec {
             acc: SensorModel::default(),
             vibration: Vibration::default(),
             mag: None,
-            gravity_mps2: 9.80665,
+            gravity_mps2: shared::frames::STANDARD_GRAVITY_MPS2,
         }
     }
 }
