@@ -764,6 +764,24 @@ impl<T: ZeroCopySend + Debug + Copy + 'static> Outbox<T> {
             })
         }
     }
+
+    /// [`Outbox::wait_for_subscribers`], with a warning instead of the error once `timeout` has
+    /// passed: what a service's `wait_timeout_s` promises ("the service starts anyway
+    /// afterwards"). A stop requested meanwhile, or an IPC failure, is still an error.
+    pub fn wait_for_subscribers_or_start(
+        &self,
+        pipeline: &Pipeline,
+        n: usize,
+        timeout: Duration,
+    ) -> Result<(), IpcError> {
+        match self.wait_for_subscribers(pipeline, n, timeout) {
+            Err(e @ IpcError::NoSubscribers { .. }) => {
+                tracing::warn!("{e}: starting anyway");
+                self.update_connections()
+            }
+            other => other,
+        }
+    }
 }
 
 /// A subscriber plus, unless it is polled, the listener its WaitSet sleeps on.

@@ -475,7 +475,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     first.stamp();
     health_out.publish(first)?;
     if cfg.wait_for_subscribers > 0 {
-        attitude_out.wait_for_subscribers(
+        attitude_out.wait_for_subscribers_or_start(
             &pipeline,
             cfg.wait_for_subscribers,
             shared::config::duration_s(cfg.wait_timeout_s),

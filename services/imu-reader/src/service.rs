@@ -296,7 +296,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
     health.stamp();
     health_out.publish(health)?;
     if cfg.wait_for_subscribers > 0 {
-        samples_out.wait_for_subscribers(
+        samples_out.wait_for_subscribers_or_start(
             &pipeline,
             cfg.wait_for_subscribers,
             shared::config::duration_s(cfg.wait_timeout_s),
