@@ -248,13 +248,27 @@ fn supervise(cfg: &FileConfig, give_up_ends: bool) -> Result<Outcome> {
     } else {
         None
     };
-    let Some(root) = &own_root else {
+    let Some(mut root) = own_root else {
         return supervise_in(cfg, give_up_ends);
     };
     let mut in_root = cfg.clone();
     in_root.pipeline = root.common().clone();
     // The root is dropped (removed) only after the supervisor's own node, in `supervise_in`.
-    supervise_in(&in_root, give_up_ends)
+    let outcome = supervise_in(&in_root, give_up_ends);
+    let refused = outcome.as_ref().err().is_some_and(|e| {
+        e.chain().any(|c| {
+            matches!(
+                c.downcast_ref::<shared::ipc::IpcError>(),
+                Some(shared::ipc::IpcError::InUse { .. })
+            )
+        })
+    });
+    if refused {
+        // Two runs started at once on one prefix both got past `RunRoot::create`; the other
+        // one's supervisor took the prefix first, and its services are in this same root.
+        root.leave_to_its_owner();
+    }
+    outcome
 }
 
 fn supervise_in(cfg: &FileConfig, give_up_ends: bool) -> Result<Outcome> {

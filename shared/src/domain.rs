@@ -162,6 +162,8 @@ fn lock_dir(common: &CommonConfig) -> PathBuf {
 #[derive(Debug)]
 pub struct RunRoot {
     common: CommonConfig,
+    /// Left in place at drop: another run owns the prefix, and with it this root.
+    leave: bool,
 }
 
 impl RunRoot {
@@ -193,7 +195,15 @@ impl RunRoot {
                 iceoryx2_root: Some(root),
                 ..common.clone()
             },
+            leave: false,
         })
+    }
+
+    /// Leaves the root in place when this is dropped: for a run refused because another one,
+    /// started at the same moment, took the prefix first. The root is the prefix's, so it is
+    /// that run's too, and removing it would pull it from under its services as they start.
+    pub fn leave_to_its_owner(&mut self) {
+        self.leave = true;
     }
 
     /// The pipeline's configuration with the run root as its iceoryx2 root.
@@ -204,7 +214,7 @@ impl RunRoot {
 
 impl Drop for RunRoot {
     fn drop(&mut self) {
-        let Some(root) = self.common.iceoryx2_root.clone() else {
+        let Some(root) = self.common.iceoryx2_root.clone().filter(|_| !self.leave) else {
             return;
         };
         // What a service stopped while it started, or killed, left behind would keep the root.
