@@ -674,7 +674,17 @@ impl Estimator for Multirotor {
             None => s.q * self.mount,
         };
         let c = q.coords; // nalgebra stores (x, y, z, w)
-        let diag = std::array::from_fn(|i| s.p[(i, i)]);
+                          // The bias is reported in the sensor's frame, so its variances are those of the
+                          // vehicle-frame block turned back by the mounting (Mᵀ·P_bb·M), not its raw diagonal.
+        let m = self.mount.to_rotation_matrix().into_inner();
+        let bias_cov = m.transpose() * s.p.fixed_view::<3, 3>(BIAS, BIAS) * m;
+        let diag = std::array::from_fn(|i| {
+            if i < BIAS {
+                s.p[(ATT + i, ATT + i)]
+            } else {
+                bias_cov[(i - BIAS, i - BIAS)]
+            }
+        });
         let bias = self.mount.inverse() * s.bias;
         let mut e = Estimate::from_quat([c[3], c[0], c[1], c[2]], bias.into(), diag);
         let power = s.noise_power[0] + s.noise_power[1];
