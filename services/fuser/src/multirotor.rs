@@ -310,16 +310,30 @@ impl State {
         self.drag = (self.drag + dx[DRAG]).clamp(lo, hi);
     }
 
-    /// A scalar observation `y = h·δx + noise(r)`, its innovation clipped at
-    /// [`CLIP_SIGMAS`]. The states in `frozen` are considered, not estimated: the observation
-    /// does not move them (their gain is zero), and the covariance is then updated for the gain
-    /// actually applied, `P − K·(Ph)ᵀ − (Ph)·Kᵀ + s·K·Kᵀ`, which holds for any gain; with
-    /// nothing frozen that is the optimal gain's `P − K·(Ph)ᵀ`. Both stay exactly symmetric,
-    /// computed on the upper triangle.
-    fn observe(&mut self, innovation: f64, h: &[(usize, f64)], r: f64, frozen: &[usize]) {
+    /// One scalar observation `y = h·δx + noise(r)` of the error `δx` accumulated so far in
+    /// this correction (`dx`): the observations of one sample are taken in turn, linearised
+    /// about the same predicted state, and the sum is injected once at the end
+    /// ([`State::inject`]), which is the batch update's result for independent noises. The
+    /// innovation is clipped at [`CLIP_SIGMAS`]. The states in `frozen` are considered, not
+    /// estimated: the observation does not move them (their gain is zero), and the covariance
+    /// is then updated for the gain actually applied, `P − K·(Ph)ᵀ − (Ph)·Kᵀ + s·K·Kᵀ`, which
+    /// holds for any gain; with nothing frozen that is the optimal gain's `P − K·(Ph)ᵀ`.
+    fn observe(
+        &mut self,
+        dx: &mut VecN,
+        innovation: f64,
+        h: &[(usize, f64)],
+        r: f64,
+        frozen: &[usize],
+    ) {
         let mut ph = VecN::zeros();
+        let mut predicted = 0.0;
         for &(j, hj) in h {
-            ph += self.p.column(j) * hj;
+            let column = &self.p.as_slice()[j * N..(j + 1) * N];
+            for (phi, &pij) in ph.iter_mut().zip(column) {
+                *phi += pij * hj;
+            }
+            predicted += hj * dx[j];
         }
         let mut s = r;
         for &(j, hj) in h {
@@ -329,38 +343,55 @@ impl State {
             return;
         }
         let limit = CLIP_SIGMAS * s.sqrt();
-        let y = innovation.clamp(-limit, limit);
-        let mut k = ph / s;
+        let y = (innovation - predicted).clamp(-limit, limit);
+        // With u = Ph/√s the optimal update is P − u·uᵀ and the gain u/√s; u_i·u_j and u_j·u_i
+        // are the same product, so P stays exactly symmetric without a pass over its triangle.
+        let mut u = ph / s.sqrt();
+        // A frozen state's part of u moves to `held`, and the general form above becomes
+        // P − u·uᵀ − u·heldᵀ − held·uᵀ, with u zero where `held` is not.
+        let mut held = VecN::zeros();
+        for &i in frozen {
+            held[i] = u[i];
+            u[i] = 0.0;
+        }
         // μ stays in its range by not moving past it: a clamp after the update would leave the
         // covariance believing in a move that did not happen, and the velocity, correlated
         // with μ, then took up the rest (EuRoC V1_02: 1.6 → 22 m/s in 0.7 s with μ held at its
         // bound).
         let (lo, hi) = self.drag_range;
-        let drag_leaves_range = !(lo..=hi).contains(&(self.drag + k[DRAG] * y));
-        if frozen.is_empty() && !drag_leaves_range {
-            for i in 0..N {
-                for j in i..N {
-                    let v = self.p[(i, j)] - k[i] * ph[j];
-                    self.p[(i, j)] = v;
-                    self.p[(j, i)] = v;
-                }
-            }
-        } else {
-            for &i in frozen {
-                k[i] = 0.0;
-            }
-            if drag_leaves_range {
-                k[DRAG] = 0.0;
-            }
-            for i in 0..N {
-                for j in i..N {
-                    let v = self.p[(i, j)] - k[i] * ph[j] - ph[i] * k[j] + s * k[i] * k[j];
-                    self.p[(i, j)] = v;
-                    self.p[(j, i)] = v;
+        if !(lo..=hi).contains(&(self.drag + dx[DRAG] + u[DRAG] / s.sqrt() * y)) {
+            held[DRAG] += u[DRAG];
+            u[DRAG] = 0.0;
+        }
+        subtract_outer(&mut self.p, &u);
+        for i in 0..N {
+            if held[i] != 0.0 {
+                for j in 0..N {
+                    let c = u[j] * held[i];
+                    self.p[(i, j)] -= c;
+                    self.p[(j, i)] -= c;
                 }
             }
         }
-        self.inject(&(k * y));
+        *dx += u * (y / s.sqrt());
+    }
+}
+
+/// `p −= u·uᵀ`, column by column (contiguous, so the compiler vectorises it).
+fn subtract_outer(p: &mut MatN, u: &VecN) {
+    let u = u.as_slice();
+    for (column, &uj) in p.as_mut_slice().chunks_exact_mut(N).zip(u) {
+        for (pij, &ui) in column.iter_mut().zip(u) {
+            *pij -= ui * uj;
+        }
+    }
+}
+
+/// `out += x·c` over `P`'s column `k`.
+fn add_column(out: &mut [f64; N], p: &MatN, k: usize, c: f64) {
+    let column = &p.as_slice()[k * N..(k + 1) * N];
+    for (o, &x) in out.iter_mut().zip(column) {
+        *o += x * c;
     }
 }
 
@@ -378,23 +409,65 @@ struct Transition {
     vel_drag: Vector3<f64>,
 }
 
+/// The states whose rows of `F` are not the identity's: the attitude and the velocity.
+const MOVED: [usize; 6] = [ATT, ATT + 1, ATT + 2, VEL, VEL + 1, VEL + 2];
+/// The others: the gyro bias and the drag coefficient.
+const KEPT: [usize; 4] = [BIAS, BIAS + 1, BIAS + 2, DRAG];
+
 impl Transition {
-    /// `F·x`.
-    fn left_multiply(&self, x: &MatN) -> MatN {
-        let mut out = *x;
-        let att = x.fixed_rows::<3>(ATT);
-        let bias = x.fixed_rows::<3>(BIAS);
-        let vel = x.fixed_rows::<3>(VEL);
-        let drag = x.fixed_rows::<1>(DRAG);
-        out.fixed_rows_mut::<3>(ATT)
-            .copy_from(&(att + self.att_bias * bias));
-        out.fixed_rows_mut::<3>(VEL).copy_from(
-            &(self.vel_att * att
-                + self.vel_bias * bias
-                + self.vel_vel * vel
-                + self.vel_drag * drag),
-        );
-        out
+    /// `F·P·Fᵀ` for a symmetric `P`, exactly symmetric. `U = P·Fᵀ` differs from `P` only in
+    /// the [`MOVED`] columns, each a sum of `P`'s columns (contiguous, so vectorised); of
+    /// `F·U`, only the moved×moved block needs a product, the rest is `U` or its mirror.
+    /// About half the work of two products with `F`'s blocks.
+    fn propagate(&self, p: &mut MatN) {
+        // U's moved columns, in MOVED's order.
+        let mut u = [[0.0; N]; 6];
+        for a in 0..3 {
+            let (att, vel) = u.split_at_mut(3);
+            let (att, vel) = (&mut att[a], &mut vel[a]);
+            add_column(att, p, ATT + a, 1.0);
+            add_column(vel, p, DRAG, self.vel_drag[a]);
+            for b in 0..3 {
+                add_column(att, p, BIAS + b, self.att_bias[(a, b)]);
+                add_column(vel, p, ATT + b, self.vel_att[(a, b)]);
+                add_column(vel, p, BIAS + b, self.vel_bias[(a, b)]);
+                add_column(vel, p, VEL + b, self.vel_vel[(a, b)]);
+            }
+        }
+        // In place: every entry written below is computed from `u` alone.
+        for (column, &j) in u.iter().zip(&MOVED) {
+            for i in KEPT {
+                p[(i, j)] = column[i];
+                p[(j, i)] = column[i];
+            }
+        }
+        for ii in 0..MOVED.len() {
+            for jj in ii..MOVED.len() {
+                let v = self.row_times(ii, &u[jj]);
+                p[(MOVED[ii], MOVED[jj])] = v;
+                p[(MOVED[jj], MOVED[ii])] = v;
+            }
+        }
+    }
+
+    /// Row `MOVED[row]` of `F` times `x`.
+    fn row_times(&self, row: usize, x: &[f64; N]) -> f64 {
+        let mut sum = 0.0;
+        if row < 3 {
+            sum += x[ATT + row];
+            for b in 0..3 {
+                sum += self.att_bias[(row, b)] * x[BIAS + b];
+            }
+        } else {
+            let a = row - 3;
+            for b in 0..3 {
+                sum += self.vel_att[(a, b)] * x[ATT + b]
+                    + self.vel_bias[(a, b)] * x[BIAS + b]
+                    + self.vel_vel[(a, b)] * x[VEL + b];
+            }
+            sum += self.vel_drag[a] * x[DRAG];
+        }
+        sum
     }
 }
 
@@ -517,10 +590,7 @@ impl Multirotor {
         s.q.renormalize_fast();
         s.velocity += v_dot * dt;
 
-        // F·P·Fᵀ = F·(F·P)ᵀ for a symmetric P: two products with F's sparse blocks, a third of
-        // the dense 10×10 products' cost.
-        let fp = f.left_multiply(&s.p);
-        s.p = f.left_multiply(&fp.transpose());
+        f.propagate(&mut s.p);
         // A scale error is a rate error that lasts: per step it adds (s·|ω|·dt)².
         let q_att = self.coeffs.gyro_var_rate * dt
             + (self.params.gyro_scale_error * omega.norm() * dt).powi(2);
@@ -557,6 +627,7 @@ impl Multirotor {
         } else {
             &[]
         };
+        let mut dx = VecN::zeros();
         for axis in 0..2 {
             let s = &mut self.state;
             let predicted = -s.drag * s.velocity[axis];
@@ -573,7 +644,7 @@ impl Multirotor {
             let power = &mut s.noise_power[axis];
             *power += smoothing * (departure * departure - *power);
             let r = power.max(white);
-            s.observe(innovation, h, r, frozen);
+            s.observe(&mut dx, innovation, h, r, frozen);
         }
         let s = &mut self.state;
         let r = s.q.to_rotation_matrix().into_inner();
@@ -587,7 +658,8 @@ impl Multirotor {
         ];
         // An assumption, not a measurement: it bounds the vertical velocity and must not tilt
         // the estimate or teach it the drag.
-        s.observe(-w.z, &h, self.coeffs.climb_var_s / dt, &[DRAG]);
+        s.observe(&mut dx, -w.z, &h, self.coeffs.climb_var_s / dt, &[DRAG]);
+        s.inject(&dx);
     }
 }
 
@@ -749,7 +821,42 @@ mod tests {
             .fixed_view_mut::<3, 1>(VEL, DRAG)
             .copy_from(&f.vel_drag);
         let x = MatN::from_fn(|i, j| ((i * 7 + j * 3) % 11) as f64 - 5.0);
-        assert!((f.left_multiply(&x) - dense * x).abs().max() < 1e-12);
+        let p = x * x.transpose();
+        let mut propagated = p;
+        f.propagate(&mut propagated);
+        assert!((propagated - dense * p * dense.transpose()).abs().max() < 1e-9);
+        assert_eq!(propagated, propagated.transpose());
+    }
+
+    /// The rank-one form of the update is the general one, `P − K·(Ph)ᵀ − (Ph)·Kᵀ + s·K·Kᵀ`
+    /// with the frozen states' gain zero, and exactly symmetric.
+    #[test]
+    fn the_rank_one_update_is_the_general_one() {
+        let params = Params::default();
+        let x = MatN::from_fn(|i, j| ((i * 5 + j * 3) % 7) as f64 * 0.1 - 0.3);
+        let mut state = State::new(UnitQuaternion::identity(), &params);
+        state.p = x * x.transpose() + MatN::identity() * 0.01;
+        let h = [(VEL, -0.5), (DRAG, -2.0)];
+        let r = 0.04;
+        let before = state.p;
+        let ph: VecN = h.iter().map(|&(j, hj)| before.column(j) * hj).sum();
+        let s = r + h.iter().map(|&(j, hj)| hj * ph[j]).sum::<f64>();
+        for frozen in [&[][..], &[DRAG][..]] {
+            state.p = before;
+            let mut dx = VecN::zeros();
+            state.observe(&mut dx, 1e-3, &h, r, frozen);
+            let mut k = ph / s;
+            for &i in frozen {
+                k[i] = 0.0;
+            }
+            let expected = before - k * ph.transpose() - ph * k.transpose() + k * k.transpose() * s;
+            assert!(
+                (state.p - expected).abs().max() < 1e-12,
+                "frozen {frozen:?}"
+            );
+            assert_eq!(state.p, state.p.transpose());
+            assert!((dx - k * 1e-3).abs().max() < 1e-15);
+        }
     }
 
     #[test]
