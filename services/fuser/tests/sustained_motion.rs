@@ -14,6 +14,25 @@ fn windowed_inclination_rmse(
     duration_s: f64,
     window_s: f64,
 ) -> Vec<f64> {
+    windowed_inclination_rmse_with(
+        &FilterConfig::default(),
+        profile,
+        seed,
+        rate_hz,
+        duration_s,
+        window_s,
+    )
+}
+
+/// [`windowed_inclination_rmse`] with the filter `filter`.
+fn windowed_inclination_rmse_with(
+    filter: &FilterConfig,
+    profile: Profile,
+    seed: u64,
+    rate_hz: f64,
+    duration_s: f64,
+    window_s: f64,
+) -> Vec<f64> {
     let cfg = SyntheticConfig {
         profile,
         seed,
@@ -22,7 +41,7 @@ fn windowed_inclination_rmse(
         realtime: false,
         ..Default::default()
     };
-    let mut filter = FilterConfig::default().build().unwrap();
+    let mut filter = filter.build().unwrap();
     let mut sums: Vec<(f64, usize)> = Vec::new();
     for s in Generator::new(&cfg).unwrap() {
         let a = filter.step(&s);
@@ -55,6 +74,31 @@ fn a_ten_minute_vibrating_hover_with_a_drifting_bias_has_no_error_growing_with_t
         for (m, e) in per_minute.iter().enumerate() {
             assert!(*e < 4.0, "seed {seed}, minute {}: {e:.2}°", m + 1);
         }
+    }
+}
+
+/// The hover's bias drifts by tenths of a degree per second within tens of seconds: keel's
+/// faster drift about the horizontal axes (`tilt_bias_instability`) follows it, where the
+/// slow bias model alone lets it through the average into the tilt (2.0–2.3° against
+/// 1.4–1.5° over the whole flight, measured at 100 and 400 Hz on two seeds).
+#[test]
+fn a_bias_drifting_in_a_hover_is_followed_instead_of_tilting_the_estimate() {
+    let mut slow = FilterConfig::default();
+    slow.keel.tilt_bias_instability = 0.0;
+    for seed in [1, 2] {
+        let rmse = |cfg: &FilterConfig| {
+            let w =
+                windowed_inclination_rmse_with(cfg, Profile::LongHover, seed, 100.0, 600.0, 60.0);
+            (w.iter().map(|e| e * e).sum::<f64>() / w.len() as f64).sqrt()
+        };
+        let (default, slow) = (rmse(&FilterConfig::default()), rmse(&slow));
+        eprintln!(
+            "seed {seed}: {default:.2}° with the faster horizontal drift, {slow:.2}° without"
+        );
+        assert!(
+            default < 0.8 * slow,
+            "seed {seed}: {default:.2}° against {slow:.2}°"
+        );
     }
 }
 

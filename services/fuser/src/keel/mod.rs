@@ -47,6 +47,7 @@ pub mod clean;
 pub mod heading;
 pub mod lowpass;
 pub mod rest;
+pub mod steady;
 pub mod turn;
 pub mod vibration;
 pub mod warm;
@@ -65,6 +66,7 @@ use rest::{RestDetector, RestGains, RestThresholds};
 use serde::{Deserialize, Serialize};
 use shared::frames::STANDARD_GRAVITY_MPS2;
 use shared::AttitudeStatus;
+use steady::SteadyVertical;
 use turn::TurnDetector;
 use vibration::{Vibration, LOW_FREQUENCY_S};
 
@@ -86,6 +88,18 @@ pub struct Params {
     pub gyro_bias_instability: f64,
     /// Time over which the bias wanders by `gyro_bias_instability`, s. Default 100. Valid: > 0.
     pub bias_time_constant_s: f64,
+    /// Bias instability assumed, in addition, about the two horizontal axes (the bias that
+    /// tilts the estimate, which the averaged gravity observes at every sample), rad/s over
+    /// `bias_time_constant_s`, while the vertical stays put in the body (a hover, a cruise;
+    /// [`steady`]). Default 0.01 (0.57 °/s): a bias that drifts by tenths of a degree per
+    /// second within tens of seconds (a gyro warming up in flight) is followed instead of
+    /// being averaged into the tilt (10-minute vibrating hover: 2.0° → 1.4°). The vertical
+    /// part, which only the magnetometer observes, keeps `gyro_bias_instability`, and so does
+    /// a sensor whose vertical moves about in it: there a bias that follows fast follows the
+    /// field's disturbances and the hand's accelerations (BROAD fast combined trial: heading
+    /// 2.8° → 5.7° with the faster drift on every axis, 4.9° on the horizontal ones at every
+    /// attitude). 0 turns it off. Valid: ≥ 0.
+    pub tilt_bias_instability: f64,
     /// Initial standard deviation of each gyro bias, rad/s. Default 0.1 (5.7 °/s): a turn-on
     /// bias of several °/s is learnt, and none is clipped. Valid: > 0.
     pub initial_bias_sigma: f64,
@@ -174,6 +188,7 @@ impl Default for Params {
             gyro_scale_error: 0.02,
             gyro_bias_instability: 1e-3,
             bias_time_constant_s: 100.0,
+            tilt_bias_instability: 1e-2,
             initial_bias_sigma: 0.1,
             acc_noise_density: 2e-3,
             acc_time_constant_s: 2.0,
@@ -208,6 +223,7 @@ impl Params {
         non_negative("keel.gyro_scale_error", self.gyro_scale_error)?;
         non_negative("keel.gyro_bias_instability", self.gyro_bias_instability)?;
         positive("keel.bias_time_constant_s", self.bias_time_constant_s)?;
+        non_negative("keel.tilt_bias_instability", self.tilt_bias_instability)?;
         positive("keel.initial_bias_sigma", self.initial_bias_sigma)?;
         positive("keel.acc_noise_density", self.acc_noise_density)?;
         positive("keel.acc_time_constant_s", self.acc_time_constant_s)?;
@@ -306,6 +322,8 @@ struct Coeffs {
     gyro_var_rate: f64,
     /// Bias random walk, (rad/s)²/s.
     bias_var_rate: f64,
+    /// The horizontal axes' further random walk, (rad/s)²/s.
+    tilt_bias_var_rate: f64,
     /// Accelerometer noise PSD, (m/s²)²/Hz.
     acc_psd: f64,
     /// PSD of what a rest phase may hide, (rad/s)²·s.
@@ -333,6 +351,7 @@ impl Coeffs {
         Self {
             gyro_var_rate: p.gyro_noise_density.powi(2),
             bias_var_rate: p.gyro_bias_instability.powi(2) / p.bias_time_constant_s,
+            tilt_bias_var_rate: p.tilt_bias_instability.powi(2) / p.bias_time_constant_s,
             acc_psd: p.acc_noise_density.powi(2),
             rest_bias_psd: p.rest_bias_sigma.powi(2) * p.rest_time_constant_s,
             motion_bias_psd: p.motion_bias_noise_density.powi(2),
@@ -520,6 +539,8 @@ struct State {
     rest: Option<RestDetector>,
     /// The magnetometer's heading and its disturbances ([`heading`]).
     heading: HeadingMonitor,
+    /// Whether the vertical stays put in the body ([`steady`]).
+    steady: SteadyVertical,
 }
 
 impl State {
@@ -534,6 +555,7 @@ impl State {
             turn: TurnDetector::default(),
             rest: None,
             heading: HeadingMonitor::default(),
+            steady: SteadyVertical::default(),
         }
     }
 }
@@ -858,6 +880,18 @@ impl Estimator for Keel {
         self.state
             .core
             .predict(gyro_radps, dt_s, gyro_var_rate, self.coeffs.bias_var_rate);
+        if self.coeffs.tilt_bias_var_rate > 0.0 && dt_s > 0.0 {
+            // (I − u·uᵀ)·q·dt, u the vertical in the body frame: the horizontal plane's share,
+            // while the vertical stays put.
+            let core = &mut self.state.core;
+            let up = core.q.inverse_transform_vector(&Vector3::z());
+            let q = self.coeffs.tilt_bias_var_rate * dt_s * self.state.steady.step(up, dt_s);
+            let mut block = core.p.fixed_view_mut::<3, 3>(BIAS, BIAS);
+            block -= up * up.transpose() * q;
+            for i in 0..3 {
+                block[(i, i)] += q;
+            }
+        }
     }
 
     fn correct(&mut self, input: &Input, dt_s: f64) -> u32 {
