@@ -212,9 +212,15 @@ impl ErrorState {
 
     /// An observation `y = H·b + v` of the gyro bias through the 2×3 matrix `h`, with noise
     /// variance `r` ((rad/s)² per row). It moves the bias only, never the attitude (whose
-    /// tilt comes from the accelerometer directly): the gain is the optimal one of the bias
-    /// alone, so its block takes the short form `P − K·H·P`, and the attitude–bias block
-    /// `P·(I − K·H)ᵀ`. Nothing is applied when the innovation covariance is singular.
+    /// tilt comes from the accelerometer directly), and never along the one direction `h`
+    /// does not see (the normal of its two rows: the vertical in the body frame). There the
+    /// optimal gain is not zero when the prior is not isotropic (a vertical bias still
+    /// uncertain beside learnt horizontal ones), and through it every sample's tilt error,
+    /// which a hand's or a vehicle's own acceleration makes correlated in time, walked the
+    /// vertical bias off by ~1 °/s in a minute of hand-held translation. With that gain the
+    /// bias block takes the Joseph form `(I − K·H)·P·(I − K·H)ᵀ + r·K·Kᵀ`, and the
+    /// attitude–bias block `P·(I − K·H)ᵀ`. Nothing is applied when the innovation covariance
+    /// is singular.
     pub fn apply_bias_rows(&mut self, y: Vector2<f64>, h: &Matrix2x3<f64>, r: f64) {
         let pbb = self.p.fixed_view::<3, 3>(BIAS, BIAS).into_owned();
         let pab = self.p.fixed_view::<3, 3>(ATT, BIAS).into_owned();
@@ -224,17 +230,21 @@ impl ErrorState {
             return;
         };
         let innovation = y - h * self.bias;
-        let k = pht * s_inv;
+        let mut k = pht * s_inv;
+        let unseen = h.row(0).transpose().cross(&h.row(1).transpose());
+        if let Some(n) = unseen.try_normalize(f64::MIN_POSITIVE) {
+            k -= n * (n.transpose() * k);
+        }
         self.bias += k * innovation;
-        // K·(H·P_bb) = K·phtᵀ: symmetric, computed on the upper triangle and mirrored.
+        let a = Matrix3::identity() - k * h;
+        let joseph = a * pbb * a.transpose() + k * k.transpose() * r;
         for i in 0..3 {
             for j in i..3 {
-                let v = pbb[(i, j)] - (k[(i, 0)] * pht[(j, 0)] + k[(i, 1)] * pht[(j, 1)]);
-                self.p[(BIAS + i, BIAS + j)] = v;
-                self.p[(BIAS + j, BIAS + i)] = v;
+                self.p[(BIAS + i, BIAS + j)] = joseph[(i, j)];
+                self.p[(BIAS + j, BIAS + i)] = joseph[(i, j)];
             }
         }
-        let pab_new = pab - (pab * h.transpose()) * k.transpose();
+        let pab_new = pab * a.transpose();
         self.p.fixed_view_mut::<3, 3>(ATT, BIAS).copy_from(&pab_new);
         self.p
             .fixed_view_mut::<3, 3>(BIAS, ATT)

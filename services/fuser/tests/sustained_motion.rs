@@ -3,7 +3,7 @@
 
 use fuser::filter::FilterConfig;
 use shared::frames::inclination_between;
-use synthetic::{Generator, Profile, SyntheticConfig};
+use synthetic::{Generator, Profile, ScenarioSpec, SyntheticConfig};
 
 /// Inclination RMSE (degrees) per `window_s` of the profile at `rate_hz`, with the default
 /// filter.
@@ -119,4 +119,61 @@ fn vibration_from_the_first_sample_does_not_throw_the_estimate_off() {
             );
         }
     }
+}
+
+/// A hand moving the sensor about for 90 s with its orientation nearly held (a few degrees of
+/// tilt, a slow 20° yaw): the vertical gyro bias, which the averaged gravity does not see,
+/// stays where it was (0 here) instead of taking up the hand's accelerations through the
+/// tilt corrections. (It walked to −0.9 °/s, a yaw drift of 50° a minute without a
+/// magnetometer, while the horizontal biases stayed within 0.06 °/s.)
+#[test]
+fn a_hand_moving_the_sensor_does_not_walk_the_vertical_bias_off() {
+    let mut pushes = Vec::new();
+    let mut t = 2.0;
+    let mut k = 0u32;
+    while t < 88.0 {
+        // A fixed sequence of directions and lengths, spread over the sphere.
+        let (a, b) = (f64::from(k) * 2.399_963, f64::from(k % 7) / 7.0 * 2.0 - 0.9);
+        let (duration, peak) = (0.4 + 0.1 * f64::from(k % 8), 3.0 + f64::from(k % 10));
+        let r = (1.0 - b * b).sqrt();
+        pushes.push(format!(
+            "{{ kind = \"push\", start_s = {t:.3}, duration_s = {duration:.3}, accel_mps2 = [{:.3}, {:.3}, {:.3}], shape = \"full-sine\" }}",
+            peak * r * a.cos(),
+            peak * r * a.sin(),
+            peak * b
+        ));
+        t += duration + 0.3 * f64::from(k % 3);
+        k += 1;
+    }
+    let spec = format!(
+        r#"rate_hz = 286.0
+initial_rpy_deg = [5.0, -8.0, 30.0]
+rotation = [{{ duration_s = 90.0, rotations = [
+  {{ axis = [1.0, 0.0, 0.0], profile = {{ kind = "oscillation", amplitude_deg = 4.0, frequency_hz = 0.37 }} }},
+  {{ axis = [0.0, 1.0, 0.0], profile = {{ kind = "oscillation", amplitude_deg = 3.0, frequency_hz = 0.23 }} }},
+  {{ axis = [0.0, 0.0, 1.0], profile = {{ kind = "oscillation", amplitude_deg = 20.0, frequency_hz = 0.05 }} }}] }}]
+translation = [{}]
+"#,
+        pushes.join(", ")
+    );
+    let cfg = SyntheticConfig {
+        profile: Profile::Scenario,
+        duration_s: 90.0,
+        realtime: false,
+        scenario: toml::from_str::<ScenarioSpec>(&spec).unwrap(),
+        ..Default::default()
+    };
+    let mut filter = FilterConfig::default().build().unwrap();
+    let mut worst = [0.0f64; 3];
+    for s in Generator::new(&cfg).unwrap() {
+        let a = filter.step(&s);
+        if s.t_device_ns as f64 * 1e-9 > 10.0 {
+            for (w, b) in worst.iter_mut().zip(a.gyro_bias_radps) {
+                *w = w.max(b.abs().to_degrees());
+            }
+        }
+    }
+    eprintln!("largest bias estimate after 10 s (°/s, true 0): {worst:.3?}");
+    assert!(worst[2] < 0.05, "vertical: {:.3} °/s", worst[2]);
+    assert!(worst[0] < 0.2 && worst[1] < 0.2, "horizontal: {worst:.3?}");
 }
