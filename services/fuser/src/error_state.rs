@@ -125,6 +125,7 @@ impl ErrorState {
     /// Strapdown with the bias-corrected gyro over `dt` s, and the covariance with it.
     /// `gyro_var_rate` is the gyro noise PSD ((rad/s)²/Hz = rad²/s), `bias_var_rate` the bias
     /// random walk ((rad/s)²/s).
+    #[inline]
     pub fn predict(&mut self, gyro_radps: V3, dt: f64, gyro_var_rate: f64, bias_var_rate: f64) {
         let omega = Vector3::from(gyro_radps) - self.bias;
         let r = self.q.to_rotation_matrix().into_inner();
@@ -218,9 +219,9 @@ impl ErrorState {
     /// uncertain beside learnt horizontal ones), and through it every sample's tilt error,
     /// which a hand's or a vehicle's own acceleration makes correlated in time, walked the
     /// vertical bias off by ~1 °/s in a minute of hand-held translation. With that gain the
-    /// bias block takes the Joseph form `(I − K·H)·P·(I − K·H)ᵀ + r·K·Kᵀ`, and the
-    /// attitude–bias block `P·(I − K·H)ᵀ`. Nothing is applied when the innovation covariance
-    /// is singular.
+    /// bias block takes the form that holds for any gain, `P − K·(PHᵀ)ᵀ − (PHᵀ)·Kᵀ + K·S·Kᵀ`
+    /// (the Joseph form expanded, on the upper triangle), and the attitude–bias block
+    /// `P·(I − K·H)ᵀ`. Nothing is applied when the innovation covariance is singular.
     pub fn apply_bias_rows(&mut self, y: Vector2<f64>, h: &Matrix2x3<f64>, r: f64) {
         let pbb = self.p.fixed_view::<3, 3>(BIAS, BIAS).into_owned();
         let pab = self.p.fixed_view::<3, 3>(ATT, BIAS).into_owned();
@@ -236,15 +237,18 @@ impl ErrorState {
             k -= n * (n.transpose() * k);
         }
         self.bias += k * innovation;
-        let a = Matrix3::identity() - k * h;
-        let joseph = a * pbb * a.transpose() + k * k.transpose() * r;
+        let ks = k * s;
         for i in 0..3 {
             for j in i..3 {
-                self.p[(BIAS + i, BIAS + j)] = joseph[(i, j)];
-                self.p[(BIAS + j, BIAS + i)] = joseph[(i, j)];
+                let mut v = pbb[(i, j)];
+                for c in 0..2 {
+                    v -= k[(i, c)] * pht[(j, c)] + pht[(i, c)] * k[(j, c)] - ks[(i, c)] * k[(j, c)];
+                }
+                self.p[(BIAS + i, BIAS + j)] = v;
+                self.p[(BIAS + j, BIAS + i)] = v;
             }
         }
-        let pab_new = pab * a.transpose();
+        let pab_new = pab - (pab * h.transpose()) * k.transpose();
         self.p.fixed_view_mut::<3, 3>(ATT, BIAS).copy_from(&pab_new);
         self.p
             .fixed_view_mut::<3, 3>(BIAS, ATT)
@@ -486,6 +490,40 @@ mod tests {
             let r = heading_residual(&estimate, mag).unwrap();
             assert!((r - eps).abs() < 1e-9, "ε {eps}: {r}");
         }
+    }
+
+    /// The bias observation moves nothing along the direction its rows do not see, and its
+    /// covariance is the Joseph form's for the gain it applied.
+    #[test]
+    fn the_bias_observation_leaves_its_unseen_direction_and_keeps_the_joseph_form() {
+        let mut state = ErrorState::unknown(0.1);
+        let x = M6::from_fn(|i, j| ((i * 5 + j * 3) % 7) as f64 * 0.01 - 0.03);
+        state.p = x * x.transpose() + M6::identity() * 1e-3;
+        state.p[(BIAS + 2, BIAS + 2)] = 0.01; // the vertical bias less known than the others
+        let before = state;
+        let h = Matrix2x3::new(0.98, 0.05, 0.17, -0.04, 0.99, 0.1);
+        let (y, r) = (Vector2::new(0.003, -0.002), 1e-4);
+        state.apply_bias_rows(y, &h, r);
+        let n = h
+            .row(0)
+            .transpose()
+            .cross(&h.row(1).transpose())
+            .normalize();
+        assert!((state.bias - before.bias).dot(&n).abs() < 1e-15);
+        assert!((state.bias - before.bias).norm() > 1e-4);
+        // The gain actually applied, from the move: K·ν = Δb for ν = y − H·b, and K ⟂ n.
+        let pbb = before.p.fixed_view::<3, 3>(BIAS, BIAS).into_owned();
+        let s = h * pbb * h.transpose() + Matrix2::identity() * r;
+        let mut k = pbb * h.transpose() * s.try_inverse().unwrap();
+        k -= n * (n.transpose() * k);
+        assert!((k * (y - h * before.bias) - (state.bias - before.bias)).norm() < 1e-15);
+        let a = Matrix3::identity() - k * h;
+        let joseph = a * pbb * a.transpose() + k * k.transpose() * r;
+        let after = state.p.fixed_view::<3, 3>(BIAS, BIAS).into_owned();
+        assert!((after - joseph).abs().max() < 1e-15, "{after} {joseph}");
+        assert_eq!(state.p, state.p.transpose());
+        let pab = before.p.fixed_view::<3, 3>(ATT, BIAS) * a.transpose();
+        assert!((state.p.fixed_view::<3, 3>(ATT, BIAS) - pab).abs().max() < 1e-15);
     }
 
     #[test]

@@ -871,6 +871,7 @@ impl Estimator for Keel {
         );
     }
 
+    #[inline]
     fn predict(&mut self, gyro_radps: [f64; 3], dt_s: f64) {
         let rate = Vector3::from(gyro_radps) - self.state.core.bias;
         let scale_var = (self.params.gyro_scale_error * rate.norm()).powi(2);
@@ -884,12 +885,23 @@ impl Estimator for Keel {
             // (I − u·uᵀ)·q·dt, u the vertical in the body frame: the horizontal plane's share,
             // while the vertical stays put.
             let core = &mut self.state.core;
-            let up = core.q.inverse_transform_vector(&Vector3::z());
+            // Rᵀ·e_z from the quaternion: the third row of its rotation matrix.
+            let (w, x, y, z) = (core.q.w, core.q.i, core.q.j, core.q.k);
+            let up = Vector3::new(
+                2.0 * (x * z - w * y),
+                2.0 * (y * z + w * x),
+                1.0 - 2.0 * (x * x + y * y),
+            );
             let q = self.coeffs.tilt_bias_var_rate * dt_s * self.state.steady.step(up, dt_s);
-            let mut block = core.p.fixed_view_mut::<3, 3>(BIAS, BIAS);
-            block -= up * up.transpose() * q;
-            for i in 0..3 {
-                block[(i, i)] += q;
+            if q > 0.0 {
+                for i in 0..3 {
+                    for j in i..3 {
+                        let v = core.p[(BIAS + i, BIAS + j)] - up[i] * up[j] * q
+                            + if i == j { q } else { 0.0 };
+                        core.p[(BIAS + i, BIAS + j)] = v;
+                        core.p[(BIAS + j, BIAS + i)] = v;
+                    }
+                }
             }
         }
     }

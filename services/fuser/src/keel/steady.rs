@@ -17,7 +17,7 @@ pub const STEADY_VERTICAL_SPREAD_RAD: f64 = 0.175;
 
 /// The detector's state: the body-frame vertical, low-passed over [`STEADY_VERTICAL_S`]. Its
 /// norm is the mean resultant length of the directions it took, 1 − θ²/2 for an RMS spread
-/// θ.
+/// θ; its square, 1 − θ², is what is compared (no square root per sample).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SteadyVertical {
     mean: Vector3<f64>,
@@ -34,8 +34,8 @@ impl SteadyVertical {
         } else {
             self.mean += (up - self.mean) * (dt / STEADY_VERTICAL_S).min(1.0);
         }
-        let floor = 1.0 - STEADY_VERTICAL_SPREAD_RAD * STEADY_VERTICAL_SPREAD_RAD / 2.0;
-        ((self.mean.norm() - floor) / (1.0 - floor)).clamp(0.0, 1.0)
+        let spread2 = STEADY_VERTICAL_SPREAD_RAD * STEADY_VERTICAL_SPREAD_RAD;
+        ((self.mean.norm_squared() - (1.0 - spread2)) / spread2).clamp(0.0, 1.0)
     }
 }
 
