@@ -379,7 +379,7 @@ fn fill_from_reports(row: &mut ProcessStatus, r: &Reports) {
         row.filter_flags = status_names(h.filter_status);
         let problems: Vec<&str> = PROBLEMS
             .iter()
-            .filter(|(bit, _)| h.filter_status & bit != 0)
+            .filter(|(bit, _)| h.filter_status.contains(*bit))
             .map(|(_, name)| *name)
             .collect();
         row.filter = Some(if problems.is_empty() {
@@ -400,7 +400,7 @@ fn fill_from_reports(row: &mut ProcessStatus, r: &Reports) {
 }
 
 /// The status bits that mean the filter had trouble.
-const PROBLEMS: [(u32, &str); 4] = [
+const PROBLEMS: [(AttitudeStatus, &str); 4] = [
     (AttitudeStatus::REJECTED_INPUT, "rejected-input"),
     (AttitudeStatus::RESET, "reset"),
     (AttitudeStatus::GAP, "gap"),
@@ -408,7 +408,7 @@ const PROBLEMS: [(u32, &str); 4] = [
 ];
 
 /// Every status bit's name.
-const ALL_BITS: [(u32, &str); 10] = [
+const ALL_BITS: [(AttitudeStatus, &str); 10] = [
     (AttitudeStatus::REJECTED_INPUT, "rejected-input"),
     (AttitudeStatus::GAP, "gap"),
     (AttitudeStatus::RESET, "reset"),
@@ -421,10 +421,10 @@ const ALL_BITS: [(u32, &str); 10] = [
     (AttitudeStatus::AT_REST, "at-rest"),
 ];
 
-fn status_names(bits: u32) -> Vec<&'static str> {
+fn status_names(bits: AttitudeStatus) -> Vec<&'static str> {
     ALL_BITS
         .iter()
-        .filter(|(bit, _)| bits & bit != 0)
+        .filter(|(bit, _)| bits.contains(*bit))
         .map(|(_, name)| *name)
         .collect()
 }

@@ -193,7 +193,7 @@ impl AccuracyRun {
 
     fn estimate(&mut self, a: &Attitude) {
         self.estimates += 1;
-        if a.status & AttitudeStatus::HEADING_OBSERVED != 0 {
+        if a.status.contains(AttitudeStatus::HEADING_OBSERVED) {
             self.heading_observed += 1;
         }
     }
@@ -327,7 +327,7 @@ impl SummaryBuilder {
         for a in &batch.attitudes {
             self.attitude.observe(a.seq);
             self.attitudes_rejected +=
-                u64::from(a.status & shared::AttitudeStatus::REJECTED_INPUT != 0);
+                u64::from(a.status.contains(shared::AttitudeStatus::REJECTED_INPUT));
             self.latency
                 .push(a.t_host_publish_ns.saturating_sub(a.t_host_read_ns));
         }

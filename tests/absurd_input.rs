@@ -37,7 +37,7 @@ fn ten_samples_with_an_absurd_gyro_are_rejected_and_the_estimate_stays_right() {
     assert_eq!(rec.attitudes.len(), 800);
     // THEN exactly those ten are flagged as rejected,
     for (i, a) in rec.attitudes.iter().enumerate() {
-        let rejected = a.status & AttitudeStatus::REJECTED_INPUT != 0;
+        let rejected = a.status.contains(AttitudeStatus::REJECTED_INPUT);
         assert_eq!(rejected, (300..310).contains(&i), "sample {i}");
         assert!(a.q.iter().all(|v| v.is_finite()), "sample {i}");
     }

@@ -89,12 +89,15 @@ fn one_device_time_from_the_far_future_is_a_new_time_base_not_a_frozen_filter() 
     // AND the first attitude of each is flagged RESET, and no later one is frozen,
     let rec = sb.read_recording("bad.mcap");
     let status_of = |seq: u64| rec.attitudes.iter().find(|a| a.seq == seq).unwrap().status;
-    assert_ne!(status_of(300) & shared::AttitudeStatus::RESET, 0);
-    assert_ne!(status_of(301) & shared::AttitudeStatus::RESET, 0);
+    assert!(status_of(300).contains(shared::AttitudeStatus::RESET));
+    assert!(status_of(301).contains(shared::AttitudeStatus::RESET));
     let not_advancing = rec
         .attitudes
         .iter()
-        .filter(|a| a.status & shared::AttitudeStatus::TIME_NOT_ADVANCING != 0)
+        .filter(|a| {
+            a.status
+                .contains(shared::AttitudeStatus::TIME_NOT_ADVANCING)
+        })
         .count();
     assert_eq!(not_advancing, 0);
     // AND the inclination error stays what it is without the bad row.
@@ -538,7 +541,7 @@ fn a_relaunch_replaces_no_file_of_the_earlier_session_and_its_restarted_logger_r
             let from_the_start = rec
                 .attitudes
                 .first()
-                .is_some_and(|a| a.status & shared::AttitudeStatus::INITIALISED != 0);
+                .is_some_and(|a| a.status.contains(shared::AttitudeStatus::INITIALISED));
             if from_the_start {
                 assert_success(&sb.run(&["verify", &name], WATCHDOG));
             }

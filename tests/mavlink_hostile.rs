@@ -224,7 +224,7 @@ fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_
     let new_sessions = rec
         .attitudes
         .iter()
-        .filter(|a| a.status & AttitudeStatus::NEW_SESSION != 0)
+        .filter(|a| a.status.contains(AttitudeStatus::NEW_SESSION))
         .count();
     assert_eq!(new_sessions, 1);
 
@@ -246,7 +246,10 @@ fn an_autopilot_that_reboots_3_s_in_is_a_new_session_and_the_estimate_is_within_
     let mut roll_range = (f64::MAX, f64::MIN);
     for (a, m) in second_session.iter().zip(&after_reboot) {
         assert_eq!(a.t_device_ns, m["time_usec"].as_u64().unwrap() * 1000);
-        assert_eq!(a.status & AttitudeStatus::TIME_NOT_ADVANCING, 0, "{a:?}");
+        assert!(
+            !a.status.contains(AttitudeStatus::TIME_NOT_ADVANCING),
+            "{a:?}"
+        );
         roll_range = (
             roll_range.0.min(a.rpy_rad[0]),
             roll_range.1.max(a.rpy_rad[0]),

@@ -45,7 +45,7 @@ fn assert_same_attitudes(a: &[Attitude], b: &[Attitude]) {
 }
 
 fn sample_bits(s: &ImuSample) -> Vec<u64> {
-    let mut v = vec![s.seq, s.t_device_ns, s.t_host_ns, u64::from(s.flags)];
+    let mut v = vec![s.seq, s.t_device_ns, s.t_host_ns, u64::from(s.flags.bits())];
     v.extend(
         s.acc_mps2
             .iter()

@@ -13,7 +13,7 @@ fn comparable_sample(s: &ImuSample) -> ImuSample {
     ImuSample {
         t_host_ns: 0,
         t_host_measured_ns: 0,
-        flags: s.flags & !shared::SampleFlags::TIME_UNSYNCED,
+        flags: s.flags.difference(shared::SampleFlags::TIME_UNSYNCED),
         ..*s
     }
 }

@@ -128,7 +128,7 @@ fn a_fuser_killed_mid_run_is_restarted_and_the_run_goes_to_its_end() {
     assert!(after - before < 2000, "back within 2 s: {before} → {after}");
     assert_eq!(*seqs.last().unwrap(), 5999, "fused to the end");
     let first_after = rec.attitudes.iter().find(|a| a.seq == after).unwrap();
-    assert_ne!(first_after.status & AttitudeStatus::INITIALISED, 0);
+    assert!(first_after.status.contains(AttitudeStatus::INITIALISED));
 }
 
 #[test]
@@ -228,15 +228,15 @@ fn a_killed_reader_starts_a_new_session_that_the_fuser_starts_again_from() {
     let boundary = rec
         .attitudes
         .iter()
-        .position(|a| a.status & AttitudeStatus::NEW_SESSION != 0)
+        .position(|a| a.status.contains(AttitudeStatus::NEW_SESSION))
         .expect("an attitude marks the new session");
     let after = &rec.attitudes[boundary..];
     assert_eq!(after[0].seq, 0);
-    assert_ne!(after[0].status & AttitudeStatus::INITIALISED, 0);
+    assert!(after[0].status.contains(AttitudeStatus::INITIALISED));
     // with time advancing on every later sample (before, every one was TIME_NOT_ADVANCING),
     assert!(after[1..]
         .iter()
-        .all(|a| a.status & AttitudeStatus::TIME_NOT_ADVANCING == 0));
+        .all(|a| !a.status.contains(AttitudeStatus::TIME_NOT_ADVANCING)));
     // AND its estimate stays as good as in the first session (roll and pitch against truth).
     let worst = |attitudes: &[shared::Attitude], samples: &[shared::ImuSample]| {
         let mut worst = 0.0f64;
@@ -539,11 +539,11 @@ fn a_second_reader_started_by_hand_is_a_new_session_not_a_corrupted_estimate() {
     // advancing" (before, every one after the restart was, and roll was 7° off),
     let second = &rec.attitudes[2000..];
     assert_eq!(second[0].seq, 0);
-    assert_ne!(second[0].status & AttitudeStatus::NEW_SESSION, 0);
+    assert!(second[0].status.contains(AttitudeStatus::NEW_SESSION));
     assert!(rec
         .attitudes
         .iter()
-        .all(|a| a.status & AttitudeStatus::TIME_NOT_ADVANCING == 0));
+        .all(|a| !a.status.contains(AttitudeStatus::TIME_NOT_ADVANCING)));
     let mut worst = 0.0f64;
     for (a, s) in second.iter().zip(&rec.samples[2000..]).skip(200) {
         let truth = shared::frames::rpy_from_quat(s.reference_q);
@@ -574,10 +574,9 @@ fn a_second_reader_started_by_hand_is_a_new_session_not_a_corrupted_estimate() {
     for (row, s) in rows.iter().zip(&rec.samples) {
         assert_eq!(row[t_host], s.t_host_ns.to_string());
     }
-    let new_session: u32 = rows[2000][status].parse().unwrap();
-    assert_ne!(
-        new_session & AttitudeStatus::NEW_SESSION,
-        0,
+    let new_session = AttitudeStatus::from_bits_retain(rows[2000][status].parse().unwrap());
+    assert!(
+        new_session.contains(AttitudeStatus::NEW_SESSION),
         "export row 2000"
     );
     // AND both readers' session records are kept (the boundary is in the file).

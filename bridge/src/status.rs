@@ -136,7 +136,7 @@ impl StatusBook {
         self.base.last_attitude = Some(AttitudeView {
             seq: a.seq,
             rpy_deg: a.rpy_rad.map(f64::to_degrees),
-            status: a.status,
+            status: a.status.bits(),
         });
     }
 

@@ -122,7 +122,9 @@ pub fn odometry(att: &Attitude, rates: Rates, reset_counter: u8, t_ns: u64) -> M
     }
     let mut velocity_covariance = [0.0f32; 21];
     velocity_covariance[0] = f32::NAN;
-    let failed = att.status & (AttitudeStatus::REJECTED_INPUT | AttitudeStatus::RESET) != 0;
+    let failed = att
+        .status
+        .intersects(AttitudeStatus::REJECTED_INPUT | AttitudeStatus::RESET);
     MavMessage::ODOMETRY(ODOMETRY_DATA {
         time_usec: t_ns / 1000,
         frame_id: MavFrame::MAV_FRAME_LOCAL_FRD,

@@ -45,7 +45,9 @@
 
 use serde::de::{self, SeqAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
-use shared::{Attitude, ClockSyncReport, Health, ImuSample, ProcessRole, SampleFlags};
+use shared::{
+    Attitude, AttitudeStatus, ClockSyncReport, Health, ImuSample, ProcessRole, SampleFlags,
+};
 use std::fmt;
 
 /// Frame of sample data (body frame = MTi sensor frame).
@@ -350,8 +352,8 @@ pub struct AttitudeDetailMsg {
     pub gyro_bias_radps: Vector3,
     /// Filter state order and units.
     pub covariance_diag: [f64; 6],
-    /// [`shared::AttitudeStatus`] bits.
-    pub status: u32,
+    /// What happened in the step (a `uint32` in the schema).
+    pub status: AttitudeStatus,
     /// ns.
     pub t_device_ns: u64,
     /// ns.
@@ -375,8 +377,8 @@ pub struct AttitudeEstimateMsg {
     /// Body → world (ENU), as `geometry_msgs/Quaternion` (x, y, z, w): Foxglove's `@rpy`
     /// turns it into roll, pitch and yaw.
     pub orientation: Quaternion,
-    /// [`shared::AttitudeStatus`] bits.
-    pub status: u32,
+    /// What happened in the step (a `uint32` in the schema).
+    pub status: AttitudeStatus,
     /// ns.
     pub t_device_ns: u64,
     /// ns.
@@ -585,7 +587,7 @@ fn decode_imu_sample_by_hand(bytes: &[u8]) -> Option<ImuSample> {
         reference_q: [f(12), f(13), f(14), f(15)],
         temperature_c: f(16),
         status_word: u32_at(tail)?,
-        flags: u32_at(tail + 4)?,
+        flags: SampleFlags::from_bits_retain(u32_at(tail + 4)?),
         t_host_measured_ns,
     })
 }
@@ -893,9 +895,9 @@ pub fn decode_health(bytes: &[u8]) -> Result<Health, CdrError> {
     h.time_jumps = optional("time_jumps")?;
     h.auth_rejected = optional("auth_rejected")?;
     h.filter_status = if has("filter_status") {
-        get32("filter_status")?
+        AttitudeStatus::from_bits_retain(get32("filter_status")?)
     } else {
-        0
+        AttitudeStatus::empty()
     };
     if has("clock_converged") {
         let signed = |key: &str| -> Result<i64, CdrError> {
@@ -987,7 +989,7 @@ mod tests {
         v.extend(bits(&s.mag_au).into_iter().chain(bits(&s.reference_q)));
         v.extend([
             u64::from(s.status_word),
-            u64::from(s.flags),
+            u64::from(s.flags.bits()),
             s.t_host_measured_ns,
         ]);
         v
@@ -996,7 +998,8 @@ mod tests {
     prop_compose! {
         fn any_sample()(seq in any::<u64>(), t_device_ns in any::<u64>(), t_host_ns in any::<u64>(),
             acc in arr::<3>(), gyro in arr::<3>(), mag in arr::<3>(), q in arr::<4>(),
-            temperature_c in any_f64(), status_word in any::<u32>(), flags in any::<u32>(),
+            temperature_c in any_f64(), status_word in any::<u32>(),
+            flags in any::<u32>().prop_map(SampleFlags::from_bits_retain),
             t_host_measured_ns in any::<u64>()) -> ImuSample {
             ImuSample { seq, t_device_ns, t_host_ns, acc_mps2: acc, gyro_radps: gyro, mag_au: mag,
                 reference_q: q, temperature_c, status_word, flags, t_host_measured_ns }
@@ -1005,7 +1008,8 @@ mod tests {
 
     prop_compose! {
         fn any_attitude()(seq in any::<u64>(), t in any::<[u64; 3]>(), q in arr::<4>(),
-            rpy in arr::<3>(), bias in arr::<3>(), cov in arr::<6>(), status in any::<u32>(),
+            rpy in arr::<3>(), bias in arr::<3>(), cov in arr::<6>(),
+            status in any::<u32>().prop_map(AttitudeStatus::from_bits_retain),
             vibration in any::<u32>().prop_map(f32::from_bits)) -> Attitude {
             Attitude { seq, t_device_ns: t[0], t_host_read_ns: t[1], t_host_publish_ns: t[2], q,
                 rpy_rad: rpy, gyro_bias_radps: bias, covariance_diag: cov, status,
@@ -1043,7 +1047,8 @@ mod tests {
         }
 
         #[test]
-        fn health_round_trips_exactly(c in any::<[u64; 20]>(), role in any::<u32>(), pid in any::<u32>(), fin in 0u32..2, filter_status in any::<u32>(),
+        fn health_round_trips_exactly(c in any::<[u64; 20]>(), role in any::<u32>(), pid in any::<u32>(), fin in 0u32..2,
+            filter_status in any::<u32>().prop_map(AttitudeStatus::from_bits_retain),
             clock in proptest::option::of((1u64..3, any::<i64>(), any::<i64>(), any::<[u64; 4]>()))) {
             let (clock_sync, skew, offset, k) = clock.unwrap_or((0, 0, 0, [0; 4]));
             let h = Health { t_host_ns: c[0], role, pid, samples_in: c[1], samples_out: c[2], gaps: c[3],

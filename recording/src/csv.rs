@@ -39,7 +39,7 @@
 //! ```
 
 use shared::frames::rpy_from_quat;
-use shared::{Attitude, ImuSample, SampleFlags};
+use shared::{Attitude, AttitudeStatus, ImuSample, SampleFlags};
 use std::collections::HashMap;
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Write};
@@ -460,9 +460,9 @@ impl Columns {
                         Some(c) => row.optional(c, bias_names)?,
                         None => [0.0; 3],
                     },
-                    status: u32::try_from(status).map_err(|_| {
-                        row.bad(e.status.unwrap_or(0), status_name, "a 32-bit status word")
-                    })?,
+                    status: AttitudeStatus::from_bits_retain(u32::try_from(status).map_err(
+                        |_| row.bad(e.status.unwrap_or(0), status_name, "a 32-bit status word"),
+                    )?),
                     ..Attitude::default()
                 });
             }
@@ -634,7 +634,7 @@ impl RowWriter<'_> {
         self.floats(&a.q)?;
         self.floats(&a.rpy_rad.map(f64::to_degrees))?;
         self.floats(&a.gyro_bias_radps)?;
-        self.uint(a.status.into())
+        self.uint(a.status.bits().into())
     }
 }
 
@@ -885,7 +885,7 @@ impl EstimateCsvWriter {
                 self.float(v);
             }
             self.rows
-                .extend_from_slice(self.int.format(u64::from(a.status)).as_bytes());
+                .extend_from_slice(self.int.format(u64::from(a.status.bits())).as_bytes());
             self.rows.push(b'\n');
             if self.rows.len() >= ESTIMATE_BLOCK_BYTES {
                 self.write_out()?;
@@ -1079,14 +1079,17 @@ mod tests {
             q: shared::frames::quat_from_rpy([0.1, -0.2, 0.3]),
             rpy_rad: [0.1, -0.2, 0.3],
             gyro_bias_radps: [1e-3, 0.0, -2e-3],
-            status: 8,
+            status: AttitudeStatus::NO_ACC_UPDATE,
             ..Attitude::default()
         };
         write_attitudes_csv(&path, &[a]).unwrap();
         let d = read_csv(&path).unwrap();
         assert!(d.samples.is_empty());
         let b = d.attitudes[0];
-        assert_eq!((b.seq, b.t_device_ns, b.q, b.status), (4, 123, a.q, 8));
+        assert_eq!(
+            (b.seq, b.t_device_ns, b.q, b.status.bits()),
+            (4, 123, a.q, 8)
+        );
         assert_eq!(b.gyro_bias_radps, a.gyro_bias_radps);
         for k in 0..3 {
             assert!((b.rpy_rad[k] - a.rpy_rad[k]).abs() < 1e-15);
@@ -1127,7 +1130,7 @@ mod tests {
     }
 
     fn bits(s: &ImuSample) -> Vec<u64> {
-        let mut v = vec![s.seq, s.t_device_ns, s.t_host_ns, u64::from(s.flags)];
+        let mut v = vec![s.seq, s.t_device_ns, s.t_host_ns, u64::from(s.flags.bits())];
         v.extend(s.acc_mps2.iter().chain(&s.gyro_radps).map(|x| x.to_bits()));
         if s.has(SampleFlags::MAG) {
             v.extend(s.mag_au.iter().map(|x| x.to_bits()));
@@ -1162,7 +1165,7 @@ mod tests {
             q in [any_f64(), any_f64(), any_f64(), any_f64()],
             rpy in [any_f64(), any_f64(), any_f64()],
             bias in [any_f64(), any_f64(), any_f64()],
-            status in any::<u32>(),
+            status in any::<u32>().prop_map(AttitudeStatus::from_bits_retain),
         ) -> Attitude {
             Attitude { seq, t_device_ns, q, rpy_rad: rpy, gyro_bias_radps: bias, status,
                 ..Attitude::default() }

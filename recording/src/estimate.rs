@@ -11,18 +11,18 @@
 //!
 //! ```
 //! use recording::estimate::{from_estimate, has_detail};
-//! let a = from_estimate(7, [1.0, 0.0, 0.0, 0.0], 0, [10, 11, 12]);
+//! let a = from_estimate(7, [1.0, 0.0, 0.0, 0.0], shared::AttitudeStatus::empty(), [10, 11, 12]);
 //! assert!(!has_detail(&a));
 //! assert_eq!(a.rpy_rad, [0.0, 0.0, 0.0]);
 //! assert!(has_detail(&shared::Attitude::default()));
 //! ```
 
 use shared::frames::rpy_from_quat;
-use shared::Attitude;
+use shared::{Attitude, AttitudeStatus};
 
 /// The attitude of an estimate: its own fields exact, roll/pitch/yaw from the quaternion, the
 /// internal state NaN. `times` = device, host read, host publish (ns).
-pub fn from_estimate(seq: u64, q: [f64; 4], status: u32, times: [u64; 3]) -> Attitude {
+pub fn from_estimate(seq: u64, q: [f64; 4], status: AttitudeStatus, times: [u64; 3]) -> Attitude {
     Attitude {
         seq,
         t_device_ns: times[0],

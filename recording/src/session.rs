@@ -9,7 +9,7 @@
 
 use crate::cdr::{self, CdrError};
 use crate::writer::{Channel, MessageSink, Recorder, WriteError};
-use shared::{Attitude, ImuSample};
+use shared::{Attitude, AttitudeStatus, ImuSample};
 use std::sync::mpsc::{sync_channel, SyncSender};
 
 /// Samples (with their attitudes) per batch.
@@ -26,7 +26,7 @@ struct Message {
     end: usize,
     /// Of an `/attitude/detail`: the attitude's status, and whether it has a detail (what
     /// decides whether the detail is due).
-    detail_of: Option<(u32, bool)>,
+    detail_of: Option<(AttitudeStatus, bool)>,
 }
 
 /// The messages one `write_imu` or `write_attitude` call would write, after which the chunk
@@ -208,7 +208,7 @@ mod tests {
                 flags: if i % 3 == 0 {
                     SampleFlags::REFERENCE | SampleFlags::MAG
                 } else {
-                    0
+                    SampleFlags::empty()
                 },
                 ..ImuSample::default()
             })

@@ -377,12 +377,18 @@ impl PlanState {
 
     /// [`PlanState::detail_due`] of an attitude at device time `t_ns` with `status`, that
     /// `has_detail` or not.
-    pub(crate) fn detail_due_at(&mut self, t_ns: u64, status: u32, has_detail: bool) -> bool {
-        const STARTS_OVER: u32 =
-            AttitudeStatus::INITIALISED | AttitudeStatus::RESET | AttitudeStatus::NEW_SESSION;
+    pub(crate) fn detail_due_at(
+        &mut self,
+        t_ns: u64,
+        status: AttitudeStatus,
+        has_detail: bool,
+    ) -> bool {
+        const STARTS_OVER: AttitudeStatus = AttitudeStatus::INITIALISED
+            .union(AttitudeStatus::RESET)
+            .union(AttitudeStatus::NEW_SESSION);
         self.has(Channel::AttitudeDetail)
             && has_detail
-            && self.detail.due(t_ns, status & STARTS_OVER != 0)
+            && self.detail.due(t_ns, status.intersects(STARTS_OVER))
     }
 }
 
@@ -1316,8 +1322,8 @@ mod tests {
                 0 => (0, AttitudeStatus::INITIALISED),
                 500 => (seq * 1_000_000, AttitudeStatus::RESET),
                 750 => (0, AttitudeStatus::NEW_SESSION | AttitudeStatus::INITIALISED),
-                s if s > 750 => ((s - 750) * 1_000_000, 0),
-                s => (s * 1_000_000 + 7, 0),
+                s if s > 750 => ((s - 750) * 1_000_000, AttitudeStatus::empty()),
+                s => (s * 1_000_000 + 7, AttitudeStatus::empty()),
             };
             let a = Attitude {
                 seq,

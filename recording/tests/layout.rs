@@ -7,7 +7,7 @@
 use recording::cdr;
 use recording::schemas::Schema;
 use serde_json::{json, Map, Value};
-use shared::{Attitude, Health, ImuSample, ProcessRole, SampleFlags};
+use shared::{Attitude, AttitudeStatus, Health, ImuSample, ProcessRole, SampleFlags};
 use std::collections::BTreeMap;
 
 /// A schema text's types: the top-level body under `""`, every `MSG:` type under its name;
@@ -170,7 +170,7 @@ fn distinct_attitude() -> Attitude {
         rpy_rad: [0.125, -0.125, 0.0625],
         gyro_bias_radps: [1.5e-3, -2.5e-3, 3.5e-3],
         covariance_diag: [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6],
-        status: 0b10_0100_0001,
+        status: AttitudeStatus::from_bits_retain(0b10_0100_0001),
         vibration_mps2: 0.375,
     }
 }

@@ -126,7 +126,10 @@ fn python_mcap_ros2_decodes_every_channel_with_the_written_values() {
         s0.t_host_measured_ns
     );
     assert_eq!(f(&sample["reference_q"][3]), s0.reference_q[3]);
-    assert_eq!(sample["flags"].as_u64().unwrap(), u64::from(s0.flags));
+    assert_eq!(
+        sample["flags"].as_u64().unwrap(),
+        u64::from(s0.flags.bits())
+    );
 
     let reference = &py["first"]["/imu/reference"]["msg"];
     assert_eq!(reference["header"]["frame_id"], "world");
@@ -149,7 +152,10 @@ fn python_mcap_ros2_decodes_every_channel_with_the_written_values() {
     assert_eq!(estimate["seq"].as_u64().unwrap(), a0.seq);
     let o = &estimate["orientation"];
     assert_eq!([f(&o["w"]), f(&o["x"]), f(&o["y"]), f(&o["z"])], a0.q);
-    assert_eq!(estimate["status"].as_u64().unwrap(), u64::from(a0.status));
+    assert_eq!(
+        estimate["status"].as_u64().unwrap(),
+        u64::from(a0.status.bits())
+    );
     assert_eq!(
         estimate["t_host_read_ns"].as_u64().unwrap(),
         a0.t_host_read_ns
@@ -164,7 +170,7 @@ fn python_mcap_ros2_decodes_every_channel_with_the_written_values() {
     assert_eq!(f(&d["yaw_rad"]), al.rpy_rad[2]);
     assert_eq!(f(&d["gyro_bias_radps"]["y"]), al.gyro_bias_radps[1]);
     assert_eq!(f(&d["covariance_diag"][5]), al.covariance_diag[5]);
-    assert_eq!(d["status"].as_u64().unwrap(), u64::from(al.status));
+    assert_eq!(d["status"].as_u64().unwrap(), u64::from(al.status.bits()));
     assert_eq!(
         d["t_host_publish_ns"].as_u64().unwrap(),
         al.t_host_publish_ns
@@ -275,7 +281,7 @@ fn python_mcap_ros2_decodes_every_channel_of_a_default_compact_recording() {
     assert_eq!(counts["/imu/sample"], 1200);
     assert_eq!(counts["/attitude/estimate"], 1200);
     assert_eq!(counts["/attitude/pose"], 150);
-    const STARTS_OVER: u32 = shared::AttitudeStatus::INITIALISED
+    let starts_over = shared::AttitudeStatus::INITIALISED
         | shared::AttitudeStatus::RESET
         | shared::AttitudeStatus::NEW_SESSION;
     let mut last: Option<u64> = None;
@@ -284,8 +290,8 @@ fn python_mcap_ros2_decodes_every_channel_of_a_default_compact_recording() {
         .iter()
         .filter(|a| {
             let t = a.t_device_ns;
-            let due =
-                a.status & STARTS_OVER != 0 || last.is_none_or(|l| t < l || t - l >= 100_000_000);
+            let due = a.status.intersects(starts_over)
+                || last.is_none_or(|l| t < l || t - l >= 100_000_000);
             if due {
                 last = Some(t);
             }

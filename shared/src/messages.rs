@@ -18,30 +18,40 @@ use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
 /// Validity bits of an [`ImuSample`]: a field is meaningful only when its bit is set.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct SampleFlags;
+///
+/// On the wire, in recordings and in every integer output (CSV, JSON) exactly the `u32` of its
+/// bits, as before it was a type: `#[repr(C)]` around one `u32`, serde transparent.
+#[derive(Clone, Copy, Default, PartialEq, Eq, Hash, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[serde(transparent)]
+pub struct SampleFlags(u32);
 
-impl SampleFlags {
-    /// `acc_mps2` holds a measurement.
-    pub const ACC: u32 = 1 << 0;
-    /// `gyro_radps` holds a measurement.
-    pub const GYRO: u32 = 1 << 1;
-    /// `mag_au` holds a measurement.
-    pub const MAG: u32 = 1 << 2;
-    /// `reference_q` holds a reference orientation (synthetic truth, the device's own estimate, or
-    /// a data set's ground truth).
-    pub const REFERENCE: u32 = 1 << 3;
-    /// `temperature_c` holds a measurement.
-    pub const TEMPERATURE: u32 = 1 << 4;
-    /// `status_word` holds the device's status word.
-    pub const STATUS: u32 = 1 << 5;
-    /// `t_host_measured_ns` comes from a clock-sync fit that has not converged yet (the first
-    /// seconds of a session, or after a time jump): it may be milliseconds off.
-    pub const TIME_UNSYNCED: u32 = 1 << 6;
-    /// The reference is not part of the benchmark's score for this sample: a data set's rest
-    /// phase that its metric leaves out (a CSV `movement = 0` row, as BROAD marks them).
-    /// `eval`, the run summary and `plot` skip it; the reference itself is kept.
-    pub const UNSCORED: u32 = 1 << 7;
+bitflags::bitflags! {
+    impl SampleFlags: u32 {
+        /// `acc_mps2` holds a measurement.
+        const ACC = 1 << 0;
+        /// `gyro_radps` holds a measurement.
+        const GYRO = 1 << 1;
+        /// `mag_au` holds a measurement.
+        const MAG = 1 << 2;
+        /// `reference_q` holds a reference orientation (synthetic truth, the device's own
+        /// estimate, or a data set's ground truth).
+        const REFERENCE = 1 << 3;
+        /// `temperature_c` holds a measurement.
+        const TEMPERATURE = 1 << 4;
+        /// `status_word` holds the device's status word.
+        const STATUS = 1 << 5;
+        /// `t_host_measured_ns` comes from a clock-sync fit that has not converged yet (the first
+        /// seconds of a session, or after a time jump): it may be milliseconds off.
+        const TIME_UNSYNCED = 1 << 6;
+        /// The reference is not part of the benchmark's score for this sample: a data set's rest
+        /// phase that its metric leaves out (a CSV `movement = 0` row, as BROAD marks them).
+        /// `eval`, the run summary and `plot` skip it; the reference itself is kept.
+        const UNSCORED = 1 << 7;
+        /// Bits this build does not name (a recording from a newer one) are kept through
+        /// every operation, `!` included, as they were in the plain `u32`.
+        const _ = !0;
+    }
 }
 
 /// One inertial sample, as read from a source and published by the imu-reader.
@@ -74,8 +84,8 @@ pub struct ImuSample {
     pub temperature_c: f64,
     /// The device's status word (Xbus StatusWord), 0 when the source has none.
     pub status_word: u32,
-    /// Which fields are valid: a combination of [`SampleFlags`] bits.
-    pub flags: u32,
+    /// Which fields are valid.
+    pub flags: SampleFlags,
     /// When the sample was measured, host `CLOCK_MONOTONIC` ns (as `t_host_ns`): the arrival
     /// time less the transport delay, estimated online from (device time, arrival) pairs by
     /// [`crate::clock_sync::ClockSync`], less the configured constant delay of the source.
@@ -97,7 +107,7 @@ impl Default for ImuSample {
             reference_q: [1.0, 0.0, 0.0, 0.0],
             temperature_c: 0.0,
             status_word: 0,
-            flags: 0,
+            flags: SampleFlags::empty(),
             t_host_measured_ns: 0,
         }
     }
@@ -105,47 +115,83 @@ impl Default for ImuSample {
 
 impl ImuSample {
     /// Whether every bit of `flag` is set in `self.flags`.
-    pub fn has(&self, flag: u32) -> bool {
-        self.flags & flag == flag
+    pub fn has(&self, flag: SampleFlags) -> bool {
+        self.flags.contains(flag)
     }
 }
 
 /// Status bits of an [`Attitude`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct AttitudeStatus;
+///
+/// On the wire, in recordings and in every integer output exactly the `u32` of its bits, as
+/// [`SampleFlags`].
+#[derive(Clone, Copy, Default, PartialEq, Eq, Hash, ZeroCopySend, Serialize, Deserialize)]
+#[repr(C)]
+#[serde(transparent)]
+pub struct AttitudeStatus(u32);
 
-impl AttitudeStatus {
-    /// The input sample had a non-finite value or no gyro; the state was not changed.
-    pub const REJECTED_INPUT: u32 = 1 << 0;
-    /// The step's `dt` was longer than the nominal period by the configured factor (a gap): the
-    /// prediction was clamped to the maximum step.
-    pub const GAP: u32 = 1 << 1;
-    /// The filter state had diverged (non-finite or covariance out of bounds) and was reset;
-    /// or the device time jumped (forward beyond `[fuser.limits] max_gap_s`, back by more than a
-    /// sample period, or standing still for longer): a new time base, the attitude kept and the
-    /// timing started over from this sample.
-    pub const RESET: u32 = 1 << 2;
-    /// No accelerometer correction was applied in this step.
-    pub const NO_ACC_UPDATE: u32 = 1 << 3;
-    /// The first sample: the filter has just been initialised.
-    pub const INITIALISED: u32 = 1 << 4;
-    /// `dt` was zero or negative (time did not advance): no prediction; once the device clock
-    /// has stood still for longer than `max_gap_s`, the step is taken as one sample period.
-    pub const TIME_NOT_ADVANCING: u32 = 1 << 5;
-    /// The filter has a heading reference (a magnetometer): its yaw is an estimate, not an
-    /// integral of the gyro.
-    pub const HEADING_OBSERVED: u32 = 1 << 6;
-    /// The accelerometer was disturbed (vibration, linear acceleration, an impact): trusted much
-    /// less than at rest, or skipped.
-    pub const ACC_DISTURBED: u32 = 1 << 7;
-    /// The magnetometer was disturbed and not used for this sample.
-    pub const MAG_DISTURBED: u32 = 1 << 8;
-    /// The sensor was at rest: the gyro was taken as a measurement of its bias.
-    pub const AT_REST: u32 = 1 << 9;
-    /// The sample source started again (its `seq` went back: a restarted imu-reader, a new
-    /// device session): the filter forgot the old state and started from this sample, as on the
-    /// first one (`INITIALISED` is set too).
-    pub const NEW_SESSION: u32 = 1 << 10;
+bitflags::bitflags! {
+    impl AttitudeStatus: u32 {
+        /// The input sample had a non-finite value or no gyro; the state was not changed.
+        const REJECTED_INPUT = 1 << 0;
+        /// The step's `dt` was longer than the nominal period by the configured factor (a gap): the
+        /// prediction was clamped to the maximum step.
+        const GAP = 1 << 1;
+        /// The filter state had diverged (non-finite or covariance out of bounds) and was reset;
+        /// or the device time jumped (forward beyond `[fuser.limits] max_gap_s`, back by more
+        /// than a sample period, or standing still for longer): a new time base, the attitude
+        /// kept and the timing started over from this sample.
+        const RESET = 1 << 2;
+        /// No accelerometer correction was applied in this step.
+        const NO_ACC_UPDATE = 1 << 3;
+        /// The first sample: the filter has just been initialised.
+        const INITIALISED = 1 << 4;
+        /// `dt` was zero or negative (time did not advance): no prediction; once the device clock
+        /// has stood still for longer than `max_gap_s`, the step is taken as one sample period.
+        const TIME_NOT_ADVANCING = 1 << 5;
+        /// The filter has a heading reference (a magnetometer): its yaw is an estimate, not an
+        /// integral of the gyro.
+        const HEADING_OBSERVED = 1 << 6;
+        /// The accelerometer was disturbed (vibration, linear acceleration, an impact): trusted
+        /// much less than at rest, or skipped.
+        const ACC_DISTURBED = 1 << 7;
+        /// The magnetometer was disturbed and not used for this sample.
+        const MAG_DISTURBED = 1 << 8;
+        /// The sensor was at rest: the gyro was taken as a measurement of its bias.
+        const AT_REST = 1 << 9;
+        /// The sample source started again (its `seq` went back: a restarted imu-reader, a new
+        /// device session): the filter forgot the old state and started from this sample, as on the
+        /// first one (`INITIALISED` is set too).
+        const NEW_SESSION = 1 << 10;
+        /// Bits this build does not name are kept, as in [`SampleFlags`].
+        const _ = !0;
+    }
+}
+
+impl std::fmt::Debug for SampleFlags {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        debug_flags("SampleFlags", self, f)
+    }
+}
+
+impl std::fmt::Debug for AttitudeStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        debug_flags("AttitudeStatus", self, f)
+    }
+}
+
+/// `Name(ACC | GYRO)`: the named flags, then any other bits in hex; `Name(0x0)` when empty.
+fn debug_flags<F: bitflags::Flags<Bits = u32>>(
+    name: &str,
+    flags: &F,
+    f: &mut std::fmt::Formatter<'_>,
+) -> std::fmt::Result {
+    write!(f, "{name}(")?;
+    if flags.is_empty() {
+        f.write_str("0x0")?;
+    } else {
+        bitflags::parser::to_writer(flags, &mut *f)?;
+    }
+    f.write_str(")")
 }
 
 /// One fused attitude estimate, published by the fuser for every input sample.
@@ -175,8 +221,8 @@ pub struct Attitude {
     /// bias along body x, y, z ((rad/s)²); the same meaning for every filter (`paper`'s Euler
     /// angle variances stand for the axes they turn about near level: roll, pitch, yaw).
     pub covariance_diag: [f64; 6],
-    /// A combination of [`AttitudeStatus`] bits.
-    pub status: u32,
+    /// What happened in the step that made this estimate.
+    pub status: AttitudeStatus,
     /// The filter's accelerometer vibration measure, m/s² RMS: how far the accelerometer departs
     /// from its recent mean (0 for a filter without one).
     pub vibration_mps2: f32,
@@ -193,7 +239,7 @@ impl Default for Attitude {
             rpy_rad: [0.0; 3],
             gyro_bias_radps: [0.0; 3],
             covariance_diag: [0.0; 6],
-            status: 0,
+            status: AttitudeStatus::empty(),
             vibration_mps2: 0.0,
         }
     }
@@ -298,7 +344,7 @@ pub struct Health {
     pub final_report: u32,
     /// Fuser: every [`AttitudeStatus`] bit set in an estimate of the last report interval
     /// (the filter's health); 0 for the other processes.
-    pub filter_status: u32,
+    pub filter_status: AttitudeStatus,
     /// The clock sync of the sample times (imu-reader): a [`ClockSyncReport`] value, 0
     /// ([`ClockSyncReport::NONE`]) for a process without one; the `clock_*` fields below are
     /// meaningful only when it is not 0.
@@ -362,7 +408,7 @@ impl Health {
             rss_bytes: 0,
             queue_depth: 0,
             final_report: 0,
-            filter_status: 0,
+            filter_status: AttitudeStatus::empty(),
             clock_sync: ClockSyncReport::NONE,
             clock_skew_ppb: 0,
             clock_offset_ns: 0,
@@ -403,7 +449,7 @@ impl Health {
             ("cpu_time_ns", self.cpu_time_ns),
             ("rss_bytes", self.rss_bytes),
             ("queue_depth", self.queue_depth),
-            ("filter_status", u64::from(self.filter_status)),
+            ("filter_status", u64::from(self.filter_status.bits())),
             ("time_jumps", self.time_jumps),
             ("auth_rejected", self.auth_rejected),
         ]
@@ -461,6 +507,100 @@ mod tests {
         assert_eq!(std::mem::size_of::<Attitude>() % 8, 0);
         assert_eq!(std::mem::size_of::<Health>() % 8, 0);
         assert_eq!(std::mem::align_of::<ImuSample>(), 8);
+    }
+
+    #[test]
+    fn flag_bits_are_the_ones_on_the_wire_and_in_recordings() {
+        let sample = [
+            (SampleFlags::ACC, 1 << 0),
+            (SampleFlags::GYRO, 1 << 1),
+            (SampleFlags::MAG, 1 << 2),
+            (SampleFlags::REFERENCE, 1 << 3),
+            (SampleFlags::TEMPERATURE, 1 << 4),
+            (SampleFlags::STATUS, 1 << 5),
+            (SampleFlags::TIME_UNSYNCED, 1 << 6),
+            (SampleFlags::UNSCORED, 1 << 7),
+        ];
+        for (flag, bits) in sample {
+            assert_eq!(flag.bits(), bits, "{flag:?}");
+        }
+        // Every named flag is in the table.
+        assert_eq!(SampleFlags::all().iter_names().count(), sample.len());
+        let status = [
+            (AttitudeStatus::REJECTED_INPUT, 1 << 0),
+            (AttitudeStatus::GAP, 1 << 1),
+            (AttitudeStatus::RESET, 1 << 2),
+            (AttitudeStatus::NO_ACC_UPDATE, 1 << 3),
+            (AttitudeStatus::INITIALISED, 1 << 4),
+            (AttitudeStatus::TIME_NOT_ADVANCING, 1 << 5),
+            (AttitudeStatus::HEADING_OBSERVED, 1 << 6),
+            (AttitudeStatus::ACC_DISTURBED, 1 << 7),
+            (AttitudeStatus::MAG_DISTURBED, 1 << 8),
+            (AttitudeStatus::AT_REST, 1 << 9),
+            (AttitudeStatus::NEW_SESSION, 1 << 10),
+        ];
+        for (flag, bits) in status {
+            assert_eq!(flag.bits(), bits, "{flag:?}");
+        }
+        assert_eq!(AttitudeStatus::all().iter_names().count(), status.len());
+        // Shared memory holds them as the `u32` they replace.
+        for (size, align) in [
+            (size_of::<SampleFlags>(), align_of::<SampleFlags>()),
+            (size_of::<AttitudeStatus>(), align_of::<AttitudeStatus>()),
+        ] {
+            assert_eq!((size, align), (size_of::<u32>(), align_of::<u32>()));
+        }
+    }
+
+    #[test]
+    fn flags_serialise_as_the_plain_integer_and_keep_bits_this_build_does_not_name() {
+        let unknown = 1 << 31 | 1 << 20;
+        let flags = SampleFlags::from_bits_retain(unknown | 0b1011);
+        assert_eq!(
+            serde_json::to_string(&flags).unwrap(),
+            (unknown | 0b1011).to_string()
+        );
+        let back: SampleFlags = serde_json::from_str(&(unknown | 0b1011).to_string()).unwrap();
+        assert_eq!(back.bits(), unknown | 0b1011);
+        let status: AttitudeStatus = serde_json::from_str(&u32::MAX.to_string()).unwrap();
+        assert_eq!(status.bits(), u32::MAX);
+        assert_eq!(
+            serde_json::to_string(&status).unwrap(),
+            u32::MAX.to_string()
+        );
+
+        let s = ImuSample {
+            flags,
+            ..ImuSample::default()
+        };
+        let tree = serde_json::to_value(s).unwrap();
+        assert_eq!(tree["flags"], serde_json::json!(unknown | 0b1011));
+        let back: ImuSample = serde_json::from_value(tree).unwrap();
+        assert_eq!(back.flags.bits(), unknown | 0b1011);
+        let a = Attitude {
+            status: AttitudeStatus::from_bits_retain(unknown | 0b101),
+            ..Attitude::default()
+        };
+        let tree = serde_json::to_value(a).unwrap();
+        assert_eq!(tree["status"], serde_json::json!(unknown | 0b101));
+        let back: Attitude = serde_json::from_value(tree).unwrap();
+        assert_eq!(back.status.bits(), unknown | 0b101);
+
+        // Every operation keeps them, `!` too, as the plain `u32` did.
+        assert_eq!((flags & !SampleFlags::ACC).bits(), unknown | 0b1010);
+        assert_eq!(flags.difference(SampleFlags::GYRO).bits(), unknown | 0b1001);
+        assert_eq!((flags | SampleFlags::MAG).bits(), unknown | 0b1111);
+        assert_eq!(SampleFlags::from_bits_truncate(unknown).bits(), unknown);
+        assert!(flags.contains(SampleFlags::ACC | SampleFlags::REFERENCE));
+        assert!(!flags.contains(SampleFlags::MAG));
+        assert_eq!(
+            format!("{flags:?}"),
+            "SampleFlags(ACC | GYRO | REFERENCE | 0x80100000)"
+        );
+        assert_eq!(
+            format!("{:?}", AttitudeStatus::empty()),
+            "AttitudeStatus(0x0)"
+        );
     }
 
     #[test]

@@ -199,7 +199,7 @@ impl Collected {
         }
         let f = estimate.map(|e| {
             self.estimates += 1;
-            if e.status & AttitudeStatus::HEADING_OBSERVED != 0 {
+            if e.status.contains(AttitudeStatus::HEADING_OBSERVED) {
                 self.heading_observed += 1;
             }
             e.rpy_rad[k]

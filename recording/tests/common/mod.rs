@@ -2,7 +2,7 @@
 #![allow(dead_code)]
 
 use recording::{Recorder, RecorderOptions};
-use shared::{Attitude, Health, ImuSample, ProcessRole, SampleFlags, SessionInfo};
+use shared::{Attitude, AttitudeStatus, Health, ImuSample, ProcessRole, SampleFlags, SessionInfo};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -76,7 +76,7 @@ pub fn attitude(i: u64, rng: &mut Rng) -> Attitude {
         rpy_rad: [rng.unit(), rng.unit() * 0.5, rng.unit() * 3.0],
         gyro_bias_radps: [rng.unit() * 1e-4, rng.unit() * 1e-4, -0.0],
         covariance_diag: [1e-4, 2e-4, 3e-4, 1e-8, 2e-8, 3e-8],
-        status: (i % 64) as u32,
+        status: AttitudeStatus::from_bits_retain((i % 64) as u32),
         vibration_mps2: rng.unit().abs() as f32,
     }
 }
@@ -198,7 +198,7 @@ pub fn sample_bits(s: &ImuSample) -> Vec<u64> {
     v.extend([
         s.temperature_c.to_bits(),
         u64::from(s.status_word),
-        u64::from(s.flags),
+        u64::from(s.flags.bits()),
     ]);
     v
 }
@@ -209,7 +209,10 @@ pub fn attitude_bits(a: &Attitude) -> Vec<u64> {
     for x in [&a.q[..], &a.rpy_rad, &a.gyro_bias_radps, &a.covariance_diag] {
         v.extend(x.iter().map(|x| x.to_bits()));
     }
-    v.extend([u64::from(a.status), u64::from(a.vibration_mps2.to_bits())]);
+    v.extend([
+        u64::from(a.status.bits()),
+        u64::from(a.vibration_mps2.to_bits()),
+    ]);
     v
 }
 

@@ -38,7 +38,11 @@ pub fn first_difference(left: &Attitude, right: &Attitude) -> Option<FieldDiffer
     let ints: [(&str, u64, u64); 3] = [
         ("seq", left.seq, right.seq),
         ("t_device_ns", left.t_device_ns, right.t_device_ns),
-        ("status", left.status.into(), right.status.into()),
+        (
+            "status",
+            left.status.bits().into(),
+            right.status.bits().into(),
+        ),
     ];
     for (field, l, r) in &ints[..2] {
         if l != r {
@@ -113,7 +117,9 @@ mod tests {
             ("rpy_rad[2]", |x| x.rpy_rad[2] = 1e-300),
             ("gyro_bias_radps[0]", |x| x.gyro_bias_radps[0] = -0.0),
             ("covariance_diag[5]", |x| x.covariance_diag[5] = f64::NAN),
-            ("status", |x| x.status = 8),
+            ("status", |x| {
+                x.status = shared::AttitudeStatus::NO_ACC_UPDATE
+            }),
             ("vibration_mps2", |x| x.vibration_mps2 = 0.5),
         ];
         for (field, change) in changes {

@@ -97,7 +97,7 @@ impl FilterKind {
 pub fn heading_observed(attitudes: &[Attitude]) -> bool {
     let observed = attitudes
         .iter()
-        .filter(|a| a.status & AttitudeStatus::HEADING_OBSERVED != 0)
+        .filter(|a| a.status.contains(AttitudeStatus::HEADING_OBSERVED))
         .count();
     !attitudes.is_empty() && observed * 2 >= attitudes.len()
 }
@@ -374,7 +374,11 @@ mod tests {
             let mut s = level_sample(0, 0);
             s.gyro_radps[1] = f64::NAN;
             let a = f.step(&s);
-            assert_ne!(a.status & AttitudeStatus::REJECTED_INPUT, 0, "{}", f.name());
+            assert!(
+                a.status.contains(AttitudeStatus::REJECTED_INPUT),
+                "{}",
+                f.name()
+            );
             assert!(a.q.iter().all(|v| v.is_finite()));
             assert_eq!(f.counters().rejected, 1);
         }
@@ -399,7 +403,7 @@ mod tests {
             let mut s = level_sample(1, 10_000_000);
             s.gyro_radps = [1e30, 0.0, 0.0];
             let after = f.step(&s);
-            assert_ne!(after.status & AttitudeStatus::REJECTED_INPUT, 0);
+            assert!(after.status.contains(AttitudeStatus::REJECTED_INPUT));
             assert_eq!(before.q, after.q, "{}", f.name());
             let next = f.step(&level_sample(2, 20_000_000));
             assert!(shared::frames::inclination_between(next.q, [1.0, 0.0, 0.0, 0.0]) < 1e-6);
@@ -415,7 +419,7 @@ mod tests {
             s.seq = 1;
             s.t_device_ns = 1_500_000_000; // within limits.max_gap_s: lost data, not a new clock
             let a = f.step(&s);
-            assert_ne!(a.status & AttitudeStatus::GAP, 0);
+            assert!(a.status.contains(AttitudeStatus::GAP));
             // At most max_dt_s (0.1 s) of 1 rad/s was integrated into yaw.
             assert!(
                 a.rpy_rad[2].abs() <= 0.1 + 1e-9,
@@ -439,8 +443,8 @@ mod tests {
             s.seq = 2;
             s.t_device_ns = 1_005_000_000;
             let a = f.step(&s);
-            assert_ne!(a.status & AttitudeStatus::TIME_NOT_ADVANCING, 0);
-            assert_eq!(a.status & AttitudeStatus::RESET, 0);
+            assert!(a.status.contains(AttitudeStatus::TIME_NOT_ADVANCING));
+            assert!(!a.status.contains(AttitudeStatus::RESET));
             // Only the one good step of 10 ms at 1 rad/s.
             assert!((a.rpy_rad[2] - 0.01).abs() < 1e-9, "{}", f.name());
             assert_eq!(f.counters().time_jumps, 0);
@@ -480,7 +484,11 @@ mod tests {
             let mut s = level_sample(0, 0);
             s.acc_mps2 = [0.0; 3];
             let a = f.step(&s);
-            assert_ne!(a.status & AttitudeStatus::NO_ACC_UPDATE, 0, "{}", f.name());
+            assert!(
+                a.status.contains(AttitudeStatus::NO_ACC_UPDATE),
+                "{}",
+                f.name()
+            );
             assert!(a.q.iter().all(|v| v.is_finite()));
         }
     }

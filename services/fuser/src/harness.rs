@@ -138,7 +138,7 @@ pub trait Estimator: Send + 'static {
     fn predict(&mut self, gyro_radps: V3, dt_s: f64);
     /// Corrections from the sample's accelerometer and magnetometer. `dt_s` is the step just
     /// predicted (0 on the first sample). Returns [`AttitudeStatus`] bits (e.g. `NO_ACC_UPDATE`).
-    fn correct(&mut self, input: &Input, dt_s: f64) -> u32;
+    fn correct(&mut self, input: &Input, dt_s: f64) -> AttitudeStatus;
     /// The current estimate.
     fn estimate(&self) -> Estimate;
     /// Whether the state is finite and its covariance sane; an unhealthy state is reset.
@@ -406,7 +406,7 @@ impl<E: Estimator> Harness<E> {
         })
     }
 
-    fn output(&self, sample: &ImuSample, status: u32) -> Attitude {
+    fn output(&self, sample: &ImuSample, status: AttitudeStatus) -> Attitude {
         let e = self.estimator.estimate();
         Attitude {
             seq: sample.seq,
@@ -433,7 +433,7 @@ impl<E: Estimator> Filter for Harness<E> {
         // old state (and above all the old device time) says nothing about the new samples.
         let new_session = self.last_seq.is_some_and(|last| sample.seq < last);
         self.last_seq = Some(sample.seq);
-        let mut status = 0;
+        let mut status = AttitudeStatus::empty();
         if new_session {
             self.estimator.reset();
             self.initialised = false;
@@ -641,11 +641,17 @@ mod tests {
                 })
                 .collect();
             let name = f.name();
-            assert_ne!(attitudes[200].status & AttitudeStatus::RESET, 0, "{name}");
-            assert_ne!(attitudes[201].status & AttitudeStatus::RESET, 0, "{name}");
-            assert!(attitudes[202..].iter().all(|a| a.status
-                & (AttitudeStatus::TIME_NOT_ADVANCING | AttitudeStatus::RESET)
-                == 0));
+            assert!(
+                attitudes[200].status.contains(AttitudeStatus::RESET),
+                "{name}"
+            );
+            assert!(
+                attitudes[201].status.contains(AttitudeStatus::RESET),
+                "{name}"
+            );
+            assert!(attitudes[202..].iter().all(|a| !a
+                .status
+                .intersects(AttitudeStatus::TIME_NOT_ADVANCING | AttitudeStatus::RESET)));
             assert_eq!(f.counters().time_jumps, 2, "{name}");
             assert_eq!(
                 (f.counters().resets, f.counters().sessions),
@@ -674,10 +680,9 @@ mod tests {
             }
             // A clock restarting from zero (an autopilot that rebooted, seq going on).
             let after = f.step(&tilted(300, 0));
-            assert_ne!(after.status & AttitudeStatus::RESET, 0, "{}", f.name());
-            assert_eq!(
-                after.status & AttitudeStatus::INITIALISED,
-                0,
+            assert!(after.status.contains(AttitudeStatus::RESET), "{}", f.name());
+            assert!(
+                !after.status.contains(AttitudeStatus::INITIALISED),
                 "{}",
                 f.name()
             );
@@ -692,10 +697,10 @@ mod tests {
         for mut f in filters(2.0) {
             f.step(&turning(0, 0));
             let gap = f.step(&turning(1, 1_900_000_000));
-            assert_ne!(gap.status & AttitudeStatus::GAP, 0);
-            assert_eq!(gap.status & AttitudeStatus::RESET, 0);
+            assert!(gap.status.contains(AttitudeStatus::GAP));
+            assert!(!gap.status.contains(AttitudeStatus::RESET));
             let jump = f.step(&turning(2, 1_900_000_000 + 2_100_000_000));
-            assert_ne!(jump.status & AttitudeStatus::RESET, 0);
+            assert!(jump.status.contains(AttitudeStatus::RESET));
             assert_eq!((f.counters().gaps, f.counters().time_jumps), (1, 1));
         }
     }
@@ -710,7 +715,7 @@ mod tests {
             // Repeats for 0.5 s worth of periods (no prediction), then one new time base.
             let frozen = attitudes[101..]
                 .iter()
-                .take_while(|a| a.status & AttitudeStatus::RESET == 0)
+                .take_while(|a| !a.status.contains(AttitudeStatus::RESET))
                 .count();
             assert_eq!(frozen, 50, "{name}");
             assert_eq!(f.counters().time_jumps, 1, "{name}");
@@ -857,16 +862,15 @@ mod tests {
                 let a = continued.step(s);
                 let b = fresh.step(s);
                 if i == 0 {
-                    assert_ne!(a.status & AttitudeStatus::NEW_SESSION, 0, "{filter:?}");
-                    assert_ne!(a.status & AttitudeStatus::INITIALISED, 0, "{filter:?}");
+                    assert!(a.status.contains(AttitudeStatus::NEW_SESSION), "{filter:?}");
+                    assert!(a.status.contains(AttitudeStatus::INITIALISED), "{filter:?}");
                 }
-                assert_eq!(
-                    a.status & AttitudeStatus::TIME_NOT_ADVANCING,
-                    0,
+                assert!(
+                    !a.status.contains(AttitudeStatus::TIME_NOT_ADVANCING),
                     "{filter:?} sample {i}"
                 );
                 assert_eq!(
-                    a.status & !AttitudeStatus::NEW_SESSION,
+                    a.status.difference(AttitudeStatus::NEW_SESSION),
                     b.status,
                     "{filter:?} sample {i}"
                 );

@@ -379,7 +379,7 @@ impl Keel {
         self.monitors.disturbance_power.sqrt()
     }
 
-    fn correct_acc(&mut self, acc: [f64; 3], dt: f64, gains: Gains) -> u32 {
+    fn correct_acc(&mut self, acc: [f64; 3], dt: f64, gains: Gains) -> AttitudeStatus {
         let m = &mut self.monitors;
         let a = Vector3::from(acc);
         let k = gains.disturbance;
@@ -398,7 +398,7 @@ impl Keel {
             + self.coeffs.norm_psd_per_power * norm_departure * norm_departure;
         let psd = self.coeffs.acc_psd + disturbance_psd;
         let r = psd / dt / norm2;
-        let mut status = 0;
+        let mut status = AttitudeStatus::empty();
         if disturbance_psd > DISTURBED_PSD_FACTOR * self.coeffs.acc_psd {
             status |= AttitudeStatus::ACC_DISTURBED;
         }
@@ -422,12 +422,12 @@ impl Keel {
         acc: Option<[f64; 3]>,
         dt: f64,
         gains: Gains,
-    ) -> u32 {
+    ) -> AttitudeStatus {
         let p = &self.params;
         let m = &mut self.monitors;
         let Some(acc) = acc else {
             m.rest_s = 0.0;
-            return 0;
+            return AttitudeStatus::empty();
         };
         // The test compares the signals (smoothed over `rest_smoothing_s`, if asked) with their
         // means.
@@ -453,22 +453,22 @@ impl Keel {
             });
         m.rest_s = if steady { m.rest_s + dt } else { 0.0 };
         if m.rest_s < p.rest_min_s || dt <= 0.0 {
-            return 0;
+            return AttitudeStatus::empty();
         }
         let r = (self.coeffs.gyro_var_rate + self.coeffs.rest_bias_psd) / dt + m.rest_gyro_var;
         self.state.apply_bias_observation(gyro, r);
         AttitudeStatus::AT_REST
     }
 
-    fn correct_mag(&mut self, mag: [f64; 3], dt: f64, gains: Gains) -> u32 {
+    fn correct_mag(&mut self, mag: [f64; 3], dt: f64, gains: Gains) -> AttitudeStatus {
         let m_world = self.state.to_world(mag);
         let norm = m_world.norm();
         if norm.is_nan() || norm <= 0.0 {
-            return 0;
+            return AttitudeStatus::empty();
         }
         let dip = (m_world.z / norm).clamp(-1.0, 1.0).asin();
         let Some(residual) = heading_residual(&self.state.q, mag) else {
-            return 0;
+            return AttitudeStatus::empty();
         };
         let p = self.params;
         let mon = &mut self.monitors;
@@ -539,7 +539,7 @@ impl Estimator for Keel {
             .predict(gyro_radps, dt_s, gyro_var_rate, self.coeffs.bias_var_rate);
     }
 
-    fn correct(&mut self, input: &Input, dt_s: f64) -> u32 {
+    fn correct(&mut self, input: &Input, dt_s: f64) -> AttitudeStatus {
         let gains = self.gains.for_step(&self.params, dt_s);
         let mut status = match input.acc_mps2 {
             Some(acc) => self.correct_acc(acc, dt_s, gains),

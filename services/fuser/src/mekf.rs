@@ -15,7 +15,7 @@
 //! let x = State::unknown(p.initial_bias_sigma);
 //! let x = predict(&p, &c, &x, [0.0, 0.0, 0.1], 0.01);
 //! let (x, status) = update_acc(&p, &c, &x, [0.0, 0.0, 9.80665], 0.01);
-//! assert_eq!(status, 0);
+//! assert!(status.is_empty());
 //! assert!(x.quat().iter().all(|v| v.is_finite()));
 //! ```
 
@@ -121,7 +121,13 @@ pub fn predict(_p: &Params, c: &Coeffs, x: &State, gyro_radps: V3, dt_s: f64) ->
 
 /// Accelerometer correction `dt_s` after the last sample, gated on |a|: the state after it and
 /// [`AttitudeStatus`] bits (`NO_ACC_UPDATE` when the sample was not used).
-pub fn update_acc(_p: &Params, c: &Coeffs, x: &State, acc_mps2: V3, dt_s: f64) -> (State, u32) {
+pub fn update_acc(
+    _p: &Params,
+    c: &Coeffs,
+    x: &State,
+    acc_mps2: V3,
+    dt_s: f64,
+) -> (State, AttitudeStatus) {
     let norm2 = acc_mps2[0] * acc_mps2[0] + acc_mps2[1] * acc_mps2[1] + acc_mps2[2] * acc_mps2[2];
     let (lo, hi) = c.acc_norm2_bounds;
     if !(norm2 >= lo && norm2 <= hi && norm2 > 0.0 && dt_s > 0.0) {
@@ -134,7 +140,7 @@ pub fn update_acc(_p: &Params, c: &Coeffs, x: &State, acc_mps2: V3, dt_s: f64) -
     let r = c.acc_psd / dt_s / norm2;
     let mut next = *x;
     if next.apply_tilt(&inn, r) {
-        (next, 0)
+        (next, AttitudeStatus::empty())
     } else {
         (*x, AttitudeStatus::NO_ACC_UPDATE)
     }
@@ -183,7 +189,7 @@ impl Estimator for Mekf {
         self.state = predict(&self.params, &self.coeffs, &self.state, gyro_radps, dt_s);
     }
 
-    fn correct(&mut self, input: &Input, dt_s: f64) -> u32 {
+    fn correct(&mut self, input: &Input, dt_s: f64) -> AttitudeStatus {
         let Some(acc) = input.acc_mps2 else {
             return AttitudeStatus::NO_ACC_UPDATE;
         };

@@ -416,11 +416,11 @@ struct MountSearch {
 }
 
 impl MountSearch {
-    fn add(&mut self, acc: Option<Vector3<f64>>) -> u32 {
+    fn add(&mut self, acc: Option<Vector3<f64>>) -> AttitudeStatus {
         match acc {
             Some(a) if a.norm_squared() > 0.0 => {
                 self.acc_sum += a;
-                0
+                AttitudeStatus::empty()
             }
             _ => AttitudeStatus::NO_ACC_UPDATE,
         }
@@ -619,7 +619,7 @@ impl Estimator for Multirotor {
         self.pending = Some((self.mount * Vector3::from(gyro_radps), dt_s));
     }
 
-    fn correct(&mut self, input: &Input, _dt_s: f64) -> u32 {
+    fn correct(&mut self, input: &Input, _dt_s: f64) -> AttitudeStatus {
         let acc = input.acc_mps2.map(Vector3::from);
         let pending = self.pending.take();
         if let Some(search) = &mut self.mount_search {
@@ -655,13 +655,13 @@ impl Estimator for Multirotor {
             self.last_thrust_mps2 = a.z;
         }
         let Some((gyro, dt)) = pending else {
-            return 0;
+            return AttitudeStatus::empty();
         };
         self.propagate(gyro, dt, self.last_thrust_mps2);
         match acc {
             Some(a) if dt > 0.0 => {
                 self.observe(&a, dt);
-                0
+                AttitudeStatus::empty()
             }
             _ => AttitudeStatus::NO_ACC_UPDATE,
         }

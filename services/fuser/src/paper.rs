@@ -318,7 +318,7 @@ impl Estimator for PaperEstimator {
         self.state = predict(&self.params, &self.coeffs, &self.state, gyro, dt_s);
     }
 
-    fn correct(&mut self, input: &Input, _dt_s: f64) -> u32 {
+    fn correct(&mut self, input: &Input, _dt_s: f64) -> AttitudeStatus {
         let Some(acc) = input.acc_mps2 else {
             return AttitudeStatus::NO_ACC_UPDATE;
         };
@@ -333,7 +333,7 @@ impl Estimator for PaperEstimator {
         if innovation.is_none() {
             AttitudeStatus::NO_ACC_UPDATE
         } else {
-            0
+            AttitudeStatus::empty()
         }
     }
 

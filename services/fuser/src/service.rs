@@ -304,7 +304,7 @@ struct Runner {
     latency: LatencyWindow,
     health: Health,
     /// Every status bit of the estimates since the last report.
-    status_seen: u32,
+    status_seen: AttitudeStatus,
     /// Time jumps and divergence resets already seen, for the log.
     resets_seen: (u64, u64),
     /// Attitudes of this drain not yet sent: one wake-up for a burst of samples.
@@ -331,14 +331,14 @@ impl Runner {
         }
         self.seq.observe(sample.seq);
         let mut attitude = self.filter.step(sample);
-        if attitude.status & AttitudeStatus::NEW_SESSION != 0 {
+        if attitude.status.contains(AttitudeStatus::NEW_SESSION) {
             tracing::warn!(
                 seq = sample.seq,
                 "the sample source started again (its seq went back): a new session, the \
                  filter starts from this sample"
             );
         }
-        if attitude.status & AttitudeStatus::RESET != 0 {
+        if attitude.status.contains(AttitudeStatus::RESET) {
             self.log_reset(sample);
         }
         attitude.t_host_publish_ns = monotonic_ns();
@@ -514,7 +514,7 @@ pub fn run(common: &CommonConfig, cfg: &Config) -> Result<RunReport, Error> {
         seq: SeqTracker::default(),
         latency: LatencyWindow::new(),
         health: Health::new(ProcessRole::Fuser),
-        status_seen: 0,
+        status_seen: AttitudeStatus::empty(),
         resets_seen: (0, 0),
         held: Vec::with_capacity(BURST),
         keeper,

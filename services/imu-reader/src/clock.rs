@@ -52,11 +52,9 @@ impl SampleClock {
         self.session = Some(session);
         let estimate = self.sync.update(sample.t_device_ns, sample.t_host_ns);
         sample.t_host_measured_ns = estimate.t_host_measured_ns;
-        if estimate.converged {
-            sample.flags &= !SampleFlags::TIME_UNSYNCED;
-        } else {
-            sample.flags |= SampleFlags::TIME_UNSYNCED;
-        }
+        sample
+            .flags
+            .set(SampleFlags::TIME_UNSYNCED, !estimate.converged);
         self.delays
             .record(sample.t_host_ns.saturating_sub(estimate.t_host_measured_ns));
     }

@@ -448,7 +448,7 @@ impl Sender {
     fn on_attitude(&mut self, a: &Attitude, samples: &Inbox<ImuSample>) -> Result<(), IpcError> {
         self.received += 1;
         self.seq.observe(a.seq);
-        if a.status & AttitudeStatus::RESET != 0 {
+        if a.status.contains(AttitudeStatus::RESET) {
             self.resets = self.resets.wrapping_add(1);
         }
         if !self.decimator.due(self.cfg.rate, a.t_device_ns) {

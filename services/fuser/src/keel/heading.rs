@@ -65,17 +65,17 @@ impl HeadingMonitor {
         dt_s: f64,
         gains: HeadingGains,
         tol: &HeadingTolerances,
-    ) -> u32 {
+    ) -> AttitudeStatus {
         /// See the comment on the first field below.
         const FIRST_FIELD_MIN_DT_S: f64 = 1e-3;
         let m_world = state.to_world(mag);
         let norm = m_world.norm();
         if norm.is_nan() || norm <= 0.0 {
-            return 0;
+            return AttitudeStatus::empty();
         }
         let dip = (m_world.z / norm).clamp(-1.0, 1.0).asin();
         let Some(residual) = heading_residual(&state.q, mag) else {
-            return 0;
+            return AttitudeStatus::empty();
         };
         let Some(reference) = self.reference else {
             // The first field defines north: the heading is then that field's, with its noise
@@ -210,7 +210,7 @@ mod tests {
         let mut rejected = 0;
         for _ in 0..300 {
             let status = m.correct(&mut state, field(0.0, 2.0), DT, gains(), &tol);
-            if status & AttitudeStatus::MAG_DISTURBED != 0 {
+            if status.contains(AttitudeStatus::MAG_DISTURBED) {
                 rejected += 1;
             }
         }
@@ -236,7 +236,7 @@ mod tests {
         let mut first_disturbed = None;
         for k in 0..100 {
             let status = m.correct(&mut state, field(1.5, 1.0), DT, gains(), &tol);
-            if status & AttitudeStatus::MAG_DISTURBED != 0 && first_disturbed.is_none() {
+            if status.contains(AttitudeStatus::MAG_DISTURBED) && first_disturbed.is_none() {
                 first_disturbed = Some(k);
             }
             state.predict([0.0; 3], DT, 1e-6, 1e-10);

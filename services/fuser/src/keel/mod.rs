@@ -615,7 +615,13 @@ impl Keel {
         })
     }
 
-    fn correct_tilt(&mut self, gyro: [f64; 3], acc: [f64; 3], dt: f64, gains: &Gains) -> u32 {
+    fn correct_tilt(
+        &mut self,
+        gyro: [f64; 3],
+        acc: [f64; 3],
+        dt: f64,
+        gains: &Gains,
+    ) -> AttitudeStatus {
         let (w, a) = (Vector3::from(gyro), Vector3::from(acc));
         let level =
             (self.state.averages.tau_level_smooth.round() as usize).min(self.coeffs.tau_levels - 1);
@@ -671,7 +677,7 @@ impl Keel {
         state
             .clean
             .observe_norm(a_norm - mean_norm, gains.vibration);
-        let mut status = 0;
+        let mut status = AttitudeStatus::empty();
         if state
             .vibration
             .disturbed(self.params.disturbed_threshold_mps2, mean_norm)
@@ -860,7 +866,7 @@ impl Estimator for Keel {
             .predict(gyro_radps, dt_s, gyro_var_rate, self.coeffs.bias_var_rate);
     }
 
-    fn correct(&mut self, input: &Input, dt_s: f64) -> u32 {
+    fn correct(&mut self, input: &Input, dt_s: f64) -> AttitudeStatus {
         let gains = self.step_coeffs.for_step(&self.params, &self.coeffs, dt_s);
         let before = self.state.core.q;
         let mut status = match input.acc_mps2 {
@@ -966,7 +972,7 @@ mod tests {
             let err = (last.gyro_bias_radps[i] - bias[i]).to_degrees().abs();
             assert!(err < 0.05, "axis {i}: {err} °/s off ({last:?})");
         }
-        assert_ne!(last.status & AttitudeStatus::AT_REST, 0);
+        assert!(last.status.contains(AttitudeStatus::AT_REST));
         let up = inclination_between(last.q, sample(0, q, bias, Vector3::zeros()).reference_q);
         assert!(up.to_degrees() < 0.1, "{}°", up.to_degrees());
     }
@@ -989,7 +995,7 @@ mod tests {
         let s = sample(0, q, Vector3::zeros(), Vector3::zeros());
         let a = keel().step(&s);
         assert!(inclination_deg(&a, &s) < 1e-6);
-        assert_ne!(a.status & AttitudeStatus::INITIALISED, 0);
+        assert!(a.status.contains(AttitudeStatus::INITIALISED));
     }
 
     /// A coordinated turn at 12 m/s: 5 s level, a 3 s roll into `bank` rad (positive: right
@@ -1098,14 +1104,14 @@ mod tests {
             s.flags |= SampleFlags::MAG;
             let a = f.step(&s);
             let yaw_err = wrap_pi(rpy_from_quat(a.q)[2] - 2.0).to_degrees().abs();
-            assert_ne!(a.status & AttitudeStatus::HEADING_OBSERVED, 0);
+            assert!(a.status.contains(AttitudeStatus::HEADING_OBSERVED));
             if t > 1.0 {
                 // THEN the heading is the truth's, and a 90° disturbance turns it by no more
                 // than a couple of degrees before it is recognised.
                 assert!(yaw_err < 2.0, "t {t}: heading {yaw_err}° off");
             }
             if (15.5..20.0).contains(&t) {
-                assert_ne!(a.status & AttitudeStatus::MAG_DISTURBED, 0, "t {t}");
+                assert!(a.status.contains(AttitudeStatus::MAG_DISTURBED), "t {t}");
             }
         }
     }

@@ -308,7 +308,10 @@ impl SampleDecoder {
             s.status_word = u32::from(st);
             s.flags |= SampleFlags::STATUS;
         }
-        if s.flags & !(SampleFlags::STATUS | SampleFlags::TEMPERATURE) == 0 {
+        if s.flags
+            .difference(SampleFlags::STATUS | SampleFlags::TEMPERATURE)
+            .is_empty()
+        {
             self.stats.not_samples += 1;
             return None;
         }
