@@ -17,17 +17,49 @@
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
-/// Validity bits of an [`ImuSample`]: a field is meaningful only when its bit is set.
-///
-/// On the wire, in recordings and in every integer output (CSV, JSON) exactly the `u32` of its
-/// bits, as before it was a type: `#[repr(C)]` around one `u32`, serde transparent.
-#[derive(Clone, Copy, Default, PartialEq, Eq, Hash, ZeroCopySend, Serialize, Deserialize)]
-#[repr(C)]
-#[serde(transparent)]
-pub struct SampleFlags(u32);
+/// A bit set of a message: a `bitflags` type that is, on the wire, in recordings and in every
+/// integer output (CSV, JSON), exactly the `u32` of its bits, as before it was a type:
+/// `#[repr(C)]` around one `u32` (so iceoryx2 takes it as one), serde transparent (the plain
+/// integer in every format). Bits this build does not name (a recording from a newer one) are
+/// kept through every operation, `!` included, as they were in the plain `u32`. `Debug` names
+/// the flags: `SampleFlags(ACC | GYRO | 0x100)`.
+macro_rules! message_flags {
+    (
+        $(#[$outer:meta])*
+        pub struct $name:ident {
+            $($(#[$inner:ident $($args:tt)*])* const $flag:ident = $value:expr;)*
+        }
+    ) => {
+        $(#[$outer])*
+        #[derive(Clone, Copy, Default, PartialEq, Eq, Hash, ZeroCopySend, Serialize, Deserialize)]
+        #[repr(C)]
+        #[serde(transparent)]
+        pub struct $name(u32);
 
-bitflags::bitflags! {
-    impl SampleFlags: u32 {
+        bitflags::bitflags! {
+            impl $name: u32 {
+                $($(#[$inner $($args)*])* const $flag = $value;)*
+                const _ = !0;
+            }
+        }
+
+        impl std::fmt::Debug for $name {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(concat!(stringify!($name), "("))?;
+                if self.is_empty() {
+                    f.write_str("0x0")?;
+                } else {
+                    bitflags::parser::to_writer(self, &mut *f)?;
+                }
+                f.write_str(")")
+            }
+        }
+    };
+}
+
+message_flags! {
+    /// Validity bits of an [`ImuSample`]: a field is meaningful only when its bit is set.
+    pub struct SampleFlags {
         /// `acc_mps2` holds a measurement.
         const ACC = 1 << 0;
         /// `gyro_radps` holds a measurement.
@@ -48,9 +80,6 @@ bitflags::bitflags! {
         /// phase that its metric leaves out (a CSV `movement = 0` row, as BROAD marks them).
         /// `eval`, the run summary and `plot` skip it; the reference itself is kept.
         const UNSCORED = 1 << 7;
-        /// Bits this build does not name (a recording from a newer one) are kept through
-        /// every operation, `!` included, as they were in the plain `u32`.
-        const _ = !0;
     }
 }
 
@@ -120,17 +149,9 @@ impl ImuSample {
     }
 }
 
-/// Status bits of an [`Attitude`].
-///
-/// On the wire, in recordings and in every integer output exactly the `u32` of its bits, as
-/// [`SampleFlags`].
-#[derive(Clone, Copy, Default, PartialEq, Eq, Hash, ZeroCopySend, Serialize, Deserialize)]
-#[repr(C)]
-#[serde(transparent)]
-pub struct AttitudeStatus(u32);
-
-bitflags::bitflags! {
-    impl AttitudeStatus: u32 {
+message_flags! {
+    /// Status bits of an [`Attitude`].
+    pub struct AttitudeStatus {
         /// The input sample had a non-finite value or no gyro; the state was not changed.
         const REJECTED_INPUT = 1 << 0;
         /// The step's `dt` was longer than the nominal period by the configured factor (a gap): the
@@ -162,36 +183,7 @@ bitflags::bitflags! {
         /// device session): the filter forgot the old state and started from this sample, as on the
         /// first one (`INITIALISED` is set too).
         const NEW_SESSION = 1 << 10;
-        /// Bits this build does not name are kept, as in [`SampleFlags`].
-        const _ = !0;
     }
-}
-
-impl std::fmt::Debug for SampleFlags {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        debug_flags("SampleFlags", self, f)
-    }
-}
-
-impl std::fmt::Debug for AttitudeStatus {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        debug_flags("AttitudeStatus", self, f)
-    }
-}
-
-/// `Name(ACC | GYRO)`: the named flags, then any other bits in hex; `Name(0x0)` when empty.
-fn debug_flags<F: bitflags::Flags<Bits = u32>>(
-    name: &str,
-    flags: &F,
-    f: &mut std::fmt::Formatter<'_>,
-) -> std::fmt::Result {
-    write!(f, "{name}(")?;
-    if flags.is_empty() {
-        f.write_str("0x0")?;
-    } else {
-        bitflags::parser::to_writer(flags, &mut *f)?;
-    }
-    f.write_str(")")
 }
 
 /// One fused attitude estimate, published by the fuser for every input sample.
