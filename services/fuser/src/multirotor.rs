@@ -329,10 +329,7 @@ impl State {
         let mut ph = VecN::zeros();
         let mut predicted = 0.0;
         for &(j, hj) in h {
-            let column = &self.p.as_slice()[j * N..(j + 1) * N];
-            for (phi, &pij) in ph.iter_mut().zip(column) {
-                *phi += pij * hj;
-            }
+            add_column(ph.as_mut_slice(), &self.p, j, hj);
             predicted += hj * dx[j];
         }
         let mut s = r;
@@ -342,11 +339,12 @@ impl State {
         if !(s.is_finite() && s > 0.0) {
             return;
         }
-        let limit = CLIP_SIGMAS * s.sqrt();
+        let sqrt_s = s.sqrt();
+        let limit = CLIP_SIGMAS * sqrt_s;
         let y = (innovation - predicted).clamp(-limit, limit);
         // With u = Ph/√s the optimal update is P − u·uᵀ and the gain u/√s; u_i·u_j and u_j·u_i
         // are the same product, so P stays exactly symmetric without a pass over its triangle.
-        let mut u = ph / s.sqrt();
+        let mut u = ph / sqrt_s;
         // A frozen state's part of u moves to `held`, and the general form above becomes
         // P − u·uᵀ − u·heldᵀ − held·uᵀ, with u zero where `held` is not.
         let mut held = VecN::zeros();
@@ -359,7 +357,7 @@ impl State {
         // with μ, then took up the rest (EuRoC V1_02: 1.6 → 22 m/s in 0.7 s with μ held at its
         // bound).
         let (lo, hi) = self.drag_range;
-        if !(lo..=hi).contains(&(self.drag + dx[DRAG] + u[DRAG] / s.sqrt() * y)) {
+        if !(lo..=hi).contains(&(self.drag + dx[DRAG] + u[DRAG] / sqrt_s * y)) {
             held[DRAG] += u[DRAG];
             u[DRAG] = 0.0;
         }
@@ -373,7 +371,7 @@ impl State {
                 }
             }
         }
-        *dx += u * (y / s.sqrt());
+        *dx += u * (y / sqrt_s);
     }
 }
 
@@ -388,7 +386,7 @@ fn subtract_outer(p: &mut MatN, u: &VecN) {
 }
 
 /// `out += x·c` over `P`'s column `k`.
-fn add_column(out: &mut [f64; N], p: &MatN, k: usize, c: f64) {
+fn add_column(out: &mut [f64], p: &MatN, k: usize, c: f64) {
     let column = &p.as_slice()[k * N..(k + 1) * N];
     for (o, &x) in out.iter_mut().zip(column) {
         *o += x * c;
